@@ -2,7 +2,14 @@
 pub mod consts;
 pub mod cube;
 pub mod error;
+pub mod global;
+pub mod mock;
 pub mod output;
+pub mod progress;
+pub mod smooth;
+pub mod spectrum;
+pub mod technique;
+pub mod xcorr;
 
 pub use cube::{Cube, CubeKind, Spectrum};
 pub use error::{Error, Result};

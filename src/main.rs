@@ -11,11 +11,16 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Describe a cube or spectrum file: kind, grid, identity, spaxel selection, S/N.
+    Info(cli::info::InfoArgs),
+}
 
 fn main() {
     let cli = Cli::parse();
-    let result: velmap::Result<()> = match cli.command {};
+    let result: velmap::Result<()> = match cli.command {
+        Command::Info(a) => cli::info::run(a),
+    };
     if let Err(e) = result {
         eprintln!("velmap: error: {e}");
         std::process::exit(2);

@@ -9,6 +9,15 @@
 //! `[(y * nx + x) * nwave .. + nwave]` of `flux`, `ivar` and `good`. (FITS stores the
 //! wavelength axis slowest; the readers transpose.)
 
+pub mod fits;
+pub mod info;
+pub mod read;
+pub mod select;
+pub mod write;
+
+pub use read::read;
+pub use write::write_logcube;
+
 /// What kind of file a cube was read from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]

@@ -1,0 +1,769 @@
+//! Reading every supported input into a [`Cube`]: [`read`] detects the kind of file from
+//! its content (the FITS HDU names and shapes, or text), not from its name.
+//!
+//! | kind | recognised by | wavelengths | inverse variance | bad pixels |
+//! |---|---|---|---|---|
+//! | MaNGA LOGCUBE | a 3-D `FLUX` HDU | `WAVE` HDU (else the `FLUX` spectral WCS) | `IVAR` | `MASK` bits DONOTUSE (10), FORESTAR (3) |
+//! | MUSE-style cube | a 3-D `DATA` HDU (or a 3-D primary) | linear WCS of axis 3 | `1 / STAT` | `DQ` ≠ 0 |
+//! | spectrum rows | a 2-D (or 1-D) `FLUX` HDU: NAXIS1 = wavelength, NAXIS2 = spectrum | `WAVE` HDU | `IVAR` | `MASK` bits as MaNGA |
+//! | template | a 1-D primary image with a spectral WCS (MaStar SSP) | WCS of axis 1 | 1 (uniform) | non-finite flux |
+//! | text spectrum | not FITS: 2–4 numeric columns | column 1 | column 3 (else 1) | column 4 ≠ 1 |
+//!
+//! In every case a pixel is good only if, in addition, its flux is finite and its inverse
+//! variance finite and > 0. Bad pixels are masked, not fatal; but a file whose every pixel
+//! is bad, or with a negative inverse variance (or variance), wavelengths that are not
+//! finite and strictly increasing, HDUs whose shapes disagree, a missing inverse variance,
+//! a zero-length axis, or a cube larger than the available memory is refused with
+//! [`Error::input`] naming the file and the problem.
+//!
+//! Memory: a cube is read plane by plane from the (possibly gzip) stream and scattered
+//! straight into the spaxel-major arrays, so besides the [`Cube`] itself only a block of a
+//! few planes is held.
+
+use super::fits::{self, FitsReader, Hdu, Magic, Value};
+use super::{Cube, CubeKind, CubeMeta, HeaderValue, WaveMedium};
+use crate::consts::{MANGA_DONOTUSE_BIT, MANGA_FORESTAR_BIT};
+use crate::error::{Error, Result};
+use std::io::{BufRead, Read};
+use std::path::Path;
+
+/// Mask bits that make a MaNGA pixel unusable: DONOTUSE (10) and FORESTAR (3).
+pub const MANGA_BAD_BITS: i64 = (1 << MANGA_DONOTUSE_BIT) | (1 << MANGA_FORESTAR_BIT);
+
+/// Fraction of the available memory (MemAvailable in /proc/meminfo) a cube may take.
+pub const MAX_MEMORY_FRACTION: f64 = 0.8;
+/// Memory limit used when /proc/meminfo cannot be read, bytes (16 GiB).
+pub const FALLBACK_MEMORY_LIMIT: u64 = 16 << 30;
+/// Bytes the reader keeps per cube pixel: f32 flux + f32 ivar + bool flag.
+const BYTES_PER_PIXEL: u64 = 9;
+
+/// Read a cube or spectrum file of any supported kind (see the module docs).
+pub fn read(path: &Path) -> Result<Cube> {
+    let path_s = path.display().to_string();
+    let mut cube = match fits::sniff(path)? {
+        Magic::Fits => read_fits(path)?,
+        Magic::Gzip => {
+            let mut s = fits::open_stream(path)?;
+            let mut head = [0u8; 9];
+            let n = read_head(&mut s, &mut head).map_err(|e| Error::input(path, format!("is a corrupt gzip file ({})", fits::io_text(&e))))?;
+            if n == 9 && &head == b"SIMPLE  =" {
+                read_fits(path)?
+            } else {
+                read_text(path)?
+            }
+        }
+        Magic::Other => read_text(path)?,
+    };
+    cube.meta.path = path_s;
+    Ok(cube)
+}
+
+fn read_head<R: Read>(r: &mut R, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        let k = r.read(&mut buf[n..])?;
+        if k == 0 {
+            break;
+        }
+        n += k;
+    }
+    Ok(n)
+}
+
+/// The memory velmap lets one cube take, bytes.
+pub fn memory_limit() -> u64 {
+    let avail = std::fs::read_to_string("/proc/meminfo").ok().and_then(|s| {
+        s.lines().find(|l| l.starts_with("MemAvailable:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<u64>().ok())
+    });
+    match avail {
+        Some(kib) => ((kib * 1024) as f64 * MAX_MEMORY_FRACTION) as u64,
+        None => FALLBACK_MEMORY_LIMIT,
+    }
+}
+
+fn gib(b: u64) -> String {
+    format!("{:.1} GB", b as f64 / 1e9)
+}
+
+/// Refuse, before allocating, a cube of `n` pixels that would not fit in memory.
+fn check_memory(path: &Path, hdu: &Hdu, n: u64) -> Result<()> {
+    let need = n.checked_mul(BYTES_PER_PIXEL).unwrap_or(u64::MAX);
+    let limit = memory_limit();
+    if need > limit {
+        return Err(Error::input(
+            path,
+            format!("{} claims a {} cube, which needs {} of memory but only {} is available", hdu.label(), hdu.shape_text(), gib(need), gib(limit)),
+        ));
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// FITS
+// ---------------------------------------------------------------------------------------
+
+/// Everything gathered from one pass over the HDUs.
+#[derive(Default)]
+struct Parts {
+    primary: Option<Hdu>,
+    /// Header of the flux HDU and its data (spaxel-major), with (nx, ny, nw).
+    flux: Option<(Hdu, Vec<f32>, Dims)>,
+    ivar: Option<(Hdu, Vec<f32>, Dims)>,
+    /// Pixel usable according to MASK / DQ.
+    flag_ok: Option<(Hdu, Vec<bool>, Dims)>,
+    /// Whether the variance came from STAT (MUSE).
+    from_stat: bool,
+    wave: Option<(Hdu, Vec<f64>)>,
+    specres: Option<Vec<f64>>,
+    /// Per-plane median LSF sigma (Angstrom) from a 3-D LSF cube, when no SPECRES.
+    lsf_sigma: Option<Vec<f64>>,
+    z: Option<Vec<f64>>,
+    /// A 1-D primary image (template).
+    primary_1d: Option<Vec<f64>>,
+    /// Count of negative inverse variances (or variances) seen, with the first position.
+    negative: Option<(String, u64, usize)>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+struct Dims {
+    nx: usize,
+    ny: usize,
+    nw: usize,
+}
+
+impl Dims {
+    fn text(&self) -> String {
+        format!("{} spaxels × {} wavelengths ({}×{})", self.nx * self.ny, self.nw, self.nx, self.ny)
+    }
+}
+
+/// Dimensions of an image HDU as a set of spectra: 3-D (x, y, λ), 2-D (λ, spectrum) or 1-D (λ).
+fn dims_of(path: &Path, hdu: &Hdu) -> Result<Dims> {
+    if let Some(i) = hdu.naxes.iter().position(|&n| n == 0) {
+        return Err(Error::input(path, format!("{} has a zero-length axis (NAXIS{} = 0)", hdu.label(), i + 1)));
+    }
+    match hdu.naxes.as_slice() {
+        [nw] => Ok(Dims { nx: 1, ny: 1, nw: *nw }),
+        [nw, ns] => Ok(Dims { nx: *ns, ny: 1, nw: *nw }),
+        [nx, ny, nw] => Ok(Dims { nx: *nx, ny: *ny, nw: *nw }),
+        [nx, ny, nw, 1] => Ok(Dims { nx: *nx, ny: *ny, nw: *nw }),
+        _ => Err(Error::input(path, format!("{} has {} axes ({}); velmap expects 1 to 3", hdu.label(), hdu.naxes.len(), hdu.shape_text()))),
+    }
+}
+
+/// Read an image HDU into spaxel-major order, converting each value with `conv(value)`.
+/// 3-D images are read in blocks of planes and scattered; 1-D and 2-D images are already
+/// spaxel-major.
+fn read_spaxel_major<T: Copy + Default>(
+    r: &mut FitsReader,
+    hdu: &Hdu,
+    d: Dims,
+    mut conv: impl FnMut(f64, usize) -> T,
+    as_int: bool,
+) -> Result<Vec<T>> {
+    let nsp = d.nx * d.ny;
+    let n = nsp.checked_mul(d.nw).ok_or_else(|| Error::input(r.path(), format!("{} is too large to address", hdu.label())))?;
+    let mut out = vec![T::default(); n];
+    // Block of planes: about 4 MB of f64 values.
+    let planes_per_block = if hdu.naxes.len() >= 3 { ((1usize << 19) / nsp.max(1)).clamp(1, d.nw) } else { 1 };
+    let block_len = if hdu.naxes.len() >= 3 { nsp * planes_per_block } else { d.nw };
+    let mut fbuf = vec![0f64; if as_int { 0 } else { block_len }];
+    let mut ibuf = vec![0i64; if as_int { block_len } else { 0 }];
+    if hdu.naxes.len() >= 3 {
+        let mut k0 = 0;
+        while k0 < d.nw {
+            let np = planes_per_block.min(d.nw - k0);
+            let len = np * nsp;
+            if as_int {
+                r.read_i64(hdu, &mut ibuf[..len])?;
+            } else {
+                r.read_f64(hdu, &mut fbuf[..len])?;
+            }
+            for s in 0..nsp {
+                let base = s * d.nw + k0;
+                for p in 0..np {
+                    let v = if as_int { ibuf[p * nsp + s] as f64 } else { fbuf[p * nsp + s] };
+                    out[base + p] = conv(v, base + p);
+                }
+            }
+            k0 += np;
+        }
+    } else {
+        for s in 0..nsp {
+            let base = s * d.nw;
+            if as_int {
+                r.read_i64(hdu, &mut ibuf[..d.nw])?;
+                for k in 0..d.nw {
+                    out[base + k] = conv(ibuf[k] as f64, base + k);
+                }
+            } else {
+                r.read_f64(hdu, &mut fbuf[..d.nw])?;
+                for k in 0..d.nw {
+                    out[base + k] = conv(fbuf[k], base + k);
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Mask values are integers; reading them through f64 is exact below 2^53, and only the
+/// low bits matter.
+fn read_mask(r: &mut FitsReader, hdu: &Hdu, d: Dims, bad_bits: Option<i64>) -> Result<Vec<bool>> {
+    let as_int = hdu.bitpix > 0;
+    read_spaxel_major(
+        r,
+        hdu,
+        d,
+        |v, _| {
+            if !v.is_finite() {
+                return false;
+            }
+            match bad_bits {
+                Some(bits) => (v as i64) & bits == 0,
+                None => v == 0.0,
+            }
+        },
+        as_int,
+    )
+}
+
+fn read_1d(r: &mut FitsReader, hdu: &Hdu) -> Result<Vec<f64>> {
+    let n = hdu.n_elements() as usize;
+    let mut v = vec![0f64; n];
+    r.read_f64(hdu, &mut v)?;
+    Ok(v)
+}
+
+fn read_fits(path: &Path) -> Result<Cube> {
+    let mut r = FitsReader::open(path)?;
+    let mut p = Parts::default();
+    while let Some(hdu) = r.next_hdu()? {
+        if hdu.xtension.as_deref().is_some_and(|x| x != "IMAGE") {
+            // Tables (OBSINFO, correlation matrices, ...): not needed.
+            continue;
+        }
+        if hdu.get("ZIMAGE").and_then(Value::as_bool) == Some(true) {
+            return Err(Error::input(path, format!("{} is a tile-compressed image, which velmap cannot read (decompress it with funpack first)", hdu.label())));
+        }
+        let name = hdu.extname.clone().unwrap_or_default();
+        let ndim = hdu.naxes.len();
+        if hdu.index == 0 {
+            match ndim {
+                0 => {}
+                1 => {
+                    dims_of(path, &hdu)?;
+                    p.primary_1d = Some(read_1d(&mut r, &hdu)?);
+                }
+                3 | 4 => {
+                    // A cube in the primary HDU: MUSE-style DATA without an extension name.
+                    read_flux(&mut r, &mut p, &hdu, path)?;
+                }
+                _ => {}
+            }
+            p.primary = Some(hdu);
+            continue;
+        }
+        match name.as_str() {
+            "FLUX" | "DATA" | "SCI" => {
+                if p.flux.is_some() && p.flux.as_ref().is_some_and(|f| f.0.index != 0) {
+                    return Err(Error::input(path, format!("has two flux HDUs ({} and an earlier one)", hdu.label())));
+                }
+                read_flux(&mut r, &mut p, &hdu, path)?;
+            }
+            "IVAR" => {
+                let d = dims_of(path, &hdu)?;
+                check_memory(path, &hdu, (d.nx * d.ny) as u64 * d.nw as u64)?;
+                let mut neg: Option<usize> = None;
+                let mut nneg = 0u64;
+                let v = read_spaxel_major(
+                    &mut r,
+                    &hdu,
+                    d,
+                    |x, i| {
+                        if x < 0.0 {
+                            nneg += 1;
+                            neg.get_or_insert(i);
+                        }
+                        x as f32
+                    },
+                    false,
+                )?;
+                if let Some(i) = neg {
+                    p.negative = Some(("IVAR".into(), nneg, i));
+                }
+                p.ivar = Some((hdu, v, d));
+            }
+            "STAT" | "VAR" | "VARIANCE" => {
+                let d = dims_of(path, &hdu)?;
+                check_memory(path, &hdu, (d.nx * d.ny) as u64 * d.nw as u64)?;
+                let mut neg: Option<usize> = None;
+                let mut nneg = 0u64;
+                let v = read_spaxel_major(
+                    &mut r,
+                    &hdu,
+                    d,
+                    |x, i| {
+                        if x < 0.0 {
+                            nneg += 1;
+                            neg.get_or_insert(i);
+                        }
+                        if x > 0.0 && x.is_finite() {
+                            (1.0 / x) as f32
+                        } else {
+                            0.0
+                        }
+                    },
+                    false,
+                )?;
+                if let Some(i) = neg {
+                    p.negative = Some((name.clone(), nneg, i));
+                }
+                p.ivar = Some((hdu, v, d));
+                p.from_stat = true;
+            }
+            "MASK" => {
+                let d = dims_of(path, &hdu)?;
+                let v = read_mask(&mut r, &hdu, d, Some(MANGA_BAD_BITS))?;
+                p.flag_ok = Some((hdu, v, d));
+            }
+            "DQ" => {
+                let d = dims_of(path, &hdu)?;
+                let v = read_mask(&mut r, &hdu, d, None)?;
+                p.flag_ok = Some((hdu, v, d));
+            }
+            "WAVE" | "WAVELENGTH" => {
+                if ndim != 1 {
+                    return Err(Error::input(path, format!("{} should be a 1-D list of wavelengths but has shape {}", hdu.label(), hdu.shape_text())));
+                }
+                dims_of(path, &hdu)?;
+                let w = read_1d(&mut r, &hdu)?;
+                p.wave = Some((hdu, w));
+            }
+            "SPECRES" | "SRES" => {
+                if ndim == 0 {
+                    continue;
+                }
+                let d = dims_of(path, &hdu)?;
+                let v = read_spaxel_major(&mut r, &hdu, d, |x, _| x, false)?;
+                p.specres = Some(median_over_spectra(&v, d));
+            }
+            "LSFPOST" | "LSF" | "DISP" if ndim == 3 => {
+                let d = dims_of(path, &hdu)?;
+                p.lsf_sigma = Some(plane_medians(&mut r, &hdu, d)?);
+            }
+            "Z" | "REDSHIFT" if ndim == 1 => {
+                p.z = Some(read_1d(&mut r, &hdu)?);
+            }
+            _ => {}
+        }
+    }
+    if let Some(neg) = p.negative.take() {
+        let (what, n, i) = neg;
+        let nw = p.flux.as_ref().map(|f| f.2.nw).or(p.ivar.as_ref().map(|f| f.2.nw)).unwrap_or(1).max(1);
+        let (s, k) = (i / nw, i % nw);
+        return Err(Error::input(
+            path,
+            format!("{what} has {n} negative values (the first at spaxel {s}, pixel {k}); an inverse variance or variance cannot be negative"),
+        ));
+    }
+    assemble(path, p)
+}
+
+fn read_flux(r: &mut FitsReader, p: &mut Parts, hdu: &Hdu, path: &Path) -> Result<()> {
+    let d = dims_of(path, hdu)?;
+    check_memory(path, hdu, (d.nx * d.ny) as u64 * d.nw as u64)?;
+    let v = read_spaxel_major(r, hdu, d, |x, _| x as f32, false)?;
+    p.flux = Some((hdu.clone(), v, d));
+    Ok(())
+}
+
+/// Per-pixel median over spectra of a (spaxel-major) resolution array, ignoring values
+/// that are not finite and > 0. One spectrum: itself.
+fn median_over_spectra(v: &[f64], d: Dims) -> Vec<f64> {
+    let nsp = d.nx * d.ny;
+    if nsp == 1 {
+        return v.to_vec();
+    }
+    let mut out = Vec::with_capacity(d.nw);
+    let mut col = Vec::with_capacity(nsp);
+    for k in 0..d.nw {
+        col.clear();
+        col.extend((0..nsp).map(|s| v[s * d.nw + k]).filter(|x| x.is_finite() && *x > 0.0));
+        out.push(median_in_place(&mut col).unwrap_or(f64::NAN));
+    }
+    out
+}
+
+/// Median of each wavelength plane of a 3-D image (finite values > 0), read plane by plane.
+fn plane_medians(r: &mut FitsReader, hdu: &Hdu, d: Dims) -> Result<Vec<f64>> {
+    let nsp = d.nx * d.ny;
+    let mut buf = vec![0f64; nsp];
+    let mut out = Vec::with_capacity(d.nw);
+    for _ in 0..d.nw {
+        r.read_f64(hdu, &mut buf)?;
+        let mut col: Vec<f64> = buf.iter().copied().filter(|x| x.is_finite() && *x > 0.0).collect();
+        out.push(median_in_place(&mut col).unwrap_or(f64::NAN));
+    }
+    Ok(out)
+}
+
+/// Median of a slice (reorders it); `None` when empty.
+pub(crate) fn median_in_place(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len();
+    let mid = n / 2;
+    v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    let hi = v[mid];
+    if n % 2 == 1 {
+        Some(hi)
+    } else {
+        let lo = v[..mid].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        Some(0.5 * (lo + hi))
+    }
+}
+
+/// Wavelengths from the spectral WCS of axis `a` (1-based) of `hdu`, `n` pixels, Angstrom.
+/// Linear: λ = CRVAL + Δ (p − CRPIX) with p = 1..n and Δ = CDi_i, else CDELTi (× PCi_i).
+/// `-LOG` types: λ = CRVAL exp(Δ (p − CRPIX) / CRVAL) (FITS WCS paper III), except when
+/// CRVAL < 5, which cannot be a wavelength in any unit velmap reads and is taken as log10 λ
+/// (the MaStar and IRAF `DC-FLAG = 1` convention): λ = 10^(CRVAL + Δ (p − CRPIX)).
+/// CUNIT m, nm, um convert to Angstrom; missing CUNIT means Angstrom.
+/// Also returns the medium implied by CTYPE (`AWAV` air, `WAVE` vacuum), if any.
+fn wave_from_wcs(path: &Path, hdu: &Hdu, a: usize, n: usize) -> Result<(Vec<f64>, Option<WaveMedium>)> {
+    let ctype = hdu.get_str(&format!("CTYPE{a}")).unwrap_or("").trim().to_uppercase();
+    let crval = hdu
+        .get_f64(&format!("CRVAL{a}"))
+        .ok_or_else(|| Error::input(path, format!("{} has no WAVE HDU and no CRVAL{a} keyword to compute wavelengths from", hdu.label())))?;
+    let crpix = hdu.get_f64(&format!("CRPIX{a}")).unwrap_or(0.0);
+    let step = hdu.get_f64(&format!("CD{a}_{a}")).or_else(|| {
+        hdu.get_f64(&format!("CDELT{a}")).map(|c| c * hdu.get_f64(&format!("PC{a}_{a}")).unwrap_or(1.0))
+    });
+    let step = step.ok_or_else(|| Error::input(path, format!("{} has no CD{a}_{a} or CDELT{a} keyword giving the wavelength step", hdu.label())))?;
+    let cunit = hdu.get_str(&format!("CUNIT{a}")).unwrap_or("").trim().to_lowercase();
+    let unit = match cunit.as_str() {
+        "" | "angstrom" | "angstroms" | "aa" | "a" | "0.1 nm" => 1.0,
+        "nm" | "nanometer" | "nanometers" => 10.0,
+        "um" | "micron" | "microns" => 1e4,
+        "m" | "meter" | "metre" => 1e10,
+        other => return Err(Error::input(path, format!("{} gives the wavelength unit CUNIT{a} = '{other}', which velmap does not know", hdu.label()))),
+    };
+    let dcflag = hdu.get_i64("DC-FLAG") == Some(1);
+    let is_log = ctype.ends_with("-LOG") || dcflag;
+    let medium = if ctype.starts_with("AWAV") {
+        Some(WaveMedium::Air)
+    } else if ctype.starts_with("WAVE") {
+        Some(WaveMedium::Vacuum)
+    } else {
+        None
+    };
+    if !crval.is_finite() || !crpix.is_finite() || !step.is_finite() {
+        return Err(Error::input(path, format!("{} has a non-finite spectral WCS keyword (CRVAL{a}, CRPIX{a} or its step)", hdu.label())));
+    }
+    let w: Vec<f64> = (1..=n)
+        .map(|p| {
+            let q = p as f64 - crpix;
+            let lam = if is_log && crval < 5.0 {
+                10f64.powf(crval + step * q)
+            } else if is_log {
+                crval * (step * q / crval).exp()
+            } else {
+                crval + step * q
+            };
+            lam * unit
+        })
+        .collect();
+    Ok((w, medium))
+}
+
+/// Medium stated by an AIRORVAC / VACUUM keyword, if any.
+fn medium_keyword(hdus: &[&Hdu]) -> Option<WaveMedium> {
+    for h in hdus {
+        if let Some(s) = h.get_str("AIRORVAC") {
+            let s = s.trim().to_lowercase();
+            if s.starts_with("air") {
+                return Some(WaveMedium::Air);
+            }
+            if s.starts_with("vac") {
+                return Some(WaveMedium::Vacuum);
+            }
+        }
+        if let Some(b) = h.get("VACUUM").and_then(Value::as_bool) {
+            return Some(if b { WaveMedium::Vacuum } else { WaveMedium::Air });
+        }
+    }
+    None
+}
+
+fn header_value(v: &Value) -> Option<HeaderValue> {
+    match v {
+        Value::Int(i) => Some(HeaderValue::Int(*i)),
+        Value::Float(f) => Some(HeaderValue::Float(*f)),
+        Value::Str(s) => Some(HeaderValue::Str(s.clone())),
+        Value::Logical(b) => Some(HeaderValue::Str(if *b { "T".into() } else { "F".into() })),
+        Value::Undefined => None,
+    }
+}
+
+/// Spatial WCS keywords copied from the flux HDU.
+const SPATIAL_WCS_KEYS: &[&str] = &[
+    "WCSAXES", "CTYPE1", "CTYPE2", "CUNIT1", "CUNIT2", "CRPIX1", "CRPIX2", "CRVAL1", "CRVAL2", "CD1_1", "CD1_2", "CD2_1", "CD2_2", "CDELT1",
+    "CDELT2", "PC1_1", "PC1_2", "PC2_1", "PC2_2", "CROTA2", "RADESYS", "EQUINOX", "LONPOLE", "LATPOLE",
+];
+
+fn identity(meta: &mut CubeMeta, hdus: &[&Hdu]) {
+    let s = |keys: &[&str]| -> Option<String> {
+        for h in hdus {
+            for k in keys {
+                if let Some(v) = h.get_str(k) {
+                    if !v.trim().is_empty() {
+                        return Some(v.trim().to_string());
+                    }
+                }
+            }
+        }
+        None
+    };
+    let f = |keys: &[&str]| -> Option<f64> {
+        for h in hdus {
+            for k in keys {
+                if let Some(v) = h.get_f64(k) {
+                    if v.is_finite() {
+                        return Some(v);
+                    }
+                }
+            }
+        }
+        None
+    };
+    meta.object = s(&["PLATEIFU", "OBJECT"]);
+    meta.ra_deg = f(&["OBJRA", "RA"]);
+    meta.dec_deg = f(&["OBJDEC", "DEC"]);
+    meta.redshift = f(&["Z"]);
+}
+
+fn assemble(path: &Path, p: Parts) -> Result<Cube> {
+    let primary = p.primary.clone().ok_or_else(|| Error::input(path, "has no primary HDU"))?;
+    let Some((fhdu, flux, d)) = p.flux else {
+        if let Some(f) = p.primary_1d {
+            return assemble_template(path, &primary, f, p.specres);
+        }
+        return Err(Error::input(path, "contains no FLUX or DATA image and no 1-D spectrum in its primary HDU"));
+    };
+    let is3d = fhdu.naxes.len() >= 3;
+    let muse = is3d && (fhdu.extname.as_deref() != Some("FLUX"));
+    let kind = if !is3d {
+        CubeKind::SpectrumRows
+    } else if muse {
+        CubeKind::MuseCube
+    } else {
+        CubeKind::MangaLogcube
+    };
+    let fl = fhdu.label();
+    let (ihdu, ivar, di) = p.ivar.ok_or_else(|| {
+        Error::input(
+            path,
+            if muse {
+                format!("has a {} but no STAT (variance) HDU", fl)
+            } else {
+                format!("has a {} but no IVAR (inverse variance) HDU", fl)
+            },
+        )
+    })?;
+    if di != d {
+        return Err(Error::input(path, format!("{} has shape {} but {} has shape {}; they must agree", fl, fhdu.shape_text(), ihdu.label(), ihdu.shape_text())));
+    }
+    let mut good = match p.flag_ok {
+        Some((mhdu, m, dm)) => {
+            if dm != d {
+                return Err(Error::input(path, format!("{} has shape {} but {} has shape {}; they must agree", fl, fhdu.shape_text(), mhdu.label(), mhdu.shape_text())));
+            }
+            m
+        }
+        None => vec![true; flux.len()],
+    };
+    // Wavelengths.
+    let mut medium_ctype = None;
+    let wave = match p.wave {
+        Some((whdu, w)) => {
+            if w.len() != d.nw {
+                return Err(Error::input(path, format!("{} has {} wavelengths but {} has {} pixels per spectrum", whdu.label(), w.len(), fl, d.nw)));
+            }
+            w
+        }
+        None => {
+            let axis = if is3d { 3 } else { 1 };
+            let (w, m) = wave_from_wcs(path, &fhdu, axis, d.nw)?;
+            medium_ctype = m;
+            w
+        }
+    };
+    if medium_ctype.is_none() && is3d {
+        medium_ctype = wave_from_wcs(path, &fhdu, 3, 0).ok().and_then(|x| x.1);
+    }
+    check_wave(path, &wave)?;
+    let medium = medium_keyword(&[&fhdu, &primary]).or(medium_ctype).unwrap_or(if muse { WaveMedium::Air } else { WaveMedium::Vacuum });
+    // Good pixels.
+    for i in 0..flux.len() {
+        good[i] = good[i] && flux[i].is_finite() && ivar[i].is_finite() && ivar[i] > 0.0;
+    }
+    if !good.iter().any(|&g| g) {
+        return Err(Error::input(path, format!("has no usable pixel: every one of its {} is masked or lacks a finite flux and a positive inverse variance", d.text())));
+    }
+    let mut specres = p.specres;
+    if let Some(s) = &specres {
+        if s.len() != d.nw {
+            specres = None;
+        }
+    }
+    if specres.is_none() {
+        if let Some(sig) = p.lsf_sigma {
+            if sig.len() == d.nw {
+                specres = Some(wave.iter().zip(&sig).map(|(w, s)| w / (s * 2.0 * (2.0 * 2f64.ln()).sqrt())).collect());
+            }
+        }
+    }
+    let mut meta = CubeMeta::default();
+    identity(&mut meta, &[&primary, &fhdu]);
+    meta.bunit = fhdu.get_str("BUNIT").or_else(|| primary.get_str("BUNIT")).map(|s| s.trim().to_string()).filter(|s| !s.is_empty());
+    if is3d {
+        // In the header's own order, first occurrence of each key.
+        for c in &fhdu.cards {
+            if SPATIAL_WCS_KEYS.contains(&c.key.as_str()) && !meta.spatial_wcs.iter().any(|(k, _)| k == &c.key) {
+                if let Some(v) = c.value.as_ref().and_then(header_value) {
+                    meta.spatial_wcs.push((c.key.clone(), v));
+                }
+            }
+        }
+    }
+    if let Some(z) = p.z {
+        if z.len() == d.nx * d.ny {
+            meta.spaxel_redshift = z;
+        }
+    }
+    let _ = p.from_stat;
+    Ok(Cube { kind, nx: d.nx, ny: d.ny, wave_aa: wave, medium, flux, ivar, good, specres, meta })
+}
+
+fn assemble_template(path: &Path, primary: &Hdu, f: Vec<f64>, specres: Option<Vec<f64>>) -> Result<Cube> {
+    let n = f.len();
+    let (wave, m) = wave_from_wcs(path, primary, 1, n)?;
+    check_wave(path, &wave)?;
+    let medium = medium_keyword(&[primary]).or(m).unwrap_or(WaveMedium::Vacuum);
+    let good: Vec<bool> = f.iter().map(|v| v.is_finite()).collect();
+    if !good.iter().any(|&g| g) {
+        return Err(Error::input(path, "has no usable pixel: every flux value of its spectrum is NaN or infinite"));
+    }
+    let ivar: Vec<f32> = good.iter().map(|&g| if g { TEMPLATE_IVAR } else { 0.0 }).collect();
+    let mut meta = CubeMeta::default();
+    identity(&mut meta, &[primary]);
+    meta.bunit = primary.get_str("BUNIT").map(|s| s.trim().to_string()).filter(|s| !s.is_empty());
+    let specres = specres.filter(|s| s.len() == n);
+    Ok(Cube { kind: CubeKind::Template, nx: 1, ny: 1, wave_aa: wave, medium, flux: f.iter().map(|&v| v as f32).collect(), ivar, good, specres, meta })
+}
+
+/// Inverse variance given to every finite pixel of a template (a noiseless model has no
+/// variance; a uniform weight of 1 lets it be used wherever an ivar is expected).
+pub const TEMPLATE_IVAR: f32 = 1.0;
+
+/// Wavelengths must be finite and strictly increasing.
+fn check_wave(path: &Path, w: &[f64]) -> Result<()> {
+    if w.is_empty() {
+        return Err(Error::input(path, "has no wavelength pixel"));
+    }
+    if let Some(i) = w.iter().position(|v| !v.is_finite() || *v <= 0.0) {
+        return Err(Error::input(path, format!("has a wavelength that is not a finite positive number ({} at pixel {i})", w[i])));
+    }
+    if let Some(i) = (1..w.len()).find(|&i| w[i] <= w[i - 1]) {
+        return Err(Error::input(path, format!("has wavelengths that are not strictly increasing ({} at pixel {} follows {})", w[i], i, w[i - 1])));
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// Text
+// ---------------------------------------------------------------------------------------
+
+/// A text spectrum: whitespace- or comma-separated columns, one pixel per line; lines
+/// starting with `#` and blank lines are ignored. Columns: wavelength (vacuum Angstrom),
+/// flux, [inverse variance], [flag: 1 = good, anything else = do not use]. Without an ivar
+/// column every pixel gets ivar 1 (uniform weights), as for a template; without a flag
+/// column every pixel with finite flux and ivar > 0 is good. Gzip-compressed text is read too.
+fn read_text(path: &Path) -> Result<Cube> {
+    let s = fits::open_stream(path)?;
+    let reader = std::io::BufReader::new(s);
+    let mut wave = Vec::new();
+    let mut flux = Vec::new();
+    let mut ivar = Vec::new();
+    let mut flag = Vec::new();
+    let mut ncol: Option<usize> = None;
+    for (ln, line) in reader.split(b'\n').enumerate() {
+        let line = line.map_err(|e| Error::input(path, format!("cannot be read ({})", fits::io_text(&e))))?;
+        let Ok(line) = std::str::from_utf8(&line) else {
+            return Err(Error::input(path, "is neither a FITS file nor a text spectrum (it contains binary data)"));
+        };
+        if line.contains('\0') {
+            return Err(Error::input(path, "is neither a FITS file nor a text spectrum (it contains binary data)"));
+        }
+        let t = line.trim();
+        if t.is_empty() || t.starts_with('#') {
+            continue;
+        }
+        let cols: Vec<&str> = t.split(|c: char| c.is_whitespace() || c == ',').filter(|c| !c.is_empty()).collect();
+        let nums: Option<Vec<f64>> = cols.iter().map(|c| c.parse::<f64>().ok()).collect();
+        let Some(nums) = nums else {
+            if wave.is_empty() && ncol.is_none() && ln < 5 {
+                // A header line of column names.
+                continue;
+            }
+            return Err(Error::input(path, format!("is not a text spectrum: line {} is not numeric columns ('{}')", ln + 1, truncate(t, 40))));
+        };
+        if !(2..=4).contains(&nums.len()) {
+            return Err(Error::input(path, format!("is not a text spectrum: line {} has {} columns, expected 2 to 4 (wavelength, flux, ivar, flag)", ln + 1, nums.len())));
+        }
+        match ncol {
+            None => ncol = Some(nums.len()),
+            Some(c) if c != nums.len() => {
+                return Err(Error::input(path, format!("is not a text spectrum: line {} has {} columns but earlier lines have {c}", ln + 1, nums.len())));
+            }
+            _ => {}
+        }
+        wave.push(nums[0]);
+        flux.push(nums[1]);
+        ivar.push(if nums.len() >= 3 { nums[2] } else { 1.0 });
+        flag.push(if nums.len() >= 4 { nums[3] == 1.0 } else { true });
+    }
+    if wave.is_empty() {
+        return Err(Error::input(path, "is neither a FITS file nor a text spectrum (it has no numeric lines)"));
+    }
+    check_wave(path, &wave)?;
+    if let Some(i) = ivar.iter().position(|&v| v < 0.0) {
+        return Err(Error::input(path, format!("has a negative inverse variance ({} at line of pixel {i}); an inverse variance cannot be negative", ivar[i])));
+    }
+    let good: Vec<bool> = (0..wave.len()).map(|i| flag[i] && flux[i].is_finite() && ivar[i].is_finite() && ivar[i] > 0.0).collect();
+    if !good.iter().any(|&g| g) {
+        return Err(Error::input(path, format!("has no usable pixel: all {} are flagged or lack a finite flux and a positive inverse variance", wave.len())));
+    }
+    Ok(Cube {
+        kind: CubeKind::TextSpectrum,
+        nx: 1,
+        ny: 1,
+        wave_aa: wave,
+        medium: WaveMedium::Vacuum,
+        flux: flux.iter().map(|&v| v as f32).collect(),
+        ivar: ivar.iter().map(|&v| v as f32).collect(),
+        good,
+        specres: None,
+        meta: CubeMeta::default(),
+    })
+}
+
+fn truncate(s: &str, n: usize) -> String {
+    if s.chars().count() <= n {
+        s.to_string()
+    } else {
+        format!("{}…", s.chars().take(n).collect::<String>())
+    }
+}

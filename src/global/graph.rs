@@ -1,0 +1,616 @@
+//! The edge graph of the global fit: nodes are spaxels, edges are local pair estimates.
+//!
+//! An edge `(a, b)` carries the local estimate `dv_kms` of `v_b − v_a` (km/s) and its local
+//! uncertainty `sigma_kms`. Cycles in the graph make the vector additions checkable: around
+//! any cycle the true differences sum to zero.
+//!
+//! This module lists which pairs to estimate ([`edge_pairs`], [`edge_pairs_iter`]), holds the
+//! estimates ([`Graph`]), reports the graph's structure ([`Graph::report`]: components,
+//! masked nodes and why, independent cycles `E − V + C`), and reads and writes edge CSV
+//! files so a fit can be rerun from the edges alone ([`Graph::write_csv`], [`Graph::read_csv`]).
+
+use std::collections::{BTreeMap, HashSet};
+use std::io::{BufRead, Write};
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, Result};
+
+/// A node of the graph: one selected spaxel.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Node {
+    /// Spaxel column (zero-based, along FITS NAXIS1).
+    pub x: f64,
+    /// Spaxel row (zero-based, along FITS NAXIS2).
+    pub y: f64,
+    /// DER_SNR of the spaxel's spectrum (per pixel); `NaN` if unknown. Used to split an
+    /// edge's noise between its two spaxels (shared-noise term of the models).
+    pub snr: f64,
+    /// Patch (index of the nearest anchor) the spaxel belongs to, if any.
+    pub patch: Option<usize>,
+}
+
+/// Which edge set an edge belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EdgeKind {
+    /// Anchor → spaxel of the anchor's patch (the anchors technique's second step).
+    SpaxelAnchor,
+    /// Centre → anchor (the anchors technique's first step).
+    AnchorCentre,
+    /// Between two anchors other than the centre.
+    AnchorAnchor,
+    /// Centre → spaxel (the centre technique).
+    SpaxelCentre,
+    /// Spaxel → one of its nearest neighbours within the same patch.
+    SpaxelNeighbour,
+    /// Any other pair of spaxels of the same patch (the paper's all pairs, 9 (N/9)²).
+    WithinPatch,
+}
+
+impl EdgeKind {
+    /// All kinds, in the order used for reports.
+    pub const ALL: [EdgeKind; 6] = [
+        EdgeKind::SpaxelAnchor,
+        EdgeKind::AnchorCentre,
+        EdgeKind::AnchorAnchor,
+        EdgeKind::SpaxelCentre,
+        EdgeKind::SpaxelNeighbour,
+        EdgeKind::WithinPatch,
+    ];
+
+    /// The kebab-case name used in CSV files and summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            EdgeKind::SpaxelAnchor => "spaxel-anchor",
+            EdgeKind::AnchorCentre => "anchor-centre",
+            EdgeKind::AnchorAnchor => "anchor-anchor",
+            EdgeKind::SpaxelCentre => "spaxel-centre",
+            EdgeKind::SpaxelNeighbour => "spaxel-neighbour",
+            EdgeKind::WithinPatch => "within-patch",
+        }
+    }
+
+    /// Parses a name written by [`EdgeKind::name`].
+    pub fn from_name(s: &str) -> Option<EdgeKind> {
+        EdgeKind::ALL.into_iter().find(|k| k.name() == s)
+    }
+}
+
+/// One local pair estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Edge {
+    /// First node (index into [`Graph::nodes`]).
+    pub a: usize,
+    /// Second node.
+    pub b: usize,
+    /// Local estimate of `v_b − v_a`, km/s; `NaN` if the pair was not fit.
+    pub dv_kms: f64,
+    /// Local uncertainty of `dv_kms`, km/s (the spread of the passing bin estimates).
+    pub sigma_kms: f64,
+    /// Number of the local method's bins that passed the symmetry criterion.
+    pub n_bins_pass: u32,
+    /// Edge set.
+    pub kind: EdgeKind,
+}
+
+impl Edge {
+    /// Whether the edge can enter a fit: finite `dv_kms`, finite positive `sigma_kms`,
+    /// two different valid endpoints.
+    pub fn usable(&self, n_nodes: usize) -> bool {
+        self.dv_kms.is_finite()
+            && self.sigma_kms.is_finite()
+            && self.sigma_kms > 0.0
+            && self.a != self.b
+            && self.a < n_nodes
+            && self.b < n_nodes
+    }
+}
+
+/// Which edge sets to build. Every set can be switched on or off.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EdgeSetConfig {
+    /// Anchor → spaxel for every spaxel of each anchor's patch. Default on.
+    pub spaxel_anchor: bool,
+    /// Centre → each other anchor. Default on.
+    pub anchor_centre: bool,
+    /// Every pair of the anchors other than the centre (and pairs with the centre too when
+    /// `anchor_centre` is off, so that "all pairs of the nine" are present). Default on.
+    pub anchor_anchor: bool,
+    /// Centre → every spaxel. Default on.
+    pub spaxel_centre: bool,
+    /// Spaxel → its `neighbour_k` nearest spaxels of the same patch. Default on.
+    pub spaxel_neighbour: bool,
+    /// Number of nearest neighbours per spaxel (dimensionless). Default 4: on the square
+    /// spaxel grid the four nearest are the 4-connected lattice, each spaxel adds about two
+    /// new edges, every spaxel then lies on short cycles (spaxel–neighbour–anchor triangles)
+    /// so each spaxel-anchor estimate is checked by cycle closure, and MaNGA's 0.5″ spaxels
+    /// are far smaller than its 2.5″ PSF, so farther neighbours add little independent
+    /// information at the cost of more pairs. With the other default sets it gives the
+    /// ≈10k-edge graph of issue 5 (2647 spaxels, 10190 edges).
+    pub neighbour_k: usize,
+    /// Every pair within each patch (the paper's 9 (N/9)², ~750k pairs at MaNGA size;
+    /// streamed by [`edge_pairs_iter`]). Default off.
+    pub within_patch: bool,
+}
+
+impl Default for EdgeSetConfig {
+    fn default() -> Self {
+        EdgeSetConfig {
+            spaxel_anchor: true,
+            anchor_centre: true,
+            anchor_anchor: true,
+            spaxel_centre: true,
+            spaxel_neighbour: true,
+            neighbour_k: 4,
+            within_patch: false,
+        }
+    }
+}
+
+fn key(a: usize, b: usize) -> (usize, usize) {
+    if a < b {
+        (a, b)
+    } else {
+        (b, a)
+    }
+}
+
+/// The pairs of every enabled edge set except `within_patch`, each pair once (the first set
+/// in the order of [`EdgeKind::ALL`] that lists it keeps it), oriented as the local method
+/// estimates them: anchor → spaxel, centre → anchor, centre → spaxel, lower → higher index.
+///
+/// `positions` are the spaxels' (x, y); `anchors` the anchor node indices (the centre may be
+/// one of them); `centre` the reference node; `patch_of_node[i]` the index into `anchors`
+/// of node i's patch.
+pub fn base_pairs(
+    positions: &[(f64, f64)],
+    anchors: &[usize],
+    centre: usize,
+    patch_of_node: &[usize],
+    cfg: &EdgeSetConfig,
+) -> Vec<(usize, usize, EdgeKind)> {
+    let n = positions.len();
+    let is_anchor: HashSet<usize> = anchors.iter().copied().chain([centre]).collect();
+    let mut seen: HashSet<(usize, usize)> = HashSet::new();
+    let mut out = Vec::new();
+    let mut push = |a: usize, b: usize, kind: EdgeKind, out: &mut Vec<(usize, usize, EdgeKind)>| {
+        if a != b && a < n && b < n && seen.insert(key(a, b)) {
+            out.push((a, b, kind));
+        }
+    };
+    if cfg.spaxel_anchor {
+        for i in 0..n {
+            if is_anchor.contains(&i) {
+                continue;
+            }
+            if let Some(&anc) = anchors.get(patch_of_node[i]) {
+                push(anc, i, EdgeKind::SpaxelAnchor, &mut out);
+            }
+        }
+    }
+    if cfg.anchor_centre {
+        for &anc in anchors {
+            push(centre, anc, EdgeKind::AnchorCentre, &mut out);
+        }
+    }
+    if cfg.anchor_anchor {
+        for (p, &a) in anchors.iter().enumerate() {
+            for &b in &anchors[p + 1..] {
+                if cfg.anchor_centre && (a == centre || b == centre) {
+                    continue;
+                }
+                let (lo, hi) = if a == centre { (a, b) } else if b == centre { (b, a) } else { (a.min(b), a.max(b)) };
+                push(lo, hi, EdgeKind::AnchorAnchor, &mut out);
+            }
+        }
+    }
+    if cfg.spaxel_centre {
+        for i in 0..n {
+            if !is_anchor.contains(&i) {
+                push(centre, i, EdgeKind::SpaxelCentre, &mut out);
+            }
+        }
+    }
+    if cfg.spaxel_neighbour && cfg.neighbour_k > 0 {
+        // Nodes of each patch, then k nearest within the patch by brute force over a grid
+        // hash (patches are compact, so a few rings of cells suffice).
+        let cell = 1.0f64;
+        let mut grid: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
+        for (i, &(x, y)) in positions.iter().enumerate() {
+            grid.entry(((x / cell).floor() as i64, (y / cell).floor() as i64)).or_default().push(i);
+        }
+        for i in 0..n {
+            let (xi, yi) = positions[i];
+            let (cx, cy) = ((xi / cell).floor() as i64, (yi / cell).floor() as i64);
+            let mut cand: Vec<(f64, usize)> = Vec::new();
+            let mut ring = 1i64;
+            loop {
+                cand.clear();
+                for gx in cx - ring..=cx + ring {
+                    for gy in cy - ring..=cy + ring {
+                        if let Some(v) = grid.get(&(gx, gy)) {
+                            for &j in v {
+                                if j != i && patch_of_node[j] == patch_of_node[i] {
+                                    let d2 = (positions[j].0 - xi).powi(2) + (positions[j].1 - yi).powi(2);
+                                    cand.push((d2, j));
+                                }
+                            }
+                        }
+                    }
+                }
+                // Candidates within `ring` cells are complete up to distance `ring`.
+                let complete = cand.iter().filter(|c| c.0 <= (ring as f64 * cell).powi(2)).count();
+                if complete >= cfg.neighbour_k || ring > 64 {
+                    break;
+                }
+                ring *= 2;
+            }
+            cand.sort_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+            for &(_, j) in cand.iter().take(cfg.neighbour_k) {
+                let (lo, hi) = key(i, j);
+                push(lo, hi, EdgeKind::SpaxelNeighbour, &mut out);
+            }
+        }
+    }
+    out
+}
+
+/// Every pair `(i, j)`, `i < j`, of nodes in the same patch, lazily: ~750k pairs at MaNGA
+/// size are never held at once. Pairs in `exclude` (unordered) are skipped.
+pub struct WithinPatchPairs {
+    patches: Vec<Vec<usize>>,
+    exclude: HashSet<(usize, usize)>,
+    p: usize,
+    i: usize,
+    j: usize,
+}
+
+impl WithinPatchPairs {
+    /// Pairs within each patch of `patch_of_node`, skipping those in `exclude`.
+    pub fn new(patch_of_node: &[usize], exclude: HashSet<(usize, usize)>) -> Self {
+        let np = patch_of_node.iter().copied().max().map_or(0, |m| m + 1);
+        let mut patches = vec![Vec::new(); np];
+        for (i, &p) in patch_of_node.iter().enumerate() {
+            patches[p].push(i);
+        }
+        WithinPatchPairs { patches, exclude, p: 0, i: 0, j: 1 }
+    }
+
+    /// Number of pairs (before exclusion): Σ_p N_p (N_p − 1) / 2.
+    pub fn total(&self) -> usize {
+        self.patches.iter().map(|v| v.len() * v.len().saturating_sub(1) / 2).sum()
+    }
+}
+
+impl Iterator for WithinPatchPairs {
+    type Item = (usize, usize, EdgeKind);
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            let patch = self.patches.get(self.p)?;
+            if self.i + 1 >= patch.len() {
+                self.p += 1;
+                self.i = 0;
+                self.j = 1;
+                continue;
+            }
+            if self.j >= patch.len() {
+                self.i += 1;
+                self.j = self.i + 1;
+                continue;
+            }
+            let (a, b) = (patch[self.i], patch[self.j]);
+            self.j += 1;
+            if !self.exclude.contains(&key(a, b)) {
+                return Some((a.min(b), a.max(b), EdgeKind::WithinPatch));
+            }
+        }
+    }
+}
+
+/// All pairs to estimate for the enabled edge sets, as a stream: the base sets
+/// ([`base_pairs`]) then, if `cfg.within_patch`, every other pair within each patch.
+pub fn edge_pairs_iter(
+    positions: &[(f64, f64)],
+    anchors: &[usize],
+    centre: usize,
+    patch_of_node: &[usize],
+    cfg: &EdgeSetConfig,
+) -> impl Iterator<Item = (usize, usize, EdgeKind)> {
+    let base = base_pairs(positions, anchors, centre, patch_of_node, cfg);
+    let within = if cfg.within_patch {
+        let exclude: HashSet<(usize, usize)> = base.iter().map(|&(a, b, _)| key(a, b)).collect();
+        Some(WithinPatchPairs::new(patch_of_node, exclude))
+    } else {
+        None
+    };
+    base.into_iter().chain(within.into_iter().flatten())
+}
+
+/// All pairs to estimate for the enabled edge sets, collected (see [`edge_pairs_iter`]).
+pub fn edge_pairs(
+    positions: &[(f64, f64)],
+    anchors: &[usize],
+    centre: usize,
+    patch_of_node: &[usize],
+    cfg: &EdgeSetConfig,
+) -> Vec<(usize, usize, EdgeKind)> {
+    edge_pairs_iter(positions, anchors, centre, patch_of_node, cfg).collect()
+}
+
+/// The graph of a fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Graph {
+    /// The spaxels.
+    pub nodes: Vec<Node>,
+    /// The pair estimates (unusable ones are kept and reported, not fit).
+    pub edges: Vec<Edge>,
+    /// The reference node: the gauge v_ref = 0.
+    pub reference: usize,
+}
+
+/// A node left out of the fit, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MaskedNode {
+    /// Node index.
+    pub node: usize,
+    /// One-line reason.
+    pub reason: String,
+}
+
+/// Structure of a graph (usable edges only).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GraphReport {
+    /// Number of nodes.
+    pub n_nodes: usize,
+    /// Number of edges, usable or not.
+    pub n_edges: usize,
+    /// Number of usable edges (finite estimate, positive σ).
+    pub n_usable_edges: usize,
+    /// Usable edges by kind (kebab-case names).
+    pub edges_by_kind: BTreeMap<String, usize>,
+    /// Connected components over usable edges (isolated nodes count as components).
+    pub n_components: usize,
+    /// Size of the reference node's component.
+    pub reference_component_size: usize,
+    /// Number of independent cycles, E − V + C (usable edges, all nodes).
+    pub n_independent_cycles: usize,
+    /// Nodes not connected to the reference, with the reason; they are masked in the fit.
+    pub masked: Vec<MaskedNode>,
+}
+
+impl Graph {
+    /// Component label of every node over usable edges (union–find).
+    pub fn components(&self) -> Vec<usize> {
+        let n = self.nodes.len();
+        let mut parent: Vec<usize> = (0..n).collect();
+        fn find(p: &mut [usize], mut i: usize) -> usize {
+            while p[i] != i {
+                p[i] = p[p[i]];
+                i = p[i];
+            }
+            i
+        }
+        for e in self.edges.iter().filter(|e| e.usable(n)) {
+            let (ra, rb) = (find(&mut parent, e.a), find(&mut parent, e.b));
+            if ra != rb {
+                parent[ra.max(rb)] = ra.min(rb);
+            }
+        }
+        (0..n).map(|i| find(&mut parent, i)).collect()
+    }
+
+    /// Whether each node is connected to the reference through usable edges.
+    pub fn connected_to_reference(&self) -> Vec<bool> {
+        let comp = self.components();
+        let r = comp.get(self.reference).copied();
+        comp.iter().map(|&c| Some(c) == r).collect()
+    }
+
+    /// The graph's structure and the nodes that cannot be fit.
+    pub fn report(&self) -> GraphReport {
+        let n = self.nodes.len();
+        let comp = self.components();
+        let mut degree = vec![0usize; n];
+        let mut by_kind = BTreeMap::new();
+        let mut n_usable = 0;
+        for e in self.edges.iter().filter(|e| e.usable(n)) {
+            n_usable += 1;
+            degree[e.a] += 1;
+            degree[e.b] += 1;
+            *by_kind.entry(e.kind.name().to_string()).or_insert(0) += 1;
+        }
+        let mut sizes: BTreeMap<usize, usize> = BTreeMap::new();
+        for &c in &comp {
+            *sizes.entry(c).or_insert(0) += 1;
+        }
+        let n_components = sizes.len();
+        let rc = comp.get(self.reference).copied();
+        let reference_component_size = rc.and_then(|c| sizes.get(&c).copied()).unwrap_or(0);
+        let masked = (0..n)
+            .filter(|&i| Some(comp[i]) != rc)
+            .map(|i| MaskedNode {
+                node: i,
+                reason: if degree[i] == 0 {
+                    "no usable pair estimate".to_string()
+                } else {
+                    format!(
+                        "not connected to the reference spaxel (in a separate group of {} spaxels)",
+                        sizes[&comp[i]]
+                    )
+                },
+            })
+            .collect();
+        GraphReport {
+            n_nodes: n,
+            n_edges: self.edges.len(),
+            n_usable_edges: n_usable,
+            edges_by_kind: by_kind,
+            n_components,
+            reference_component_size,
+            n_independent_cycles: (n_usable + n_components).saturating_sub(n),
+            masked,
+        }
+    }
+
+    /// Checks indices and the reference; an error names `what` (a file or "graph").
+    pub fn validate(&self, what: &Path) -> Result<()> {
+        if self.nodes.is_empty() {
+            return Err(Error::input(what, "the graph has no nodes"));
+        }
+        if self.reference >= self.nodes.len() {
+            return Err(Error::input(
+                what,
+                format!("reference node {} is out of range (0..{})", self.reference, self.nodes.len()),
+            ));
+        }
+        if let Some(e) = self.edges.iter().find(|e| e.a >= self.nodes.len() || e.b >= self.nodes.len()) {
+            return Err(Error::input(
+                what,
+                format!("edge ({}, {}) names a node beyond the {} nodes", e.a, e.b, self.nodes.len()),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Writes the graph as one self-contained CSV file: comment lines
+    /// `# velmap-edges v1`, `# reference=R`, `# n_nodes=N`, then a header and one row per
+    /// edge with both endpoints' attributes:
+    /// `a,b,dv_kms,sigma_kms,n_bins_pass,kind,ax,ay,bx,by,a_snr,b_snr,a_patch,b_patch`
+    /// (patch −1 = none). `pandas.read_csv(path, comment="#")` reads it.
+    pub fn write_csv(&self, path: &Path) -> Result<()> {
+        let f = std::fs::File::create(path).map_err(|e| Error::output(path, e.to_string()))?;
+        let mut w = std::io::BufWriter::new(f);
+        let io = |e: std::io::Error| Error::output(path, e.to_string());
+        writeln!(w, "# velmap-edges v1").map_err(io)?;
+        writeln!(w, "# reference={}", self.reference).map_err(io)?;
+        writeln!(w, "# n_nodes={}", self.nodes.len()).map_err(io)?;
+        writeln!(w, "a,b,dv_kms,sigma_kms,n_bins_pass,kind,ax,ay,bx,by,a_snr,b_snr,a_patch,b_patch").map_err(io)?;
+        let pid = |p: Option<usize>| p.map_or(-1i64, |p| p as i64);
+        for e in &self.edges {
+            let (na, nb) = (&self.nodes[e.a], &self.nodes[e.b]);
+            writeln!(
+                w,
+                "{},{},{:e},{:e},{},{},{},{},{},{},{:e},{:e},{},{}",
+                e.a,
+                e.b,
+                e.dv_kms,
+                e.sigma_kms,
+                e.n_bins_pass,
+                e.kind.name(),
+                na.x,
+                na.y,
+                nb.x,
+                nb.y,
+                na.snr,
+                nb.snr,
+                pid(na.patch),
+                pid(nb.patch)
+            )
+            .map_err(io)?;
+        }
+        w.flush().map_err(io)
+    }
+
+    /// Reads a CSV file written by [`Graph::write_csv`]. Nodes that appear in no edge get
+    /// NaN positions and are masked in a fit.
+    pub fn read_csv(path: &Path) -> Result<Graph> {
+        let f = std::fs::File::open(path).map_err(|e| Error::input(path, format!("cannot open: {e}")))?;
+        let r = std::io::BufReader::new(f);
+        let mut reference: Option<usize> = None;
+        let mut n_nodes: Option<usize> = None;
+        let mut header_seen = false;
+        let mut nodes: Vec<Option<Node>> = Vec::new();
+        let mut edges = Vec::new();
+        for (lineno, line) in r.lines().enumerate() {
+            let line = line.map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
+            let line = line.trim();
+            if line.is_empty() {
+                continue;
+            }
+            if let Some(c) = line.strip_prefix('#') {
+                let c = c.trim();
+                if let Some(v) = c.strip_prefix("reference=") {
+                    reference = Some(v.trim().parse().map_err(|_| {
+                        Error::input(path, format!("line {}: bad reference index {v:?}", lineno + 1))
+                    })?);
+                } else if let Some(v) = c.strip_prefix("n_nodes=") {
+                    let nn: usize = v.trim().parse().map_err(|_| {
+                        Error::input(path, format!("line {}: bad node count {v:?}", lineno + 1))
+                    })?;
+                    if nn > 50_000_000 {
+                        return Err(Error::input(path, format!("claims {nn} nodes, more than any IFU cube has")));
+                    }
+                    n_nodes = Some(nn);
+                }
+                continue;
+            }
+            if !header_seen {
+                if !line.starts_with("a,b,dv_kms,sigma_kms") {
+                    return Err(Error::input(
+                        path,
+                        "is not a velmap edge file (expected the header a,b,dv_kms,sigma_kms,...)",
+                    ));
+                }
+                header_seen = true;
+                continue;
+            }
+            let f: Vec<&str> = line.split(',').collect();
+            let bad = |what: &str| Error::input(path, format!("line {}: {what}", lineno + 1));
+            if f.len() != 14 {
+                return Err(bad(&format!("expected 14 columns, found {}", f.len())));
+            }
+            let us = |s: &str, what: &str| s.trim().parse::<usize>().map_err(|_| bad(&format!("bad {what} {s:?}")));
+            let fl = |s: &str, what: &str| {
+                let t = s.trim();
+                if t.eq_ignore_ascii_case("nan") {
+                    Ok(f64::NAN)
+                } else {
+                    t.parse::<f64>().map_err(|_| bad(&format!("bad {what} {s:?}")))
+                }
+            };
+            let a = us(f[0], "node index a")?;
+            let b = us(f[1], "node index b")?;
+            let kind = EdgeKind::from_name(f[5].trim()).ok_or_else(|| bad(&format!("unknown edge kind {:?}", f[5])))?;
+            let patch = |s: &str| -> Result<Option<usize>> {
+                let v: i64 = s.trim().parse().map_err(|_| bad(&format!("bad patch {s:?}")))?;
+                Ok(if v < 0 { None } else { Some(v as usize) })
+            };
+            let na = Node { x: fl(f[6], "ax")?, y: fl(f[7], "ay")?, snr: fl(f[10], "a_snr")?, patch: patch(f[12])? };
+            let nb = Node { x: fl(f[8], "bx")?, y: fl(f[9], "by")?, snr: fl(f[11], "b_snr")?, patch: patch(f[13])? };
+            let limit = n_nodes.unwrap_or(50_000_000);
+            if a >= limit || b >= limit {
+                return Err(bad(&format!("node index beyond n_nodes={limit}")));
+            }
+            let need = a.max(b) + 1;
+            if nodes.len() < need {
+                nodes.resize(need, None);
+            }
+            nodes[a] = Some(na);
+            nodes[b] = Some(nb);
+            edges.push(Edge {
+                a,
+                b,
+                dv_kms: fl(f[2], "dv_kms")?,
+                sigma_kms: fl(f[3], "sigma_kms")?,
+                n_bins_pass: us(f[4], "n_bins_pass")? as u32,
+                kind,
+            });
+        }
+        if !header_seen {
+            return Err(Error::input(path, "is empty or has no edge table header"));
+        }
+        let n = n_nodes.unwrap_or(nodes.len()).max(nodes.len());
+        nodes.resize(n, None);
+        let nodes = nodes
+            .into_iter()
+            .map(|n| n.unwrap_or(Node { x: f64::NAN, y: f64::NAN, snr: f64::NAN, patch: None }))
+            .collect();
+        let reference = reference.ok_or_else(|| Error::input(path, "has no '# reference=' line"))?;
+        let g = Graph { nodes, edges, reference };
+        g.validate(path)?;
+        Ok(g)
+    }
+}

@@ -1,0 +1,330 @@
+//! Laplace approximation: the sparse Hessian at the posterior mode, factorised by faer's
+//! sparse Cholesky with an AMD fill-reducing ordering.
+//!
+//! With H the (Fisher) Hessian of the negative log posterior at the mode θ̂ and P the AMD
+//! permutation, P H Pᵀ = L Lᵀ. The approximate posterior is N(θ̂, H⁻¹): marginal variances
+//! are ‖L⁻¹ P e_i‖² (one sparse forward solve per parameter, in parallel), and
+//! θ = θ̂ + Pᵀ L⁻ᵀ z with z ~ N(0, I) has exactly that distribution — the whitening that
+//! the NUTS sampler uses.
+
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::amd;
+use faer::sparse::linalg::cholesky::simplicial;
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::model::Model;
+use crate::{Error, Result};
+
+/// A sparse Cholesky factor P H Pᵀ = L Lᵀ (L lower triangular, CSC, diagonal first in each
+/// column), with `perm[new] = old`.
+#[derive(Debug, Clone)]
+pub struct SparseFactor {
+    /// Dimension.
+    pub n: usize,
+    /// Fill-reducing permutation: position `new` of the factor holds parameter `perm[new]`.
+    pub perm: Vec<usize>,
+    /// Inverse permutation.
+    pub perm_inv: Vec<usize>,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    values: Vec<f64>,
+    /// Non-zeros of the upper triangle of H.
+    pub nnz_h: usize,
+}
+
+/// Upper-triangle CSC (sorted rows, duplicates summed) from triplets with row ≤ col.
+fn csc_upper(n: usize, mut t: Vec<(usize, usize, f64)>) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+    t.sort_unstable_by(|a, b| (a.1, a.0).cmp(&(b.1, b.0)));
+    let mut col_ptr = vec![0usize; n + 1];
+    let mut rows = Vec::with_capacity(t.len());
+    let mut vals: Vec<f64> = Vec::with_capacity(t.len());
+    let mut last: Option<(usize, usize)> = None;
+    for (r, c, v) in t {
+        if last == Some((r, c)) {
+            *vals.last_mut().unwrap() += v;
+        } else {
+            rows.push(r);
+            vals.push(v);
+            col_ptr[c + 1] += 1;
+            last = Some((r, c));
+        }
+    }
+    for c in 0..n {
+        col_ptr[c + 1] += col_ptr[c];
+    }
+    (col_ptr, rows, vals)
+}
+
+impl SparseFactor {
+    /// Factorises the symmetric matrix given by its upper-triangle triplets (row ≤ col,
+    /// duplicates summed). Every diagonal entry must be present (add a zero if needed).
+    pub fn new(n: usize, triplets: Vec<(usize, usize, f64)>) -> Result<SparseFactor> {
+        let (cp, ri, va) = csc_upper(n, triplets);
+        let nnz = ri.len();
+        let sym = SymbolicSparseColMatRef::<usize>::new_checked(n, n, &cp, None, &ri);
+        let mut perm = vec![0usize; n];
+        let mut perm_inv = vec![0usize; n];
+        {
+            let mut mem = MemBuffer::new(amd::order_scratch::<usize>(n, nnz));
+            amd::order(&mut perm, &mut perm_inv, sym, amd::Control::default(), MemStack::new(&mut mem))
+                .map_err(|e| Error::data(format!("AMD ordering failed: {e:?}")))?;
+        }
+        // Permuted upper triangle: entry (r, c) goes to (inv[r], inv[c]), swapped if needed.
+        let mut pt = Vec::with_capacity(nnz);
+        for c in 0..n {
+            for p in cp[c]..cp[c + 1] {
+                let (a, b) = (perm_inv[ri[p]], perm_inv[c]);
+                pt.push((a.min(b), a.max(b), va[p]));
+            }
+        }
+        let (pcp, pri, pva) = csc_upper(n, pt);
+        let psym = SymbolicSparseColMatRef::<usize>::new_checked(n, n, &pcp, None, &pri);
+        let symbolic = {
+            let mut mem = MemBuffer::new(StackReq::any_of(&[
+                simplicial::prefactorize_symbolic_cholesky_scratch::<usize>(n, nnz),
+                simplicial::factorize_simplicial_symbolic_cholesky_scratch::<usize>(n),
+            ]));
+            let stack = MemStack::new(&mut mem);
+            let mut etree = vec![0isize; n];
+            let mut col_counts = vec![0usize; n];
+            simplicial::prefactorize_symbolic_cholesky(&mut etree, &mut col_counts, psym, stack);
+            simplicial::factorize_simplicial_symbolic_cholesky(
+                psym,
+                // SAFETY: `etree` was filled by `prefactorize_symbolic_cholesky` on `psym`.
+                unsafe { simplicial::EliminationTreeRef::from_inner(&etree) },
+                &col_counts,
+                stack,
+            )
+            .map_err(|e| Error::data(format!("symbolic Cholesky failed: {e:?}")))?
+        };
+        let mut values = vec![0.0f64; symbolic.len_val()];
+        {
+            let mut mem = MemBuffer::new(simplicial::factorize_simplicial_numeric_llt_scratch::<usize, f64>(n));
+            simplicial::factorize_simplicial_numeric_llt::<usize, f64>(
+                &mut values,
+                SparseColMatRef::new(psym, &pva),
+                LltRegularization::default(),
+                &symbolic,
+                MemStack::new(&mut mem),
+            )
+            .map_err(|e| Error::data(format!("the Hessian at the mode is not positive definite ({e:?})")))?;
+        }
+        let col_ptr = symbolic.col_ptr().to_vec();
+        let row_idx = symbolic.row_idx().to_vec();
+        // Check the layout we rely on: the diagonal first in each column.
+        for j in 0..n {
+            if col_ptr[j] == col_ptr[j + 1] || row_idx[col_ptr[j]] != j {
+                return Err(Error::data("unexpected Cholesky factor layout (diagonal not first)"));
+            }
+        }
+        Ok(SparseFactor { n, perm, perm_inv, col_ptr, row_idx, values, nnz_h: nnz })
+    }
+
+    /// Non-zeros of L.
+    pub fn nnz_l(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Solves L u = b in place (permuted ordering), starting at row `from` (b zero above).
+    fn forward(&self, b: &mut [f64], from: usize) {
+        for j in from..self.n {
+            let p0 = self.col_ptr[j];
+            let x = b[j] / self.values[p0];
+            b[j] = x;
+            if x != 0.0 {
+                for p in p0 + 1..self.col_ptr[j + 1] {
+                    b[self.row_idx[p]] -= self.values[p] * x;
+                }
+            }
+        }
+    }
+
+    /// Solves Lᵀ u = b in place (permuted ordering).
+    fn backward(&self, b: &mut [f64]) {
+        for j in (0..self.n).rev() {
+            let p0 = self.col_ptr[j];
+            let mut s = b[j];
+            for p in p0 + 1..self.col_ptr[j + 1] {
+                s -= self.values[p] * b[self.row_idx[p]];
+            }
+            b[j] = s / self.values[p0];
+        }
+    }
+
+    /// dθ = Pᵀ L⁻ᵀ z (whitened → parameter coordinates). `work` has length n.
+    pub fn unwhiten(&self, z: &[f64], out: &mut [f64], work: &mut [f64]) {
+        work.copy_from_slice(z);
+        self.backward(work);
+        for (new, &old) in self.perm.iter().enumerate() {
+            out[old] = work[new];
+        }
+    }
+
+    /// g_z = L⁻¹ P g_θ (a gradient in parameter coordinates → whitened coordinates).
+    pub fn whiten_grad(&self, g: &[f64], out: &mut [f64]) {
+        for (new, &old) in self.perm.iter().enumerate() {
+            out[new] = g[old];
+        }
+        self.forward(out, 0);
+    }
+
+    /// z = Lᵀ P dθ (parameter → whitened coordinates).
+    pub fn whiten(&self, d: &[f64], out: &mut [f64]) {
+        let mut u = vec![0.0; self.n];
+        for (new, &old) in self.perm.iter().enumerate() {
+            u[new] = d[old];
+        }
+        for j in 0..self.n {
+            let mut s = 0.0;
+            for p in self.col_ptr[j]..self.col_ptr[j + 1] {
+                s += self.values[p] * u[self.row_idx[p]];
+            }
+            out[j] = s;
+        }
+    }
+
+    /// x = H⁻¹ b.
+    pub fn solve(&self, b: &[f64]) -> Vec<f64> {
+        let mut u = vec![0.0; self.n];
+        for (new, &old) in self.perm.iter().enumerate() {
+            u[new] = b[old];
+        }
+        self.forward(&mut u, 0);
+        self.backward(&mut u);
+        let mut x = vec![0.0; self.n];
+        for (new, &old) in self.perm.iter().enumerate() {
+            x[old] = u[new];
+        }
+        x
+    }
+
+    /// diag(H⁻¹), by one sparse forward solve per parameter (rayon; exact, deterministic).
+    pub fn inverse_diagonal(&self) -> Vec<f64> {
+        (0..self.n)
+            .into_par_iter()
+            .map_init(
+                || vec![0.0; self.n],
+                |u, i| {
+                    let p = self.perm_inv[i];
+                    u.iter_mut().for_each(|x| *x = 0.0);
+                    u[p] = 1.0;
+                    self.forward(u, p);
+                    u[p..].iter().map(|x| x * x).sum::<f64>()
+                },
+            )
+            .collect()
+    }
+
+    /// ln det H = 2 Σ ln L_jj.
+    pub fn log_det(&self) -> f64 {
+        (0..self.n).map(|j| 2.0 * self.values[self.col_ptr[j]].ln()).sum()
+    }
+}
+
+/// Settings of the Laplace step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LaplaceConfig {
+    /// Fisher-scoring (Newton) steps after the warm start to polish the mode. Default 20.
+    pub max_newton_steps: usize,
+    /// Stop the polishing when the gradient norm is below this. Default 1e-8.
+    pub tol_grad: f64,
+}
+
+impl Default for LaplaceConfig {
+    fn default() -> Self {
+        LaplaceConfig { max_newton_steps: 20, tol_grad: 1e-8 }
+    }
+}
+
+/// What the Laplace step did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LaplaceReport {
+    /// Fisher-scoring steps taken to polish the mode.
+    pub newton_steps: usize,
+    /// Gradient norm at the final mode.
+    pub grad_norm: f64,
+    /// Negative log posterior at the final mode.
+    pub objective: f64,
+    /// Dimension of θ.
+    pub dim: usize,
+    /// Non-zeros of the upper triangle of H.
+    pub nnz_hessian: usize,
+    /// Non-zeros of the Cholesky factor.
+    pub nnz_factor: usize,
+    /// Wall time, seconds (polishing, factorisation and marginal variances).
+    pub time_s: f64,
+}
+
+/// The Laplace approximation N(θ̂, H⁻¹).
+#[derive(Debug, Clone)]
+pub struct Laplace {
+    /// The mode θ̂.
+    pub mode: Vec<f64>,
+    /// The factor of H at the mode.
+    pub factor: SparseFactor,
+    /// Marginal sd of each θ component.
+    pub sd: Vec<f64>,
+    /// What was done.
+    pub report: LaplaceReport,
+}
+
+fn fisher_factor(model: &Model, theta: &[f64]) -> Result<SparseFactor> {
+    let n = model.dim();
+    let mut t = model.fisher_triplets(theta);
+    // Guarantee every diagonal entry exists (zero contribution).
+    t.extend((0..n).map(|i| (i, i, 0.0)));
+    SparseFactor::new(n, t)
+}
+
+fn norm(g: &[f64]) -> f64 {
+    g.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// Polishes the mode from `theta` by Fisher scoring with backtracking, then factorises H.
+pub fn laplace(model: &Model, theta: Vec<f64>, cfg: &LaplaceConfig) -> Result<Laplace> {
+    let t0 = std::time::Instant::now();
+    let n = model.dim();
+    let mut th = theta;
+    let mut g = vec![0.0; n];
+    let mut lp = model.logp_grad(&th, &mut g);
+    let mut steps = 0;
+    let mut factor = fisher_factor(model, &th)?;
+    while steps < cfg.max_newton_steps && norm(&g) > cfg.tol_grad {
+        let dir = factor.solve(&g);
+        let mut alpha = 1.0;
+        let mut improved = false;
+        let mut g2 = vec![0.0; n];
+        for _ in 0..30 {
+            let cand: Vec<f64> = th.iter().zip(&dir).map(|(t, d)| t + alpha * d).collect();
+            let lp2 = model.logp_grad(&cand, &mut g2);
+            if lp2.is_finite() && lp2 >= lp - 1e-12 * lp.abs().max(1.0) {
+                improved = lp2 > lp || norm(&g2) < norm(&g);
+                th = cand;
+                lp = lp2;
+                std::mem::swap(&mut g, &mut g2);
+                break;
+            }
+            alpha *= 0.5;
+        }
+        steps += 1;
+        if !improved {
+            break;
+        }
+        factor = fisher_factor(model, &th)?;
+    }
+    let sd: Vec<f64> = factor.inverse_diagonal().into_iter().map(f64::sqrt).collect();
+    let report = LaplaceReport {
+        newton_steps: steps,
+        grad_norm: norm(&g),
+        objective: -lp,
+        dim: n,
+        nnz_hessian: factor.nnz_h,
+        nnz_factor: factor.nnz_l(),
+        time_s: t0.elapsed().as_secs_f64(),
+    };
+    Ok(Laplace { mode: th, factor, sd, report })
+}

@@ -1,0 +1,659 @@
+//! Probabilistic models of the global fit: the model files, the parameter layout, the log
+//! posterior density with its analytic gradient, and a positive-definite (Fisher) Hessian.
+//!
+//! # The model (full mathematics in `docs/global.md`)
+//!
+//! Nodes i with velocities v_i (km/s, v_ref = 0). Each spaxel's spectrum carries a noise
+//! offset η_i ~ N(0, ω_i²) shared by all of its edges, so the data see w_i = v_i + η_i:
+//!
+//! dv_e = w_b − w_a + ξ_e,   ξ_e ~ Gaussian or Student-t_ν with scale σ_e,
+//! σ_e² = (s σ_local,e)² + τ²,   ω_i = s c_i,
+//!
+//! where c_i² = φ/(1 − φ) · σ̃_i², φ the shared fraction of a spaxel's noise variance
+//! (model file), σ̃_i² the mean over node i's edges of its share of σ_local,e² (split between
+//! the two spaxels by inverse S/N²). The η are invisible in cycle closures (they cancel
+//! around any cycle), so they cannot be learnt from the data: φ comes from the local method's
+//! measured edge correlations (DESIGN §6), and s, τ are learnt from the cycles.
+//!
+//! Without a spatial prior (`gaussian`, `robust`) the posterior of v is that of w plus
+//! independent N(0, ω_i²) noise (and the reference's η, which shifts the whole map): the
+//! sampler explores (w, ln s, ln τ) and the η are drawn afterwards. With the CAR prior
+//! (`smooth`) the prior is on v, so η_i = s c_i ζ_i, ζ_i ~ N(0, 1), are sampled too.
+
+pub mod gaussian;
+pub mod robust;
+pub mod smooth;
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::graph::Graph;
+use crate::{Error, Result};
+
+/// The edge likelihood family.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "family", rename_all = "snake_case")]
+pub enum Likelihood {
+    /// Gaussian edges.
+    Gaussian,
+    /// Student-t edges with `nu` degrees of freedom (fixed, > 0).
+    StudentT {
+        /// Degrees of freedom ν (dimensionless).
+        nu: f64,
+    },
+}
+
+/// Prior of a positive hyperparameter (or its fixed value).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "prior", rename_all = "snake_case")]
+pub enum HyperPrior {
+    /// Not learnt: held at `value`.
+    Fixed {
+        /// The value (unit of the parameter).
+        value: f64,
+    },
+    /// ln x ~ N(mu, sigma²).
+    Lognormal {
+        /// Mean of ln x.
+        mu: f64,
+        /// Sd of ln x.
+        sigma: f64,
+    },
+    /// x ~ |N(0, scale²)|.
+    Halfnormal {
+        /// Scale (unit of the parameter).
+        scale: f64,
+    },
+}
+
+/// The error model σ_e² = (s σ_local)² + τ².
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ErrorModel {
+    /// s: multiplies the local σ (dimensionless).
+    pub scale: HyperPrior,
+    /// τ: floor added in quadrature, km/s.
+    pub floor_kms: HyperPrior,
+}
+
+/// The noise shared by the edges of a spaxel.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SharedNoise {
+    /// φ: fraction of a spaxel's noise variance shared by all its edges (0 ≤ φ < 1).
+    pub fraction: f64,
+}
+
+/// The intrinsic-CAR spatial prior.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Smoothness {
+    /// Whether the prior is used.
+    pub enabled: bool,
+    /// Spaxels whose centres are at most this far apart are neighbours, spaxels.
+    pub radius_spaxels: f64,
+    /// Half-normal prior scale of σ_car = λ^{−1/2}, km/s.
+    pub sd_prior_scale_kms: f64,
+}
+
+/// Posterior predictive check settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PpcSettings {
+    /// An edge (or triangle) is an outlier when |standardised residual| exceeds this.
+    pub outlier_z: f64,
+}
+
+/// A model file (`models/global/*.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelSpec {
+    /// Model name.
+    pub name: String,
+    /// One-paragraph description.
+    pub description: String,
+    /// Edge likelihood.
+    pub likelihood: Likelihood,
+    /// Error model.
+    pub error_model: ErrorModel,
+    /// Shared per-spaxel noise.
+    pub shared_noise: SharedNoise,
+    /// Spatial prior.
+    pub smoothness: Smoothness,
+    /// Posterior predictive checks.
+    pub ppc: PpcSettings,
+}
+
+const BUILTIN: [(&str, &str); 3] = [
+    ("gaussian", include_str!("../../../models/global/gaussian.toml")),
+    ("robust", include_str!("../../../models/global/robust.toml")),
+    ("smooth", include_str!("../../../models/global/smooth.toml")),
+];
+
+impl ModelSpec {
+    /// Names of the built-in models.
+    pub fn builtin_names() -> Vec<&'static str> {
+        BUILTIN.iter().map(|b| b.0).collect()
+    }
+
+    /// A built-in model by name (`gaussian`, `robust`, `smooth`).
+    pub fn builtin(name: &str) -> Result<ModelSpec> {
+        let (_, text) = BUILTIN.iter().find(|b| b.0 == name).ok_or_else(|| {
+            Error::config(format!(
+                "unknown model {name:?}: give one of {} or the path of a model TOML file",
+                Self::builtin_names().join(", ")
+            ))
+        })?;
+        Self::parse(text, Path::new(name))
+    }
+
+    /// A built-in name, or a path to a TOML file.
+    pub fn load(name_or_path: &str) -> Result<ModelSpec> {
+        let p = Path::new(name_or_path);
+        if p.exists() || name_or_path.ends_with(".toml") {
+            let text = std::fs::read_to_string(p).map_err(|e| Error::input(p, format!("cannot read model file: {e}")))?;
+            Self::parse(&text, p)
+        } else {
+            Self::builtin(name_or_path)
+        }
+    }
+
+    /// Parses and checks a model file's text; errors name `path`.
+    pub fn parse(text: &str, path: &Path) -> Result<ModelSpec> {
+        let spec: ModelSpec =
+            toml::from_str(text).map_err(|e| Error::input(path, format!("is not a valid model file: {e}")))?;
+        spec.check().map_err(|m| Error::input(path, m))?;
+        Ok(spec)
+    }
+
+    fn check(&self) -> std::result::Result<(), String> {
+        if let Likelihood::StudentT { nu } = self.likelihood {
+            if !(nu > 0.0 && nu.is_finite()) {
+                return Err(format!("likelihood nu must be positive, got {nu}"));
+            }
+        }
+        for (what, p) in [("error_model.scale", self.error_model.scale), ("error_model.floor_kms", self.error_model.floor_kms)] {
+            let ok = match p {
+                HyperPrior::Fixed { value } => value >= 0.0 && value.is_finite(),
+                HyperPrior::Lognormal { mu, sigma } => mu.is_finite() && sigma > 0.0,
+                HyperPrior::Halfnormal { scale } => scale > 0.0 && scale.is_finite(),
+            };
+            if !ok {
+                return Err(format!("{what} has an invalid prior {p:?}"));
+            }
+        }
+        if let HyperPrior::Fixed { value } = self.error_model.scale {
+            if value <= 0.0 {
+                return Err("error_model.scale fixed value must be positive".into());
+            }
+        }
+        if !(0.0..1.0).contains(&self.shared_noise.fraction) {
+            return Err(format!("shared_noise.fraction must be in [0, 1), got {}", self.shared_noise.fraction));
+        }
+        if self.smoothness.enabled && !(self.smoothness.radius_spaxels > 0.0 && self.smoothness.sd_prior_scale_kms > 0.0) {
+            return Err("smoothness.radius_spaxels and sd_prior_scale_kms must be positive".into());
+        }
+        if !(self.ppc.outlier_z > 0.0) {
+            return Err("ppc.outlier_z must be positive".into());
+        }
+        Ok(())
+    }
+}
+
+/// An edge of the active subgraph.
+#[derive(Debug, Clone, Copy)]
+pub struct ModelEdge {
+    /// Active index of the first node.
+    pub a: usize,
+    /// Active index of the second node.
+    pub b: usize,
+    /// dv_e, km/s.
+    pub d: f64,
+    /// σ_local,e², km²/s².
+    pub sl2: f64,
+    /// Index of the edge in [`Graph::edges`].
+    pub graph_edge: usize,
+}
+
+/// Where each quantity lives in the unconstrained parameter vector θ.
+#[derive(Debug, Clone, Serialize)]
+pub struct Layout {
+    /// Parameter index of each active node's velocity (w or v); `None` for the reference.
+    pub vel: Vec<Option<usize>>,
+    /// Index of ζ_0 (smooth model with shared noise), ζ for all active nodes follow.
+    pub zeta: Option<usize>,
+    /// Index of ln s if learnt.
+    pub log_s: Option<usize>,
+    /// Index of ln τ if learnt.
+    pub log_tau: Option<usize>,
+    /// Index of ln λ (smooth model).
+    pub log_lambda: Option<usize>,
+    /// Total dimension.
+    pub dim: usize,
+}
+
+/// A model bound to a graph: evaluates the log posterior and its gradient.
+#[derive(Debug, Clone)]
+pub struct Model {
+    /// The model file.
+    pub spec: ModelSpec,
+    /// Number of nodes of the graph.
+    pub n_nodes: usize,
+    /// Graph node of each active node (those connected to the reference).
+    pub active: Vec<usize>,
+    /// Active index of each graph node.
+    pub node_to_active: Vec<Option<usize>>,
+    /// Active index of the reference.
+    pub ref_active: usize,
+    /// Usable edges between active nodes.
+    pub edges: Vec<ModelEdge>,
+    /// c_i: shared-noise sd per unit s, km/s (ω_i = s c_i), per active node.
+    pub omega_unit: Vec<f64>,
+    /// Spatial neighbour pairs (active indices) for the CAR prior.
+    pub car_pairs: Vec<(usize, usize)>,
+    /// Rank m − k of the CAR precision.
+    pub car_rank: f64,
+    /// Parameter layout.
+    pub layout: Layout,
+}
+
+/// Derivatives of a hyperprior in u = ln x: returns (log p(u), d/du, −d²/du²).
+fn hyper_prior(p: HyperPrior, u: f64) -> (f64, f64, f64) {
+    match p {
+        HyperPrior::Fixed { .. } => (0.0, 0.0, 0.0),
+        HyperPrior::Lognormal { mu, sigma } => {
+            let s2 = sigma * sigma;
+            (-0.5 * (u - mu) * (u - mu) / s2, -(u - mu) / s2, 1.0 / s2)
+        }
+        HyperPrior::Halfnormal { scale } => {
+            let e = (2.0 * u).exp() / (scale * scale);
+            (-0.5 * e + u, -e + 1.0, 2.0 * e)
+        }
+    }
+}
+
+/// A starting value of a hyperparameter: the fixed value, or the prior's median.
+fn hyper_init(p: HyperPrior) -> f64 {
+    match p {
+        HyperPrior::Fixed { value } => value,
+        HyperPrior::Lognormal { mu, .. } => mu.exp(),
+        HyperPrior::Halfnormal { scale } => 0.6745 * scale,
+    }
+}
+
+impl Model {
+    /// Binds `spec` to `graph`. Nodes not connected to the reference are left out.
+    pub fn new(spec: &ModelSpec, graph: &Graph) -> Result<Model> {
+        graph.validate(Path::new("graph"))?;
+        let n = graph.nodes.len();
+        let conn = graph.connected_to_reference();
+        let mut node_to_active = vec![None; n];
+        let mut active = Vec::new();
+        for i in 0..n {
+            if conn[i] {
+                node_to_active[i] = Some(active.len());
+                active.push(i);
+            }
+        }
+        let m = active.len();
+        if m < 2 {
+            return Err(Error::data("no spaxel is connected to the reference by a usable pair estimate"));
+        }
+        let ref_active = node_to_active[graph.reference].expect("reference is connected to itself");
+        let mut edges = Vec::new();
+        for (k, e) in graph.edges.iter().enumerate() {
+            if e.usable(n) {
+                if let (Some(a), Some(b)) = (node_to_active[e.a], node_to_active[e.b]) {
+                    edges.push(ModelEdge { a, b, d: e.dv_kms, sl2: e.sigma_kms * e.sigma_kms, graph_edge: k });
+                }
+            }
+        }
+        // Shared-noise unit sd per node.
+        let phi = spec.shared_noise.fraction;
+        let mut share_sum = vec![0.0; m];
+        let mut share_n = vec![0usize; m];
+        let inv2 = |snr: f64| if snr.is_finite() && snr > 0.0 { 1.0 / (snr * snr) } else { f64::NAN };
+        for e in &edges {
+            let (ia, ib) = (inv2(graph.nodes[active[e.a]].snr), inv2(graph.nodes[active[e.b]].snr));
+            let qa = if ia.is_finite() && ib.is_finite() { ia / (ia + ib) } else { 0.5 };
+            share_sum[e.a] += qa * e.sl2;
+            share_sum[e.b] += (1.0 - qa) * e.sl2;
+            share_n[e.a] += 1;
+            share_n[e.b] += 1;
+        }
+        let omega_unit: Vec<f64> = (0..m)
+            .map(|k| {
+                if share_n[k] == 0 || phi == 0.0 {
+                    0.0
+                } else {
+                    (phi / (1.0 - phi) * share_sum[k] / share_n[k] as f64).sqrt()
+                }
+            })
+            .collect();
+        let (car_pairs, car_rank) = if spec.smoothness.enabled {
+            let pos: Vec<(f64, f64)> = active.iter().map(|&i| (graph.nodes[i].x, graph.nodes[i].y)).collect();
+            let (p, k) = smooth::neighbour_pairs(&pos, spec.smoothness.radius_spaxels);
+            (p, (m - k) as f64)
+        } else {
+            (Vec::new(), 0.0)
+        };
+        let mut dim = 0;
+        let vel: Vec<Option<usize>> = (0..m)
+            .map(|k| {
+                if k == ref_active {
+                    None
+                } else {
+                    dim += 1;
+                    Some(dim - 1)
+                }
+            })
+            .collect();
+        let zeta = if spec.smoothness.enabled && phi > 0.0 {
+            dim += m;
+            Some(dim - m)
+        } else {
+            None
+        };
+        let mut next = |learnt: bool| {
+            if learnt {
+                dim += 1;
+                Some(dim - 1)
+            } else {
+                None
+            }
+        };
+        let log_s = next(!matches!(spec.error_model.scale, HyperPrior::Fixed { .. }));
+        let log_tau = next(!matches!(spec.error_model.floor_kms, HyperPrior::Fixed { .. }));
+        let log_lambda = next(spec.smoothness.enabled);
+        Ok(Model {
+            spec: spec.clone(),
+            n_nodes: n,
+            active,
+            node_to_active,
+            ref_active,
+            edges,
+            omega_unit,
+            car_pairs,
+            car_rank,
+            layout: Layout { vel, zeta, log_s, log_tau, log_lambda, dim },
+        })
+    }
+
+    /// Dimension of θ.
+    pub fn dim(&self) -> usize {
+        self.layout.dim
+    }
+
+    /// Whether the η are drawn after sampling (no spatial prior, φ > 0).
+    pub fn eta_posthoc(&self) -> bool {
+        self.layout.zeta.is_none() && self.spec.shared_noise.fraction > 0.0
+    }
+
+    /// (s, τ) at θ.
+    pub fn scale_floor(&self, theta: &[f64]) -> (f64, f64) {
+        let s = match self.layout.log_s {
+            Some(i) => theta[i].exp(),
+            None => hyper_init(self.spec.error_model.scale),
+        };
+        let t = match self.layout.log_tau {
+            Some(i) => theta[i].exp(),
+            None => hyper_init(self.spec.error_model.floor_kms),
+        };
+        (s, t)
+    }
+
+    /// θ from an initial map (km/s per graph node, NaN allowed: then 0) and the hyperpriors'
+    /// medians (λ from the map's neighbour differences).
+    pub fn initial_theta(&self, v_init: &[f64]) -> Vec<f64> {
+        let mut th = vec![0.0; self.dim()];
+        let vref = v_init.get(self.active[self.ref_active]).copied().filter(|v| v.is_finite()).unwrap_or(0.0);
+        for (k, slot) in self.layout.vel.iter().enumerate() {
+            if let Some(i) = slot {
+                let v = v_init.get(self.active[k]).copied().unwrap_or(f64::NAN);
+                th[*i] = if v.is_finite() { v - vref } else { 0.0 };
+            }
+        }
+        if let Some(i) = self.layout.log_s {
+            th[i] = hyper_init(self.spec.error_model.scale).ln();
+        }
+        if let Some(i) = self.layout.log_tau {
+            th[i] = hyper_init(self.spec.error_model.floor_kms).max(1e-3).ln();
+        }
+        if let Some(i) = self.layout.log_lambda {
+            let mut ss = 0.0;
+            for &(a, b) in &self.car_pairs {
+                let va = self.layout.vel[a].map_or(0.0, |j| th[j]);
+                let vb = self.layout.vel[b].map_or(0.0, |j| th[j]);
+                ss += (va - vb).powi(2);
+            }
+            let msd = (ss / self.car_pairs.len().max(1) as f64).max(1.0);
+            th[i] = -msd.ln();
+        }
+        th
+    }
+
+    /// Log posterior density (up to a constant) at θ; writes ∂/∂θ into `grad`.
+    pub fn logp_grad(&self, theta: &[f64], grad: &mut [f64]) -> f64 {
+        let m = self.active.len();
+        let l = &self.layout;
+        grad.iter_mut().for_each(|g| *g = 0.0);
+        let (s, tau) = self.scale_floor(theta);
+        let mut v = vec![0.0; m];
+        for k in 0..m {
+            if let Some(i) = l.vel[k] {
+                v[k] = theta[i];
+            }
+        }
+        let mut w = v.clone();
+        if let Some(z0) = l.zeta {
+            for k in 0..m {
+                w[k] += s * self.omega_unit[k] * theta[z0 + k];
+            }
+        }
+        let mut gw = vec![0.0; m];
+        let (mut g_ls, mut g_lt) = (0.0, 0.0);
+        let mut lp = 0.0;
+        let tau2 = tau * tau;
+        let s2 = s * s;
+        for e in &self.edges {
+            let r = e.d - (w[e.b] - w[e.a]);
+            let var = s2 * e.sl2 + tau2;
+            let (ll, dr, dvar) = match self.spec.likelihood {
+                Likelihood::Gaussian => gaussian::edge_logp(r, var),
+                Likelihood::StudentT { nu } => robust::edge_logp(r, var, nu),
+            };
+            lp += ll;
+            // r = d − w_b + w_a
+            gw[e.b] -= dr;
+            gw[e.a] += dr;
+            g_ls += dvar * 2.0 * s2 * e.sl2;
+            g_lt += dvar * 2.0 * tau2;
+        }
+        // v gradient: from w (dw/dv = 1) and the CAR prior.
+        let mut gv = gw.clone();
+        if let Some(ul) = l.log_lambda {
+            let (lc, du) = smooth::car_logp(&v, &self.car_pairs, theta[ul], self.car_rank, &mut gv);
+            let c = self.spec.smoothness.sd_prior_scale_kms;
+            let e = (-theta[ul]).exp() / (c * c);
+            lp += lc - 0.5 * e - 0.5 * theta[ul];
+            grad[ul] = du + 0.5 * e - 0.5;
+        }
+        for k in 0..m {
+            if let Some(i) = l.vel[k] {
+                grad[i] = gv[k];
+            }
+        }
+        if let Some(z0) = l.zeta {
+            for k in 0..m {
+                let z = theta[z0 + k];
+                lp -= 0.5 * z * z;
+                let c = s * self.omega_unit[k];
+                grad[z0 + k] = gw[k] * c - z;
+                g_ls += gw[k] * c * z;
+            }
+        }
+        if let Some(i) = l.log_s {
+            let (lpp, d, _) = hyper_prior(self.spec.error_model.scale, theta[i]);
+            lp += lpp;
+            grad[i] = g_ls + d;
+        }
+        if let Some(i) = l.log_tau {
+            let (lpp, d, _) = hyper_prior(self.spec.error_model.floor_kms, theta[i]);
+            lp += lpp;
+            grad[i] = g_lt + d;
+        }
+        lp
+    }
+
+    /// The expected (Fisher) information at θ, upper triangle, as triplets
+    /// `(row, col, value)` with `row ≤ col`, duplicates to be summed. It is positive
+    /// semi-definite by construction (the Student-t's observed curvature is not, for edges far
+    /// in its tails), exact for the `gaussian` model, and positive definite whenever the
+    /// active graph is connected.
+    pub fn fisher_triplets(&self, theta: &[f64]) -> Vec<(usize, usize, f64)> {
+        let m = self.active.len();
+        let l = &self.layout;
+        let (s, tau) = self.scale_floor(theta);
+        let (s2, tau2) = (s * s, tau * tau);
+        let mut t: Vec<(usize, usize, f64)> = Vec::with_capacity(self.edges.len() * 12 + self.dim());
+        let push = |t: &mut Vec<(usize, usize, f64)>, i: usize, j: usize, v: f64| {
+            if v != 0.0 {
+                t.push((i.min(j), i.max(j), v));
+            }
+        };
+        let zeta = |k: usize| l.zeta.map_or(0.0, |z0| theta[z0 + k]);
+        let mut hyp_diag = [0.0f64; 3];
+        for e in &self.edges {
+            let var = s2 * e.sl2 + tau2;
+            let (iloc, ivar) = match self.spec.likelihood {
+                Likelihood::Gaussian => gaussian::edge_fisher(var),
+                Likelihood::StudentT { nu } => robust::edge_fisher(var, nu),
+            };
+            // Jacobian of the location μ = w_b − w_a.
+            let mut jl: [(usize, f64); 5] = [(usize::MAX, 0.0); 5];
+            let mut nj = 0;
+            if let Some(i) = l.vel[e.b] {
+                jl[nj] = (i, 1.0);
+                nj += 1;
+            }
+            if let Some(i) = l.vel[e.a] {
+                jl[nj] = (i, -1.0);
+                nj += 1;
+            }
+            if let Some(z0) = l.zeta {
+                jl[nj] = (z0 + e.b, s * self.omega_unit[e.b]);
+                nj += 1;
+                jl[nj] = (z0 + e.a, -s * self.omega_unit[e.a]);
+                nj += 1;
+                if let Some(ls) = l.log_s {
+                    jl[nj] = (ls, s * (self.omega_unit[e.b] * zeta(e.b) - self.omega_unit[e.a] * zeta(e.a)));
+                    nj += 1;
+                }
+            }
+            for p in 0..nj {
+                for q in p..nj {
+                    let v = iloc * jl[p].1 * jl[q].1;
+                    push(&mut t, jl[p].0, jl[q].0, v);
+                }
+            }
+            // Variance Jacobian over (ln s, ln τ).
+            let gs = 2.0 * s2 * e.sl2;
+            let gt = 2.0 * tau2;
+            if l.log_s.is_some() {
+                hyp_diag[0] += ivar * gs * gs;
+            }
+            if l.log_tau.is_some() {
+                hyp_diag[1] += ivar * gt * gt;
+            }
+            if l.log_s.is_some() && l.log_tau.is_some() {
+                hyp_diag[2] += ivar * gs * gt;
+            }
+        }
+        if let Some(i) = l.log_s {
+            hyp_diag[0] += hyper_prior(self.spec.error_model.scale, theta[i]).2;
+            push(&mut t, i, i, hyp_diag[0]);
+        }
+        if let Some(i) = l.log_tau {
+            hyp_diag[1] += hyper_prior(self.spec.error_model.floor_kms, theta[i]).2;
+            push(&mut t, i, i, hyp_diag[1]);
+        }
+        if let (Some(i), Some(j)) = (l.log_s, l.log_tau) {
+            push(&mut t, i, j, hyp_diag[2]);
+        }
+        if let Some(z0) = l.zeta {
+            for k in 0..m {
+                push(&mut t, z0 + k, z0 + k, 1.0);
+            }
+        }
+        if let Some(ul) = l.log_lambda {
+            let lam = theta[ul].exp();
+            for &(a, b) in &self.car_pairs {
+                match (l.vel[a], l.vel[b]) {
+                    (Some(i), Some(j)) => {
+                        push(&mut t, i, i, lam);
+                        push(&mut t, j, j, lam);
+                        push(&mut t, i, j, -lam);
+                    }
+                    (Some(i), None) | (None, Some(i)) => push(&mut t, i, i, lam),
+                    (None, None) => {}
+                }
+            }
+            let c = self.spec.smoothness.sd_prior_scale_kms;
+            push(&mut t, ul, ul, 0.5 * self.car_rank + 0.5 * (-theta[ul]).exp() / (c * c));
+        }
+        t
+    }
+
+    /// Velocity of every graph node at θ (km/s; NaN for masked nodes). `xi`, if given, holds
+    /// one standard normal per active node for the η drawn after sampling (see
+    /// [`Model::eta_posthoc`]); without it the map is w (the η's mean, 0).
+    pub fn node_velocities(&self, theta: &[f64], xi: Option<&[f64]>) -> Vec<f64> {
+        let mut out = vec![f64::NAN; self.n_nodes];
+        let (s, _) = self.scale_floor(theta);
+        let xref = xi.map_or(0.0, |x| x[self.ref_active] * s * self.omega_unit[self.ref_active]);
+        for (k, &node) in self.active.iter().enumerate() {
+            let mut v = self.layout.vel[k].map_or(0.0, |i| theta[i]);
+            if let (Some(x), true) = (xi, self.eta_posthoc()) {
+                if k != self.ref_active {
+                    v += -x[k] * s * self.omega_unit[k] + xref;
+                }
+            }
+            out[node] = v;
+        }
+        out
+    }
+
+    /// Names and constrained values of the hyperparameters at θ (`scale` s, `floor_kms` τ,
+    /// `car_sd_kms` σ_car = λ^{−1/2}); only learnt ones.
+    pub fn hyper_values(&self, theta: &[f64]) -> Vec<(&'static str, f64)> {
+        let mut out = Vec::new();
+        if let Some(i) = self.layout.log_s {
+            out.push(("scale", theta[i].exp()));
+        }
+        if let Some(i) = self.layout.log_tau {
+            out.push(("floor_kms", theta[i].exp()));
+        }
+        if let Some(i) = self.layout.log_lambda {
+            out.push(("car_sd_kms", (-0.5 * theta[i]).exp()));
+        }
+        out
+    }
+
+    /// Parameter index and transform of each hyperparameter: (name, index, f) with the
+    /// constrained value f(θ_index).
+    pub fn hyper_slots(&self) -> Vec<(&'static str, usize, fn(f64) -> f64)> {
+        let mut out: Vec<(&'static str, usize, fn(f64) -> f64)> = Vec::new();
+        if let Some(i) = self.layout.log_s {
+            out.push(("scale", i, f64::exp));
+        }
+        if let Some(i) = self.layout.log_tau {
+            out.push(("floor_kms", i, f64::exp));
+        }
+        if let Some(i) = self.layout.log_lambda {
+            out.push(("car_sd_kms", i, |u: f64| (-0.5 * u).exp()));
+        }
+        out
+    }
+
+    /// Edge scale σ_e (km/s) of model edge `e` at θ.
+    pub fn edge_sigma(&self, theta: &[f64], e: &ModelEdge) -> f64 {
+        let (s, tau) = self.scale_floor(theta);
+        (s * s * e.sl2 + tau * tau).sqrt()
+    }
+}

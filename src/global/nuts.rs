@@ -1,0 +1,336 @@
+//! NUTS (nuts-rs) in coordinates whitened by the Laplace factor.
+//!
+//! The sampler sees z with θ = θ̂ + Pᵀ L⁻ᵀ z (see [`super::laplace`]): under the Laplace
+//! approximation z ~ N(0, I), so the graph's strong correlations (every velocity is tied to
+//! the reference through chains of edges) are removed before sampling, and a diagonal mass
+//! matrix near the identity suffices. Gradients map back as ∇_z = L⁻¹ P ∇_θ: two sparse
+//! triangular solves per evaluation.
+//!
+//! Chains run in parallel (rayon), each with its own generator seeded from (seed, chain), so
+//! the draws depend on the seed only, not on the number of threads.
+
+use std::sync::Arc;
+
+use nuts_rs::{Chain, CpuLogpFunc, CpuMath, CpuMathError, DiagNutsSettings, HasDims, KineticEnergyKind, LogpError, Settings};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::laplace::SparseFactor;
+use super::model::Model;
+use crate::{Error, Result};
+
+/// Integrator of the Hamiltonian trajectories.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Integrator {
+    /// Standard leapfrog (Euclidean kinetic energy).
+    Leapfrog,
+    /// nuts-rs's geodesic integrator, exact for a standard normal: in whitened coordinates
+    /// the posterior is close to one, so trajectories are nearly exact.
+    ExactNormal,
+}
+
+/// Settings of the sampler.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NutsConfig {
+    /// Number of chains (run in parallel). Default 4.
+    pub chains: usize,
+    /// Tuning (warm-up) iterations per chain, discarded. Default 1000.
+    pub tune: u64,
+    /// Kept draws per chain. Default 1000.
+    pub draws: u64,
+    /// Seed of all randomness of the sampler. Default 0.
+    pub seed: u64,
+    /// Target mean acceptance probability of the step-size adaptation. Default 0.8.
+    pub target_accept: f64,
+    /// Maximum tree depth (at most 2^max_depth leapfrog steps per draw). Default 10.
+    pub max_depth: u64,
+    /// Integrator. Default leapfrog.
+    pub integrator: Integrator,
+}
+
+impl Default for NutsConfig {
+    fn default() -> Self {
+        NutsConfig {
+            chains: 4,
+            tune: 1000,
+            draws: 1000,
+            seed: 0,
+            target_accept: 0.8,
+            max_depth: 10,
+            integrator: Integrator::Leapfrog,
+        }
+    }
+}
+
+/// A progress report, sent after every iteration of every chain.
+#[derive(Debug, Clone, Copy)]
+pub struct ProgressUpdate {
+    /// Chain index.
+    pub chain: usize,
+    /// Iterations done by this chain (tuning included).
+    pub done: u64,
+    /// Iterations this chain will do.
+    pub total: u64,
+    /// Whether the chain is still tuning.
+    pub tuning: bool,
+    /// Divergences of this chain so far (after tuning).
+    pub divergences: u64,
+}
+
+/// Per-chain sampler facts (kept draws only).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChainStats {
+    /// Divergent transitions.
+    pub divergences: u64,
+    /// Mean tree depth.
+    pub mean_tree_depth: f64,
+    /// Draws that hit the maximum tree depth.
+    pub max_depth_hits: u64,
+    /// Step size after tuning.
+    pub step_size: f64,
+    /// Energy Bayesian fraction of missing information.
+    pub ebfmi: f64,
+    /// Mean number of gradient evaluations per draw.
+    pub mean_gradients: f64,
+}
+
+/// Raw output of the sampler: θ-space quantities already mapped to velocities.
+#[derive(Debug, Clone)]
+pub struct NutsOutput {
+    /// Velocities of the active nodes, `[chain][draw][node]` flattened, km/s.
+    pub velocities: Vec<f64>,
+    /// Hyperparameters (constrained), `[chain][draw][hyper]` flattened.
+    pub hypers: Vec<f64>,
+    /// Hyperparameter names.
+    pub hyper_names: Vec<String>,
+    /// Per-chain facts.
+    pub chains: Vec<ChainStats>,
+    /// Kept draws per chain.
+    pub n_draws: usize,
+    /// Wall time of all chains (tuning and sampling), seconds.
+    pub time_s: f64,
+    /// Wall time of the kept draws only (max over chains of its sampling phase), seconds.
+    pub sampling_time_s: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("the log density is not finite at this point")]
+struct NonFinite;
+
+impl LogpError for NonFinite {
+    fn is_recoverable(&self) -> bool {
+        true
+    }
+}
+
+struct WhitenedLogp {
+    model: Arc<Model>,
+    mode: Arc<Vec<f64>>,
+    factor: Arc<SparseFactor>,
+    theta: Vec<f64>,
+    gtheta: Vec<f64>,
+    work: Vec<f64>,
+}
+
+impl HasDims for WhitenedLogp {
+    fn dim_sizes(&self) -> std::collections::HashMap<String, u64> {
+        std::collections::HashMap::from([
+            ("unconstrained_parameter".to_string(), self.mode.len() as u64),
+            ("dim".to_string(), self.mode.len() as u64),
+        ])
+    }
+}
+
+impl CpuLogpFunc for WhitenedLogp {
+    type LogpError = NonFinite;
+    type FlowParameters = ();
+    type ExpandedVector = Vec<f64>;
+
+    fn dim(&self) -> usize {
+        self.mode.len()
+    }
+
+    fn logp(&mut self, z: &[f64], grad: &mut [f64]) -> std::result::Result<f64, NonFinite> {
+        self.factor.unwhiten(z, &mut self.theta, &mut self.work);
+        for (t, m) in self.theta.iter_mut().zip(self.mode.iter()) {
+            *t += m;
+        }
+        let lp = self.model.logp_grad(&self.theta, &mut self.gtheta);
+        if !lp.is_finite() || self.gtheta.iter().any(|g| !g.is_finite()) {
+            return Err(NonFinite);
+        }
+        self.factor.whiten_grad(&self.gtheta, grad);
+        Ok(lp)
+    }
+
+    fn expand_vector<R>(&mut self, _rng: &mut R, array: &[f64]) -> std::result::Result<Vec<f64>, CpuMathError>
+    where
+        R: rand::Rng + ?Sized,
+    {
+        Ok(array.to_vec())
+    }
+}
+
+/// A 64-bit mix (splitmix64) to derive per-chain seeds.
+pub fn mix_seed(seed: u64, stream: u64) -> u64 {
+    let mut z = seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Runs `cfg.chains` chains in parallel around the Laplace approximation (`mode`, `factor`).
+pub fn sample(
+    model: &Arc<Model>,
+    mode: &[f64],
+    factor: &Arc<SparseFactor>,
+    cfg: &NutsConfig,
+    progress: Option<&(dyn Fn(ProgressUpdate) + Sync)>,
+) -> Result<NutsOutput> {
+    if cfg.chains == 0 || cfg.draws == 0 {
+        return Err(Error::config("--chains and --draws must be at least 1"));
+    }
+    if !(cfg.target_accept > 0.0 && cfg.target_accept < 1.0) {
+        return Err(Error::config(format!("--target-accept must be in (0, 1), got {}", cfg.target_accept)));
+    }
+    if cfg.max_depth == 0 || cfg.max_depth > 20 {
+        return Err(Error::config(format!("--max-depth must be in 1..=20, got {}", cfg.max_depth)));
+    }
+    let t0 = std::time::Instant::now();
+    let dim = mode.len();
+    let m = model.active.len();
+    let slots = model.hyper_slots();
+    let hyper_names: Vec<String> = slots.iter().map(|s| s.0.to_string()).collect();
+    let nh = slots.len();
+    let mode = Arc::new(mode.to_vec());
+    let mut settings = DiagNutsSettings {
+        num_tune: cfg.tune,
+        num_draws: cfg.draws,
+        maxdepth: cfg.max_depth,
+        num_chains: cfg.chains,
+        seed: cfg.seed,
+        ..Default::default()
+    };
+    settings.adapt_options.step_size_settings.target_accept = cfg.target_accept;
+    settings.trajectory_kind = match cfg.integrator {
+        Integrator::Leapfrog => KineticEnergyKind::Euclidean,
+        Integrator::ExactNormal => KineticEnergyKind::ExactNormal,
+    };
+    let run_chain = |c: usize| -> Result<(Vec<f64>, Vec<f64>, ChainStats, f64)> {
+        let logp = WhitenedLogp {
+            model: model.clone(),
+            mode: mode.clone(),
+            factor: factor.clone(),
+            theta: vec![0.0; dim],
+            gtheta: vec![0.0; dim],
+            work: vec![0.0; dim],
+        };
+        let mut rng = rand::rngs::StdRng::seed_from_u64(mix_seed(cfg.seed, 2 * c as u64));
+        let mut eta_rng = rand::rngs::StdRng::seed_from_u64(mix_seed(cfg.seed, 2 * c as u64 + 1));
+        let mut chain = settings
+            .new_chain(c as u64, CpuMath::new(logp), &mut rng)
+            .map_err(|e| Error::config(format!("sampler settings: {e}")))?;
+        // Start at a draw of the Laplace approximation (shrunk a little).
+        let z0: Vec<f64> = (0..dim)
+            .map(|_| {
+                let x: f64 = StandardNormal.sample(&mut rng);
+                0.5 * x
+            })
+            .collect();
+        chain.set_position(&z0).map_err(|e| Error::data(format!("sampler start failed: {e}")))?;
+        let total = cfg.tune + cfg.draws;
+        let nd = cfg.draws as usize;
+        let mut vel = Vec::with_capacity(nd * m);
+        let mut hyp = Vec::with_capacity(nd * nh);
+        let mut energies = Vec::with_capacity(nd);
+        let (mut div, mut depth_sum, mut depth_hits, mut grads, mut step) = (0u64, 0u64, 0u64, 0u64, f64::NAN);
+        let mut theta = vec![0.0; dim];
+        let mut work = vec![0.0; dim];
+        let mut xi = vec![0.0; m];
+        let mut t_sample = None;
+        for it in 0..total {
+            let tuning = it < cfg.tune;
+            if !tuning && t_sample.is_none() {
+                t_sample = Some(std::time::Instant::now());
+            }
+            let (z, _, stats, prog) =
+                chain.expanded_draw().map_err(|e| Error::data(format!("sampler failed in chain {c}: {e}")))?;
+            if !tuning {
+                if prog.diverging {
+                    div += 1;
+                }
+                depth_sum += stats.depth;
+                if stats.maxdepth_reached {
+                    depth_hits += 1;
+                }
+                grads += prog.num_gradients;
+                step = prog.step_size;
+                energies.push(stats.point.energy);
+                factor.unwhiten(&z, &mut theta, &mut work);
+                for (t, mo) in theta.iter_mut().zip(mode.iter()) {
+                    *t += mo;
+                }
+                let xis = if model.eta_posthoc() {
+                    for x in xi.iter_mut() {
+                        *x = StandardNormal.sample(&mut eta_rng);
+                    }
+                    Some(&xi[..])
+                } else {
+                    None
+                };
+                let v = model.node_velocities(&theta, xis);
+                vel.extend(model.active.iter().map(|&node| v[node]));
+                hyp.extend(slots.iter().map(|(_, i, f)| f(theta[*i])));
+            }
+            if let Some(p) = progress {
+                p(ProgressUpdate { chain: c, done: it + 1, total, tuning, divergences: div });
+            }
+        }
+        let ebfmi = {
+            let n = energies.len();
+            let mean = energies.iter().sum::<f64>() / n as f64;
+            let var: f64 = energies.iter().map(|e| (e - mean).powi(2)).sum();
+            let num: f64 = energies.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum();
+            if var > 0.0 {
+                num / var
+            } else {
+                f64::NAN
+            }
+        };
+        let st = ChainStats {
+            divergences: div,
+            mean_tree_depth: depth_sum as f64 / nd as f64,
+            max_depth_hits: depth_hits,
+            step_size: step,
+            ebfmi,
+            mean_gradients: grads as f64 / nd as f64,
+        };
+        Ok((vel, hyp, st, t_sample.map_or(0.0, |t| t.elapsed().as_secs_f64())))
+    };
+    let results: Vec<Result<(Vec<f64>, Vec<f64>, ChainStats, f64)>> =
+        (0..cfg.chains).into_par_iter().map(run_chain).collect();
+    let mut velocities = Vec::with_capacity(cfg.chains * cfg.draws as usize * m);
+    let mut hypers = Vec::new();
+    let mut chains = Vec::new();
+    let mut sampling_time_s: f64 = 0.0;
+    for r in results {
+        let (v, h, s, t) = r?;
+        velocities.extend(v);
+        hypers.extend(h);
+        chains.push(s);
+        sampling_time_s = sampling_time_s.max(t);
+    }
+    Ok(NutsOutput {
+        velocities,
+        hypers,
+        hyper_names,
+        chains,
+        n_draws: cfg.draws as usize,
+        time_s: t0.elapsed().as_secs_f64(),
+        sampling_time_s,
+    })
+}

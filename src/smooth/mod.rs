@@ -1,0 +1,348 @@
+//! Smoothers of one spectrum, each evaluable at any wavelength.
+//!
+//! The pairwise estimator (paper eq. 1) correlates a *smoothed and shifted* spectrum with a raw
+//! one. The shifted wavelengths fall between pixels, and interpolating the smoothed spectrum
+//! linearly between its pixel values pulls the estimate towards whole-pixel shifts ("pixel
+//! locking", DESIGN §4). So every smoother here is a function of wavelength that is evaluated
+//! exactly where it is needed:
+//!
+//! - [`iterative::IterativeSmoother`]: the iterative smoothing of Shafieloo et al. (2006, 2007)
+//!   with a Gaussian kernel in ln λ (Δ in pixels of the log grid);
+//! - [`spline::SplineSmoother`]: a Reinsch cubic smoothing spline whose χ² per point is s.
+//!
+//! Both work in the coordinate `u = (ln λ − ln λ_0) / h`, the pixel index on the log grid
+//! (`h` = the median step in ln λ, 2.302585e-4 for MaNGA, i.e. 69.03 km/s per pixel), see [`LogGrid`].
+//!
+//! Validity: a smoothed spectrum is *valid* at `u` only if the two data pixels that bracket `u`
+//! are both usable (good, unmasked, ivar > 0), so the model is never used across a masked gap
+//! or beyond the ends of the data. Invalid positions evaluate to `None` (or NaN in the
+//! bulk evaluators).
+
+pub mod iterative;
+pub mod spline;
+
+pub use iterative::IterativeSmoother;
+pub use spline::SplineSmoother;
+
+use crate::{Error, Result};
+
+/// Which smoother to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SmoothingKind {
+    /// Iterative Gaussian-kernel smoothing (Shafieloo et al.), the paper's main method.
+    #[default]
+    Iterative,
+    /// Cubic smoothing spline with χ² per point ≤ s (the paper's faster alternative).
+    Spline,
+}
+
+impl std::str::FromStr for SmoothingKind {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "iterative" => Ok(SmoothingKind::Iterative),
+            "spline" | "cubic" => Ok(SmoothingKind::Spline),
+            _ => Err(Error::config(format!(
+                "unknown smoothing '{s}': expected 'iterative' or 'spline'"
+            ))),
+        }
+    }
+}
+
+impl std::fmt::Display for SmoothingKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            SmoothingKind::Iterative => "iterative",
+            SmoothingKind::Spline => "spline",
+        })
+    }
+}
+
+/// Settings of the smoother. Defaults are the paper's (§2): iterative, Δ = 1.5, N_it = 10;
+/// spline s = 1.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct SmoothConfig {
+    /// Which smoother. Default: iterative.
+    pub kind: SmoothingKind,
+    /// Iterative smoothing length Δ: the standard deviation of the Gaussian kernel, in pixels
+    /// of the log-λ grid (1 pixel = 69.03 km/s on MaNGA, so 1.5 ≈ 104 km/s). Default 1.5.
+    pub delta_pix: f64,
+    /// Number of iterations N_it after the initial kernel smooth S_0. Default 10.
+    pub n_iter: usize,
+    /// Kernel truncation radius in units of Δ (the kernel is zero beyond `kernel_trunc · Δ`
+    /// pixels; its value there is exp(−trunc²/2) = 3.7e-6 at the default). Default 5.
+    pub kernel_trunc: f64,
+    /// Spline smoothing bound s: the spline has Σ w_i (F_i − g(x_i))² = s · m over its m usable
+    /// pixels (χ² per point = s; the smoothest cubic spline that meets the bound). Default 1.
+    pub spline_s: f64,
+}
+
+impl Default for SmoothConfig {
+    fn default() -> Self {
+        SmoothConfig {
+            kind: SmoothingKind::Iterative,
+            delta_pix: 1.5,
+            n_iter: 10,
+            kernel_trunc: 5.0,
+            spline_s: 1.0,
+        }
+    }
+}
+
+impl SmoothConfig {
+    /// Check the values; one sentence naming the bad option.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.delta_pix.is_finite() && self.delta_pix > 0.05 && self.delta_pix < 1000.0) {
+            return Err(Error::config(format!(
+                "smoothing length delta must be in (0.05, 1000) pixels, got {}",
+                self.delta_pix
+            )));
+        }
+        if self.n_iter > 10_000 {
+            return Err(Error::config(format!("n_iter must be at most 10000, got {}", self.n_iter)));
+        }
+        if !(self.kernel_trunc.is_finite() && self.kernel_trunc >= 1.0 && self.kernel_trunc <= 20.0)
+        {
+            return Err(Error::config(format!(
+                "kernel truncation must be in [1, 20] smoothing lengths, got {}",
+                self.kernel_trunc
+            )));
+        }
+        if !(self.spline_s.is_finite() && self.spline_s >= 0.0) {
+            return Err(Error::config(format!(
+                "spline smoothing bound s must be finite and >= 0, got {}",
+                self.spline_s
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// A smooth model of one spectrum, evaluable at any wavelength.
+pub trait Smoother: Send + Sync + std::fmt::Debug {
+    /// The data grid the model was built on.
+    fn grid(&self) -> &LogGrid;
+
+    /// The model at grid coordinate `u` (pixel units, see [`LogGrid`]); `None` where invalid.
+    fn eval_u(&self, u: f64) -> Option<f64>;
+
+    /// The model at `x = ln(λ / Å)`; `None` where invalid.
+    fn eval_ln(&self, x: f64) -> Option<f64> {
+        self.eval_u(self.grid().u_of_ln(x))
+    }
+
+    /// The model at wavelength `lambda_aa` (Å); `None` where invalid.
+    fn eval_aa(&self, lambda_aa: f64) -> Option<f64> {
+        if lambda_aa > 0.0 {
+            self.eval_ln(lambda_aa.ln())
+        } else {
+            None
+        }
+    }
+
+    /// The model at the uniformly spaced coordinates `u_start + k · du`, k = 0..out.len(),
+    /// written to `out` (NaN where invalid). Implementations make this fast when `du` = 1
+    /// (a target on the same log grid step), the case of every pair on one cube.
+    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64]) {
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self.eval_u(u_start + k as f64 * du).unwrap_or(f64::NAN);
+        }
+    }
+
+    /// The model at the pixels of the grid itself (NaN where not usable).
+    fn eval_at_pixels(&self) -> Vec<f64> {
+        let g = self.grid();
+        (0..g.len())
+            .map(|i| if g.usable[i] { self.eval_u(g.u[i]).unwrap_or(f64::NAN) } else { f64::NAN })
+            .collect()
+    }
+}
+
+/// The wavelength grid of one spectrum in the smoothers' coordinate
+/// `u = (ln λ − x0) / h`: `x0` = ln of the first wavelength, `h` = median step in ln λ.
+/// On a log-uniform grid (MaNGA) `u_i = i` exactly; otherwise `u_i` is computed per pixel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogGrid {
+    /// ln of the first wavelength (ln Å).
+    pub x0: f64,
+    /// Step in ln λ (median over the grid); one unit of `u`.
+    pub h: f64,
+    /// Pixel coordinates u_i (= i on a uniform grid).
+    pub u: Vec<f64>,
+    /// Whether the grid is log-uniform (|ln λ_i − x0 − i h| < 1e-3 h for every pixel).
+    pub uniform: bool,
+    /// Usable pixels (good, unmasked, weight > 0).
+    pub usable: Vec<bool>,
+}
+
+impl LogGrid {
+    /// Build the grid from wavelengths (Å, strictly increasing, > 0) and usable flags.
+    pub fn new(wave_aa: &[f64], usable: &[bool]) -> Result<LogGrid> {
+        let n = wave_aa.len();
+        if n < 4 {
+            return Err(Error::data(format!("a spectrum needs at least 4 pixels, got {n}")));
+        }
+        if usable.len() != n {
+            return Err(Error::data("usable flags and wavelengths differ in length"));
+        }
+        let mut steps = Vec::with_capacity(n - 1);
+        for i in 0..n {
+            let w = wave_aa[i];
+            if !(w.is_finite() && w > 0.0) {
+                return Err(Error::data(format!(
+                    "wavelength {i} is {w}: wavelengths must be finite and positive"
+                )));
+            }
+            if i > 0 {
+                if w <= wave_aa[i - 1] {
+                    return Err(Error::data(format!(
+                        "wavelengths must be strictly increasing (pixel {i}: {w} after {})",
+                        wave_aa[i - 1]
+                    )));
+                }
+                steps.push(w.ln() - wave_aa[i - 1].ln());
+            }
+        }
+        let x0 = wave_aa[0].ln();
+        // Least-squares step through all pixels (robust to rounded text wavelengths).
+        let (mut sxy, mut sxx) = (0.0, 0.0);
+        for (i, &w) in wave_aa.iter().enumerate() {
+            let di = i as f64;
+            sxy += di * (w.ln() - x0);
+            sxx += di * di;
+        }
+        let h_ls = sxy / sxx;
+        let uniform = wave_aa
+            .iter()
+            .enumerate()
+            .all(|(i, &w)| ((w.ln() - x0) - i as f64 * h_ls).abs() < 1e-3 * h_ls);
+        let (h, u) = if uniform {
+            (h_ls, (0..n).map(|i| i as f64).collect())
+        } else {
+            steps.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            let h = steps[steps.len() / 2];
+            (h, wave_aa.iter().map(|w| (w.ln() - x0) / h).collect())
+        };
+        Ok(LogGrid { x0, h, u, uniform, usable: usable.to_vec() })
+    }
+
+    /// Number of pixels.
+    pub fn len(&self) -> usize {
+        self.u.len()
+    }
+
+    /// True if there is no pixel (never, for a built grid).
+    pub fn is_empty(&self) -> bool {
+        self.u.is_empty()
+    }
+
+    /// ln λ of pixel `i`.
+    pub fn ln_of(&self, i: usize) -> f64 {
+        self.x0 + self.u[i] * self.h
+    }
+
+    /// Grid coordinate of `x = ln λ`.
+    pub fn u_of_ln(&self, x: f64) -> f64 {
+        (x - self.x0) / self.h
+    }
+
+    /// The interval holding `u`: `(k, f)` with `u_k ≤ u < u_{k+1}` and `f` the fraction in
+    /// `[0, 1)`, or `(n−1, 0)` at the last pixel; `None` outside `[u_0, u_{n−1}]`.
+    pub fn locate(&self, u: f64) -> Option<(usize, f64)> {
+        let n = self.u.len();
+        if !(u >= self.u[0] && u <= self.u[n - 1]) {
+            return None;
+        }
+        if self.uniform {
+            let k = (u.floor() as usize).min(n - 1);
+            return Some((k, u - k as f64));
+        }
+        // Binary search for the last u_k <= u.
+        let k = match self.u.binary_search_by(|p| p.partial_cmp(&u).unwrap()) {
+            Ok(k) => k,
+            Err(k) => k - 1,
+        };
+        if k >= n - 1 {
+            return Some((n - 1, 0.0));
+        }
+        Some((k, (u - self.u[k]) / (self.u[k + 1] - self.u[k])))
+    }
+
+    /// Whether a smooth model is valid in interval `(k, f)`: both bracketing pixels usable
+    /// (only pixel `k` when `f` = 0).
+    #[inline]
+    pub fn valid_at(&self, k: usize, f: f64) -> bool {
+        self.usable[k] && (f == 0.0 || (k + 1 < self.usable.len() && self.usable[k + 1]))
+    }
+}
+
+/// A built smoother of either kind.
+#[derive(Debug, Clone)]
+pub enum SmoothModel {
+    Iterative(IterativeSmoother),
+    Spline(SplineSmoother),
+}
+
+impl SmoothModel {
+    /// Smooth flux `flux` with weights `weight` (1/σ², 0 where not usable) on the grid `grid`
+    /// (whose `usable` flags say which pixels count).
+    pub fn build(grid: LogGrid, flux: &[f64], weight: &[f64], cfg: &SmoothConfig) -> Result<Self> {
+        cfg.validate()?;
+        Ok(match cfg.kind {
+            SmoothingKind::Iterative => {
+                SmoothModel::Iterative(IterativeSmoother::new(grid, flux, weight, cfg)?)
+            }
+            SmoothingKind::Spline => {
+                SmoothModel::Spline(SplineSmoother::new(grid, flux, weight, cfg.spline_s)?)
+            }
+        })
+    }
+
+    fn inner(&self) -> &dyn Smoother {
+        match self {
+            SmoothModel::Iterative(s) => s,
+            SmoothModel::Spline(s) => s,
+        }
+    }
+}
+
+impl Smoother for SmoothModel {
+    fn grid(&self) -> &LogGrid {
+        self.inner().grid()
+    }
+    fn eval_u(&self, u: f64) -> Option<f64> {
+        self.inner().eval_u(u)
+    }
+    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64]) {
+        match self {
+            SmoothModel::Iterative(s) => s.eval_u_uniform(u_start, du, out),
+            SmoothModel::Spline(s) => s.eval_u_uniform(u_start, du, out),
+        }
+    }
+}
+
+/// Check the inputs shared by the smoothers.
+pub(crate) fn check_inputs(grid: &LogGrid, flux: &[f64], weight: &[f64]) -> Result<usize> {
+    let n = grid.len();
+    if flux.len() != n || weight.len() != n {
+        return Err(Error::data("flux, weights and wavelengths differ in length"));
+    }
+    let mut m = 0;
+    for i in 0..n {
+        if grid.usable[i] {
+            if !(flux[i].is_finite() && weight[i].is_finite() && weight[i] > 0.0) {
+                return Err(Error::data(format!(
+                    "pixel {i} is marked usable but has flux {} and weight {}",
+                    flux[i], weight[i]
+                )));
+            }
+            m += 1;
+        }
+    }
+    if m < 4 {
+        return Err(Error::data(format!("only {m} usable pixels: at least 4 are needed to smooth")));
+    }
+    Ok(m)
+}

@@ -1,0 +1,196 @@
+//! Emission-line and sky-line masks.
+//!
+//! A "stellar" velocity from cross-correlation follows whatever features the spectra share; gas
+//! emission lines move with the gas and sky lines do not move at all. So by default velmap
+//! masks, in the observed frame of a galaxy at redshift `z` (vacuum wavelengths, Å):
+//!
+//! - gas lines, each over `λ_rest (1 + z) (1 ± gas_half_width_kms / c)` (default ±450 km/s:
+//!   rotation up to ±300 km/s plus about 2.5 σ of a 60 km/s wide line):
+//!   [OII] 3727.09, 3729.88; Hδ 4102.89; Hγ 4341.69; Hβ 4862.68; [OIII] 4960.30, 5008.24;
+//!   HeI 5877.25; [OI] 6302.05, 6365.54; [NII] 6549.86, 6585.27; Hα 6564.61;
+//!   [SII] 6718.29, 6732.67 (vacuum rest wavelengths from the MaNGA DAP line lists);
+//! - sky lines, each over `λ ± sky_half_width_aa` (default ±4 Å, about 1.5 instrumental FWHM
+//!   of MaNGA at 5600 Å): [OI] 5578.89, NaI 5891.58 and 5897.56 (street-light sodium),
+//!   [OI] 6302.05 and 6365.54 (vacuum);
+//! - optionally (`telluric`, default off) the 257 telluric absorption regions of the bundled
+//!   list `telluric.txt` (start Å, end Å, depth, centre Å; from the velmap data folder for
+//!   MaNGA 7991-12701, SDSS-IV MaNGA public data, free to use with the SDSS acknowledgement).
+//!
+//! [`LineMask::none`] masks nothing (`--no-line-mask`).
+
+use crate::consts::C_KMS;
+
+/// Vacuum rest wavelengths (Å) of the gas emission lines masked by default.
+pub const GAS_LINES_AA: [(&str, f64); 15] = [
+    ("[OII]3727", 3727.092),
+    ("[OII]3729", 3729.875),
+    ("Hdelta", 4102.892),
+    ("Hgamma", 4341.692),
+    ("Hbeta", 4862.683),
+    ("[OIII]4960", 4960.295),
+    ("[OIII]5008", 5008.240),
+    ("HeI5877", 5877.249),
+    ("[OI]6302", 6302.046),
+    ("[OI]6365", 6365.535),
+    ("[NII]6550", 6549.86),
+    ("Halpha", 6564.608),
+    ("[NII]6585", 6585.27),
+    ("[SII]6718", 6718.295),
+    ("[SII]6733", 6732.674),
+];
+
+/// Vacuum observed-frame wavelengths (Å) of the strong sky lines masked by default.
+pub const SKY_LINES_AA: [(&str, f64); 5] = [
+    ("[OI]5577", 5578.887),
+    ("NaI5890", 5891.583),
+    ("NaI5896", 5897.558),
+    ("[OI]6300", 6302.046),
+    ("[OI]6364", 6365.535),
+];
+
+/// The bundled telluric region list (start Å, end Å, depth, centre Å per line).
+const TELLURIC_TXT: &str = include_str!("telluric.txt");
+
+/// What to mask and how wide.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct LineMaskConfig {
+    /// Mask the gas emission lines at the galaxy's redshift. Default true.
+    pub gas: bool,
+    /// Half-width of each gas-line mask, km/s about the line at redshift z. Default 450.
+    pub gas_half_width_kms: f64,
+    /// Mask the strong sky lines (observed frame). Default true.
+    pub sky: bool,
+    /// Half-width of each sky-line mask, Å. Default 4.
+    pub sky_half_width_aa: f64,
+    /// Mask the bundled telluric absorption regions (observed frame). Default false.
+    pub telluric: bool,
+}
+
+impl Default for LineMaskConfig {
+    fn default() -> Self {
+        LineMaskConfig {
+            gas: true,
+            gas_half_width_kms: 450.0,
+            sky: true,
+            sky_half_width_aa: 4.0,
+            telluric: false,
+        }
+    }
+}
+
+/// A set of masked observed-frame wavelength intervals (vacuum Å), sorted and merged.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct LineMask {
+    /// Masked intervals `[lo, hi]`, Å, sorted by `lo`, non-overlapping.
+    pub intervals_aa: Vec<(f64, f64)>,
+}
+
+impl LineMask {
+    /// Mask nothing.
+    pub fn none() -> Self {
+        LineMask { intervals_aa: Vec::new() }
+    }
+
+    /// The default mask (gas lines ± `gas_half_width_kms` at redshift `z`, sky lines ± 4 Å).
+    pub fn new(z: f64, gas_half_width_kms: f64) -> Self {
+        Self::with_config(z, &LineMaskConfig { gas_half_width_kms, ..Default::default() })
+    }
+
+    /// The mask described by `cfg` for a galaxy at redshift `z` (gas lines at
+    /// λ_rest (1 + z); sky and telluric lines do not depend on z).
+    pub fn with_config(z: f64, cfg: &LineMaskConfig) -> Self {
+        let mut iv = Vec::new();
+        if cfg.gas && z.is_finite() && z > -1.0 {
+            let f = cfg.gas_half_width_kms / C_KMS;
+            for &(_, l0) in GAS_LINES_AA.iter() {
+                let c = l0 * (1.0 + z);
+                iv.push((c * (1.0 - f), c * (1.0 + f)));
+            }
+        }
+        if cfg.sky {
+            for &(_, l) in SKY_LINES_AA.iter() {
+                iv.push((l - cfg.sky_half_width_aa, l + cfg.sky_half_width_aa));
+            }
+        }
+        if cfg.telluric {
+            iv.extend(telluric_regions());
+        }
+        Self::from_intervals(iv)
+    }
+
+    /// A mask from arbitrary intervals (Å); they are sorted and merged.
+    pub fn from_intervals(mut iv: Vec<(f64, f64)>) -> Self {
+        iv.retain(|(a, b)| a.is_finite() && b.is_finite() && b >= a);
+        iv.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap());
+        let mut out: Vec<(f64, f64)> = Vec::with_capacity(iv.len());
+        for (a, b) in iv {
+            match out.last_mut() {
+                Some(last) if a <= last.1 => last.1 = last.1.max(b),
+                _ => out.push((a, b)),
+            }
+        }
+        LineMask { intervals_aa: out }
+    }
+
+    /// True when nothing is masked.
+    pub fn is_empty(&self) -> bool {
+        self.intervals_aa.is_empty()
+    }
+
+    /// Whether wavelength `lambda_aa` (Å) is masked.
+    pub fn is_masked(&self, lambda_aa: f64) -> bool {
+        // First interval whose hi >= lambda.
+        let k = self.intervals_aa.partition_point(|&(_, hi)| hi < lambda_aa);
+        k < self.intervals_aa.len() && self.intervals_aa[k].0 <= lambda_aa
+    }
+
+    /// The masked flag (true = masked) for each wavelength of `wave_aa`.
+    pub fn flags(&self, wave_aa: &[f64]) -> Vec<bool> {
+        wave_aa.iter().map(|&l| self.is_masked(l)).collect()
+    }
+}
+
+/// The bundled telluric regions `(start, end)`, Å.
+pub fn telluric_regions() -> Vec<(f64, f64)> {
+    TELLURIC_TXT
+        .lines()
+        .filter_map(|l| {
+            let mut it = l.split_whitespace().map(|t| t.parse::<f64>());
+            match (it.next(), it.next()) {
+                (Some(Ok(a)), Some(Ok(b))) => Some((a, b)),
+                _ => None,
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn halpha_masked_at_redshift() {
+        let m = LineMask::new(0.0282, 450.0);
+        let ha = 6564.608 * 1.0282;
+        assert!(m.is_masked(ha));
+        assert!(m.is_masked(ha * (1.0 + 400.0 / C_KMS)));
+        assert!(!m.is_masked(6000.0));
+        assert!(m.is_masked(5578.9));
+        assert!(!m.is_masked(5584.0));
+        assert!(LineMask::none().flags(&[5578.9, ha]).iter().all(|&f| !f));
+    }
+
+    #[test]
+    fn telluric_list_parses() {
+        let t = telluric_regions();
+        assert_eq!(t.len(), 257);
+        assert!(t.iter().all(|(a, b)| b > a && *a > 5000.0));
+    }
+
+    #[test]
+    fn intervals_merge() {
+        let m = LineMask::from_intervals(vec![(10.0, 20.0), (15.0, 30.0), (40.0, 41.0)]);
+        assert_eq!(m.intervals_aa, vec![(10.0, 30.0), (40.0, 41.0)]);
+    }
+}

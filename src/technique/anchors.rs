@@ -1,0 +1,138 @@
+//! The paper's anchor technique (§4): nine anchor spaxels — the reference (centre) and
+//! pairs along the major axis, the minor axis and the two diagonals (major ± 45°) — and
+//! the patch of spaxels that belongs to each (nearest anchor on the grid).
+
+use super::geometry::{pa_direction, Direction};
+
+/// How anchors are placed.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AnchorConfig {
+    /// Position angle of the major axis, degrees east of north (north = +y, east = −x).
+    /// Default: measured from the white-light image's flux-weighted second moments.
+    pub pa_deg: Option<f64>,
+    /// Anchor distances from the reference, spaxels, as `[major, minor, diagonal +45°,
+    /// diagonal −45°]` (the same on both sides). Default: automatic (see below). For
+    /// 7991-12701 the paper used `[16, 8, 7, 7]`.
+    pub radii: Option<[f64; 4]>,
+    /// Automatic placement: the largest radius, at most `max_radius_frac` of the footprint's
+    /// extent along that ray, whose spaxel has S/N ≥ max(`min_snr`, `snr_frac` × S/N of the
+    /// reference) and whose estimate against the reference passes in every wavelength bin
+    /// ("the anchor spectra should have good S/N", paper §4). Default 0.5 (dimensionless).
+    pub max_radius_frac: f64,
+    /// See `max_radius_frac`. Default 0.5 (dimensionless): on 7991-12701 (S/N ≈ 44 at the
+    /// centre, scale length 25 spaxels) it puts the major-axis anchors near the paper's ±16.
+    pub snr_frac: f64,
+    /// See `max_radius_frac`. Default 5 (DER_SNR).
+    pub min_snr: f64,
+}
+
+impl Default for AnchorConfig {
+    fn default() -> Self {
+        Self { pa_deg: None, radii: None, max_radius_frac: 0.5, snr_frac: 0.5, min_snr: 5.0 }
+    }
+}
+
+/// The eight rays on which anchors sit, by name, with their offset from the major axis in
+/// degrees and which entry of [`AnchorConfig::radii`] they use.
+pub const RAYS: [(&str, f64, usize); 8] = [
+    ("major+", 0.0, 0),
+    ("major-", 180.0, 0),
+    ("minor+", 90.0, 1),
+    ("minor-", 270.0, 1),
+    ("diag+45+", 45.0, 2),
+    ("diag+45-", 225.0, 2),
+    ("diag-45+", -45.0, 3),
+    ("diag-45-", 135.0, 3),
+];
+
+/// One anchor spaxel.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Anchor {
+    /// "centre", or one of the [`RAYS`] names.
+    pub name: String,
+    /// Index of the anchor among the selected spaxels.
+    pub node: usize,
+    pub x: usize,
+    pub y: usize,
+    /// Distance from the reference, spaxels.
+    pub radius: f64,
+}
+
+/// The direction of a ray at `offset_deg` from the major axis of position angle `pa_deg`.
+pub fn ray_direction(pa_deg: f64, offset_deg: f64) -> Direction {
+    pa_direction(pa_deg + offset_deg)
+}
+
+/// Selected spaxels that lie on a ray from `(x0, y0)` along `dir`, as `(radius, node)`,
+/// one per whole-spaxel step, sorted by radius: the spaxel nearest to each point
+/// `r · dir` (r = 1, 2, ...) if it is within half a spaxel of it. `lookup(x, y)` gives the
+/// node at a grid position, if selected. The walk stops at the first step off the grid.
+pub fn ray_candidates(
+    x0: usize,
+    y0: usize,
+    dir: Direction,
+    nx: usize,
+    ny: usize,
+    lookup: &dyn Fn(usize, usize) -> Option<usize>,
+) -> Vec<(f64, usize)> {
+    let mut out: Vec<(f64, usize)> = Vec::new();
+    for step in 1.. {
+        let r = step as f64;
+        let (px, py) = (x0 as f64 + r * dir.0, y0 as f64 + r * dir.1);
+        let (ix, iy) = (px.round(), py.round());
+        if ix < 0.0 || iy < 0.0 || ix >= nx as f64 || iy >= ny as f64 {
+            break;
+        }
+        if (ix - px).hypot(iy - py) > 0.5 + 1e-9 {
+            continue;
+        }
+        if let Some(node) = lookup(ix as usize, iy as usize) {
+            if out.last().map(|l| l.1) != Some(node) {
+                let rr = (ix - x0 as f64).hypot(iy - y0 as f64);
+                out.push((rr, node));
+            }
+        }
+    }
+    out
+}
+
+/// Patch of every node: the index (into `anchors`) of the nearest anchor on the grid;
+/// ties go to the earlier anchor (the centre first).
+pub fn assign_patches(positions: &[(usize, usize)], anchors: &[Anchor]) -> Vec<usize> {
+    positions
+        .iter()
+        .map(|&(x, y)| {
+            let mut best = (f64::INFINITY, 0usize);
+            for (k, a) in anchors.iter().enumerate() {
+                let d = (x as f64 - a.x as f64).hypot(y as f64 - a.y as f64);
+                if d < best.0 - 1e-12 {
+                    best = (d, k);
+                }
+            }
+            best.1
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ray_along_north_visits_each_spaxel_once_in_order() {
+        let lookup = |x: usize, y: usize| if x < 10 && y < 10 { Some(y * 10 + x) } else { None };
+        let c = ray_candidates(5, 2, pa_direction(0.0), 10, 10, &lookup);
+        let ys: Vec<usize> = c.iter().map(|&(_, n)| n / 10).collect();
+        assert_eq!(ys, vec![3, 4, 5, 6, 7, 8, 9]);
+        assert!(c.iter().all(|&(_, n)| n % 10 == 5));
+        assert_eq!(c[0].0, 1.0);
+    }
+
+    #[test]
+    fn patches_go_to_the_nearest_anchor() {
+        let a = |name: &str, x, y| Anchor { name: name.into(), node: 0, x, y, radius: 0.0 };
+        let anchors = vec![a("centre", 10, 10), a("major+", 10, 20), a("major-", 10, 0)];
+        let p = assign_patches(&[(10, 10), (10, 14), (10, 16), (11, 3), (10, 15)], &anchors);
+        assert_eq!(p, vec![0, 0, 1, 2, 0]);
+    }
+}

@@ -1,0 +1,549 @@
+//! The local stage on a cube: selection → redshift (for the line mask) → reference →
+//! anchors and patches → one smoothing per spaxel → pair estimates → velocities by vector
+//! addition.
+//!
+//! Spectra are prepared (smoothed) once and dropped as soon as their pair estimate is made,
+//! so only the reference and the anchors are held: memory stays at the cube plus a few
+//! spectra per thread whatever the number of spaxels.
+
+use super::anchors::{assign_patches, ray_candidates, ray_direction, Anchor, AnchorConfig, RAYS};
+use super::geometry::{moments, Moments};
+use super::reference::{choose_reference, DEFAULT_SEARCH_RADIUS};
+use super::{vector_add, Technique};
+use crate::cube::select::{select, Selection, SelectionConfig};
+use crate::cube::Cube;
+use crate::progress::Progress;
+use crate::smooth::SmoothConfig;
+use crate::spectrum::lines::{LineMask, LineMaskConfig};
+use crate::xcorr::redshift::{measure_cz, RedshiftConfig};
+use crate::xcorr::{estimate_pair, prepare, PairConfig, PairEstimate, Prepared};
+use crate::{Error, Result};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Everything that controls a local map. Each field documents its unit and default.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct MapConfig {
+    /// Centre or anchors. Default: anchors.
+    pub technique: Technique,
+    /// The smoother (kind, Δ, N_it, s). Default: the paper's iterative smoothing.
+    pub smooth: SmoothConfig,
+    /// The pairwise estimator (bins, search range, criterion scale c). Default: the paper's.
+    pub pair: PairConfig,
+    /// Which spaxels are used. Default: ≥ 3780/4563 of the pixels good.
+    pub selection: SelectionConfig,
+    /// Redshift z of the galaxy, for the emission-line mask (dimensionless). Default: the
+    /// file's own (e.g. a mock's or the DAP test spectra's Z), otherwise measured from the
+    /// reference spectrum against the bundled old-population MaStar template.
+    pub redshift: Option<f64>,
+    /// Mask gas emission lines and sky lines (`--no-line-mask` turns it off). Default true.
+    pub line_mask: bool,
+    /// What the line mask covers and how wide. Default: gas ± 450 km/s, sky ± 4 Å.
+    pub mask: LineMaskConfig,
+    /// The reference spaxel `(x, y)`. Default: the highest-S/N spaxel within
+    /// `reference_radius` of the footprint centre.
+    pub reference: Option<(usize, usize)>,
+    /// Search radius for the automatic reference, spaxels. Default 5.
+    pub reference_radius: f64,
+    /// Anchor placement (PA, radii). Used by the anchors technique only.
+    pub anchors: AnchorConfig,
+}
+
+impl Default for MapConfig {
+    fn default() -> Self {
+        Self {
+            technique: Technique::Anchors,
+            smooth: SmoothConfig::default(),
+            pair: PairConfig::default(),
+            selection: SelectionConfig::default(),
+            redshift: None,
+            line_mask: true,
+            mask: LineMaskConfig::default(),
+            reference: None,
+            reference_radius: DEFAULT_SEARCH_RADIUS,
+            anchors: AnchorConfig::default(),
+        }
+    }
+}
+
+/// The role of a pair in a map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PairKind {
+    /// Reference → spaxel (centre technique, and the centre patch of the anchors technique).
+    RefSpaxel,
+    /// Reference → anchor.
+    RefAnchor,
+    /// Anchor → a spaxel of its patch.
+    AnchorSpaxel,
+    /// Reference → a candidate anchor that was not chosen (automatic placement).
+    AnchorCandidate,
+}
+
+impl PairKind {
+    /// The name used in `pairs.csv`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            PairKind::RefSpaxel => "ref-spaxel",
+            PairKind::RefAnchor => "ref-anchor",
+            PairKind::AnchorSpaxel => "anchor-spaxel",
+            PairKind::AnchorCandidate => "anchor-candidate",
+        }
+    }
+}
+
+/// One pair estimate of the map: `a`, `b` are indices into [`LocalMap::spaxels`], and the
+/// estimate is of v_b − v_a.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct PairRecord {
+    pub a: usize,
+    pub b: usize,
+    pub kind: PairKind,
+    pub estimate: PairEstimate,
+}
+
+/// The local result for one selected spaxel.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SpaxelResult {
+    /// Flat spaxel index in the cube, and its grid position.
+    pub index: usize,
+    pub x: usize,
+    pub y: usize,
+    /// DER_SNR.
+    pub snr: f64,
+    /// Velocity relative to the reference spaxel, km/s; NaN unless `fit`.
+    pub v_kms: f64,
+    /// Its 1σ uncertainty, km/s (propagated through the vector addition); NaN unless `fit`.
+    pub sigma_kms: f64,
+    /// Bins passing in this spaxel's own pair (against its anchor or the reference).
+    pub n_bins_pass: usize,
+    /// That pair's c_min: the smallest criterion scale at which two bins pass.
+    pub c_min: f64,
+    /// Index into [`LocalMap::anchors`] of the anchor whose patch holds the spaxel (0 =
+    /// the reference; always 0 for the centre technique).
+    pub patch: usize,
+    /// The spaxel has a velocity: its own pair is fit, and so is its anchor's.
+    pub fit: bool,
+    /// The spaxel's own pair was fit but its anchor's pair to the reference was not.
+    pub anchor_failed: bool,
+    /// Some bin's correlation peaked at the edge of the search range.
+    pub at_edge: bool,
+}
+
+/// Wall-clock time of each stage, seconds.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct MapTimings {
+    pub select_s: f64,
+    pub redshift_s: f64,
+    pub anchors_s: f64,
+    pub pairs_s: f64,
+    pub total_s: f64,
+}
+
+/// Where the redshift of the line mask came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RedshiftSource {
+    Given,
+    Header,
+    Measured,
+    /// The line mask is off, so no redshift was needed.
+    NotNeeded,
+}
+
+/// A local velocity map.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LocalMap {
+    pub config: MapConfig,
+    pub nx: usize,
+    pub ny: usize,
+    /// The selected spaxels and their results.
+    pub spaxels: Vec<SpaxelResult>,
+    /// Index into `spaxels` of the reference.
+    pub reference: usize,
+    /// The anchors (the first is the reference); just the reference for the centre technique.
+    pub anchors: Vec<Anchor>,
+    /// Every pair estimate made.
+    pub pairs: Vec<PairRecord>,
+    /// The redshift used for the line mask, and where it came from.
+    pub redshift: Option<f64>,
+    pub redshift_source: RedshiftSource,
+    /// The white-light moments (centre, PA, axis ratio) and the PA actually used, degrees.
+    pub moments: Option<Moments>,
+    pub pa_deg: Option<f64>,
+    /// The selection, with every rejection and its reason.
+    #[serde(skip)]
+    pub selection: Selection,
+    pub timings: MapTimings,
+    /// Warnings for the user (an anchor ray with no usable spaxel, ...).
+    pub warnings: Vec<String>,
+}
+
+impl LocalMap {
+    /// Number of spaxels with a velocity.
+    pub fn n_fit(&self) -> usize {
+        self.spaxels.iter().filter(|s| s.fit).count()
+    }
+}
+
+/// The bundled template used to measure a redshift when none is known.
+pub const REDSHIFT_TEMPLATE: &str = "MaStar-SSP-A09.000-Z+0.00";
+
+/// Build the local velocity map of `cube` with `cfg`, reporting progress to `progress`.
+pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<LocalMap> {
+    cfg.smooth.validate()?;
+    cfg.pair.validate()?;
+    let t0 = Instant::now();
+    let selection = select(cube, &cfg.selection)?;
+    if selection.spaxels.is_empty() {
+        return Err(Error::data(format!(
+            "{}: no spaxel passes the selection ({} rejected), so there is nothing to map",
+            cube.meta.path,
+            selection.rejected.total()
+        )));
+    }
+    let positions: Vec<(usize, usize)> = selection.spaxels.iter().map(|s| (s.x, s.y)).collect();
+    let snr: Vec<f64> = selection.spaxels.iter().map(|s| s.snr).collect();
+    let reference = choose_reference(&positions, &snr, cfg.reference, cfg.reference_radius)?;
+    let select_s = t0.elapsed().as_secs_f64();
+
+    // Redshift for the line mask.
+    let t1 = Instant::now();
+    let ref_spec = cube.spectrum(selection.spaxels[reference].index);
+    let (redshift, redshift_source) = if !cfg.line_mask {
+        (cfg.redshift, RedshiftSource::NotNeeded)
+    } else if let Some(z) = cfg.redshift {
+        (Some(z), RedshiftSource::Given)
+    } else if let Some(z) = cube.meta.redshift {
+        (Some(z), RedshiftSource::Header)
+    } else {
+        (Some(measure_redshift(&ref_spec, cfg)?), RedshiftSource::Measured)
+    };
+    let mask = match (cfg.line_mask, redshift) {
+        (true, Some(z)) => LineMask::with_config(z, &cfg.mask),
+        _ => LineMask::none(),
+    };
+    let redshift_s = t1.elapsed().as_secs_f64();
+
+    let prep = |node: usize| -> Result<Prepared> {
+        prepare(&cube.spectrum(selection.spaxels[node].index), &cfg.smooth, &mask)
+    };
+    let ref_prep = prep(reference).map_err(|e| {
+        Error::data(format!("the reference spaxel {:?} cannot be used: {e}", positions[reference]))
+    })?;
+
+    let mut warnings = Vec::new();
+    let mut pairs: Vec<PairRecord> = Vec::new();
+    let t2 = Instant::now();
+    let white: Vec<(f64, f64, f64)> = selection
+        .spaxels
+        .iter()
+        .map(|s| (s.x as f64, s.y as f64, mean_good_flux(cube, s.index)))
+        .collect();
+    let mom = moments(&white);
+    let centre_anchor = Anchor {
+        name: "centre".into(),
+        node: reference,
+        x: positions[reference].0,
+        y: positions[reference].1,
+        radius: 0.0,
+    };
+    let (anchors, anchor_preps, pa_deg) = match cfg.technique {
+        Technique::Center => (vec![centre_anchor], Vec::new(), None),
+        Technique::Anchors => {
+            let pa = match cfg.anchors.pa_deg {
+                Some(p) => p,
+                None => mom.map(|m| m.pa_deg).ok_or_else(|| {
+                    Error::data("cannot measure a position angle: the white-light image has no positive flux; give --pa")
+                })?,
+            };
+            let (mut anchors, preps) = place_anchors(
+                cube,
+                &positions,
+                &snr,
+                reference,
+                &ref_prep,
+                pa,
+                cfg,
+                &prep,
+                &mut pairs,
+                &mut warnings,
+                progress,
+            )?;
+            anchors.insert(0, centre_anchor);
+            (anchors, preps, Some(pa))
+        }
+    };
+    let anchors_s = t2.elapsed().as_secs_f64();
+
+    // Patches and the spaxel pairs.
+    let t3 = Instant::now();
+    let patch = assign_patches(&positions, &anchors);
+    let anchor_of_node: std::collections::HashMap<usize, usize> =
+        anchors.iter().enumerate().map(|(k, a)| (a.node, k)).collect();
+    // The reference→anchor estimate of each anchor k ≥ 1 (index into `pairs`).
+    let anchor_pair: Vec<Option<usize>> = anchors
+        .iter()
+        .enumerate()
+        .map(|(k, a)| {
+            if k == 0 {
+                None
+            } else {
+                pairs.iter().position(|p| p.kind == PairKind::RefAnchor && p.b == a.node)
+            }
+        })
+        .collect();
+    let todo: Vec<usize> =
+        (0..positions.len()).filter(|n| !anchor_of_node.contains_key(n)).collect();
+    progress.stage("pairs", todo.len() as u64);
+    let estimates: Vec<(usize, PairKind, PairEstimate)> = todo
+        .par_iter()
+        .map(|&node| {
+            let k = patch[node];
+            let (a_prep, a_node, kind) = if k == 0 {
+                (&ref_prep, reference, PairKind::RefSpaxel)
+            } else {
+                (&anchor_preps[k - 1], anchors[k].node, PairKind::AnchorSpaxel)
+            };
+            let est = match prep(node) {
+                Ok(p) => estimate_pair(a_prep, &p, &cfg.pair),
+                // A spectrum too damaged to smooth gives an estimate with no bin.
+                Err(_) => crate::xcorr::combine(Vec::new(), &cfg.pair),
+            };
+            progress.inc(1);
+            (a_node, kind, est)
+        })
+        .collect();
+    progress.finish_stage();
+    let pairs_s = t3.elapsed().as_secs_f64();
+
+    // Assemble the per-spaxel results.
+    let mut spaxels: Vec<SpaxelResult> = selection
+        .spaxels
+        .iter()
+        .enumerate()
+        .map(|(n, s)| SpaxelResult {
+            index: s.index,
+            x: s.x,
+            y: s.y,
+            snr: s.snr,
+            v_kms: f64::NAN,
+            sigma_kms: f64::NAN,
+            n_bins_pass: 0,
+            c_min: f64::INFINITY,
+            patch: patch[n],
+            fit: false,
+            anchor_failed: false,
+            at_edge: false,
+        })
+        .collect();
+    {
+        let r = &mut spaxels[reference];
+        r.v_kms = 0.0;
+        r.sigma_kms = 0.0;
+        r.n_bins_pass = cfg.pair.n_bins;
+        r.c_min = 0.0;
+        r.fit = true;
+        r.patch = 0;
+    }
+    for (k, a) in anchors.iter().enumerate().skip(1) {
+        let est = &pairs[anchor_pair[k].expect("every placed anchor has its estimate")].estimate;
+        set_from_estimate(&mut spaxels[a.node], est, (0.0, 0.0), true);
+        spaxels[a.node].patch = k;
+    }
+    for (&node, (a_node, kind, est)) in todo.iter().zip(estimates) {
+        let base = match kind {
+            PairKind::AnchorSpaxel => {
+                let anchor = &spaxels[a_node];
+                (anchor.fit, (anchor.v_kms, anchor.sigma_kms))
+            }
+            _ => (true, (0.0, 0.0)),
+        };
+        set_from_estimate(&mut spaxels[node], &est, base.1, base.0);
+        pairs.push(PairRecord { a: a_node, b: node, kind, estimate: est });
+    }
+    let timings = MapTimings {
+        select_s,
+        redshift_s,
+        anchors_s,
+        pairs_s,
+        total_s: t0.elapsed().as_secs_f64(),
+    };
+    Ok(LocalMap {
+        config: cfg.clone(),
+        nx: cube.nx,
+        ny: cube.ny,
+        spaxels,
+        reference,
+        anchors,
+        pairs,
+        redshift,
+        redshift_source,
+        moments: mom,
+        pa_deg,
+        selection,
+        timings,
+        warnings,
+    })
+}
+
+/// Fill a spaxel's result from its own pair estimate, added to its anchor's velocity `base`
+/// (`(v, σ)`, km/s) when `base_fit`.
+fn set_from_estimate(s: &mut SpaxelResult, est: &PairEstimate, base: (f64, f64), base_fit: bool) {
+    s.n_bins_pass = est.n_bins_pass;
+    s.c_min = est.c_min;
+    s.at_edge = est.bins.iter().any(|b| b.at_edge_ab || b.at_edge_ba);
+    s.anchor_failed = est.fit && !base_fit;
+    if est.fit && base_fit {
+        let (v, sd) = vector_add(base, (est.dv_kms, est.sigma_kms));
+        s.v_kms = v;
+        s.sigma_kms = sd;
+        s.fit = true;
+    }
+}
+
+/// Mean flux over a spaxel's good pixels (its white-light value); 0 when none.
+fn mean_good_flux(cube: &Cube, index: usize) -> f64 {
+    let (f, g) = (cube.flux_of(index), cube.good_of(index));
+    let (mut s, mut n) = (0.0, 0usize);
+    for (v, ok) in f.iter().zip(g) {
+        if *ok && v.is_finite() {
+            s += *v as f64;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        0.0
+    } else {
+        s / n as f64
+    }
+}
+
+/// Measure the galaxy's redshift from the reference spectrum against the bundled template.
+fn measure_redshift(ref_spec: &crate::Spectrum, cfg: &MapConfig) -> Result<f64> {
+    let t = crate::mock::template::Template::bundled(REDSHIFT_TEMPLATE)?;
+    let tpl = crate::Spectrum {
+        wave_aa: t.rest_wave_aa.clone(),
+        flux: t.flux.clone(),
+        ivar: vec![1.0; t.flux.len()],
+        good: t.good.clone(),
+    };
+    let rcfg = RedshiftConfig { smooth: cfg.smooth.clone(), mask: cfg.mask.clone(), ..Default::default() };
+    let r = measure_cz(ref_spec, &tpl, &rcfg);
+    if r.status != "ok" {
+        return Err(Error::data(format!(
+            "the galaxy's redshift could not be measured from the reference spectrum ({}); give it with --z",
+            r.reason
+        )));
+    }
+    Ok(r.cz_kms / crate::consts::C_KMS)
+}
+
+/// Place the eight outer anchors; returns them (without the centre) and their prepared
+/// spectra, and pushes every reference→candidate estimate made into `pairs`.
+#[allow(clippy::too_many_arguments)]
+fn place_anchors(
+    cube: &Cube,
+    positions: &[(usize, usize)],
+    snr: &[f64],
+    reference: usize,
+    ref_prep: &Prepared,
+    pa_deg: f64,
+    cfg: &MapConfig,
+    prep: &(dyn Fn(usize) -> Result<Prepared> + Sync),
+    pairs: &mut Vec<PairRecord>,
+    warnings: &mut Vec<String>,
+    progress: &dyn Progress,
+) -> Result<(Vec<Anchor>, Vec<Prepared>)> {
+    let mut node_at = vec![usize::MAX; cube.nspaxels()];
+    for (n, &(x, y)) in positions.iter().enumerate() {
+        node_at[cube.index(x, y)] = n;
+    }
+    let lookup = |x: usize, y: usize| {
+        let n = node_at[cube.index(x, y)];
+        (n != usize::MAX).then_some(n)
+    };
+    let (x0, y0) = positions[reference];
+    let acfg = &cfg.anchors;
+    let snr_min = acfg.min_snr.max(acfg.snr_frac * snr[reference]);
+    progress.stage("anchors", RAYS.len() as u64);
+    // Each ray independently, in parallel; results in ray order.
+    let per_ray: Vec<(Option<(Anchor, Prepared)>, Vec<PairRecord>, Option<String>)> = RAYS
+        .par_iter()
+        .map(|&(name, offset, radius_slot)| {
+            let dir = ray_direction(pa_deg, offset);
+            let cands = ray_candidates(x0, y0, dir, cube.nx, cube.ny, &lookup);
+            let mut records = Vec::new();
+            let result = if cands.is_empty() {
+                None
+            } else if let Some(radii) = acfg.radii {
+                // Given radius: the candidate nearest to it.
+                let r = radii[radius_slot];
+                let &(rr, node) = cands
+                    .iter()
+                    .min_by(|a, b| (a.0 - r).abs().total_cmp(&(b.0 - r).abs()))
+                    .expect("not empty");
+                prep(node).ok().map(|p| {
+                    let est = estimate_pair(ref_prep, &p, &cfg.pair);
+                    records.push(PairRecord { a: reference, b: node, kind: PairKind::RefAnchor, estimate: est });
+                    (Anchor { name: name.into(), node, x: positions[node].0, y: positions[node].1, radius: rr }, p)
+                })
+            } else {
+                let extent = cands.last().map(|c| c.0).unwrap_or(0.0);
+                let mut chosen = None;
+                for &(rr, node) in cands.iter().rev() {
+                    if rr > acfg.max_radius_frac * extent || !(snr[node] >= snr_min) {
+                        continue;
+                    }
+                    let Ok(p) = prep(node) else { continue };
+                    let est = estimate_pair(ref_prep, &p, &cfg.pair);
+                    let all_pass = est.fit && est.n_bins_pass == cfg.pair.n_bins;
+                    records.push(PairRecord {
+                        a: reference,
+                        b: node,
+                        kind: if all_pass { PairKind::RefAnchor } else { PairKind::AnchorCandidate },
+                        estimate: est,
+                    });
+                    if all_pass {
+                        chosen = Some((
+                            Anchor { name: name.into(), node, x: positions[node].0, y: positions[node].1, radius: rr },
+                            p,
+                        ));
+                        break;
+                    }
+                }
+                chosen
+            };
+            progress.inc(1);
+            let warn = match &result {
+                None => Some(format!("anchor {name}: no usable spaxel on this ray; its patch goes to the neighbouring anchors")),
+                Some((a, _)) => {
+                    let fit = records.iter().any(|r| r.b == a.node && r.estimate.fit);
+                    (!fit).then(|| format!(
+                        "anchor {name} at ({}, {}): its estimate against the reference is not fit; its patch is not mapped",
+                        a.x, a.y
+                    ))
+                }
+            };
+            (result, records, warn)
+        })
+        .collect();
+    progress.finish_stage();
+    let mut anchors = Vec::new();
+    let mut preps = Vec::new();
+    for (res, records, warn) in per_ray {
+        pairs.extend(records);
+        if let Some(w) = warn {
+            warnings.push(w);
+        }
+        if let Some((a, p)) = res {
+            // Two rays can land on the same spaxel in a tiny footprint: keep the first.
+            if a.node != reference && !anchors.iter().any(|b: &Anchor| b.node == a.node) {
+                anchors.push(a);
+                preps.push(p);
+            }
+        }
+    }
+    Ok((anchors, preps))
+}

@@ -1,0 +1,730 @@
+//! The paper's pairwise estimator: the velocity difference between two spectra from the
+//! weighted cross-correlation of a smoothed, shifted spectrum with a raw one (paper §2, eq. 1),
+//! in four wavelength bins and both directions, with the symmetry criterion (eq. 2).
+//!
+//! # Conventions
+//!
+//! A pair (A, B) estimates `dv = v_B − v_A` (km/s, positive when B is more redshifted), in the
+//! sense `λ_B / λ_A = 1 + dv/c` for the same rest feature. For two spaxels of one galaxy with
+//! rest-frame velocities v (v = c (z − z_sys)/(1 + z_sys), the DAP convention), this is
+//! `(1 + v_B/c)/(1 + v_A/c) − 1`, equal to v_B − v_A to within v_A·dv/c (0.1 km/s at
+//! 200 × 160 km/s). Against a rest-frame template it is exactly the DAP's cz.
+//!
+//! # One bin, one direction
+//!
+//! Direction AB: A is smoothed ([`crate::smooth`]), the model is evaluated *exactly* at the
+//! shifted wavelengths λ_{B,i} / (1 + dv/c) (no interpolation between pixels), and correlated
+//! with the raw flux of B at λ_{B,i}:
+//!
+//! ```text
+//! r(dv) = Σ w_i ΔS_i ΔF_i / sqrt(Σ w_i ΔS_i² · Σ w_i ΔF_i²),   w_i = 1/σ_{B,i}²,
+//! ```
+//!
+//! with ΔS, ΔF the values minus their w-weighted means, all sums over the pixels i of the bin
+//! where B is usable *and* A's model is valid at that trial shift (both A pixels around the
+//! shifted wavelength usable). `dv_ab` maximises r over `center ± range` (coarse grid, then
+//! Brent's method in the bracket around the best grid point). A maximum at the first or last
+//! grid point is flagged (`at_edge_ab`) and gives no value.
+//!
+//! Direction BA (the mirror): B smoothed and evaluated at λ_{A,i} (1 + dv/c), correlated with
+//! raw A, weights 1/σ_A². Its maximiser `dv` is the mirror's estimate of v_B − v_A, and it is
+//! reported as `dv_ba_kms = −dv`, the estimate of v_A − v_B, so that the symmetry
+//! `dv_ab ≈ −dv_ba` holds exactly (not only to first order) even at redshift-size shifts.
+//!
+//! # Bins
+//!
+//! `n_bins` (4) bins of equal pixel count on B's grid (equal width in ln λ, i.e. in velocity),
+//! spanning the pixels where B is usable and A's model is valid at the search centre. The
+//! mirror uses the same wavelength limits carried into A's frame by the search centre, so each
+//! bin holds the same spectral features in both directions. Or give `bin_edges_aa`.
+//!
+//! # Criterion, c_min and the combination
+//!
+//! Bin j passes at scale c when `|dv_ab + dv_ba| ≤ c · max(0.05 |dv_ab − dv_ba|, 10 km/s)`,
+//! i.e. when `c ≥ c_min,j = |dv_ab + dv_ba| / max(0.05 |dv_ab − dv_ba|, 10 km/s)` (∞ when a
+//! direction has no value). The pair is *fit* when at least `min_bins_pass` (2) bins pass at
+//! `crit_scale`; then `dv_kms` is the mean of the 2k passing estimates {dv_ab,j, −dv_ba,j}
+//! and `sigma_kms` their standard deviation (population form, divisor 2k, as numpy's `std`).
+//! The pair's `c_min` is the smallest c at which `min_bins_pass` bins pass: the
+//! `min_bins_pass`-th smallest c_min,j.
+
+pub mod redshift;
+
+use crate::consts::C_KMS;
+use crate::smooth::{LogGrid, SmoothConfig, SmoothModel, Smoother};
+use crate::spectrum::lines::LineMask;
+use crate::{Error, Result, Spectrum};
+
+/// Settings of the pairwise estimator.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct PairConfig {
+    /// Number of wavelength bins (equal pixel counts on the log grid). Default 4 (the paper).
+    pub n_bins: usize,
+    /// Bin edges in B's observed frame, Å, `n_bins + 1` increasing values; `None` (default)
+    /// = automatic equal-pixel bins over the common usable range.
+    pub bin_edges_aa: Option<Vec<f64>>,
+    /// Centre of the search range for v_B − v_A, km/s. Default 0.
+    pub center_kms: f64,
+    /// Half-width of the search range, km/s: dv is searched in center ± range. Default 800.
+    pub range_kms: f64,
+    /// Step of the coarse grid over the search range, km/s. Default 20 (0.29 MaNGA pixel;
+    /// the correlation peak is ≳ 150 km/s wide).
+    pub coarse_step_kms: f64,
+    /// Tolerance of the Brent refinement of the peak, km/s. Default 0.01.
+    pub tol_kms: f64,
+    /// Criterion scale c (`--crit-scale`). Default 1.
+    pub crit_scale: f64,
+    /// Fractional part of the criterion (the paper's 0.05). Default 0.05.
+    pub crit_frac: f64,
+    /// Floor of the criterion, km/s (the paper's 10 km/s). Default 10.
+    pub crit_floor_kms: f64,
+    /// Bins that must pass for the pair to count as fit. Default 2 (of 4, the paper).
+    pub min_bins_pass: usize,
+    /// Fewest pixels a bin's correlation may use at a trial shift; fewer gives no value.
+    /// Default 50.
+    pub min_pixels: usize,
+}
+
+impl Default for PairConfig {
+    fn default() -> Self {
+        PairConfig {
+            n_bins: 4,
+            bin_edges_aa: None,
+            center_kms: 0.0,
+            range_kms: 800.0,
+            coarse_step_kms: 20.0,
+            tol_kms: 0.01,
+            crit_scale: 1.0,
+            crit_frac: 0.05,
+            crit_floor_kms: 10.0,
+            min_bins_pass: 2,
+            min_pixels: 50,
+        }
+    }
+}
+
+impl PairConfig {
+    /// Check the values; one sentence naming the bad option.
+    pub fn validate(&self) -> Result<()> {
+        if self.n_bins == 0 || self.n_bins > 64 {
+            return Err(Error::config(format!("n_bins must be 1..64, got {}", self.n_bins)));
+        }
+        if let Some(e) = &self.bin_edges_aa {
+            if e.len() != self.n_bins + 1 || e.windows(2).any(|w| !(w[1] > w[0])) {
+                return Err(Error::config(format!(
+                    "bin edges must be {} increasing wavelengths, got {:?}",
+                    self.n_bins + 1,
+                    e
+                )));
+            }
+        }
+        if !(self.range_kms.is_finite() && self.range_kms > 0.0 && self.range_kms < 0.5 * C_KMS) {
+            return Err(Error::config(format!(
+                "search range must be in (0, {}) km/s, got {}",
+                0.5 * C_KMS,
+                self.range_kms
+            )));
+        }
+        if !(self.center_kms.is_finite()
+            && (self.center_kms - self.range_kms) > -0.9 * C_KMS
+            && self.center_kms < C_KMS)
+        {
+            return Err(Error::config(format!(
+                "search centre {} km/s is not usable with range {} km/s",
+                self.center_kms, self.range_kms
+            )));
+        }
+        if !(self.coarse_step_kms.is_finite()
+            && self.coarse_step_kms > 0.0
+            && self.coarse_step_kms * 2.0 < self.range_kms)
+        {
+            return Err(Error::config(format!(
+                "coarse step must be positive and below half the range, got {} km/s",
+                self.coarse_step_kms
+            )));
+        }
+        if (2.0 * self.range_kms / self.coarse_step_kms) > 1e6 {
+            return Err(Error::config("search grid too fine: over a million trial shifts"));
+        }
+        if !(self.tol_kms.is_finite() && self.tol_kms > 0.0) {
+            return Err(Error::config(format!("tolerance must be positive, got {}", self.tol_kms)));
+        }
+        if !(self.crit_scale.is_finite() && self.crit_scale >= 0.0) {
+            return Err(Error::config(format!(
+                "crit scale must be finite and >= 0, got {}",
+                self.crit_scale
+            )));
+        }
+        if !(self.crit_frac >= 0.0 && self.crit_floor_kms >= 0.0) {
+            return Err(Error::config("criterion fraction and floor must be >= 0"));
+        }
+        if self.min_bins_pass == 0 || self.min_bins_pass > self.n_bins {
+            return Err(Error::config(format!(
+                "min bins passing must be 1..={}, got {}",
+                self.n_bins, self.min_bins_pass
+            )));
+        }
+        if self.min_pixels < 3 {
+            return Err(Error::config("min_pixels must be at least 3"));
+        }
+        Ok(())
+    }
+}
+
+/// One spectrum made ready for the estimator: built once per spaxel and reused for all its pairs.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// Wavelengths, Å (vacuum, observed frame).
+    pub wave_aa: Vec<f64>,
+    /// Raw flux.
+    pub flux: Vec<f64>,
+    /// Weights 1/σ² = ivar where usable, 0 elsewhere.
+    pub weight: Vec<f64>,
+    /// Usable pixels: good ∧ finite ∧ ivar > 0 ∧ not line-masked.
+    pub usable: Vec<bool>,
+    /// Number of usable pixels.
+    pub n_usable: usize,
+    /// Weighted mean flux over the usable pixels (subtracted before summing, for accuracy).
+    pub flux_ref: f64,
+    /// The smoothed model of the flux (evaluable at any wavelength).
+    pub model: SmoothModel,
+}
+
+impl Prepared {
+    /// The log-λ grid (from the model).
+    pub fn grid(&self) -> &LogGrid {
+        self.model.grid()
+    }
+    /// Number of pixels.
+    pub fn len(&self) -> usize {
+        self.wave_aa.len()
+    }
+    /// True if there are no pixels.
+    pub fn is_empty(&self) -> bool {
+        self.wave_aa.is_empty()
+    }
+}
+
+/// Fewest usable pixels [`prepare`] accepts.
+pub const MIN_USABLE_PIXELS: usize = 20;
+
+/// Make `spec` ready: usable = good ∧ finite flux ∧ finite ivar > 0 ∧ not masked by `mask`;
+/// weights 1/σ²; the smoothed model per `smooth`.
+pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Result<Prepared> {
+    let n = spec.len();
+    if spec.flux.len() != n || spec.ivar.len() != n || spec.good.len() != n {
+        return Err(Error::data("spectrum arrays differ in length"));
+    }
+    let mut usable = vec![false; n];
+    let mut weight = vec![0.0; n];
+    let (mut sw, mut swf) = (0.0, 0.0);
+    let mut n_usable = 0;
+    for i in 0..n {
+        let ok = spec.good[i]
+            && spec.flux[i].is_finite()
+            && spec.ivar[i].is_finite()
+            && spec.ivar[i] > 0.0
+            && !mask.is_masked(spec.wave_aa[i]);
+        if ok {
+            usable[i] = true;
+            weight[i] = spec.ivar[i];
+            sw += spec.ivar[i];
+            swf += spec.ivar[i] * spec.flux[i];
+            n_usable += 1;
+        }
+    }
+    if n_usable < MIN_USABLE_PIXELS {
+        return Err(Error::data(format!(
+            "spectrum has {n_usable} usable pixels (good, unmasked, ivar > 0); at least {MIN_USABLE_PIXELS} are needed"
+        )));
+    }
+    let grid = LogGrid::new(&spec.wave_aa, &usable)?;
+    let model = SmoothModel::build(grid, &spec.flux, &weight, smooth)?;
+    Ok(Prepared {
+        wave_aa: spec.wave_aa.clone(),
+        flux: spec.flux.clone(),
+        weight,
+        usable,
+        n_usable,
+        flux_ref: swf / sw,
+        model,
+    })
+}
+
+/// One wavelength bin's two estimates and its criterion.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BinEstimate {
+    /// Bin limits in B's observed frame, Å.
+    pub lo_aa: f64,
+    pub hi_aa: f64,
+    /// Estimate of v_B − v_A from smoothing A (km/s); `None` at the range edge or no overlap.
+    pub dv_ab_kms: Option<f64>,
+    /// Estimate of v_A − v_B from smoothing B (km/s); `None` at the range edge or no overlap.
+    pub dv_ba_kms: Option<f64>,
+    /// The AB correlation peaked at the edge of the search range.
+    pub at_edge_ab: bool,
+    /// The BA correlation peaked at the edge of the search range.
+    pub at_edge_ba: bool,
+    /// Passes the criterion at `crit_scale`.
+    pub pass: bool,
+    /// Smallest criterion scale at which this bin passes (∞ without both values).
+    pub c_min: f64,
+}
+
+/// The estimate for one pair (A, B).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PairEstimate {
+    /// v_B − v_A, km/s: mean of the passing estimates; NaN unless `fit`.
+    pub dv_kms: f64,
+    /// Standard deviation of the passing estimates, km/s; NaN unless `fit`.
+    pub sigma_kms: f64,
+    /// Bins passing the criterion at `crit_scale`.
+    pub n_bins_pass: usize,
+    /// At least `min_bins_pass` bins pass.
+    pub fit: bool,
+    /// Smallest criterion scale at which `min_bins_pass` bins pass (∞ if never).
+    pub c_min: f64,
+    /// Per-bin details.
+    pub bins: Vec<BinEstimate>,
+}
+
+/// `c_min` of one bin: |a + b| / max(frac |a − b|, floor). ∞ if a value is missing.
+pub fn bin_c_min(dv_ab: Option<f64>, dv_ba: Option<f64>, frac: f64, floor_kms: f64) -> f64 {
+    match (dv_ab, dv_ba) {
+        (Some(a), Some(b)) => {
+            let den = (frac * (a - b).abs()).max(floor_kms);
+            let s = (a + b).abs();
+            if den > 0.0 {
+                s / den
+            } else if s == 0.0 {
+                0.0
+            } else {
+                f64::INFINITY
+            }
+        }
+        _ => f64::INFINITY,
+    }
+}
+
+/// Combine per-bin estimates into the pair estimate (criterion, mean, σ, c_min).
+pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
+    let mut vals = Vec::with_capacity(2 * bins.len());
+    let mut cmins = Vec::with_capacity(bins.len());
+    for b in bins.iter_mut() {
+        b.c_min = bin_c_min(b.dv_ab_kms, b.dv_ba_kms, cfg.crit_frac, cfg.crit_floor_kms);
+        b.pass = b.c_min.is_finite() && b.c_min <= cfg.crit_scale;
+        cmins.push(b.c_min);
+        if b.pass {
+            vals.push(b.dv_ab_kms.unwrap());
+            vals.push(-b.dv_ba_kms.unwrap());
+        }
+    }
+    let n_pass = bins.iter().filter(|b| b.pass).count();
+    cmins.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let c_min = if cfg.min_bins_pass >= 1 && cmins.len() >= cfg.min_bins_pass {
+        cmins[cfg.min_bins_pass - 1]
+    } else {
+        f64::INFINITY
+    };
+    let fit = n_pass >= cfg.min_bins_pass;
+    let (dv, sd) = if fit {
+        let m = vals.iter().sum::<f64>() / vals.len() as f64;
+        let v = vals.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / vals.len() as f64;
+        (m, v.sqrt())
+    } else {
+        (f64::NAN, f64::NAN)
+    };
+    PairEstimate { dv_kms: dv, sigma_kms: sd, n_bins_pass: n_pass, fit, c_min, bins }
+}
+
+/// Weighted sums of one bin at one trial shift (values offset by the spectra's means).
+#[derive(Debug, Clone, Copy, Default)]
+struct Sums {
+    n: usize,
+    w: f64,
+    wa: f64,
+    wb: f64,
+    waa: f64,
+    wbb: f64,
+    wab: f64,
+}
+
+impl Sums {
+    #[inline]
+    fn r(&self, min_pixels: usize) -> f64 {
+        if self.n < min_pixels || self.w <= 0.0 {
+            return f64::NAN;
+        }
+        let caa = self.waa - self.wa * self.wa / self.w;
+        let cbb = self.wbb - self.wb * self.wb / self.w;
+        let cab = self.wab - self.wa * self.wb / self.w;
+        if caa <= 0.0 || cbb <= 0.0 {
+            return f64::NAN;
+        }
+        cab / (caa * cbb).sqrt()
+    }
+}
+
+/// One direction: `src` smoothed and shifted, `tgt` raw; `sign` = +1 (AB) or −1 (BA).
+struct Direction<'a> {
+    src: &'a Prepared,
+    tgt: &'a Prepared,
+    sign: f64,
+    /// Pixel ranges of the bins on the target grid.
+    bins: Vec<(usize, usize)>,
+}
+
+impl Direction<'_> {
+    /// Fill `buf[lo..hi]` with the source model at the target pixels shifted for a trial
+    /// v_B − v_A of `dv` km/s.
+    fn fill(&self, dv: f64, lo: usize, hi: usize, buf: &mut [f64]) {
+        let q = self.sign * (dv / C_KMS).ln_1p();
+        let gs = self.src.grid();
+        let gt = self.tgt.grid();
+        if gt.uniform {
+            let u_start = (gt.ln_of(lo) - q - gs.x0) / gs.h;
+            gs_eval(&self.src.model, u_start, gt.h / gs.h, &mut buf[lo..hi]);
+        } else {
+            for (i, b) in buf[lo..hi].iter_mut().enumerate() {
+                let x = gt.ln_of(lo + i) - q;
+                *b = self.src.model.eval_ln(x).unwrap_or(f64::NAN);
+            }
+        }
+    }
+
+    /// Sums of bin pixel range `lo..hi` from a filled buffer.
+    #[inline]
+    fn sums(&self, lo: usize, hi: usize, buf: &[f64]) -> Sums {
+        let (ra, rb) = (self.src.flux_ref, self.tgt.flux_ref);
+        let (fl, wt) = (&self.tgt.flux, &self.tgt.weight);
+        let mut s = Sums::default();
+        for i in lo..hi {
+            let a = buf[i];
+            let w = wt[i];
+            // w > 0 only at usable target pixels; NaN a = invalid model.
+            if w > 0.0 && a.is_finite() {
+                let a = a - ra;
+                let b = fl[i] - rb;
+                s.n += 1;
+                s.w += w;
+                s.wa += w * a;
+                s.wb += w * b;
+                s.waa += w * a * a;
+                s.wbb += w * b * b;
+                s.wab += w * a * b;
+            }
+        }
+        s
+    }
+
+    /// r of bin `j` at trial dv.
+    fn r_bin(&self, j: usize, dv: f64, buf: &mut [f64], min_pixels: usize) -> f64 {
+        let (lo, hi) = self.bins[j];
+        self.fill(dv, lo, hi, buf);
+        self.sums(lo, hi, buf).r(min_pixels)
+    }
+
+    /// Search every bin: returns per bin (value, at_edge).
+    fn search(&self, cfg: &PairConfig, buf: &mut [f64]) -> Vec<(Option<f64>, bool)> {
+        let nb = self.bins.len();
+        let lo = self.bins.iter().map(|b| b.0).min().unwrap_or(0);
+        let hi = self.bins.iter().map(|b| b.1).max().unwrap_or(0);
+        let ng = (2.0 * cfg.range_kms / cfg.coarse_step_kms).round() as usize + 1;
+        let step = 2.0 * cfg.range_kms / (ng - 1) as f64;
+        let v0 = cfg.center_kms - cfg.range_kms;
+        let mut best = vec![(f64::NEG_INFINITY, usize::MAX); nb];
+        let mut rgrid = vec![f64::NAN; nb * ng];
+        if lo < hi {
+            for g in 0..ng {
+                let dv = v0 + g as f64 * step;
+                self.fill(dv, lo, hi, buf);
+                for (j, &(blo, bhi)) in self.bins.iter().enumerate() {
+                    let r = self.sums(blo, bhi, buf).r(cfg.min_pixels);
+                    rgrid[j * ng + g] = r;
+                    if r.is_finite() && r > best[j].0 {
+                        best[j] = (r, g);
+                    }
+                }
+            }
+        }
+        let mut out = Vec::with_capacity(nb);
+        for j in 0..nb {
+            let (rb, g) = best[j];
+            if g == usize::MAX || rb <= 0.0 {
+                out.push((None, false));
+                continue;
+            }
+            if g == 0 || g == ng - 1 {
+                out.push((None, true));
+                continue;
+            }
+            let (a, b) = (v0 + (g - 1) as f64 * step, v0 + (g + 1) as f64 * step);
+            let mut f = |dv: f64| {
+                let r = self.r_bin(j, dv, buf, cfg.min_pixels);
+                if r.is_finite() {
+                    -r
+                } else {
+                    f64::INFINITY
+                }
+            };
+            let (x, fx) = brent_min(&mut f, a, v0 + g as f64 * step, b, -rb, cfg.tol_kms);
+            if fx.is_finite() {
+                out.push((Some(x), false));
+            } else {
+                out.push((None, false));
+            }
+        }
+        out
+    }
+}
+
+#[inline]
+fn gs_eval(model: &SmoothModel, u_start: f64, du: f64, out: &mut [f64]) {
+    model.eval_u_uniform(u_start, du, out);
+}
+
+/// Brent's minimisation of `f` in `[a, b]`, starting at `x0` (with value `f0`) inside.
+/// Returns (x, f(x)). `tol` is the absolute tolerance in x.
+pub(crate) fn brent_min(
+    f: &mut dyn FnMut(f64) -> f64,
+    a: f64,
+    x0: f64,
+    b: f64,
+    f0: f64,
+    tol: f64,
+) -> (f64, f64) {
+    const CGOLD: f64 = 0.381_966_011_250_105;
+    let (mut a, mut b) = (a.min(b), a.max(b));
+    let (mut x, mut w, mut v) = (x0, x0, x0);
+    let (mut fx, mut fw, mut fv) = (f0, f0, f0);
+    let mut d: f64 = 0.0;
+    let mut e: f64 = 0.0;
+    for _ in 0..200 {
+        let xm = 0.5 * (a + b);
+        let tol1 = tol * 0.5 + 1e-12 * x.abs();
+        let tol2 = 2.0 * tol1;
+        if (x - xm).abs() <= tol2 - 0.5 * (b - a) {
+            break;
+        }
+        let mut golden = true;
+        if e.abs() > tol1 {
+            let r = (x - w) * (fx - fv);
+            let mut q = (x - v) * (fx - fw);
+            let mut p = (x - v) * q - (x - w) * r;
+            q = 2.0 * (q - r);
+            if q > 0.0 {
+                p = -p;
+            }
+            q = q.abs();
+            let etemp = e;
+            e = d;
+            if !(p.abs() >= (0.5 * q * etemp).abs() || p <= q * (a - x) || p >= q * (b - x)) {
+                d = p / q;
+                let u = x + d;
+                if u - a < tol2 || b - u < tol2 {
+                    d = if xm - x >= 0.0 { tol1 } else { -tol1 };
+                }
+                golden = false;
+            }
+        }
+        if golden {
+            e = if x >= xm { a - x } else { b - x };
+            d = CGOLD * e;
+        }
+        let u = if d.abs() >= tol1 { x + d } else { x + if d >= 0.0 { tol1 } else { -tol1 } };
+        let fu = f(u);
+        if fu <= fx {
+            if u >= x {
+                a = x;
+            } else {
+                b = x;
+            }
+            v = w;
+            fv = fw;
+            w = x;
+            fw = fx;
+            x = u;
+            fx = fu;
+        } else {
+            if u < x {
+                a = u;
+            } else {
+                b = u;
+            }
+            if fu <= fw || w == x {
+                v = w;
+                fv = fw;
+                w = u;
+                fw = fu;
+            } else if fu <= fv || v == x || v == w {
+                v = u;
+                fv = fu;
+            }
+        }
+    }
+    (x, fx)
+}
+
+/// Pixel ranges on `tgt` for wavelength limits `[lo, hi]` scaled by `scale` (λ_tgt = λ · scale).
+fn range_for(tgt: &Prepared, lo_aa: f64, hi_aa: f64, scale: f64, last: bool) -> (usize, usize) {
+    let (l, h) = (lo_aa * scale, hi_aa * scale);
+    let a = tgt.wave_aa.partition_point(|&w| w < l);
+    let b = if last {
+        tgt.wave_aa.partition_point(|&w| w <= h)
+    } else {
+        tgt.wave_aa.partition_point(|&w| w < h)
+    };
+    (a, b.max(a))
+}
+
+/// The bins' wavelength limits (B frame, Å): explicit, or equal pixel counts over the pixels
+/// where B is usable and A's model is valid at the search centre.
+fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut [f64]) -> Vec<(f64, f64)> {
+    if let Some(e) = &cfg.bin_edges_aa {
+        return e.windows(2).map(|w| (w[0], w[1])).collect();
+    }
+    let dir = Direction { src: a, tgt: b, sign: 1.0, bins: Vec::new() };
+    let n = b.len();
+    dir.fill(cfg.center_kms, 0, n, buf);
+    let first = (0..n).find(|&i| b.usable[i] && buf[i].is_finite());
+    let last = (0..n).rev().find(|&i| b.usable[i] && buf[i].is_finite());
+    let (first, last) = match (first, last) {
+        (Some(f), Some(l)) if l > f => (f, l),
+        _ => return Vec::new(),
+    };
+    let npx = last - first + 1;
+    let nb = cfg.n_bins;
+    (0..nb)
+        .map(|j| {
+            let s = first + j * npx / nb;
+            let e = first + (j + 1) * npx / nb; // exclusive
+            // Limits halfway between pixels so that no pixel is on a boundary.
+            let lo = if s == 0 { b.wave_aa[0] * (1.0 - 1e-9) } else { (b.wave_aa[s - 1] * b.wave_aa[s]).sqrt() };
+            let hi = if e >= n { b.wave_aa[n - 1] * (1.0 + 1e-9) } else { (b.wave_aa[e - 1] * b.wave_aa[e]).sqrt() };
+            (lo, hi)
+        })
+        .collect()
+}
+
+/// The pairwise estimate between `a` and `b` (see the module docs): dv = v_B − v_A.
+///
+/// `cfg` must be valid ([`PairConfig::validate`]); an invalid one gives a no-fit estimate.
+pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstimate {
+    if cfg.validate().is_err() {
+        return combine(Vec::new(), &PairConfig { min_bins_pass: 1, ..PairConfig::default() });
+    }
+    let mut buf = vec![f64::NAN; a.len().max(b.len())];
+    let limits = bin_limits(a, b, cfg, &mut buf);
+    if limits.is_empty() {
+        let bins = (0..cfg.n_bins)
+            .map(|_| BinEstimate {
+                lo_aa: f64::NAN,
+                hi_aa: f64::NAN,
+                dv_ab_kms: None,
+                dv_ba_kms: None,
+                at_edge_ab: false,
+                at_edge_ba: false,
+                pass: false,
+                c_min: f64::INFINITY,
+            })
+            .collect();
+        return combine(bins, cfg);
+    }
+    let nl = limits.len();
+    let scale_a = 1.0 / (1.0 + cfg.center_kms / C_KMS);
+    let ab = Direction {
+        src: a,
+        tgt: b,
+        sign: 1.0,
+        bins: limits
+            .iter()
+            .enumerate()
+            .map(|(j, &(l, h))| range_for(b, l, h, 1.0, j + 1 == nl))
+            .collect(),
+    };
+    let ba = Direction {
+        src: b,
+        tgt: a,
+        sign: -1.0,
+        bins: limits
+            .iter()
+            .enumerate()
+            .map(|(j, &(l, h))| range_for(a, l, h, scale_a, j + 1 == nl))
+            .collect(),
+    };
+    let rab = ab.search(cfg, &mut buf);
+    let rba = ba.search(cfg, &mut buf);
+    let bins = (0..nl)
+        .map(|j| BinEstimate {
+            lo_aa: limits[j].0,
+            hi_aa: limits[j].1,
+            dv_ab_kms: rab[j].0,
+            dv_ba_kms: rba[j].0.map(|v| -v),
+            at_edge_ab: rab[j].1,
+            at_edge_ba: rba[j].1,
+            pass: false,
+            c_min: f64::INFINITY,
+        })
+        .collect();
+    combine(bins, cfg)
+}
+
+/// The correlation r(dv) of one direction over one wavelength interval (B frame, Å), for
+/// diagnostics and tests: `smoothed` is smoothed and shifted by the trial v_raw − v_smoothed
+/// = `dv_kms`, `raw` is raw. NaN where fewer than `min_pixels` pixels overlap.
+pub fn correlation(
+    smoothed: &Prepared,
+    raw: &Prepared,
+    lo_aa: f64,
+    hi_aa: f64,
+    dv_kms: f64,
+    min_pixels: usize,
+) -> f64 {
+    let dir = Direction {
+        src: smoothed,
+        tgt: raw,
+        sign: 1.0,
+        bins: vec![range_for(raw, lo_aa, hi_aa, 1.0, true)],
+    };
+    let mut buf = vec![f64::NAN; raw.len()];
+    dir.r_bin(0, dv_kms, &mut buf, min_pixels)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn c_min_and_criterion_by_hand() {
+        // sum 4, diff 100 -> max(5, 10) = 10 -> c_min 0.4
+        assert!((bin_c_min(Some(52.0), Some(-48.0), 0.05, 10.0) - 0.4).abs() < 1e-12);
+        // sum 30, diff 400 -> max(20, 10) = 20 -> 1.5
+        assert!((bin_c_min(Some(215.0), Some(-185.0), 0.05, 10.0) - 1.5).abs() < 1e-12);
+        assert!(bin_c_min(None, Some(1.0), 0.05, 10.0).is_infinite());
+        let mk = |ab: f64, ba: f64| BinEstimate {
+            lo_aa: 0.0,
+            hi_aa: 1.0,
+            dv_ab_kms: Some(ab),
+            dv_ba_kms: Some(ba),
+            at_edge_ab: false,
+            at_edge_ba: false,
+            pass: false,
+            c_min: 0.0,
+        };
+        let cfg = PairConfig::default();
+        let bins = vec![mk(100.0, -98.0), mk(104.0, -100.0), mk(215.0, -185.0), mk(0.0, 50.0)];
+        let e = combine(bins, &cfg);
+        assert_eq!(e.n_bins_pass, 2);
+        assert!(e.fit);
+        // passing values 100, 98, 104, 100: mean 100.5, population sd sqrt(4.75)
+        assert!((e.dv_kms - 100.5).abs() < 1e-12);
+        assert!((e.sigma_kms - 4.75f64.sqrt()).abs() < 1e-12);
+        // c_mins: 0.2, 0.4, 1.5, 5 -> pair c_min = 0.4
+        assert!((e.c_min - 0.4).abs() < 1e-12);
+        let e2 = combine(e.bins.clone(), &PairConfig { crit_scale: 0.3, ..cfg.clone() });
+        assert!(!e2.fit && e2.n_bins_pass == 1 && e2.dv_kms.is_nan());
+        let e3 = combine(e.bins, &PairConfig { crit_scale: 1.5, ..cfg });
+        assert_eq!(e3.n_bins_pass, 3);
+    }
+}

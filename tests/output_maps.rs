@@ -1,0 +1,278 @@
+//! maps.fits, posterior.fits and draws.fits: written, then read back with fitsio.
+
+use fitsio::FitsFile;
+use velmap::cube::{CubeMeta, HeaderValue};
+use velmap::output::maps::{
+    mask_names, write_draws, write_local_maps, write_posterior, Draws, HyperSummary, LocalMapImages, PosteriorImages,
+    DONOTUSE, NOTFIT, NOTSELECTED,
+};
+
+fn long_key(f: &mut FitsFile, key: &str) -> String {
+    let k = std::ffi::CString::new(key).unwrap();
+    let (mut status, mut ptr) = (0, std::ptr::null_mut());
+    unsafe { fitsio::sys::ffgkls(f.as_raw(), k.as_ptr(), &mut ptr, std::ptr::null_mut(), &mut status) };
+    assert_eq!(status, 0);
+    let s = unsafe { std::ffi::CStr::from_ptr(ptr) }.to_string_lossy().into_owned();
+    unsafe { fitsio::sys::fffree(ptr as *mut _, &mut status) };
+    s
+}
+
+fn meta() -> CubeMeta {
+    CubeMeta {
+        path: "/data/manga-7991-12701-LOGCUBE.fits.gz".into(),
+        object: Some("7991-12701".into()),
+        ra_deg: Some(258.8275),
+        dec_deg: Some(57.6589),
+        spatial_wcs: vec![
+            ("WCSAXES".into(), HeaderValue::Int(3)),
+            ("CTYPE1".into(), HeaderValue::Str("RA---TAN".into())),
+            ("CTYPE2".into(), HeaderValue::Str("DEC--TAN".into())),
+            ("CRPIX1".into(), HeaderValue::Float(3.0)),
+            ("CRPIX2".into(), HeaderValue::Float(2.0)),
+            ("CRVAL1".into(), HeaderValue::Float(258.8275)),
+            ("CRVAL2".into(), HeaderValue::Float(57.6589)),
+            ("CD1_1".into(), HeaderValue::Float(-0.000138888888888889)),
+            ("CD2_2".into(), HeaderValue::Float(0.000138888888888889)),
+            ("CD3_3".into(), HeaderValue::Float(1.0)),
+        ],
+        ..Default::default()
+    }
+}
+
+const NX: usize = 4;
+const NY: usize = 3;
+
+fn local(meta: &CubeMeta) -> LocalMapImages<'_> {
+    let n = NX * NY;
+    let mut vel: Vec<f64> = (0..n).map(|i| 10.0 * i as f64 - 50.0).collect();
+    let mut mask = vec![0; n];
+    vel[0] = f64::NAN;
+    mask[0] = NOTSELECTED;
+    vel[11] = f64::NAN;
+    mask[11] = NOTFIT;
+    vel[5] = 0.0; // the reference
+    LocalMapImages {
+        meta,
+        nx: NX,
+        ny: NY,
+        vel_ivar: vel.iter().map(|v| if v.is_finite() { 0.01 } else { 0.0 }).collect(),
+        vel_kms: vel,
+        vel_mask: mask,
+        snr: (0..n).map(|i| i as f64 * 2.5).collect(),
+        nbins_pass: (0..n).map(|i| (i % 5) as i32 - 1).collect(),
+        cmin: (0..n).map(|i| 0.5 + i as f64 * 0.25).collect(),
+        patch: (0..n).map(|i| (i % 9) as i32).collect(),
+        ref_xy: (1, 1),
+        ref_cz_kms: Some(8291.8),
+        config_json: r#"{"technique": "anchors", "crit_scale": 1.0, "note": "Δv in km/s"}"#.into(),
+        extra_primary: vec![],
+    }
+}
+
+#[test]
+fn local_maps_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("maps.fits");
+    let meta = meta();
+    let m = local(&meta);
+    write_local_maps(&p, &m).unwrap();
+    let mut f = FitsFile::open(&p).unwrap();
+    let names: Vec<String> = f.iter().map(|h| h.name(&mut FitsFile::open(&p).unwrap()).unwrap_or_default()).collect();
+    drop(names);
+    let ph = f.primary_hdu().unwrap();
+    assert_eq!(ph.read_key::<String>(&mut f, "VELMAPV").unwrap(), env!("CARGO_PKG_VERSION"));
+    assert_eq!(ph.read_key::<String>(&mut f, "VMPROD").unwrap(), "MAPS");
+    assert_eq!(ph.read_key::<String>(&mut f, "OBJECT").unwrap(), "7991-12701");
+    assert_eq!(ph.read_key::<i64>(&mut f, "REFX").unwrap(), 1);
+    assert_eq!(ph.read_key::<f64>(&mut f, "REFCZ").unwrap(), 8291.8);
+    let cfg: serde_json::Value = serde_json::from_str(&long_key(&mut f, "VMCONFIG")).unwrap();
+    assert_eq!(cfg["technique"], "anchors");
+    assert_eq!(cfg["note"], "Δv in km/s"); // non-ASCII survives as a JSON escape
+
+    let h = f.hdu("VEL").unwrap();
+    let vel: Vec<f64> = h.read_image(&mut f).unwrap();
+    assert!(vel[0].is_nan() && vel[11].is_nan());
+    assert_eq!(vel[7], 20.0); // (x=3, y=1) -> data[1, 3]
+    assert_eq!(h.read_key::<String>(&mut f, "BUNIT").unwrap(), "km/s");
+    assert_eq!(h.read_key::<String>(&mut f, "ERRDATA").unwrap(), "VEL_IVAR");
+    assert_eq!(h.read_key::<String>(&mut f, "QUALDATA").unwrap(), "VEL_MASK");
+    assert_eq!(h.read_key::<String>(&mut f, "HDUCLAS2").unwrap(), "DATA");
+    assert_eq!(h.read_key::<String>(&mut f, "CTYPE1").unwrap(), "RA---TAN");
+    assert_eq!(h.read_key::<f64>(&mut f, "CD1_1").unwrap(), -0.000138888888888889);
+    assert_eq!(h.read_key::<i64>(&mut f, "WCSAXES").unwrap(), 2);
+    assert!(h.read_key::<f64>(&mut f, "CD3_3").is_err());
+    assert_eq!(h.read_key::<i64>(&mut f, "NAXIS1").unwrap(), NX as i64);
+    assert_eq!(h.read_key::<i64>(&mut f, "NAXIS2").unwrap(), NY as i64);
+
+    let h = f.hdu("VEL_IVAR").unwrap();
+    assert_eq!(h.read_key::<String>(&mut f, "HDUCLAS3").unwrap(), "INVMSE");
+    assert_eq!(h.read_key::<String>(&mut f, "SCIDATA").unwrap(), "VEL");
+    assert_eq!(h.read_key::<String>(&mut f, "BUNIT").unwrap(), "(km/s)^{-2}");
+    let h = f.hdu("VEL_MASK").unwrap();
+    assert_eq!(h.read_key::<String>(&mut f, "HDUCLAS2").unwrap(), "QUALITY");
+    assert_eq!(h.read_key::<String>(&mut f, "BIT2").unwrap(), "NOTFIT");
+    let mask: Vec<i32> = h.read_image(&mut f).unwrap();
+    assert_eq!(mask[0], NOTSELECTED | DONOTUSE);
+    assert_eq!(mask[11], NOTFIT | DONOTUSE);
+    assert_eq!(mask_names(mask[11]), vec!["NOTFIT", "DONOTUSE"]);
+    assert_eq!(mask.iter().filter(|&&m| m == 0).count(), NX * NY - 2);
+
+    let h = f.hdu("NBINS_PASS").unwrap();
+    assert_eq!(h.read_image::<Vec<i32>>(&mut f).unwrap(), m.nbins_pass);
+    let h = f.hdu("PATCH").unwrap();
+    assert_eq!(h.read_image::<Vec<i32>>(&mut f).unwrap(), m.patch);
+    let h = f.hdu("CMIN").unwrap();
+    assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap(), m.cmin);
+    let h = f.hdu("SNR").unwrap();
+    assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap(), m.snr);
+    assert_eq!(f.num_hdus().unwrap(), 8);
+    if let Some(d) = std::env::var_os("VELMAP_KEEP_FITS") {
+        std::fs::copy(&p, std::path::Path::new(&d).join("maps_sample.fits")).unwrap();
+    }
+}
+
+#[test]
+fn local_maps_refuse_inconsistent_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("maps.fits");
+    let meta = meta();
+    let mut m = local(&meta);
+    m.vel_mask[11] = 0;
+    let e = write_local_maps(&p, &m).unwrap_err().to_string();
+    assert!(e.contains("(3, 2)") && e.contains("VEL_MASK"), "{e}");
+    let mut m = local(&meta);
+    m.snr.pop();
+    let e = write_local_maps(&p, &m).unwrap_err().to_string();
+    assert!(e.contains("SNR") && e.contains("11"), "{e}");
+    let mut m = local(&meta);
+    m.config_json = "{not json".into();
+    assert!(write_local_maps(&p, &m).unwrap_err().to_string().contains("JSON"));
+    let mut m = local(&meta);
+    m.ref_xy = (4, 0);
+    assert!(write_local_maps(&p, &m).unwrap_err().to_string().contains("outside"));
+    assert!(!p.exists());
+}
+
+#[test]
+fn posterior_and_draws() {
+    let dir = tempfile::tempdir().unwrap();
+    let meta = meta();
+    let n = NX * NY;
+    let mean: Vec<f64> = (0..n).map(|i| if i == 0 { f64::NAN } else { i as f64 }).collect();
+    let shifted = |d: f64| mean.iter().map(|m| m + d).collect::<Vec<_>>();
+    let mut mask = vec![0; n];
+    mask[0] = NOTSELECTED;
+    let post = PosteriorImages {
+        meta: &meta,
+        nx: NX,
+        ny: NY,
+        vel_sd: mean.iter().map(|m| if m.is_finite() { 2.0 } else { f64::NAN }).collect(),
+        vel_q025: shifted(-3.92),
+        vel_q160: shifted(-2.0),
+        vel_q500: shifted(0.0),
+        vel_q840: shifted(2.0),
+        vel_q975: shifted(3.92),
+        rhat: vec![1.001; n],
+        ess_bulk: vec![812.0; n],
+        ess_tail: vec![640.5; n],
+        vel_mean: mean.clone(),
+        vel_mask: mask,
+        ref_xy: (1, 1),
+        model: "robust".into(),
+        method: "nuts".into(),
+        hyper: vec![HyperSummary {
+            name: "tau_kms".into(),
+            unit: "km/s".into(),
+            mean: 4.5,
+            sd: 0.5,
+            q025: 3.6,
+            q160: 4.0,
+            q500: 4.5,
+            q840: 5.0,
+            q975: 5.5,
+            rhat: 1.002,
+            ess_bulk: 900.0,
+            ess_tail: 700.0,
+        }],
+        config_json: "{}".into(),
+        extra_primary: vec![],
+    };
+    let p = dir.path().join("posterior.fits");
+    write_posterior(&p, &post).unwrap();
+    let mut f = FitsFile::open(&p).unwrap();
+    for name in [
+        "VEL_MEAN", "VEL_IVAR", "VEL_MASK", "VEL_SD", "VEL_Q025", "VEL_Q160", "VEL_Q500", "VEL_Q840", "VEL_Q975", "RHAT",
+        "ESS_BULK", "ESS_TAIL", "HYPER",
+    ] {
+        assert!(f.hdu(name).is_ok(), "{name} missing");
+    }
+    let h = f.hdu("VEL_MEAN").unwrap();
+    assert_eq!(h.read_key::<String>(&mut f, "ERRDATA").unwrap(), "VEL_IVAR");
+    let h = f.hdu("VEL_IVAR").unwrap();
+    assert_eq!(h.read_key::<String>(&mut f, "SCIDATA").unwrap(), "VEL_MEAN");
+    let iv: Vec<f64> = h.read_image(&mut f).unwrap();
+    assert_eq!((iv[0], iv[1]), (0.0, 0.25));
+    let h = f.hdu("VEL_Q975").unwrap();
+    assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap()[3], 3.0 + 3.92);
+    let h = f.hdu("HYPER").unwrap();
+    assert_eq!(h.read_col::<String>(&mut f, "NAME").unwrap(), vec!["tau_kms"]);
+    assert_eq!(h.read_col::<f64>(&mut f, "Q975").unwrap(), vec![5.5]);
+    let ph = f.primary_hdu().unwrap();
+    assert_eq!(ph.read_key::<String>(&mut f, "MODEL").unwrap(), "robust");
+
+    // Draws: value (c, d, k) = 1000 c + 10 d + k.
+    let (nc, ndr) = (2usize, 3usize);
+    let node_xy = vec![(1, 1), (2, 1), (0, 2), (3, 2)];
+    let nn = node_xy.len();
+    let mut vel = Vec::new();
+    let mut hyper = Vec::new();
+    for c in 0..nc {
+        for d in 0..ndr {
+            for k in 0..nn {
+                vel.push((1000 * c + 10 * d + k) as f64);
+            }
+            hyper.push(c as f64 + 0.5 * d as f64);
+            hyper.push(-(d as f64));
+        }
+    }
+    let draws = Draws {
+        meta: &meta,
+        n_chains: nc,
+        n_draws: ndr,
+        node_xy: node_xy.clone(),
+        vel_kms: vel,
+        hyper_names: vec!["tau_kms".into(), "log_s".into()],
+        hyper_units: vec!["km/s".into(), "".into()],
+        hyper,
+        sample_stats: vec![("diverging".into(), vec![0.0; nc * ndr]), ("tree_depth".into(), vec![3.0; nc * ndr])],
+        thin: 1,
+        ref_xy: (1, 1),
+        model: "robust".into(),
+        config_json: "{}".into(),
+        extra_primary: vec![],
+    };
+    let q = dir.path().join("draws.fits");
+    write_draws(&q, &draws).unwrap();
+    let mut f = FitsFile::open(&q).unwrap();
+    let h = f.hdu("DRAWS").unwrap();
+    assert_eq!(h.read_key::<i64>(&mut f, "NAXIS1").unwrap(), nn as i64);
+    assert_eq!(h.read_key::<i64>(&mut f, "NAXIS3").unwrap(), nc as i64);
+    let v: Vec<f32> = h.read_image(&mut f).unwrap();
+    assert_eq!(v[(ndr + 2) * nn + 3], 1023.0); // chain 1, draw 2, node 3
+    let h = f.hdu("NODES").unwrap();
+    assert_eq!(h.read_col::<i64>(&mut f, "X").unwrap(), vec![1, 2, 0, 3]);
+    assert_eq!(h.read_col::<i64>(&mut f, "Y").unwrap(), vec![1, 1, 2, 2]);
+    let h = f.hdu("HYPER_DRAWS").unwrap();
+    let hv: Vec<f64> = h.read_image(&mut f).unwrap();
+    assert_eq!(hv[2 * (ndr + 1)], 1.5); // chain 1, draw 1, parameter 0
+    let h = f.hdu("SAMPLE_STATS").unwrap();
+    assert_eq!(h.read_col::<i64>(&mut f, "CHAIN").unwrap(), vec![0, 0, 0, 1, 1, 1]);
+    if let Some(d) = std::env::var_os("VELMAP_KEEP_FITS") {
+        std::fs::copy(&q, std::path::Path::new(&d).join("draws_sample.fits")).unwrap();
+        std::fs::copy(&p, std::path::Path::new(&d).join("posterior_sample.fits")).unwrap();
+    }
+
+    let mut bad = draws.clone();
+    bad.vel_kms.pop();
+    assert!(write_draws(&dir.path().join("x.fits"), &bad).unwrap_err().to_string().contains("chains x draws x nodes"));
+}
