@@ -14,12 +14,15 @@ struct Cli {
 enum Command {
     /// Describe a cube or spectrum file: kind, grid, identity, spaxel selection, S/N.
     Info(cli::info::InfoArgs),
+    /// Measure the local velocity map of a cube (the paper's method): maps.fits, pairs.csv, summary.json, figures.
+    Map(cli::map::MapArgs),
 }
 
 fn main() {
     let cli = Cli::parse();
     let result: velmap::Result<()> = match cli.command {
         Command::Info(a) => cli::info::run(a),
+        Command::Map(a) => cli::map::run(a),
     };
     if let Err(e) = result {
         eprintln!("velmap: error: {e}");

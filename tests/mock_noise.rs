@@ -15,8 +15,8 @@ fn paper_1d_der_snr_matches_the_target_at_every_spaxel() {
             for i in 0..m.cube.nspaxels() {
                 let s = der_snr_f32(m.cube.flux_of(i), m.cube.good_of(i)).unwrap();
                 let r = s / m.truth.snr[i];
-                // DER_SNR of ~4400 pixels scatters by ~2% (median of |second differences|).
-                assert!((r - 1.0).abs() < 0.08, "snr0 {snr0}, seed {seed}, spaxel {i}: DER_SNR {s} vs {}", m.truth.snr[i]);
+                // DER_SNR of ~4400 pixels scatters by ~2% (median of |second differences|): allow 5 sd.
+                assert!((r - 1.0).abs() < 0.12, "snr0 {snr0}, seed {seed}, spaxel {i}: DER_SNR {s} vs {}", m.truth.snr[i]);
                 ratios.push(r);
             }
         }

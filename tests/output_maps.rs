@@ -77,8 +77,6 @@ fn local_maps_layout() {
     let m = local(&meta);
     write_local_maps(&p, &m).unwrap();
     let mut f = FitsFile::open(&p).unwrap();
-    let names: Vec<String> = f.iter().map(|h| h.name(&mut FitsFile::open(&p).unwrap()).unwrap_or_default()).collect();
-    drop(names);
     let ph = f.primary_hdu().unwrap();
     assert_eq!(ph.read_key::<String>(&mut f, "VELMAPV").unwrap(), env!("CARGO_PKG_VERSION"));
     assert_eq!(ph.read_key::<String>(&mut f, "VMPROD").unwrap(), "MAPS");

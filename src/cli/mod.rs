@@ -1,2 +1,4 @@
 //! One file per subcommand: its clap arguments and a `run` that calls the library.
+pub mod common;
 pub mod info;
+pub mod map;

@@ -161,8 +161,9 @@ fn read_spaxel_major<T: Copy + Default>(
     mut conv: impl FnMut(f64, usize) -> T,
     as_int: bool,
 ) -> Result<Vec<T>> {
-    let nsp = d.nx * d.ny;
-    let n = nsp.checked_mul(d.nw).ok_or_else(|| Error::input(r.path(), format!("{} is too large to address", hdu.label())))?;
+    let nsp = d.nx.checked_mul(d.ny).unwrap_or(usize::MAX);
+    let n = nsp.checked_mul(d.nw).unwrap_or(usize::MAX);
+    check_memory(r.path(), hdu, n as u64)?;
     let mut out = vec![T::default(); n];
     // Block of planes: about 4 MB of f64 values.
     let planes_per_block = if hdu.naxes.len() >= 3 { ((1usize << 19) / nsp.max(1)).clamp(1, d.nw) } else { 1 };
@@ -273,7 +274,6 @@ fn read_fits(path: &Path) -> Result<Cube> {
             }
             "IVAR" => {
                 let d = dims_of(path, &hdu)?;
-                check_memory(path, &hdu, (d.nx * d.ny) as u64 * d.nw as u64)?;
                 let mut neg: Option<usize> = None;
                 let mut nneg = 0u64;
                 let v = read_spaxel_major(
@@ -296,7 +296,6 @@ fn read_fits(path: &Path) -> Result<Cube> {
             }
             "STAT" | "VAR" | "VARIANCE" => {
                 let d = dims_of(path, &hdu)?;
-                check_memory(path, &hdu, (d.nx * d.ny) as u64 * d.nw as u64)?;
                 let mut neg: Option<usize> = None;
                 let mut nneg = 0u64;
                 let v = read_spaxel_major(
@@ -372,7 +371,6 @@ fn read_fits(path: &Path) -> Result<Cube> {
 
 fn read_flux(r: &mut FitsReader, p: &mut Parts, hdu: &Hdu, path: &Path) -> Result<()> {
     let d = dims_of(path, hdu)?;
-    check_memory(path, hdu, (d.nx * d.ny) as u64 * d.nw as u64)?;
     let v = read_spaxel_major(r, hdu, d, |x, _| x as f32, false)?;
     p.flux = Some((hdu.clone(), v, d));
     Ok(())
@@ -398,6 +396,7 @@ fn median_over_spectra(v: &[f64], d: Dims) -> Vec<f64> {
 /// Median of each wavelength plane of a 3-D image (finite values > 0), read plane by plane.
 fn plane_medians(r: &mut FitsReader, hdu: &Hdu, d: Dims) -> Result<Vec<f64>> {
     let nsp = d.nx * d.ny;
+    check_memory(r.path(), hdu, nsp as u64)?;
     let mut buf = vec![0f64; nsp];
     let mut out = Vec::with_capacity(d.nw);
     for _ in 0..d.nw {

@@ -1,6 +1,9 @@
 //! Everything velmap writes: the atomic output set, maps FITS, JSON summaries, CSV, figures.
 pub mod files;
 pub mod images;
+pub mod local;
 pub mod maps;
+pub mod pairs;
+pub mod summary;
 
 pub use files::OutputSet;

@@ -1,0 +1,100 @@
+//! Options shared by the subcommands that run the local method (`map`, `pair`, `fit`,
+//! `demo`), and the terminal progress bar.
+
+use clap::Args;
+use velmap::progress::Progress;
+use velmap::smooth::{SmoothConfig, SmoothingKind};
+use velmap::xcorr::PairConfig;
+
+/// The local method's options: smoother, estimator, criterion, line mask.
+#[derive(Debug, Clone, Args)]
+pub struct MethodArgs {
+    /// Smoother: `iterative` (Shafieloo et al., the paper's main method) or `spline`
+    /// (cubic smoothing spline, χ²/point ≤ s).
+    #[arg(long, default_value = "iterative")]
+    pub smoothing: SmoothingKind,
+    /// Iterative smoothing length Δ, in pixels of the log-λ grid (1.5 px ≈ 104 km/s on MaNGA).
+    #[arg(long, default_value_t = 1.5)]
+    pub delta: f64,
+    /// Iterations N_it of the iterative smoother.
+    #[arg(long, default_value_t = 10)]
+    pub n_iter: usize,
+    /// Spline smoothing bound s (χ² per point).
+    #[arg(long, default_value_t = 1.0)]
+    pub spline_s: f64,
+    /// Criterion scale c of the symmetry criterion (paper eq. 2).
+    #[arg(long, default_value_t = 1.0)]
+    pub crit_scale: f64,
+    /// Half-width of the velocity search range, km/s.
+    #[arg(long, default_value_t = 800.0)]
+    pub search_kms: f64,
+    /// Galaxy redshift z for the emission-line mask. Default: from the file, else measured
+    /// against the bundled MaStar template.
+    #[arg(long)]
+    pub z: Option<f64>,
+    /// Do not mask gas emission lines and sky lines.
+    #[arg(long)]
+    pub no_line_mask: bool,
+}
+
+impl MethodArgs {
+    /// The smoother settings.
+    pub fn smooth(&self) -> SmoothConfig {
+        SmoothConfig {
+            kind: self.smoothing,
+            delta_pix: self.delta,
+            n_iter: self.n_iter,
+            spline_s: self.spline_s,
+            ..SmoothConfig::default()
+        }
+    }
+    /// The estimator settings.
+    pub fn pair(&self) -> PairConfig {
+        PairConfig { crit_scale: self.crit_scale, range_kms: self.search_kms, ..PairConfig::default() }
+    }
+    /// Check values that clap cannot.
+    pub fn validate(&self) -> velmap::Result<()> {
+        if !(self.crit_scale.is_finite() && self.crit_scale > 0.0) {
+            return Err(velmap::Error::config(format!("--crit-scale must be positive, got {}", self.crit_scale)));
+        }
+        if let Some(z) = self.z {
+            if !(z.is_finite() && z > -0.01 && z < 10.0) {
+                return Err(velmap::Error::config(format!("--z must be in (-0.01, 10), got {z}")));
+            }
+        }
+        self.smooth().validate()?;
+        self.pair().validate()
+    }
+}
+
+/// An indicatif progress bar on stderr (hidden when stderr is not a terminal).
+pub struct Bar {
+    bar: indicatif::ProgressBar,
+}
+
+impl Bar {
+    pub fn new() -> Self {
+        let bar = indicatif::ProgressBar::new(0);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        Self { bar }
+    }
+}
+
+impl Progress for Bar {
+    fn stage(&self, name: &str, total: u64) {
+        self.bar.reset();
+        self.bar.set_length(total);
+        self.bar.set_position(0);
+        self.bar.set_message(name.to_string());
+    }
+    fn inc(&self, n: u64) {
+        self.bar.inc(n);
+    }
+    fn finish_stage(&self) {
+        self.bar.finish_and_clear();
+    }
+}
