@@ -16,6 +16,8 @@ enum Command {
     Info(cli::info::InfoArgs),
     /// Measure the local velocity map of a cube (the paper's method): maps.fits, pairs.csv, summary.json, figures.
     Map(cli::map::MapArgs),
+    /// Simulate a mock galaxy cube with known truth: cube.fits, truth.fits, mock.json.
+    Simulate(cli::simulate::SimulateArgs),
 }
 
 fn main() {
@@ -23,6 +25,7 @@ fn main() {
     let result: velmap::Result<()> = match cli.command {
         Command::Info(a) => cli::info::run(a),
         Command::Map(a) => cli::map::run(a),
+        Command::Simulate(a) => cli::simulate::run(a),
     };
     if let Err(e) = result {
         eprintln!("velmap: error: {e}");

@@ -123,7 +123,7 @@ fn noiseless_injected_shift_both_signs_spline() {
 
 #[test]
 fn peak_beyond_range_is_flagged_not_reported() {
-    let e = run(0.0, 1500.0, SmoothingKind::Iterative);
+    let e = run(0.0, 950.0, SmoothingKind::Iterative);
     assert!(!e.fit);
     assert!(e.dv_kms.is_nan());
     assert!(e.bins.iter().all(|b| b.dv_ab_kms.is_none() && b.at_edge_ab));

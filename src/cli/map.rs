@@ -3,7 +3,7 @@
 use super::common::{Bar, MethodArgs};
 use clap::Args;
 use std::path::PathBuf;
-use velmap::output::local::{write_local_outputs, LOCAL_OUTPUTS};
+use velmap::output::local::{write_local_outputs, LOCAL_FIGURES, LOCAL_OUTPUTS};
 use velmap::technique::{AnchorConfig, MapConfig, Technique};
 use velmap::OutputSet;
 
@@ -84,6 +84,7 @@ pub fn run(args: MapArgs) -> velmap::Result<()> {
     let cfg = args.config()?;
     let out = OutputSet::new(&args.out, args.force)?;
     out.check_free(LOCAL_OUTPUTS)?;
+    out.check_free(LOCAL_FIGURES)?;
     let cube = velmap::cube::read(&args.cube)?;
     let map = velmap::technique::run_map(&cube, &cfg, &Bar::new())?;
     let mut out = out;

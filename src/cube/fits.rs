@@ -184,6 +184,7 @@ pub struct FitsReader {
     /// The HDU whose data are being read, and how many of its bytes remain unread.
     cur_remaining: u64,
     cur_padding: u64,
+    cur_label: String,
     next_index: usize,
     ended: bool,
 }
@@ -275,7 +276,7 @@ impl FitsReader {
                 Source::Plain { r: BufReader::with_capacity(1 << 20, f), len }
             }
         };
-        Ok(FitsReader { path: path.to_path_buf(), src, pos: 0, cur_remaining: 0, cur_padding: 0, next_index: 0, ended: false })
+        Ok(FitsReader { path: path.to_path_buf(), src, pos: 0, cur_remaining: 0, cur_padding: 0, cur_label: String::new(), next_index: 0, ended: false })
     }
 
     /// The file being read.
@@ -323,7 +324,7 @@ impl FitsReader {
             Source::Plain { r, len } => {
                 let avail = len.saturating_sub(self.pos);
                 if avail < n {
-                    if lenient_eof {
+                    if lenient_eof && avail == 0 {
                         self.pos = *len;
                         self.ended = true;
                         return Ok(());
@@ -343,7 +344,7 @@ impl FitsReader {
                 };
                 self.pos += got;
                 if got < n {
-                    if lenient_eof {
+                    if lenient_eof && got == 0 {
                         self.ended = true;
                         return Ok(());
                     }
@@ -360,8 +361,10 @@ impl FitsReader {
         let pad = self.cur_padding;
         self.cur_remaining = 0;
         self.cur_padding = 0;
-        self.skip_bytes(rem, "the data of an HDU", false)?;
-        // A missing final padding is tolerated (some writers omit it).
+        let what = format!("the data of {}", self.cur_label);
+        self.skip_bytes(rem, &what, false)?;
+        // A file that ends exactly where the last HDU's data end (no padding at all) is
+        // tolerated, as some writers omit the final padding; a partial padding is not.
         self.skip_bytes(pad, "padding", true)
     }
 
@@ -394,9 +397,22 @@ impl FitsReader {
                     return Err(self.err("is not a FITS file (it does not start with SIMPLE =)"));
                 }
                 if index > 0 && &buf[..9] != b"XTENSION=" {
-                    // Trailing bytes after the last HDU (zeros, junk): the file ends here.
+                    // Bytes after the last HDU. Blank or zero fill is tolerated; anything
+                    // else means a damaged file. A gzip stream is drained first, so that a
+                    // corrupt stream is reported as such (its checksum is at the end).
+                    if let Source::Gz(r) = &mut self.src {
+                        if let Err(e) = std::io::copy(r.as_mut(), &mut std::io::sink()) {
+                            return Err(self.io_err(e, "the end of the file"));
+                        }
+                    }
                     self.ended = true;
-                    return Ok(None);
+                    if buf.iter().all(|&b| b == 0 || b == b' ') {
+                        return Ok(None);
+                    }
+                    return Err(self.err(format!(
+                        "is corrupt: the bytes after HDU {} are not a FITS extension header",
+                        index - 1
+                    )));
                 }
             }
             nblocks += 1;
@@ -426,6 +442,7 @@ impl FitsReader {
         let hdu = self.decode_header(index, cards, header_offset + (nblocks * BLOCK) as u64)?;
         let bytes = hdu.data_bytes().ok_or_else(|| self.err(format!("{} declares a data size that overflows 64 bits", hdu.label())))?;
         self.cur_remaining = bytes;
+        self.cur_label = hdu.label();
         self.cur_padding = (BLOCK as u64 - bytes % BLOCK as u64) % BLOCK as u64;
         self.next_index += 1;
         Ok(Some(hdu))

@@ -23,6 +23,7 @@
 pub mod config;
 pub mod galaxy;
 pub mod noise;
+pub mod output;
 pub mod simulate;
 pub mod template;
 

@@ -14,6 +14,7 @@ use crate::Result;
 /// The files a local map run writes, relative to its output directory.
 pub const LOCAL_OUTPUTS: &[&str] = &["maps.fits", "pairs.csv", "summary.json"];
 
+
 /// The map images of `map` on its spatial grid.
 pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImages<'a>> {
     let n = map.nx * map.ny;
@@ -74,7 +75,7 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
     })
 }
 
-/// Write `maps.fits`, `pairs.csv`, `summary.json` and the figures of `map` into `out`
+/// Write `maps.fits`, `pairs.csv`, `summary.json` and the figures ([`LOCAL_FIGURES`]) of `map` into `out`
 /// (under temporary names until `out` is committed).
 pub fn write_local_outputs(map: &LocalMap, meta: &CubeMeta, out: &mut OutputSet) -> Result<()> {
     let images = map_images(map, meta)?;
@@ -83,5 +84,104 @@ pub fn write_local_outputs(map: &LocalMap, meta: &CubeMeta, out: &mut OutputSet)
     std::fs::write(&p, crate::output::pairs::pairs_csv(map)).map_err(|e| crate::Error::output(&p, e.to_string()))?;
     let p = out.reserve("summary.json")?;
     std::fs::write(&p, to_json(&map_summary(map, meta))?).map_err(|e| crate::Error::output(&p, e.to_string()))?;
+    write_local_figures(map, out)
+}
+
+/// The figures of a local map, by file name.
+pub const LOCAL_FIGURES: &[&str] =
+    &["velocity_map.png", "cscan_map.png", "patches.png", "bins_pass_vs_snr.png", "pass_fraction.png", "rotation_curves.png"];
+
+/// Per-spaxel values of `map` scattered onto its `nx * ny` grid (NaN elsewhere).
+pub fn on_grid(map: &LocalMap, value: impl Fn(&crate::technique::SpaxelResult) -> f64) -> Vec<f64> {
+    let mut g = vec![f64::NAN; map.nx * map.ny];
+    for s in &map.spaxels {
+        g[s.index] = value(s);
+    }
+    g
+}
+
+/// The rotation-curve slices of the paper's Fig. rcs (major axis, diagonals at ±45°): per
+/// slice its title and `(signed radius in spaxels, spaxel index into map.spaxels)`.
+pub fn rotation_slices(map: &LocalMap) -> Vec<(String, Vec<(f64, usize)>)> {
+    let pa = map.pa_deg.or(map.moments.map(|m| m.pa_deg)).unwrap_or(0.0);
+    let mut node_at = vec![usize::MAX; map.nx * map.ny];
+    for (n, s) in map.spaxels.iter().enumerate() {
+        node_at[s.index] = n;
+    }
+    let lookup = |x: usize, y: usize| {
+        let n = node_at[y * map.nx + x];
+        (n != usize::MAX).then_some(n)
+    };
+    let r = &map.spaxels[map.reference];
+    [("major axis", 0.0), ("diagonal +45°", 45.0), ("diagonal −45°", -45.0)]
+        .iter()
+        .map(|&(name, off)| {
+            let s = crate::technique::anchors::slice(r.x, r.y, map.reference, pa, off, map.nx, map.ny, &lookup);
+            (format!("{name} (PA {:.0}°{:+.0}°)", pa, off), s)
+        })
+        .collect()
+}
+
+/// Draw the paper's figures for `map` into `out`: the velocity map, the c-scan map
+/// (Fig. cv), the patch map, bins passed vs S/N (Fig. gapsv2), pass fractions vs S/N
+/// (Fig. dfxb) and the rotation-curve slices (Fig. rcs).
+pub fn write_local_figures(map: &LocalMap, out: &mut OutputSet) -> Result<()> {
+    use crate::output::figures as fig;
+    let (nx, ny) = (map.nx, map.ny);
+    let label = format!("{} + {}", map.config.smooth.kind, map.config.technique);
+    let vel = on_grid(map, |s| if s.fit { s.v_kms } else { f64::NAN });
+    fig::velocity_map(&out.reserve("velocity_map.png")?, nx, ny, &vel, &format!("velocity ({label})"), "km/s", None)?;
+
+    let cmin = on_grid(map, |s| s.c_min);
+    let (class, labels, colours) = fig::cscan_classes(&cmin);
+    fig::category_map(&out.reserve("cscan_map.png")?, nx, ny, &class, &labels, &colours, &format!("c-scan: smallest c with ≥ 2 bins passing ({label})"))?;
+
+    let patch: Vec<i32> = on_grid(map, |s| s.patch as f64).iter().map(|p| if p.is_finite() { *p as i32 } else { -1 }).collect();
+    let names: Vec<String> = map.anchors.iter().map(|a| a.name.clone()).collect();
+    fig::category_map(&out.reserve("patches.png")?, nx, ny, &patch, &names, &[], "anchor patches")?;
+
+    let others: Vec<&crate::technique::SpaxelResult> =
+        map.spaxels.iter().enumerate().filter(|(i, _)| *i != map.reference).map(|(_, s)| s).collect();
+    let nb = map.config.pair.n_bins;
+    let snr: Vec<f64> = others.iter().map(|s| s.snr).collect();
+    let group: Vec<usize> = others.iter().map(|s| s.n_bins_pass.min(nb)).collect();
+    let glabels: Vec<String> = (0..=nb).map(|k| format!("{k} bins pass")).collect();
+    fig::stacked_histogram(
+        &out.reserve("bins_pass_vs_snr.png")?,
+        &snr,
+        &group,
+        &glabels,
+        1.0,
+        None,
+        &format!("bins passing the criterion (c = {}) vs S/N ({label})", map.config.pair.crit_scale),
+        "S/N (DER_SNR)",
+        "spaxels",
+    )?;
+
+    let stats = crate::output::summary::pass_stats(map);
+    let t: Vec<f64> = stats.cumulative.iter().map(|c| c.snr_min).collect();
+    let cum: Vec<f64> = stats.cumulative.iter().map(|c| c.fit_fraction).collect();
+    let diff: Vec<f64> = stats.per_snr_bin.iter().map(|b| b.fit_fraction).collect();
+    fig::pass_fraction_curves(
+        &out.reserve("pass_fraction.png")?,
+        &[
+            fig::Series::line(format!("S/N ≥ T ({label})"), t.clone(), cum).colour(0),
+            fig::Series::line(format!("T ≤ S/N < T+1 ({label})"), t, diff).dashed().colour(1),
+        ],
+        "fraction of spaxels fit (≥ 2 bins pass)",
+        "S/N threshold T",
+    )?;
+
+    let panels: Vec<fig::Panel> = rotation_slices(map)
+        .into_iter()
+        .map(|(title, nodes)| {
+            let fit: Vec<&(f64, usize)> = nodes.iter().filter(|(_, n)| map.spaxels[*n].fit).collect();
+            let x = fit.iter().map(|(r, _)| *r).collect();
+            let y = fit.iter().map(|(_, n)| map.spaxels[*n].v_kms).collect();
+            let e = fit.iter().map(|(_, n)| map.spaxels[*n].sigma_kms).collect();
+            fig::Panel { title, series: vec![fig::Series::line(label.clone(), x, y).with_errors(e).points().colour(0)] }
+        })
+        .collect();
+    fig::curves_with_bands(&out.reserve("rotation_curves.png")?, &panels, "rotation-curve slices", "radius (spaxels)", "velocity (km/s)")?;
     Ok(())
 }

@@ -167,6 +167,49 @@ pub fn data_range<'a>(sets: impl IntoIterator<Item = &'a [f64]>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Tick-label formatter for an axis from `lo` to `hi`: as many decimals as a step of about
+/// a tenth of the range needs (none for steps >= 1), and no "-0".
+pub fn tick_format(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
+    let step = ((hi - lo) / 10.0).abs();
+    let dec = if !(step.is_finite() && step > 0.0) || step >= 1.0 { 0 } else { ((-step.log10()).ceil() as usize).min(6) };
+    move |v: &f64| {
+        let s = format!("{:.*}", dec, v);
+        if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') {
+            s[1..].to_string()
+        } else {
+            s
+        }
+    }
+}
+
+/// The legend corner of a chart over `x0..x1 × y0..y1` that covers the fewest of
+/// `points`, for a legend of `n_labels` entries on a plot about `plot_px` pixels in size.
+pub fn legend_corner(
+    points: &[(f64, f64)],
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+    n_labels: usize,
+    plot_px: (f64, f64),
+) -> SeriesLabelPosition {
+    let fw = (230.0 / plot_px.0).min(0.6);
+    let fh = ((n_labels as f64 * 20.0 + 16.0) / plot_px.1).min(0.8);
+    let (wx, wy) = (fw * (x1 - x0), fh * (y1 - y0));
+    let corners = [
+        (SeriesLabelPosition::UpperRight, x1 - wx, x1, y1 - wy, y1),
+        (SeriesLabelPosition::UpperLeft, x0, x0 + wx, y1 - wy, y1),
+        (SeriesLabelPosition::LowerRight, x1 - wx, x1, y0, y0 + wy),
+        (SeriesLabelPosition::LowerLeft, x0, x0 + wx, y0, y0 + wy),
+    ];
+    let mut best = (usize::MAX, SeriesLabelPosition::UpperRight);
+    for (pos, a, b, c, d) in corners {
+        let n = points.iter().filter(|p| p.0 >= a && p.0 <= b && p.1 >= c && p.1 <= d).count();
+        if n < best.0 {
+            best = (n, pos);
+        }
+    }
+    best.1
+}
+
 /// How a colour is chosen for a map's spaxels, and what the right-hand key shows.
 pub enum MapKey<'a> {
     /// A continuous colour bar from `lo` to `hi` labelled `unit`; `cmap` maps
@@ -272,6 +315,7 @@ fn draw_colour_bar(area: &Area, lo: f64, hi: f64, unit: &str, cmap: &dyn Fn(f64)
         .label_style(text(13.0))
         .axis_desc_style(text(15.0))
         .y_labels(7)
+        .y_label_formatter(&|v| format!("{} ", tick_format(lo, hi)(v)))
         .draw()
         .map_err(de)?;
     Ok(())
@@ -300,6 +344,24 @@ mod tests {
         assert_eq!(sequential(0.0), RGBColor(68, 1, 84));
         assert_eq!(sequential(2.0), RGBColor(253, 231, 37));
         assert_ne!(category_colour(0), category_colour(1));
+    }
+
+    #[test]
+    fn tick_labels() {
+        let f = tick_format(-200.0, 200.0);
+        assert_eq!((f(&-150.0), f(&0.0)), ("-150".to_string(), "0".to_string()));
+        let f = tick_format(0.0, 1.05);
+        assert_eq!((f(&0.2), f(&1.0)), ("0.2".to_string(), "1.0".to_string()));
+        let f = tick_format(-0.03, 0.01);
+        assert_eq!((f(&-0.0001), f(&-0.02)), ("0.000".to_string(), "-0.020".to_string()));
+    }
+
+    #[test]
+    fn legend_avoids_data() {
+        let pts: Vec<(f64, f64)> = (0..100).map(|i| (i as f64, i as f64)).collect();
+        let pos = legend_corner(&pts, (0.0, 100.0), (0.0, 100.0), 3, (700.0, 450.0));
+        // a rising diagonal leaves the upper-left and lower-right corners free
+        assert!(matches!(pos, SeriesLabelPosition::UpperLeft | SeriesLabelPosition::LowerRight));
     }
 
     #[test]

@@ -136,3 +136,26 @@ mod tests {
         assert_eq!(p, vec![0, 0, 1, 2, 0]);
     }
 }
+
+/// A slice through `(x0, y0)` along the ray at `offset_deg` from the major axis and its
+/// opposite: `(signed radius, node)` from the far negative side to the far positive side,
+/// the reference itself (`centre_node`) at radius 0. Used for rotation-curve slices
+/// (the paper's Fig. rcs: the major axis and both diagonals).
+#[allow(clippy::too_many_arguments)]
+pub fn slice(
+    x0: usize,
+    y0: usize,
+    centre_node: usize,
+    pa_deg: f64,
+    offset_deg: f64,
+    nx: usize,
+    ny: usize,
+    lookup: &dyn Fn(usize, usize) -> Option<usize>,
+) -> Vec<(f64, usize)> {
+    let plus = ray_candidates(x0, y0, ray_direction(pa_deg, offset_deg), nx, ny, lookup);
+    let minus = ray_candidates(x0, y0, ray_direction(pa_deg, offset_deg + 180.0), nx, ny, lookup);
+    let mut out: Vec<(f64, usize)> = minus.into_iter().rev().map(|(r, n)| (-r, n)).collect();
+    out.push((0.0, centre_node));
+    out.extend(plus);
+    out
+}
