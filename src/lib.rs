@@ -9,6 +9,7 @@ pub mod progress;
 pub mod smooth;
 pub mod spectrum;
 pub mod technique;
+pub mod validate;
 pub mod xcorr;
 
 pub use cube::{Cube, CubeKind, Spectrum};

@@ -18,6 +18,8 @@ enum Command {
     Map(cli::map::MapArgs),
     /// Simulate a mock galaxy cube with known truth: cube.fits, truth.fits, mock.json.
     Simulate(cli::simulate::SimulateArgs),
+    /// Validate the local method on a 1-D mock over S/N levels and seeds: validation.json and figures.
+    Validate(cli::validate::ValidateArgs),
 }
 
 fn main() {
@@ -26,6 +28,7 @@ fn main() {
         Command::Info(a) => cli::info::run(a),
         Command::Map(a) => cli::map::run(a),
         Command::Simulate(a) => cli::simulate::run(a),
+        Command::Validate(a) => cli::validate::run(a),
     };
     if let Err(e) = result {
         eprintln!("velmap: error: {e}");

@@ -78,7 +78,7 @@ fn truncated_files() {
     refuses(d.path(), &put(d.path(), "trunc-header.fits", &full[..1000]), "truncated");
     let gz = gzip(&full);
     refuses(d.path(), &put(d.path(), "trunc.fits.gz", &gz[..gz.len() / 2]), "");
-    refuses(d.path(), &put(d.path(), "empty.fits", b""), "neither a FITS file nor a text spectrum");
+    refuses(d.path(), &put(d.path(), "empty.fits", b""), "is empty");
 }
 
 #[test]
@@ -231,4 +231,32 @@ fn existing_output_is_not_overwritten_without_force() {
     let e = out.reserve("cube.fits").unwrap_err().to_string();
     assert!(e.contains("cube.fits") && e.contains("--force"), "{e}");
     assert_eq!(std::fs::read(&target).unwrap(), b"precious");
+}
+
+#[test]
+fn existing_output_without_force_through_the_cli() {
+    // `velmap simulate` into a directory that already holds its outputs: refused before any
+    // work, one line naming the file, nothing changed; with --force it is replaced.
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("sim");
+    let run = |force: bool| {
+        let mut a = vec!["simulate", "--mock", "paper-1d", "--seed", "3", "--out", out.to_str().unwrap()];
+        if force {
+            a.push("--force");
+        }
+        velmap(&a, d.path())
+    };
+    assert_eq!(run(false).status.code(), Some(0));
+    let before = listing(&out);
+    let bytes = std::fs::read(out.join("cube.fits")).unwrap();
+    let o = run(false);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert_eq!(e.lines().count(), 1, "{e}");
+    assert!(e.contains("cube.fits") && e.contains("--force"), "{e}");
+    assert_eq!(listing(&out), before);
+    assert_eq!(std::fs::read(out.join("cube.fits")).unwrap(), bytes);
+    // Same seed, same bytes (the writer is deterministic).
+    assert_eq!(run(true).status.code(), Some(0));
+    assert_eq!(std::fs::read(out.join("cube.fits")).unwrap(), bytes);
 }

@@ -105,3 +105,33 @@ fn a_large_cube_is_scattered_correctly_in_blocks_of_planes() {
     }
     assert_eq!(c.meta.object.as_deref(), Some("1-2"));
 }
+
+#[test]
+fn a_muse_like_cube_written_by_astropy() {
+    // tests/data/astropy-muse-like.fits.gz (made by tests/data/make_astropy_muse.py): HIERARCH
+    // and CONTINUE cards, a binary table between the images, uint16 DQ with BZERO = 32768,
+    // a NaN spaxel at (0, 0).
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/astropy-muse-like.fits.gz");
+    let c = read(&p).unwrap();
+    assert_eq!(c.kind, CubeKind::MuseCube);
+    assert_eq!((c.nx, c.ny, c.nwave()), (5, 4, 30));
+    assert_eq!(c.medium, WaveMedium::Air);
+    assert!((c.wave_aa[0] - 4749.8759765625).abs() < 1e-9 && (c.wave_aa[29] - (4749.8759765625 + 29.0 * 1.25)).abs() < 1e-9);
+    assert_eq!(c.meta.object.as_deref(), Some("NGC 0000 astropy test"));
+    assert_eq!((c.meta.ra_deg, c.meta.dec_deg), (Some(12.5), Some(-30.25)));
+    assert!(c.good_of(0).iter().all(|&g| !g), "NaN spaxel");
+    for y in 0..4 {
+        for x in 0..5 {
+            if (x, y) == (0, 0) {
+                continue;
+            }
+            let i = c.index(x, y);
+            for k in 0..30 {
+                assert_eq!(c.good_of(i)[k], !(x == 1 && y == 2 && k == 3), "({x},{y},{k})");
+                let want = 100.0 + 1000.0 * k as f32 + 10.0 * y as f32 + x as f32 + if k % 3 == 0 { 3.0 } else { 0.0 };
+                assert_eq!(c.flux_of(i)[k], want);
+                assert_eq!(c.ivar_of(i)[k], 1.0 / (0.5 + x as f32));
+            }
+        }
+    }
+}

@@ -171,3 +171,26 @@ fn real_spectrum_rows_survive_a_round_trip() {
     assert_eq!(a.specres, b.specres);
     assert!(a.flux.iter().zip(&b.flux).all(|(x, y)| x.to_bits() == y.to_bits()));
 }
+
+/// MaNGA-size cube (74 × 74 × 4563): write and read back, timed. Heavy; run with
+/// `cargo test --release --test io_write -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn manga_size_round_trip_timing() {
+    let c = synthetic(74, 74, 4563);
+    let d = tempfile::tempdir().unwrap();
+    for name in ["big.fits", "big.fits.gz"] {
+        let p = d.path().join(name);
+        let t = std::time::Instant::now();
+        write_logcube(&c, &p).unwrap();
+        let tw = t.elapsed();
+        let t = std::time::Instant::now();
+        let r = read(&p).unwrap();
+        let tr = t.elapsed();
+        println!("{name}: {} bytes, write {:.2?}, read {:.2?}", std::fs::metadata(&p).unwrap().len(), tw, tr);
+        assert_same(&c, &r);
+        if let Ok(dir) = std::env::var("VELMAP_KEEP_BIG") {
+            std::fs::copy(&p, Path::new(&dir).join(name)).unwrap();
+        }
+    }
+}

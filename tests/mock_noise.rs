@@ -16,12 +16,19 @@ fn paper_1d_der_snr_matches_the_target_at_every_spaxel() {
                 let s = der_snr_f32(m.cube.flux_of(i), m.cube.good_of(i)).unwrap();
                 let r = s / m.truth.snr[i];
                 // DER_SNR of ~4400 pixels scatters by ~2% (median of |second differences|): allow 5 sd.
-                assert!((r - 1.0).abs() < 0.12, "snr0 {snr0}, seed {seed}, spaxel {i}: DER_SNR {s} vs {}", m.truth.snr[i]);
+                assert!(
+                    (r - 1.0).abs() < 0.12,
+                    "snr0 {snr0}, seed {seed}, spaxel {i}: DER_SNR {s} vs {}",
+                    m.truth.snr[i]
+                );
                 ratios.push(r);
             }
         }
         let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
-        assert!((mean - 1.0).abs() < 0.01, "snr0 {snr0}: mean DER_SNR / target = {mean}");
+        assert!(
+            (mean - 1.0).abs() < 0.01,
+            "snr0 {snr0}: mean DER_SNR / target = {mean}"
+        );
     }
 }
 
@@ -45,7 +52,10 @@ fn median_calibration_ignores_the_template_structure() {
     let mut cfg = load_mock("paper-1d").unwrap();
     cfg.snr.snr0 = 500.0;
     let e = simulate(&cfg, 1, None).unwrap_err().to_string();
-    assert!(e.contains("above the noiseless spectrum's own DER_SNR"), "{e}");
+    assert!(
+        e.contains("above the noiseless spectrum's own DER_SNR"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -78,7 +88,10 @@ fn paper_2d_snr_masks_and_defects() {
     let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
     assert!((mean - 1.0).abs() < 0.01, "mean DER_SNR / target = {mean}");
     let frac = n_bad_random as f64 / n_live_pix as f64;
-    assert!((frac - 0.001).abs() < 0.0003, "random bad-pixel fraction {frac}");
+    assert!(
+        (frac - 0.001).abs() < 0.0003,
+        "random bad-pixel fraction {frac}"
+    );
     // Population gradient: the outer spectra are the young template (stronger blue continuum).
     let model = MockModel::new(&cfg, None).unwrap();
     let blue_red = |i: usize| {
@@ -86,6 +99,13 @@ fn paper_2d_snr_masks_and_defects() {
         f[700..900].iter().sum::<f64>() / f[3000..3200].iter().sum::<f64>()
     };
     let centre = model.ref_index();
-    let outer = (0..cube.nspaxels()).find(|&i| model.has_data(i) && t.outer_fraction[i] == 1.0).unwrap();
-    assert!(blue_red(outer) > 1.15 * blue_red(centre), "{} vs {}", blue_red(outer), blue_red(centre));
+    let outer = (0..cube.nspaxels())
+        .find(|&i| model.has_data(i) && t.outer_fraction[i] == 1.0)
+        .unwrap();
+    assert!(
+        blue_red(outer) > 1.15 * blue_red(centre),
+        "{} vs {}",
+        blue_red(outer),
+        blue_red(centre)
+    );
 }

@@ -1,6 +1,8 @@
-//! Templates are shifted accurately (cubic spline, not linear interpolation): a noiseless mock
-//! of an analytic template recovers the injected velocities, both signs, to a small fraction of
-//! a km/s (a pixel is 69 km/s).
+//! Templates are shifted accurately (band-limited upsampling + cubic spline, never linear
+//! interpolation): a noiseless mock of an analytic template (lines of sigma ≈ 1.3 pixels, well
+//! sampled) matches the analytic spectrum to 2e-4 of the continuum and recovers the injected
+//! velocities, both signs, to 0.002 km/s (a pixel is 69 km/s). (With a plain cubic spline
+//! through the pixels the same test gives errors of 0.09 km/s.)
 
 use velmap::cube::Spectrum;
 use velmap::mock::template::Template;
@@ -31,10 +33,17 @@ fn analytic(lambda_rest: f64) -> f64 {
 
 fn synthetic_template() -> Template {
     // The MaStar SSP grid: 4541 pixels, log10 step 1e-4 from 10^3.5595 Å.
-    let wave: Vec<f64> = (0..4541).map(|i| 10f64.powf(3.5595 + 1e-4 * i as f64)).collect();
+    let wave: Vec<f64> = (0..4541)
+        .map(|i| 10f64.powf(3.5595 + 1e-4 * i as f64))
+        .collect();
     let flux: Vec<f64> = wave.iter().map(|&w| analytic(w)).collect();
     let n = wave.len();
-    let spec = Spectrum { wave_aa: wave, flux, ivar: vec![1.0; n], good: vec![true; n] };
+    let spec = Spectrum {
+        wave_aa: wave,
+        flux,
+        ivar: vec![1.0; n],
+        good: vec![true; n],
+    };
     Template::from_spectrum("analytic", &spec, 0.0, None).unwrap()
 }
 
@@ -59,7 +68,8 @@ fn noiseless_shifted_mock_recovers_the_injected_velocity() {
         let model_at = |v: f64, w: f64| level * analytic(w / (z1 * (1.0 + v / C)));
         // Pixel values against the analytic spectrum.
         for k in (0..f.len()).filter(|&k| good[k]) {
-            worst_pix = worst_pix.max((f[k] - model_at(v_true, model.wave_aa[k])).abs() / cfg.flux.centre);
+            worst_pix =
+                worst_pix.max((f[k] - model_at(v_true, model.wave_aa[k])).abs() / cfg.flux.centre);
         }
         // Least-squares velocity of the mock spectrum against the analytic model (Gauss-Newton).
         let mut v = v_true + 7.0;
@@ -76,8 +86,11 @@ fn noiseless_shifted_mock_recovers_the_injected_velocity() {
         }
         worst_v = worst_v.max((v - v_true).abs());
     }
-    assert!(worst_pix < 5e-3, "spline error {worst_pix} of the continuum");
-    assert!(worst_v < 0.05, "velocity recovered to {worst_v} km/s");
+    assert!(
+        worst_pix < 2e-4,
+        "spline error {worst_pix} of the continuum"
+    );
+    assert!(worst_v < 0.002, "velocity recovered to {worst_v} km/s");
     // The mock spans both signs.
     assert!(model.geometry[0].v_kms > 150.0 && model.geometry[56].v_kms < -150.0);
 }
@@ -91,7 +104,10 @@ fn mastar_template_reaches_the_expected_wavelengths() {
     let (f, good) = model.noiseless(model.ref_index());
     let first = good.iter().position(|&g| g).unwrap();
     let w0 = model.wave_aa[first];
-    assert!((w0 - 3626.5 * 1.0282).abs() < 1.5, "first covered pixel at {w0} Å");
+    assert!(
+        (w0 - 3626.5 * 1.0282).abs() < 1.5,
+        "first covered pixel at {w0} Å"
+    );
     assert!(good[first..].iter().all(|&g| g));
     // Normalised to the configured continuum level.
     let mut v: Vec<f64> = f[first..].to_vec();

@@ -19,7 +19,11 @@ fn paper_1d_truth_follows_the_rotation_curve_and_snr_profile() {
     assert_eq!((truth.ref_x, truth.ref_y), (28, 0));
     assert_eq!(model.wave_aa.len(), 4563);
     assert!((model.wave_aa[0] - 3621.596).abs() < 1e-9);
-    assert!((model.wave_aa[4562] - 10353.8).abs() < 0.1, "{}", model.wave_aa[4562]);
+    assert!(
+        (model.wave_aa[4562] - 10353.8).abs() < 0.1,
+        "{}",
+        model.wave_aa[4562]
+    );
     for x in 0..57 {
         let r = x as f64 - 28.0;
         assert!((truth.vel_kms[x] - v_formula(r)).abs() < 1e-9, "r = {r}");
@@ -29,7 +33,11 @@ fn paper_1d_truth_follows_the_rotation_curve_and_snr_profile() {
     }
     assert_eq!(truth.vel_kms[28], 0.0);
     // The outermost spaxels: V(28) = -170 tanh(28/7.5) + 0.133 * 28 = -169.806 + 3.724 = -166.08 km/s.
-    assert!((truth.vel_kms[56] - (-166.082)).abs() < 0.001, "{}", truth.vel_kms[56]);
+    assert!(
+        (truth.vel_kms[56] - (-166.082)).abs() < 0.001,
+        "{}",
+        truth.vel_kms[56]
+    );
     // The paper: median S/N ≈ 0.57 S/N(0).
     let mut s = truth.snr.clone();
     s.sort_by(f64::total_cmp);
@@ -46,7 +54,10 @@ fn paper_2d_footprint_has_a_manga_127_fibre_size() {
     let dead = t.dead.iter().filter(|&&b| b).count();
     let live = inside - dead;
     assert!((2600..=2900).contains(&live), "{live} spaxels with data");
-    assert!(dead >= 2 * 9 && dead <= 2 * 16, "two dead fibres of radius 2 cover {dead} spaxels");
+    assert!(
+        dead >= 2 * 9 && dead <= 2 * 16,
+        "two dead fibres of radius 2 cover {dead} spaxels"
+    );
     // The hexagon: the centre and the vertices' directions are in, the grid corners out.
     assert!(t.inside[t.ref_y * 74 + t.ref_x]);
     assert!(in_hexagon(32.0, 0.0, 32.5, 0.0) && !in_hexagon(0.0, 29.0, 32.5, 0.0));
@@ -104,7 +115,11 @@ fn paper_2d_truth_is_a_thin_inclined_disc_on_the_1d_curve() {
     }
     assert!(n > 2600);
     // Extremes: |v| reaches the curve's amplitude and the map has both signs.
-    let vmax = t.vel_kms.iter().filter(|v| v.is_finite()).fold(0.0f64, |a, v| a.max(v.abs()));
+    let vmax = t
+        .vel_kms
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, |a, v| a.max(v.abs()));
     assert!(vmax > 150.0 && vmax < 175.0, "{vmax}");
     assert!(matches!(cfg.layout, Layout::Hexagon { .. }));
 }
@@ -115,11 +130,15 @@ fn bad_configurations_are_refused_with_a_sentence() {
     assert!(e.contains("neither a bundled mock"), "{e}");
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("m.toml");
-    let text = velmap::mock::BUNDLED_MOCKS[1].1.replace("inclination_deg = 60.0", "inclination_deg = 95.0");
+    let text = velmap::mock::BUNDLED_MOCKS[1]
+        .1
+        .replace("inclination_deg = 60.0", "inclination_deg = 95.0");
     std::fs::write(&p, text).unwrap();
     let e = load_mock(p.to_str().unwrap()).unwrap_err().to_string();
     assert!(e.contains("inclination_deg") && e.contains("m.toml"), "{e}");
-    let text = velmap::mock::BUNDLED_MOCKS[0].1.replace("npix = 4563", "npix = 4563\nnpixx = 3");
+    let text = velmap::mock::BUNDLED_MOCKS[0]
+        .1
+        .replace("npix = 4563", "npix = 4563\nnpixx = 3");
     std::fs::write(&p, text).unwrap();
     let e = load_mock(p.to_str().unwrap()).unwrap_err().to_string();
     assert!(e.contains("npixx"), "{e}");

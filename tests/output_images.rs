@@ -58,13 +58,11 @@ fn sample(long: &str) -> (Vec<Card>, Vec<Hdu>) {
         Card::comment("a comment card"),
     ];
     let hdus = vec![
-        Hdu::Image(
-            ImageHdu::new("VEL", vec![ny, nx], ImageData::F64(vel)).with_cards([
-                Card::str("BUNIT", "km/s", "unit"),
-                Card::str("ERRDATA", "VEL_IVAR", ""),
-                Card::str("EXTNAME", "VEL", "updated, not duplicated"),
-            ]),
-        ),
+        Hdu::Image(ImageHdu::new("VEL", vec![ny, nx], ImageData::F64(vel)).with_cards([
+            Card::str("BUNIT", "km/s", "unit"),
+            Card::str("ERRDATA", "VEL_IVAR", ""),
+            Card::str("EXTNAME", "VEL", "updated, not duplicated"),
+        ])),
         Hdu::Image(ImageHdu::new("CUBE", vec![nz, ny, nx], ImageData::F32(f32img))),
         Hdu::Image(ImageHdu::new("VEL_MASK", vec![ny, nx], ImageData::I32(mask))),
         Hdu::Table(TableHdu {
@@ -98,7 +96,9 @@ fn round_trip_exact_and_deterministic() {
     assert_eq!(ph.read_key::<i64>(&mut f, "NSPAX").unwrap(), -42);
     assert_eq!(read_long_string(&mut f, "CONFIG"), long);
     let cards = raw_cards(&mut f);
-    assert!(cards.iter().any(|c| c.starts_with("UNDEF   =") && !c[10..30].trim().chars().any(|ch| ch.is_ascii_digit())));
+    assert!(cards
+        .iter()
+        .any(|c| c.starts_with("UNDEF   =") && !c[10..30].trim().chars().any(|ch| ch.is_ascii_digit())));
     assert!(cards.iter().any(|c| c.starts_with("COMMENT a comment card")));
     assert!(cards.iter().any(|c| c.starts_with("CONTINUE")));
     assert!(!cards.iter().any(|c| c.starts_with("DATE") || c.starts_with("CHECKSUM")));

@@ -199,8 +199,8 @@ fn posterior_and_draws() {
     write_posterior(&p, &post).unwrap();
     let mut f = FitsFile::open(&p).unwrap();
     for name in [
-        "VEL_MEAN", "VEL_IVAR", "VEL_MASK", "VEL_SD", "VEL_Q025", "VEL_Q160", "VEL_Q500", "VEL_Q840", "VEL_Q975", "RHAT",
-        "ESS_BULK", "ESS_TAIL", "HYPER",
+        "VEL_MEAN", "VEL_IVAR", "VEL_MASK", "VEL_SD", "VEL_Q025", "VEL_Q160", "VEL_Q500", "VEL_Q840", "VEL_Q975",
+        "RHAT", "ESS_BULK", "ESS_TAIL", "HYPER",
     ] {
         assert!(f.hdu(name).is_ok(), "{name} missing");
     }
@@ -269,6 +269,20 @@ fn posterior_and_draws() {
         std::fs::copy(&q, std::path::Path::new(&d).join("draws_sample.fits")).unwrap();
         std::fs::copy(&p, std::path::Path::new(&d).join("posterior_sample.fits")).unwrap();
     }
+
+    // No hyperparameters and no sampler statistics: those HDUs are simply absent, and
+    // the posterior's HYPER table has no row.
+    let bare = Draws { hyper_names: vec![], hyper_units: vec![], hyper: vec![], sample_stats: vec![], ..draws.clone() };
+    let r = dir.path().join("bare.fits");
+    write_draws(&r, &bare).unwrap();
+    let mut f = FitsFile::open(&r).unwrap();
+    assert_eq!(f.num_hdus().unwrap(), 3);
+    assert!(f.hdu("HYPER_DRAWS").is_err());
+    let r = dir.path().join("bare_post.fits");
+    write_posterior(&r, &PosteriorImages { hyper: vec![], ..post.clone() }).unwrap();
+    let mut f = FitsFile::open(&r).unwrap();
+    let h = f.hdu("HYPER").unwrap();
+    assert!(h.read_col::<f64>(&mut f, "MEAN").unwrap().is_empty());
 
     let mut bad = draws.clone();
     bad.vel_kms.pop();

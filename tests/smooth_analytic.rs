@@ -78,18 +78,23 @@ fn iterative_uniform_fast_path_matches_exact_evaluation() {
     for kind in [SmoothingKind::Iterative, SmoothingKind::Spline] {
         let m = build(kind, &wave, &y, &w, &usable);
         let mut out = vec![0.0; 500];
-        m.eval_u_uniform(30.437, 1.0, &mut out);
+        let mut cov = vec![0.0; 500];
+        m.eval_u_uniform(30.437, 1.0, &mut out, &mut cov);
         for (k, &o) in out.iter().enumerate() {
-            let e = m.eval_u(30.437 + k as f64);
+            let u = 30.437 + k as f64;
+            let e = m.eval_u(u);
+            assert!((cov[k] - m.coverage_u(u)).abs() < 1e-12, "{kind}: k={k}: coverage");
             match e {
                 Some(v) => assert!((v - o).abs() < 1e-10, "{kind}: k={k}: {v} vs {o}"),
-                None => assert!(o.is_nan(), "{kind}: k={k}: expected invalid"),
+                None => assert!(o.is_nan() && cov[k] == 0.0, "{kind}: k={k}: expected invalid"),
             }
         }
-        // Invalid across the masked gap, valid next to it.
+        // No model inside the masked gap; partial coverage at its edges; full next to it.
         assert!(m.eval_u(205.0).is_none());
-        assert!(m.eval_u(199.5).is_none()); // pixel 200 unusable
-        assert!(m.eval_u(198.5).is_some());
+        assert!((m.coverage_u(199.25) - 0.75).abs() < 1e-12); // pixel 200 unusable
+        assert!(m.eval_u(199.25).is_some());
+        assert!((m.coverage_u(214.5) - 0.5).abs() < 1e-12); // pixel 214 unusable, 215 usable
+        assert_eq!(m.coverage_u(198.5), 1.0);
     }
 }
 

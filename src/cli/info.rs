@@ -35,11 +35,17 @@ pub fn run(args: InfoArgs) -> velmap::Result<()> {
     cfg.validate().map_err(|e| velmap::Error::config(format!("--{}", e.to_string().replace('_', "-"))))?;
     let cube = velmap::cube::read(&args.file)?;
     let report = info(&cube, &cfg)?;
-    if args.json {
+    let text = if args.json {
         let s = serde_json::to_string_pretty(&report).map_err(|e| velmap::Error::data(format!("cannot format the report as JSON: {e}")))?;
-        println!("{s}");
+        format!("{s}\n")
     } else {
-        print!("{report}");
+        report.to_string()
+    };
+    // A closed pipe (`velmap info FILE | head`) is not an error.
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(velmap::Error::output("<stdout>", e.to_string())),
+        _ => Ok(()),
     }
-    Ok(())
 }

@@ -3,3 +3,4 @@ pub mod common;
 pub mod info;
 pub mod map;
 pub mod simulate;
+pub mod validate;

@@ -39,12 +39,17 @@ pub fn run(args: SimulateArgs) -> velmap::Result<()> {
     let mut cfg = load_mock(&args.mock)?;
     if let Some(s) = args.snr0 {
         if !(s.is_finite() && s > 0.0) {
-            return Err(velmap::Error::config(format!("--snr0 must be a positive number, got {s}")));
+            return Err(velmap::Error::config(format!(
+                "--snr0 must be a positive number, got {s}"
+            )));
         }
         cfg.snr.snr0 = s;
     }
     if !(args.template_z.is_finite() && args.template_z > -0.5) {
-        return Err(velmap::Error::config(format!("--template-z must be a redshift > -0.5, got {}", args.template_z)));
+        return Err(velmap::Error::config(format!(
+            "--template-z must be a redshift > -0.5, got {}",
+            args.template_z
+        )));
     }
     let mut out = velmap::OutputSet::new(&args.out, args.force)?;
     out.check_free(&velmap::mock::output::MOCK_FILES)?;
@@ -53,11 +58,19 @@ pub fn run(args: SimulateArgs) -> velmap::Result<()> {
         None => None,
     };
     let mock = simulate(&cfg, args.seed, template.as_ref())?;
-    let source = TemplateSource { file: args.template.as_ref().map(|p| p.display().to_string()), z: args.template_z };
+    let source = TemplateSource {
+        file: args.template.as_ref().map(|p| p.display().to_string()),
+        z: args.template_z,
+    };
     write_mock(&mock, &source, &mut out)?;
     let files = out.commit()?;
     let t = &mock.truth;
-    let n_data = t.inside.iter().zip(&t.dead).filter(|(&i, &d)| i && !d).count();
+    let n_data = t
+        .inside
+        .iter()
+        .zip(&t.dead)
+        .filter(|(&i, &d)| i && !d)
+        .count();
     println!(
         "mock {} (seed {}): {} × {} spaxels, {} with data, {} pixels from {:.1} to {:.1} Å; reference spaxel ({}, {})",
         cfg.name,

@@ -329,7 +329,7 @@ impl FitsReader {
                         self.ended = true;
                         return Ok(());
                     }
-                    return Err(Error::input(&self.path, format!("is truncated: {what} needs {n} more bytes but the file has only {avail} left")));
+                    return Err(Error::input(&self.path, format!("is truncated: it ends in the middle of {what} ({n} bytes needed, {avail} left)")));
                 }
                 let target = self.pos + n;
                 r.seek(SeekFrom::Start(target)).map_err(|e| Error::input(&self.path, format!("cannot be read ({})", io_text(&e))))?;
@@ -365,7 +365,8 @@ impl FitsReader {
         self.skip_bytes(rem, &what, false)?;
         // A file that ends exactly where the last HDU's data end (no padding at all) is
         // tolerated, as some writers omit the final padding; a partial padding is not.
-        self.skip_bytes(pad, "padding", true)
+        let what = format!("the padding after {}", self.cur_label);
+        self.skip_bytes(pad, &what, true)
     }
 
     /// Read the next HDU's header, skipping any unread data of the previous one.

@@ -37,7 +37,8 @@ pub struct InfoReport {
     pub snr: Option<Quantiles>,
     /// Every spaxel, when there are at most [`LIST_SPAXELS_UP_TO`].
     pub spaxels: Vec<SpaxelLine>,
-    /// The first [`LIST_REJECTED_UP_TO`] rejected spaxels of a larger cube.
+    /// The first [`LIST_REJECTED_UP_TO`] spaxels of a larger cube rejected for a reason other
+    /// than having no good pixel at all.
     pub rejected_examples: Vec<RejectedSpaxel>,
 }
 
@@ -166,7 +167,13 @@ pub fn info(cube: &Cube, cfg: &SelectionConfig) -> Result<InfoReport> {
             s.redshift = cube.meta.spaxel_redshift.get(s.index).copied();
         }
     }
-    let rejected_examples = if cube.nspaxels() > LIST_SPAXELS_UP_TO { sel.rejections.iter().take(LIST_REJECTED_UP_TO).copied().collect() } else { Vec::new() };
+    // Spaxels without any good pixel (outside the footprint, dead fibres) are only counted;
+    // the examples are the informative rejections.
+    let rejected_examples = if cube.nspaxels() > LIST_SPAXELS_UP_TO {
+        sel.rejections.iter().filter(|r| r.reason != RejectReason::NoGoodPixels).take(LIST_REJECTED_UP_TO).copied().collect()
+    } else {
+        Vec::new()
+    };
     Ok(InfoReport {
         path: cube.meta.path.clone(),
         kind: cube.kind,
@@ -302,7 +309,7 @@ impl fmt::Display for InfoReport {
         }
         if !self.rejected_examples.is_empty() {
             writeln!(f)?;
-            writeln!(f, "first rejected spaxels (x, y: good pixels, reason):")?;
+            writeln!(f, "first rejected spaxels that have data (x, y: good pixels, reason):")?;
             for r in &self.rejected_examples {
                 writeln!(f, "  ({}, {}): {}, {}", r.x, r.y, r.n_good, r.reason.describe())?;
             }

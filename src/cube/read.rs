@@ -40,6 +40,9 @@ const BYTES_PER_PIXEL: u64 = 9;
 /// Read a cube or spectrum file of any supported kind (see the module docs).
 pub fn read(path: &Path) -> Result<Cube> {
     let path_s = path.display().to_string();
+    if std::fs::metadata(path).map(|m| m.is_file() && m.len() == 0).unwrap_or(false) {
+        return Err(Error::input(path, "is empty"));
+    }
     let mut cube = match fits::sniff(path)? {
         Magic::Fits => read_fits(path)?,
         Magic::Gzip => {
@@ -363,7 +366,7 @@ fn read_fits(path: &Path) -> Result<Cube> {
         let (s, k) = (i / nw, i % nw);
         return Err(Error::input(
             path,
-            format!("{what} has {n} negative values (the first at spaxel {s}, pixel {k}); an inverse variance or variance cannot be negative"),
+            format!("{what} has {n} negative value(s), the first at spaxel {s} pixel {k}; an inverse variance or variance cannot be negative"),
         ));
     }
     assemble(path, p)
@@ -565,9 +568,9 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
         Error::input(
             path,
             if muse {
-                format!("has a {} but no STAT (variance) HDU", fl)
+                format!("has a {} HDU but no STAT (variance) HDU", fhdu.extname.as_deref().unwrap_or("DATA"))
             } else {
-                format!("has a {} but no IVAR (inverse variance) HDU", fl)
+                format!("has a {} HDU but no IVAR (inverse variance) HDU", fhdu.extname.as_deref().unwrap_or("FLUX"))
             },
         )
     })?;
@@ -739,7 +742,7 @@ fn read_text(path: &Path) -> Result<Cube> {
     }
     check_wave(path, &wave)?;
     if let Some(i) = ivar.iter().position(|&v| v < 0.0) {
-        return Err(Error::input(path, format!("has a negative inverse variance ({} at line of pixel {i}); an inverse variance cannot be negative", ivar[i])));
+        return Err(Error::input(path, format!("has a negative inverse variance ({} at pixel {i}); an inverse variance cannot be negative", ivar[i])));
     }
     let good: Vec<bool> = (0..wave.len()).map(|i| flag[i] && flux[i].is_finite() && ivar[i].is_finite() && ivar[i] > 0.0).collect();
     if !good.iter().any(|&g| g) {

@@ -30,6 +30,9 @@ use std::path::{Path, PathBuf};
 /// HDU always holds the exact wavelengths.
 pub const GRID_TOLERANCE: f64 = 1e-6;
 
+/// gzip level of `.gz` outputs (1 = fastest; a MaNGA-size cube compresses in about 2 s).
+pub const GZIP_LEVEL: u32 = 1;
+
 /// How the wavelength grid is sampled.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 #[serde(rename_all = "kebab-case", tag = "kind")]
@@ -95,7 +98,7 @@ pub fn write_logcube(cube: &Cube, path: &Path) -> Result<()> {
         let f = std::fs::File::create(&tmp)?;
         let bw = std::io::BufWriter::with_capacity(1 << 20, f);
         if wants_gzip(path) {
-            let gz = flate2::GzBuilder::new().mtime(0).write(bw, flate2::Compression::new(6));
+            let gz = flate2::GzBuilder::new().mtime(0).write(bw, flate2::Compression::new(GZIP_LEVEL));
             let gz = write_logcube_to(cube, gz)?;
             let mut bw = gz.finish()?;
             bw.flush()?;

@@ -272,7 +272,8 @@ pub struct Laplace {
     pub report: LaplaceReport,
 }
 
-fn fisher_factor(model: &Model, theta: &[f64]) -> Result<SparseFactor> {
+/// Factor of the Fisher information of `model` at `theta`.
+pub fn fisher_factor(model: &Model, theta: &[f64]) -> Result<SparseFactor> {
     let n = model.dim();
     let mut t = model.fisher_triplets(theta);
     // Guarantee every diagonal entry exists (zero contribution).

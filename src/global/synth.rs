@@ -5,7 +5,7 @@
 //! circumradius `radius_spaxels` (32 gives ≈2650 spaxels), a thin inclined disc on the
 //! paper's rotation curve V(r) = V_c tanh(r/R_t) + s_out r, S/N(r) = S/N(0) e^{−r/25}, nine
 //! anchors (centre, ±16 spaxels along the major axis, ±8 along the minor axis, ±11 along
-//! both diagonals), nearest-anchor patches and the default edge sets of
+//! both diagonals, at radius 32; in proportion for other radii), nearest-anchor patches and the default edge sets of
 //! [`EdgeSetConfig`](super::graph::EdgeSetConfig).
 //!
 //! Edge errors include noise shared by the edges of a spaxel, as the local method produces
@@ -130,15 +130,17 @@ pub fn synthetic_graph(cfg: &SynthConfig, seed: u64) -> Synth {
     let centre = nearest(c, c);
     let mut anchors = vec![centre];
     let s45 = std::f64::consts::FRAC_1_SQRT_2;
+    // Offsets scale with the bundle: 16, 8 and 11 spaxels at radius 32.
+    let (a1, a2, a3) = (0.5 * r, 0.25 * r, 11.0 / 32.0 * r);
     let dirs = [
-        (major.0 * 16.0, major.1 * 16.0),
-        (-major.0 * 16.0, -major.1 * 16.0),
-        (minor.0 * 8.0, minor.1 * 8.0),
-        (-minor.0 * 8.0, -minor.1 * 8.0),
-        ((major.0 + minor.0) * s45 * 11.0, (major.1 + minor.1) * s45 * 11.0),
-        (-(major.0 + minor.0) * s45 * 11.0, -(major.1 + minor.1) * s45 * 11.0),
-        ((major.0 - minor.0) * s45 * 11.0, (major.1 - minor.1) * s45 * 11.0),
-        (-(major.0 - minor.0) * s45 * 11.0, -(major.1 - minor.1) * s45 * 11.0),
+        (major.0 * a1, major.1 * a1),
+        (-major.0 * a1, -major.1 * a1),
+        (minor.0 * a2, minor.1 * a2),
+        (-minor.0 * a2, -minor.1 * a2),
+        ((major.0 + minor.0) * s45 * a3, (major.1 + minor.1) * s45 * a3),
+        (-(major.0 + minor.0) * s45 * a3, -(major.1 + minor.1) * s45 * a3),
+        ((major.0 - minor.0) * s45 * a3, (major.1 - minor.1) * s45 * a3),
+        (-(major.0 - minor.0) * s45 * a3, -(major.1 - minor.1) * s45 * a3),
     ];
     for (dx, dy) in dirs {
         anchors.push(nearest(c + dx, c + dy));

@@ -1,13 +1,21 @@
 //! Warm start: the posterior mode by L-BFGS (argmin), from an initial map.
 //!
 //! As in argmin, the problem (cost and gradient of the negative log posterior, [`Objective`])
-//! is separate from the solver (L-BFGS with a Moré–Thuente line search) and the executor.
+//! is separate from the solver (L-BFGS with a backtracking Armijo line search) and the executor.
+//!
+//! The graph makes the problem badly conditioned (velocities far from the reference are
+//! tied to it through chains of edges; plain L-BFGS needed ~600 iterations on the MaNGA-size
+//! graph). So L-BFGS runs in coordinates preconditioned by the Fisher information at the
+//! initial point, θ = θ₀ + Pᵀ L₀⁻ᵀ z (see [`super::laplace`]); for the `gaussian` model the
+//! problem is then exactly isotropic and one line search finds the mode.
 
 use argmin::core::{CostFunction, Executor, Gradient, State};
-use argmin::solver::linesearch::MoreThuenteLineSearch;
+use argmin::solver::linesearch::condition::ArmijoCondition;
+use argmin::solver::linesearch::BacktrackingLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 use serde::{Deserialize, Serialize};
 
+use super::laplace::{fisher_factor, SparseFactor};
 use super::model::Model;
 use crate::{Error, Result};
 
@@ -19,27 +27,29 @@ pub struct WarmStartConfig {
     pub max_iters: u64,
     /// L-BFGS history length (pairs of vectors). Default 20.
     pub memory: usize,
-    /// Stop when the gradient's Euclidean norm (of the negative log posterior, per unit of θ)
-    /// is below this. Default 1e-6.
+    /// Iterations per round; each round refreshes the Fisher preconditioner. Default 25.
+    pub iters_per_round: u64,
+    /// Stop when the Euclidean norm of the gradient in the preconditioned coordinates
+    /// (dimensionless: in units of the posterior sd) is below this. Default 1e-6.
     pub tol_grad: f64,
 }
 
 impl Default for WarmStartConfig {
     fn default() -> Self {
-        WarmStartConfig { max_iters: 5000, memory: 20, tol_grad: 1e-6 }
+        WarmStartConfig { max_iters: 5000, memory: 20, iters_per_round: 25, tol_grad: 1e-6 }
     }
 }
 
 /// What the warm start did.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WarmStartReport {
-    /// L-BFGS iterations.
+    /// L-BFGS iterations (all rounds).
     pub iterations: u64,
     /// Negative log posterior at the start (up to a constant).
     pub initial_objective: f64,
     /// Negative log posterior at the end.
     pub objective: f64,
-    /// Euclidean norm of its gradient at the end.
+    /// Euclidean norm of its gradient (with respect to θ) at the end.
     pub grad_norm: f64,
     /// argmin's termination reason.
     pub termination: String,
@@ -47,34 +57,50 @@ pub struct WarmStartReport {
     pub time_s: f64,
 }
 
-/// The negative log posterior of a [`Model`], as an argmin problem.
+/// The negative log posterior of a [`Model`] in preconditioned coordinates z, as an argmin
+/// problem: θ = θ₀ + Pᵀ L₀⁻ᵀ z.
 pub struct Objective<'a> {
     /// The model.
     pub model: &'a Model,
+    /// θ₀.
+    pub theta0: &'a [f64],
+    /// The preconditioner's factor.
+    pub factor: &'a SparseFactor,
+}
+
+impl Objective<'_> {
+    /// θ at z.
+    pub fn theta(&self, z: &[f64]) -> Vec<f64> {
+        let n = z.len();
+        let (mut d, mut work) = (vec![0.0; n], vec![0.0; n]);
+        self.factor.unwhiten(z, &mut d, &mut work);
+        d.iter_mut().zip(self.theta0).for_each(|(x, t)| *x += t);
+        d
+    }
 }
 
 impl CostFunction for Objective<'_> {
     type Param = Vec<f64>;
     type Output = f64;
-    fn cost(&self, p: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
-        let mut g = vec![0.0; p.len()];
-        let lp = self.model.logp_grad(p, &mut g);
-        if lp.is_finite() {
-            Ok(-lp)
-        } else {
-            Ok(f64::INFINITY)
-        }
+    fn cost(&self, z: &Vec<f64>) -> std::result::Result<f64, argmin::core::Error> {
+        let th = self.theta(z);
+        let mut g = vec![0.0; z.len()];
+        let lp = self.model.logp_grad(&th, &mut g);
+        Ok(if lp.is_finite() { -lp } else { f64::INFINITY })
     }
 }
 
 impl Gradient for Objective<'_> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
-    fn gradient(&self, p: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
-        let mut g = vec![0.0; p.len()];
-        self.model.logp_grad(p, &mut g);
+    fn gradient(&self, z: &Vec<f64>) -> std::result::Result<Vec<f64>, argmin::core::Error> {
+        let th = self.theta(z);
+        let mut g = vec![0.0; z.len()];
+        self.model.logp_grad(&th, &mut g);
         g.iter_mut().for_each(|x| *x = -*x);
-        Ok(g)
+        let mut gz = vec![0.0; z.len()];
+        self.factor.whiten_grad(&g, &mut gz);
+        Ok(gz)
     }
 }
 
@@ -82,7 +108,7 @@ fn norm(g: &[f64]) -> f64 {
     g.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
-/// Runs L-BFGS from `theta0`; returns the mode and the report.
+/// Runs preconditioned L-BFGS from `theta0`; returns the mode and the report.
 pub fn warm_start(model: &Model, theta0: Vec<f64>, cfg: &WarmStartConfig) -> Result<(Vec<f64>, WarmStartReport)> {
     let t0 = std::time::Instant::now();
     let mut g = vec![0.0; theta0.len()];
@@ -90,22 +116,52 @@ pub fn warm_start(model: &Model, theta0: Vec<f64>, cfg: &WarmStartConfig) -> Res
     if !lp0.is_finite() {
         return Err(Error::data("the log posterior is not finite at the initial map"));
     }
-    let ls = MoreThuenteLineSearch::new();
-    let solver = LBFGS::new(ls, cfg.memory.max(1))
-        .with_tolerance_grad(cfg.tol_grad)
-        .and_then(|s| s.with_tolerance_cost(0.0))
-        .map_err(|e| Error::config(format!("warm start settings: {e}")))?;
-    let res = Executor::new(Objective { model }, solver)
-        .configure(|state| state.param(theta0.clone()).max_iters(cfg.max_iters))
-        .run();
-    let (theta, iterations, termination) = match res {
-        Ok(r) => {
-            let st = r.state();
-            let p = st.get_best_param().cloned().unwrap_or_else(|| theta0.clone());
-            (p, st.get_iter(), format!("{:?}", st.get_termination_status()))
+    // Rounds of L-BFGS, each preconditioned by the Fisher information at its start point:
+    // the preconditioner is refreshed as the hyperparameters (and the Student-t weights)
+    // move, which keeps every round well conditioned.
+    let mut theta = theta0;
+    let (mut iterations, mut rounds, mut evals) = (0u64, 0usize, 0u64);
+    let mut termination = String::new();
+    let per_round = cfg.iters_per_round.max(1);
+    while iterations < cfg.max_iters {
+        let factor = fisher_factor(model, &theta)?;
+        // Backtracking (Armijo): in these coordinates the unit step is nearly always right,
+        // and Moré–Thuente spent ~40 evaluations per iteration on the Student-t models.
+        let ls = BacktrackingLineSearch::new(
+            ArmijoCondition::new(1e-4).map_err(|e| Error::config(format!("warm start line search: {e}")))?,
+        );
+        let solver = LBFGS::new(ls, cfg.memory.max(1))
+            .with_tolerance_grad(cfg.tol_grad)
+            .and_then(|s| s.with_tolerance_cost(0.0))
+            .map_err(|e| Error::config(format!("warm start settings: {e}")))?;
+        let budget = per_round.min(cfg.max_iters - iterations);
+        let start = theta.clone();
+        let obj = Objective { model, theta0: &start, factor: &factor };
+        let res = Executor::new(obj, solver)
+            .configure(|state| state.param(vec![0.0; start.len()]).max_iters(budget).counting(true))
+            .run();
+        let obj = Objective { model, theta0: &start, factor: &factor };
+        let (z, it, status) = match res {
+            Ok(r) => {
+                let st = r.state();
+                evals += st.get_func_counts().values().sum::<u64>();
+                let z = st.get_best_param().cloned().unwrap_or_else(|| vec![0.0; start.len()]);
+                (z, st.get_iter(), format!("{:?}", st.get_termination_status()))
+            }
+            Err(e) => return Err(Error::data(format!("the warm-start optimiser failed: {e}"))),
+        };
+        theta = obj.theta(&z);
+        iterations += it.max(1);
+        rounds += 1;
+        // Converged in these coordinates: the gradient in whitened units is small.
+        let mut gz = vec![0.0; theta.len()];
+        model.logp_grad(&theta, &mut g);
+        factor.whiten_grad(&g, &mut gz);
+        termination = format!("{status} after {rounds} rounds, {evals} cost/gradient evaluations");
+        if norm(&gz) <= cfg.tol_grad || it < budget {
+            break;
         }
-        Err(e) => return Err(Error::data(format!("the warm-start optimiser failed: {e}"))),
-    };
+    }
     let lp = model.logp_grad(&theta, &mut g);
     Ok((
         theta,

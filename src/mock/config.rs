@@ -46,7 +46,9 @@ pub struct WavelengthGrid {
 impl WavelengthGrid {
     /// The wavelengths, Angstrom.
     pub fn wavelengths_aa(&self) -> Vec<f64> {
-        (0..self.npix).map(|i| self.start_aa * 10f64.powf(i as f64 * self.log10_step)).collect()
+        (0..self.npix)
+            .map(|i| self.start_aa * 10f64.powf(i as f64 * self.log10_step))
+            .collect()
     }
 }
 
@@ -158,7 +160,8 @@ impl Population {
         if self.outer_template.is_empty() {
             return 0.0;
         }
-        let w = (r_spaxels - self.mix_r_in_spaxels) / (self.mix_r_out_spaxels - self.mix_r_in_spaxels);
+        let w =
+            (r_spaxels - self.mix_r_in_spaxels) / (self.mix_r_out_spaxels - self.mix_r_in_spaxels);
         w.clamp(0.0, 1.0)
     }
 }
@@ -220,8 +223,12 @@ pub const BUNDLED_MOCKS: &[(&str, &str)] = &[
 impl MockConfig {
     /// Parse a configuration from TOML text; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &Path) -> Result<Self> {
-        let cfg: MockConfig = toml::from_str(text)
-            .map_err(|e| Error::input(origin, format!("is not a valid mock configuration: {}", e.message())))?;
+        let cfg: MockConfig = toml::from_str(text).map_err(|e| {
+            Error::input(
+                origin,
+                format!("is not a valid mock configuration: {}", e.message()),
+            )
+        })?;
         cfg.validate().map_err(|msg| Error::input(origin, msg))?;
         Ok(cfg)
     }
@@ -236,12 +243,18 @@ impl MockConfig {
             }
         };
         if !(self.redshift.is_finite() && self.redshift > -0.5 && self.redshift < 10.0) {
-            return Err(format!("redshift must be between -0.5 and 10, not {}", self.redshift));
+            return Err(format!(
+                "redshift must be between -0.5 and 10, not {}",
+                self.redshift
+            ));
         }
         pos(self.wavelength.start_aa, "wavelength.start_aa")?;
         pos(self.wavelength.log10_step, "wavelength.log10_step")?;
         if self.wavelength.npix < 16 || self.wavelength.npix > 200_000 {
-            return Err(format!("wavelength.npix must be between 16 and 200000, not {}", self.wavelength.npix));
+            return Err(format!(
+                "wavelength.npix must be between 16 and 200000, not {}",
+                self.wavelength.npix
+            ));
         }
         if !self.rotation.vc_kms.is_finite() || !self.rotation.s_out_kms_per_spaxel.is_finite() {
             return Err("rotation.vc_kms and rotation.s_out_kms_per_spaxel must be finite".into());
@@ -257,21 +270,36 @@ impl MockConfig {
                     ));
                 }
             }
-            Layout::Hexagon { nx, ny, centre_x, centre_y, hex_radius_spaxels, hex_orient_deg } => {
+            Layout::Hexagon {
+                nx,
+                ny,
+                centre_x,
+                centre_y,
+                hex_radius_spaxels,
+                hex_orient_deg,
+            } => {
                 if *nx == 0 || *ny == 0 || nx * ny > 250_000 {
-                    return Err(format!("layout nx × ny must be between 1 and 250000 spaxels, not {nx} × {ny}"));
+                    return Err(format!(
+                        "layout nx × ny must be between 1 and 250000 spaxels, not {nx} × {ny}"
+                    ));
                 }
                 if centre_x >= nx || centre_y >= ny {
-                    return Err(format!("layout centre ({centre_x}, {centre_y}) lies outside the {nx} × {ny} grid"));
+                    return Err(format!(
+                        "layout centre ({centre_x}, {centre_y}) lies outside the {nx} × {ny} grid"
+                    ));
                 }
                 pos(*hex_radius_spaxels, "layout.hex_radius_spaxels")?;
                 if !hex_orient_deg.is_finite() {
                     return Err("layout.hex_orient_deg must be finite".into());
                 }
                 let Some(d) = &self.disc else {
-                    return Err("the hexagon layout needs a [disc] section (pa_deg, inclination_deg)".into());
+                    return Err(
+                        "the hexagon layout needs a [disc] section (pa_deg, inclination_deg)"
+                            .into(),
+                    );
                 };
-                if !d.pa_deg.is_finite() || !(d.inclination_deg >= 0.0 && d.inclination_deg < 89.0) {
+                if !d.pa_deg.is_finite() || !(d.inclination_deg >= 0.0 && d.inclination_deg < 89.0)
+                {
                     return Err(format!(
                         "disc.pa_deg must be finite and disc.inclination_deg in [0, 89), not {} and {}",
                         d.pa_deg, d.inclination_deg
@@ -293,10 +321,15 @@ impl MockConfig {
         }
         let d = &self.defects;
         if !(0.0..0.5).contains(&d.bad_pixel_fraction) {
-            return Err(format!("defects.bad_pixel_fraction must be in [0, 0.5), not {}", d.bad_pixel_fraction));
+            return Err(format!(
+                "defects.bad_pixel_fraction must be in [0, 0.5), not {}",
+                d.bad_pixel_fraction
+            ));
         }
         if !d.bad_pixel_spike.is_finite() || !(d.dead_fibre_radius_spaxels >= 0.0) {
-            return Err("defects.bad_pixel_spike must be finite and dead_fibre_radius_spaxels >= 0".into());
+            return Err(
+                "defects.bad_pixel_spike must be finite and dead_fibre_radius_spaxels >= 0".into(),
+            );
         }
         if d.dead_fibres.iter().flatten().any(|v| !v.is_finite()) {
             return Err("defects.dead_fibres must hold finite [dx, dy] offsets".into());
@@ -312,16 +345,23 @@ impl MockConfig {
 /// Load a mock by bundled name (`paper-1d`, `paper-2d`) or from a TOML file path.
 pub fn load_mock(name_or_path: &str) -> Result<MockConfig> {
     if let Some((_, text)) = BUNDLED_MOCKS.iter().find(|(n, _)| *n == name_or_path) {
-        return MockConfig::from_toml(text, Path::new(&format!("models/mocks/{name_or_path}.toml")));
+        return MockConfig::from_toml(
+            text,
+            Path::new(&format!("models/mocks/{name_or_path}.toml")),
+        );
     }
     let path = Path::new(name_or_path);
     if !path.exists() {
         let names: Vec<&str> = BUNDLED_MOCKS.iter().map(|(n, _)| *n).collect();
         return Err(Error::input(
             path,
-            format!("is neither a bundled mock ({}) nor an existing file", names.join(", ")),
+            format!(
+                "is neither a bundled mock ({}) nor an existing file",
+                names.join(", ")
+            ),
         ));
     }
-    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, format!("cannot be read: {e}")))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::input(path, format!("cannot be read: {e}")))?;
     MockConfig::from_toml(&text, path)
 }

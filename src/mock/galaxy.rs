@@ -57,8 +57,16 @@ pub fn deproject(dx: f64, dy: f64, disc: &Disc) -> (f64, f64, f64) {
 /// Grid size `(nx, ny)` and reference spaxel `(x, y)` of a layout.
 pub fn grid(layout: &Layout) -> ((usize, usize), (usize, usize)) {
     match layout {
-        Layout::MajorAxis { r_min, r_max } => (((r_max - r_min + 1) as usize, 1), ((-r_min) as usize, 0)),
-        Layout::Hexagon { nx, ny, centre_x, centre_y, .. } => ((*nx, *ny), (*centre_x, *centre_y)),
+        Layout::MajorAxis { r_min, r_max } => {
+            (((r_max - r_min + 1) as usize, 1), ((-r_min) as usize, 0))
+        }
+        Layout::Hexagon {
+            nx,
+            ny,
+            centre_x,
+            centre_y,
+            ..
+        } => ((*nx, *ny), (*centre_x, *centre_y)),
     }
 }
 
@@ -70,11 +78,25 @@ pub fn spaxel_geometry(cfg: &MockConfig) -> Vec<SpaxelGeometry> {
         for x in 0..nx {
             let (dx, dy) = (x as f64 - cx as f64, y as f64 - cy as f64);
             let (inside, major, radius, cos_phi) = match &cfg.layout {
-                Layout::MajorAxis { .. } => (true, dx, dx.abs(), dx.signum() * (dx != 0.0) as i32 as f64),
-                Layout::Hexagon { hex_radius_spaxels, hex_orient_deg, .. } => {
-                    let disc = cfg.disc.as_ref().expect("validated: hexagon layout has a disc");
+                Layout::MajorAxis { .. } => {
+                    (true, dx, dx.abs(), dx.signum() * (dx != 0.0) as i32 as f64)
+                }
+                Layout::Hexagon {
+                    hex_radius_spaxels,
+                    hex_orient_deg,
+                    ..
+                } => {
+                    let disc = cfg
+                        .disc
+                        .as_ref()
+                        .expect("validated: hexagon layout has a disc");
                     let (a, r, c) = deproject(dx, dy, disc);
-                    (in_hexagon(dx, dy, *hex_radius_spaxels, *hex_orient_deg), a, r, c)
+                    (
+                        in_hexagon(dx, dy, *hex_radius_spaxels, *hex_orient_deg),
+                        a,
+                        r,
+                        c,
+                    )
                 }
             };
             let dead = inside

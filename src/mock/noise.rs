@@ -20,7 +20,11 @@ use statrs::function::erf::erfc;
 
 /// Good pixels, as DER_SNR's signal sees them.
 fn compact(flux: &[f64], good: &[bool]) -> Vec<f64> {
-    flux.iter().zip(good).filter(|(f, g)| **g && f.is_finite()).map(|(f, _)| *f).collect()
+    flux.iter()
+        .zip(good)
+        .filter(|(f, g)| **g && f.is_finite())
+        .map(|(f, _)| *f)
+        .collect()
 }
 
 /// |2F_i − F_{i−2} − F_{i+2}| over the triplets of good pixels, as DER_SNR's noise sees them.
@@ -48,7 +52,9 @@ fn quantiles(v: &[f64], nq: usize) -> Vec<f64> {
     if v.len() <= nq {
         return v.to_vec();
     }
-    (0..nq).map(|k| v[((k as f64 + 0.5) * v.len() as f64 / nq as f64) as usize]).collect()
+    (0..nq)
+        .map(|k| v[((k as f64 + 0.5) * v.len() as f64 / nq as f64) as usize])
+        .collect()
 }
 
 fn phi(x: f64) -> f64 {
@@ -73,7 +79,9 @@ fn noisy_median(fq: &[f64], sigma: f64) -> f64 {
     let (lo, hi) = (fq[0] - 10.0 * sigma, fq[fq.len() - 1] + 10.0 * sigma);
     let n = fq.len() as f64;
     // mean_i Phi((M - f_i) / sigma) rises with M: bisect its complement.
-    bisect(lo, hi, |m| 0.5 - fq.iter().map(|&f| phi((m - f) / sigma)).sum::<f64>() / n)
+    bisect(lo, hi, |m| {
+        0.5 - fq.iter().map(|&f| phi((m - f) / sigma)).sum::<f64>() / n
+    })
 }
 
 /// The sigma whose expected DER noise, median |d_i + sqrt(6) sigma z| times the DER factor,
@@ -83,7 +91,11 @@ fn sigma_for_der_noise(dq: &[f64], noise: f64) -> f64 {
     let n = dq.len() as f64;
     let g = |ln_sigma: f64| {
         let s = 6f64.sqrt() * ln_sigma.exp();
-        dq.iter().map(|&di| phi((m - di) / s) - phi((-m - di) / s)).sum::<f64>() / n - 0.5
+        dq.iter()
+            .map(|&di| phi((m - di) / s) - phi((-m - di) / s))
+            .sum::<f64>()
+            / n
+            - 0.5
     };
     bisect((1e-6 * m).ln(), (10.0 * m).ln(), g).exp()
 }

@@ -41,27 +41,70 @@ fn truth_cards(mock: &Mock) -> Vec<Card> {
         Card::str("MOCK", c.name.clone(), "velmap mock galaxy"),
         Card::new(
             "SEED",
-            if mock.seed <= i64::MAX as u64 { HeaderValue::Int(mock.seed as i64) } else { HeaderValue::Str(mock.seed.to_string()) },
+            if mock.seed <= i64::MAX as u64 {
+                HeaderValue::Int(mock.seed as i64)
+            } else {
+                HeaderValue::Str(mock.seed.to_string())
+            },
             "random seed of the noise",
         ),
         Card::float("Z", c.redshift, "redshift of the galaxy centre"),
-        Card::int("REFX", t.ref_x as i64, "reference spaxel x (zero-based, NAXIS1)"),
-        Card::int("REFY", t.ref_y as i64, "reference spaxel y (zero-based, NAXIS2)"),
-        Card::float("VC", c.rotation.vc_kms, "[km/s] rotation curve amplitude V_c"),
+        Card::int(
+            "REFX",
+            t.ref_x as i64,
+            "reference spaxel x (zero-based, NAXIS1)",
+        ),
+        Card::int(
+            "REFY",
+            t.ref_y as i64,
+            "reference spaxel y (zero-based, NAXIS2)",
+        ),
+        Card::float(
+            "VC",
+            c.rotation.vc_kms,
+            "[km/s] rotation curve amplitude V_c",
+        ),
         Card::float("RT", c.rotation.rt_spaxels, "[spaxel] turnover radius R_t"),
-        Card::float("SOUT", c.rotation.s_out_kms_per_spaxel, "[km/s/spaxel] outer slope s_out"),
+        Card::float(
+            "SOUT",
+            c.rotation.s_out_kms_per_spaxel,
+            "[km/s/spaxel] outer slope s_out",
+        ),
         Card::float("SNR0", c.snr.snr0, "central S/N (DER_SNR)"),
         Card::float("RC", c.snr.rc_spaxels, "[spaxel] S/N scale length r_c"),
     ];
     if let Some(d) = &c.disc {
-        v.push(Card::float("PA", d.pa_deg, "[deg] PA of +major axis, N through E"));
-        v.push(Card::float("INCL", d.inclination_deg, "[deg] disc inclination"));
+        v.push(Card::float(
+            "PA",
+            d.pa_deg,
+            "[deg] PA of +major axis, N through E",
+        ));
+        v.push(Card::float(
+            "INCL",
+            d.inclination_deg,
+            "[deg] disc inclination",
+        ));
     }
-    if let Layout::Hexagon { hex_radius_spaxels, .. } = c.layout {
-        v.push(Card::float("HEXRAD", hex_radius_spaxels, "[spaxel] hexagon centre-to-vertex"));
+    if let Layout::Hexagon {
+        hex_radius_spaxels, ..
+    } = c.layout
+    {
+        v.push(Card::float(
+            "HEXRAD",
+            hex_radius_spaxels,
+            "[spaxel] hexagon centre-to-vertex",
+        ));
     }
     for (k, name) in mock.templates.iter().enumerate() {
-        v.push(Card::str(format!("TEMPL{k}"), name.clone(), if k == 0 { "centre template" } else { "outer template" }));
+        v.push(Card::str(
+            format!("TEMPL{k}"),
+            name.clone(),
+            if k == 0 {
+                "centre template"
+            } else {
+                "outer template"
+            },
+        ));
     }
     v
 }
@@ -71,8 +114,16 @@ pub fn truth_hdus(truth: &Truth, wcs: &[(String, HeaderValue)]) -> Vec<ImageHdu>
     let shape = vec![truth.ny, truth.nx];
     let wcs_cards = Card::from_pairs(wcs);
     let refs = [
-        Card::int("REFX", truth.ref_x as i64, "reference spaxel x (zero-based)"),
-        Card::int("REFY", truth.ref_y as i64, "reference spaxel y (zero-based)"),
+        Card::int(
+            "REFX",
+            truth.ref_x as i64,
+            "reference spaxel x (zero-based)",
+        ),
+        Card::int(
+            "REFY",
+            truth.ref_y as i64,
+            "reference spaxel y (zero-based)",
+        ),
     ];
     let img = |name: &str, unit: Option<&str>, data: ImageData| {
         let mut cards = Vec::new();
@@ -83,27 +134,64 @@ pub fn truth_hdus(truth: &Truth, wcs: &[(String, HeaderValue)]) -> Vec<ImageHdu>
         cards.extend(refs.iter().cloned());
         ImageHdu::new(name, shape.clone(), data).with_cards(cards)
     };
-    let footprint: Vec<i32> =
-        truth.inside.iter().zip(&truth.dead).map(|(&i, &d)| if !i { 0 } else if d { 2 } else { 1 }).collect();
+    let footprint: Vec<i32> = truth
+        .inside
+        .iter()
+        .zip(&truth.dead)
+        .map(|(&i, &d)| {
+            if !i {
+                0
+            } else if d {
+                2
+            } else {
+                1
+            }
+        })
+        .collect();
     vec![
-        img("TRUE_VEL", Some("km/s"), ImageData::F64(truth.vel_kms.clone())),
+        img(
+            "TRUE_VEL",
+            Some("km/s"),
+            ImageData::F64(truth.vel_kms.clone()),
+        ),
         img("TRUE_SNR", None, ImageData::F64(truth.snr.clone())),
-        img("TRUE_R", Some("spaxel"), ImageData::F64(truth.radius_spaxels.clone())),
-        img("OUTER_FRAC", None, ImageData::F64(truth.outer_fraction.clone())),
-        img("NOISE_SIGMA", Some("1E-17 erg/s/cm^2/Angstrom/spaxel"), ImageData::F64(truth.noise_sigma.clone())),
+        img(
+            "TRUE_R",
+            Some("spaxel"),
+            ImageData::F64(truth.radius_spaxels.clone()),
+        ),
+        img(
+            "OUTER_FRAC",
+            None,
+            ImageData::F64(truth.outer_fraction.clone()),
+        ),
+        img(
+            "NOISE_SIGMA",
+            Some("1E-17 erg/s/cm^2/Angstrom/spaxel"),
+            ImageData::F64(truth.noise_sigma.clone()),
+        ),
         img("FOOTPRINT", None, ImageData::I32(footprint)),
     ]
 }
 
 /// Write `truth.fits` for `mock` to `path`.
 pub fn write_truth(mock: &Mock, path: &Path) -> Result<()> {
-    write_images(path, &truth_cards(mock), &truth_hdus(&mock.truth, &mock.cube.meta.spatial_wcs))
+    write_images(
+        path,
+        &truth_cards(mock),
+        &truth_hdus(&mock.truth, &mock.cube.meta.spatial_wcs),
+    )
 }
 
 /// The content of `mock.json`: the full configuration, the seed and where the template came from.
 pub fn mock_json(mock: &Mock, template: &TemplateSource) -> serde_json::Value {
     let t = &mock.truth;
-    let n_data = t.inside.iter().zip(&t.dead).filter(|(&i, &d)| i && !d).count();
+    let n_data = t
+        .inside
+        .iter()
+        .zip(&t.dead)
+        .filter(|(&i, &d)| i && !d)
+        .count();
     serde_json::json!({
         "velmap_version": env!("CARGO_PKG_VERSION"),
         "mock": mock.config.name,

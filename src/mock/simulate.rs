@@ -81,7 +81,8 @@ impl MockModel {
     /// Build the model. `template`: replaces the configured populations with this one template
     /// everywhere (no population gradient); `None` uses the bundled templates the config names.
     pub fn new(cfg: &MockConfig, template: Option<&Template>) -> Result<Self> {
-        cfg.validate().map_err(|m| Error::config(format!("mock '{}': {m}", cfg.name)))?;
+        cfg.validate()
+            .map_err(|m| Error::config(format!("mock '{}': {m}", cfg.name)))?;
         let (centre, outer) = match template {
             Some(t) => (t.clone(), None),
             None => {
@@ -100,7 +101,17 @@ impl MockModel {
             geometry.iter_mut().for_each(|g| g.outer_fraction = 0.0);
         }
         let wave_aa = cfg.wavelength.wavelengths_aa();
-        Ok(Self { config: cfg.clone(), nx, ny, ref_x, ref_y, wave_aa, geometry, centre, outer })
+        Ok(Self {
+            config: cfg.clone(),
+            nx,
+            ny,
+            ref_x,
+            ref_y,
+            wave_aa,
+            geometry,
+            centre,
+            outer,
+        })
     }
 
     /// Names of the templates in use (centre, then outer).
@@ -170,7 +181,13 @@ impl MockModel {
     /// Gaussian noise of `sigma`, with the configured random bad pixels, from the spaxel's own
     /// random stream for `seed`. Pixels without coverage, and every pixel of a spaxel without
     /// data, are bad with ivar 0.
-    pub fn realise_spaxel(&self, i: usize, seed: u64, noiseless: &(Vec<f64>, Vec<bool>), sigma: f64) -> Spectrum {
+    pub fn realise_spaxel(
+        &self,
+        i: usize,
+        seed: u64,
+        noiseless: &(Vec<f64>, Vec<bool>),
+        sigma: f64,
+    ) -> Spectrum {
         let (f0, cov) = noiseless;
         let n = f0.len();
         let mut flux = vec![0.0; n];
@@ -196,7 +213,12 @@ impl MockModel {
                 }
             }
         }
-        Spectrum { wave_aa: self.wave_aa.clone(), flux, ivar, good }
+        Spectrum {
+            wave_aa: self.wave_aa.clone(),
+            flux,
+            ivar,
+            good,
+        }
     }
 
     /// The truth (without the per-spaxel noise sigma, which [`Self::realise`] fills in).
@@ -208,10 +230,26 @@ impl MockModel {
             ny: self.ny,
             ref_x: self.ref_x,
             ref_y: self.ref_y,
-            vel_kms: self.geometry.iter().map(|g| nan_out(g, g.v_kms - vref)).collect(),
-            snr: self.geometry.iter().map(|g| nan_out(g, g.snr_target)).collect(),
-            radius_spaxels: self.geometry.iter().map(|g| nan_out(g, g.radius_spaxels)).collect(),
-            outer_fraction: self.geometry.iter().map(|g| nan_out(g, g.outer_fraction)).collect(),
+            vel_kms: self
+                .geometry
+                .iter()
+                .map(|g| nan_out(g, g.v_kms - vref))
+                .collect(),
+            snr: self
+                .geometry
+                .iter()
+                .map(|g| nan_out(g, g.snr_target))
+                .collect(),
+            radius_spaxels: self
+                .geometry
+                .iter()
+                .map(|g| nan_out(g, g.radius_spaxels))
+                .collect(),
+            outer_fraction: self
+                .geometry
+                .iter()
+                .map(|g| nan_out(g, g.outer_fraction))
+                .collect(),
             noise_sigma: vec![0.0; self.geometry.len()],
             inside: self.geometry.iter().map(|g| g.inside).collect(),
             dead: self.geometry.iter().map(|g| g.dead).collect(),
@@ -259,7 +297,13 @@ impl MockModel {
             specres,
             meta: self.meta(),
         };
-        Ok(Mock { config: self.config.clone(), seed, templates: self.template_names(), cube, truth })
+        Ok(Mock {
+            config: self.config.clone(),
+            seed,
+            templates: self.template_names(),
+            cube,
+            truth,
+        })
     }
 
     /// Spectral resolution on the observed grid (R is unchanged by redshift), from the centre
@@ -267,7 +311,10 @@ impl MockModel {
     fn specres(&self) -> Option<Vec<f64>> {
         self.centre.specres.as_ref()?;
         let z1 = 1.0 + self.config.redshift;
-        self.wave_aa.iter().map(|w| self.centre.specres_at(w / z1)).collect()
+        self.wave_aa
+            .iter()
+            .map(|w| self.centre.specres_at(w / z1))
+            .collect()
     }
 
     fn meta(&self) -> CubeMeta {

@@ -161,7 +161,15 @@ pub fn nice_ceil(x: f64) -> f64 {
 /// receding), with a colour bar in `unit` and `title`. `values` has `nx * ny` entries
 /// (NaN = blank). The colour range is ±`limit`, or by default ± the 98th percentile of
 /// |v| rounded up to a nice number. Size: about 720 × 700 pixels for a square map.
-pub fn velocity_map(path: &Path, nx: usize, ny: usize, values: &[f64], title: &str, unit: &str, limit: Option<f64>) -> Result<()> {
+pub fn velocity_map(
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    values: &[f64],
+    title: &str,
+    unit: &str,
+    limit: Option<f64>,
+) -> Result<()> {
     check_map(path, nx, ny, values.len())?;
     let abs: Vec<f64> = values.iter().map(|v| v.abs()).collect();
     let lim = limit.filter(|l| l.is_finite() && *l > 0.0).unwrap_or_else(|| nice_ceil(quantile(&abs, 0.98)));
@@ -177,7 +185,15 @@ pub fn velocity_map(path: &Path, nx: usize, ny: usize, values: &[f64], title: &s
 
 /// A map of a non-negative quantity (e.g. the posterior sd) with a sequential colour map
 /// (viridis) from 0 to `max` (default: the 98th percentile, rounded up). NaN = blank.
-pub fn sd_map(path: &Path, nx: usize, ny: usize, values: &[f64], title: &str, unit: &str, max: Option<f64>) -> Result<()> {
+pub fn sd_map(
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    values: &[f64],
+    title: &str,
+    unit: &str,
+    max: Option<f64>,
+) -> Result<()> {
     check_map(path, nx, ny, values.len())?;
     let hi = max.filter(|m| m.is_finite() && *m > 0.0).unwrap_or_else(|| nice_ceil(quantile(values, 0.98)));
     let key = MapKey::Bar { lo: 0.0, hi, unit, cmap: &sequential };
@@ -284,7 +300,8 @@ pub fn stacked_histogram(
         }
     }
     // Headroom above the tallest bar for the legend.
-    let ymax = counts.iter().map(|c| c.iter().sum::<usize>()).max().unwrap_or(0).max(1) as f64 * (1.12 + 0.05 * ng as f64);
+    let ymax =
+        counts.iter().map(|c| c.iter().sum::<usize>()).max().unwrap_or(0).max(1) as f64 * (1.12 + 0.05 * ng as f64);
     save_png(path, (820, 560), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, text(20.0))
@@ -324,7 +341,10 @@ pub fn stacked_histogram(
         // Bar outlines.
         chart
             .draw_series(counts.iter().enumerate().filter(|(_, c)| c.iter().sum::<usize>() > 0).map(|(b, c)| {
-                Rectangle::new([(e[b], 0.0), (e[b + 1], c.iter().sum::<usize>() as f64)], BLACK.mix(0.6).stroke_width(1))
+                Rectangle::new(
+                    [(e[b], 0.0), (e[b + 1], c.iter().sum::<usize>() as f64)],
+                    BLACK.mix(0.6).stroke_width(1),
+                )
             }))
             .map_err(de)?;
         legend(&mut chart)
@@ -332,7 +352,11 @@ pub fn stacked_histogram(
 }
 
 fn legend<'a, DB: DrawingBackend + 'a>(
-    chart: &mut ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
 ) -> std::result::Result<(), String> {
     chart
         .configure_series_labels()
@@ -453,7 +477,14 @@ type Chart2<'a, 'b> = ChartContext<
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
 >;
 
-fn draw_band(chart: &mut Chart2, x: &[f64], lo: &[f64], hi: &[f64], c: RGBColor, alpha: f64) -> std::result::Result<(), String> {
+fn draw_band(
+    chart: &mut Chart2,
+    x: &[f64],
+    lo: &[f64],
+    hi: &[f64],
+    c: RGBColor,
+    alpha: f64,
+) -> std::result::Result<(), String> {
     let mut seg: Vec<(f64, f64, f64)> = Vec::new();
     let flush = |seg: &mut Vec<(f64, f64, f64)>, chart: &mut Chart2| -> std::result::Result<(), String> {
         if seg.len() >= 2 {
@@ -526,14 +557,13 @@ fn draw_xy(
         let c = category_colour(s.colour.unwrap_or(k));
         let style = c.stroke_width(2);
         if let Some(e) = &s.yerr {
-            let bars: Vec<PathElement<(f64, f64)>> = s
-                .x
-                .iter()
-                .zip(&s.y)
-                .zip(e)
-                .filter(|((x, y), e)| x.is_finite() && y.is_finite() && e.is_finite())
-                .map(|((&x, &y), &e)| PathElement::new(vec![(x, y - e), (x, y + e)], c.stroke_width(1)))
-                .collect();
+            let bars: Vec<PathElement<(f64, f64)>> =
+                s.x.iter()
+                    .zip(&s.y)
+                    .zip(e)
+                    .filter(|((x, y), e)| x.is_finite() && y.is_finite() && e.is_finite())
+                    .map(|((&x, &y), &e)| PathElement::new(vec![(x, y - e), (x, y + e)], c.stroke_width(1)))
+                    .collect();
             chart.draw_series(bars).map_err(de)?;
         }
         let line = matches!(s.style, LineStyle::Solid | LineStyle::LinePoints | LineStyle::Dashed);
@@ -854,7 +884,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let (nx, ny) = (20, 30);
         let v = disc(nx, ny);
-        let sd: Vec<f64> = v.iter().enumerate().map(|(i, v)| v.abs() * 0.0 + (i % 13) as f64 + v * 0.0).collect();
+        // NaN outside the disc, 0..12 km/s inside
+        let sd: Vec<f64> =
+            v.iter().enumerate().map(|(i, v)| if v.is_nan() { f64::NAN } else { (i % 13) as f64 }).collect();
         let p = dir.path().join("sd.png");
         sd_map(&p, nx, ny, &sd, "posterior sd", "km/s", None).unwrap();
         let (w, h, buf) = read_png(&p);
@@ -939,14 +971,21 @@ mod tests {
         let panel = |name: &str| Panel {
             title: name.into(),
             series: vec![
-                Series::line("posterior mean", r.clone(), v.clone()).with_bands((mk(-10.0), mk(10.0)), Some((mk(-20.0), mk(20.0)))),
+                Series::line("posterior mean", r.clone(), v.clone())
+                    .with_bands((mk(-10.0), mk(10.0)), Some((mk(-20.0), mk(20.0)))),
                 Series::line("local map", r.clone(), mk(3.0)).points().with_errors(vec![8.0; r.len()]).colour(1),
                 Series::line("truth", r.clone(), v.clone()).dashed().colour(7),
             ],
         };
         let p = dir.path().join("rcs.png");
-        curves_with_bands(&p, &[panel("major axis"), panel("diagonal 1"), panel("diagonal 2")], "slices", "r (spaxel)", "v (km/s)")
-            .unwrap();
+        curves_with_bands(
+            &p,
+            &[panel("major axis"), panel("diagonal 1"), panel("diagonal 2")],
+            "slices",
+            "r (spaxel)",
+            "v (km/s)",
+        )
+        .unwrap();
         let (w, h, buf) = read_png(&p);
         assert_eq!((w, h), (460 * 3 + 40, 520));
         assert!(ink(&buf).0 > 0.05);
@@ -965,6 +1004,9 @@ mod tests {
         let p = dir.path().join("bias.png");
         error_bar_plot(&p, &s, "bias vs S/N", "median S/N", "κ", Some(0.0)).unwrap();
         assert_eq!(read_png(&p).0, 820);
+        if let Some(d) = std::env::var_os("VELMAP_KEEP_PNG") {
+            std::fs::copy(&p, Path::new(&d).join("bias.png")).unwrap();
+        }
         let mut bad = s.clone();
         bad[0].yerr = Some(vec![1.0]);
         assert!(error_bar_plot(&p, &bad, "x", "x", "y", None).is_err());
@@ -985,6 +1027,9 @@ mod tests {
         let (w, h, buf) = read_png(&p);
         assert_eq!((w, h), (820, 560));
         assert!(ink(&buf).0 > 0.05);
+        if let Some(d) = std::env::var_os("VELMAP_KEEP_PNG") {
+            std::fs::copy(&p, Path::new(&d).join("resid.png")).unwrap();
+        }
 
         let chains: Vec<Vec<f64>> = (0..4).map(|_| (0..400).map(|_| u()).collect()).collect();
         let (hist, expected) = rank_histograms(&chains, 20);
@@ -998,7 +1043,8 @@ mod tests {
         let (hs, _) = rank_histograms(&shifted, 20);
         assert_eq!(hs[3][19], 80.0);
         assert_eq!(hs[3][0], 0.0);
-        let params = vec![("v[12]".to_string(), chains.clone()), ("tau_kms".to_string(), shifted), ("s".to_string(), chains)];
+        let params =
+            vec![("v[12]".to_string(), chains.clone()), ("tau_kms".to_string(), shifted), ("s".to_string(), chains)];
         let p = dir.path().join("rank.png");
         rank_plot(&p, &params, 20, "rank plots").unwrap();
         let (w, h, buf) = read_png(&p);
@@ -1007,6 +1053,27 @@ mod tests {
         if let Some(d) = std::env::var_os("VELMAP_KEEP_PNG") {
             std::fs::copy(&p, Path::new(&d).join("rank.png")).unwrap();
         }
+    }
+
+    #[test]
+    fn degenerate_inputs_draw_without_panicking() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.png");
+        let nan = vec![f64::NAN; 12];
+        velocity_map(&p, 4, 3, &nan, "nothing fit", "km/s", None).unwrap();
+        sd_map(&p, 4, 3, &nan, "nothing", "km/s", None).unwrap();
+        velocity_map(&p, 1, 1, &[0.0], "one spaxel", "km/s", None).unwrap();
+        let (class, labels, colours) = cscan_classes(&nan);
+        category_map(&p, 4, 3, &class, &labels, &colours, "empty").unwrap();
+        stacked_histogram(&p, &[], &[], &["0".to_string()], 1.0, None, "empty", "S/N", "spaxels").unwrap();
+        pass_fraction_curves(&p, &[Series::line("none", vec![1.0, 2.0], vec![f64::NAN; 2])], "t", "T").unwrap();
+        curves_with_bands(&p, &[Panel { title: "empty".into(), series: vec![] }], "t", "r", "v").unwrap();
+        error_bar_plot(&p, &[Series::line("one", vec![3.0], vec![0.5]).with_errors(vec![0.1])], "t", "x", "y", None)
+            .unwrap();
+        histogram(&p, &[], 10, None, "t", "z", true).unwrap();
+        rank_plot(&p, &[("a".into(), vec![vec![1.0; 5], vec![1.0; 5]])], 4, "ties").unwrap();
+        assert!(velocity_map(&p, 0, 3, &[], "t", "u", None).is_err());
+        assert!(rank_plot(&p, &[("a".into(), vec![vec![]])], 4, "t").is_err());
     }
 
     #[test]

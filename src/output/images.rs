@@ -240,7 +240,9 @@ pub fn write_fits(path: &Path, primary: &[Card], hdus: &[Hdu]) -> Result<()> {
     validate(primary, hdus).map_err(err)?;
     let s = path.to_str().ok_or_else(|| err("the file name is not valid UTF-8".into()))?;
     if s.contains('[') || s.contains('(') || s.starts_with('!') || s.ends_with(".gz") || s.ends_with(".Z") {
-        return Err(err("cfitsio would interpret this file name ('[', '(', leading '!', or a .gz/.Z suffix); choose another".into()));
+        return Err(err(
+            "cfitsio would interpret this file name ('[', '(', leading '!', or a .gz/.Z suffix); choose another".into(),
+        ));
     }
     if path.exists() {
         std::fs::remove_file(path).map_err(|e| err(e.to_string()))?;
@@ -290,8 +292,8 @@ fn printable(s: &str) -> bool {
 }
 
 const RESERVED: &[&str] = &[
-    "SIMPLE", "BITPIX", "NAXIS", "NAXIS1", "NAXIS2", "NAXIS3", "EXTEND", "XTENSION", "PCOUNT", "GCOUNT",
-    "TFIELDS", "END", "CONTINUE",
+    "SIMPLE", "BITPIX", "NAXIS", "NAXIS1", "NAXIS2", "NAXIS3", "EXTEND", "XTENSION", "PCOUNT", "GCOUNT", "TFIELDS",
+    "END", "CONTINUE",
 ];
 
 fn validate_cards(cards: &[Card], what: &str) -> std::result::Result<(), String> {
@@ -350,7 +352,10 @@ fn validate(primary: &[Card], hdus: &[Hdu]) -> std::result::Result<(), String> {
                 let nrows = t.nrows();
                 for c in &t.columns {
                     if c.name.is_empty() || c.name.len() > 68 || !printable(&c.name) {
-                        return Err(format!("{name}: column name '{}' must be 1-68 printable ASCII characters", c.name));
+                        return Err(format!(
+                            "{name}: column name '{}' must be 1-68 printable ASCII characters",
+                            c.name
+                        ));
                     }
                     if t.columns.iter().filter(|d| d.name.eq_ignore_ascii_case(&c.name)).count() > 1 {
                         return Err(format!("{name}: two columns are named '{}'", c.name));

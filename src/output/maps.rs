@@ -216,8 +216,8 @@ pub fn ascii_json(json: &str) -> Result<String> {
     if json.trim().is_empty() {
         return Ok("{}".to_string());
     }
-    let v: serde_json::Value =
-        serde_json::from_str(json).map_err(|e| Error::config(format!("the run configuration is not valid JSON: {e}")))?;
+    let v: serde_json::Value = serde_json::from_str(json)
+        .map_err(|e| Error::config(format!("the run configuration is not valid JSON: {e}")))?;
     let s = serde_json::to_string(&v).map_err(|e| Error::config(e.to_string()))?;
     let mut out = String::with_capacity(s.len());
     for ch in s.chars() {
@@ -291,7 +291,8 @@ fn finalise_mask(mask: &[i32], vel: &[f64], nx: usize) -> Result<Vec<i32>> {
 }
 
 fn image_cards(unit: &str, class2: &str, wcs: &[Card]) -> Vec<Card> {
-    let mut c = vec![Card::str("BUNIT", unit, "unit"), Card::str("HDUCLAS1", "IMAGE", ""), Card::str("HDUCLAS2", class2, "")];
+    let mut c =
+        vec![Card::str("BUNIT", unit, "unit"), Card::str("HDUCLAS1", "IMAGE", ""), Card::str("HDUCLAS2", class2, "")];
     c.extend(wcs.iter().cloned());
     c
 }
@@ -334,7 +335,12 @@ fn triplet(t: Triplet, shape: &[usize], wcs: &[Card]) -> Vec<Hdu> {
         mc.push(Card::str(format!("BIT{}", b.bit), b.name, b.description));
     }
     vec![
-        Hdu::Image(ImageHdu { name: name.into(), shape: shape.to_vec(), data: ImageData::F64(vals.to_vec()), cards: vc }),
+        Hdu::Image(ImageHdu {
+            name: name.into(),
+            shape: shape.to_vec(),
+            data: ImageData::F64(vals.to_vec()),
+            cards: vc,
+        }),
         Hdu::Image(ImageHdu { name: ivn, shape: shape.to_vec(), data: ImageData::F64(ivar.to_vec()), cards: ic }),
         Hdu::Image(ImageHdu { name: mkn, shape: shape.to_vec(), data: ImageData::I32(mask), cards: mc }),
     ]
@@ -571,11 +577,7 @@ pub fn write_draws(path: &Path, d: &Draws) -> Result<()> {
     }
     if !d.sample_stats.is_empty() {
         let mut cols = vec![
-            TableColumn::new(
-                "CHAIN",
-                None,
-                ColumnData::I64((0..nd).map(|i| (i / d.n_draws) as i64).collect()),
-            ),
+            TableColumn::new("CHAIN", None, ColumnData::I64((0..nd).map(|i| (i / d.n_draws) as i64).collect())),
             TableColumn::new("DRAW", None, ColumnData::I64((0..nd).map(|i| (i % d.n_draws) as i64).collect())),
         ];
         for (name, v) in &d.sample_stats {

@@ -25,7 +25,8 @@ pub fn ensure_font() -> Result<()> {
     static DONE: OnceLock<std::result::Result<(), String>> = OnceLock::new();
     DONE.get_or_init(|| {
         let reg = |style, bytes| {
-            plotters::style::register_font(FONT, style, bytes).map_err(|_| "the bundled DejaVu font is invalid".to_string())
+            plotters::style::register_font(FONT, style, bytes)
+                .map_err(|_| "the bundled DejaVu font is invalid".to_string())
         };
         reg(FontStyle::Normal, dejavu::sans::regular())?;
         reg(FontStyle::Bold, dejavu::sans::bold())?;
@@ -37,7 +38,11 @@ pub fn ensure_font() -> Result<()> {
 }
 
 /// Draw with `draw` on a white `w × h` canvas and write it as an 8-bit RGB PNG to `path`.
-pub fn save_png(path: &Path, (w, h): (u32, u32), draw: impl FnOnce(&Area) -> std::result::Result<(), String>) -> Result<()> {
+pub fn save_png(
+    path: &Path,
+    (w, h): (u32, u32),
+    draw: impl FnOnce(&Area) -> std::result::Result<(), String>,
+) -> Result<()> {
     ensure_font()?;
     let mut buf = vec![255u8; w as usize * h as usize * 3];
     {
@@ -171,7 +176,8 @@ pub fn data_range<'a>(sets: impl IntoIterator<Item = &'a [f64]>) -> (f64, f64) {
 /// a tenth of the range needs (none for steps >= 1), and no "-0".
 pub fn tick_format(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
     let step = ((hi - lo) / 10.0).abs();
-    let dec = if !(step.is_finite() && step > 0.0) || step >= 1.0 { 0 } else { ((-step.log10()).ceil() as usize).min(6) };
+    let dec =
+        if !(step.is_finite() && step > 0.0) || step >= 1.0 { 0 } else { ((-step.log10()).ceil() as usize).min(6) };
     move |v: &f64| {
         let s = format!("{:.*}", dec, v);
         if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') {
@@ -288,7 +294,13 @@ pub fn draw_map(
     }
 }
 
-fn draw_colour_bar(area: &Area, lo: f64, hi: f64, unit: &str, cmap: &dyn Fn(f64) -> RGBColor) -> std::result::Result<(), String> {
+fn draw_colour_bar(
+    area: &Area,
+    lo: f64,
+    hi: f64,
+    unit: &str,
+    cmap: &dyn Fn(f64) -> RGBColor,
+) -> std::result::Result<(), String> {
     let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 0.5, lo + 0.5) };
     let mut chart = ChartBuilder::on(area)
         .margin_top(50)

@@ -201,7 +201,7 @@ impl Smoother for IterativeSmoother {
 
     fn eval_u(&self, u: f64) -> Option<f64> {
         let (k, f) = self.grid.locate(u)?;
-        if !self.grid.valid_at(k, f) {
+        if self.grid.coverage(k, f) <= 0.0 {
             return None;
         }
         let (num, den) = self.sums_general(u, k);
@@ -212,10 +212,12 @@ impl Smoother for IterativeSmoother {
         }
     }
 
-    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64]) {
+    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
         if !(self.grid.uniform && (du - 1.0).abs() < 1e-9) {
             for (k, o) in out.iter_mut().enumerate() {
-                *o = self.eval_u(u_start + k as f64 * du).unwrap_or(f64::NAN);
+                let u = u_start + k as f64 * du;
+                *o = self.eval_u(u).unwrap_or(f64::NAN);
+                cov[k] = if o.is_nan() { 0.0 } else { self.coverage_u(u) };
             }
             return;
         }
@@ -230,12 +232,16 @@ impl Smoother for IterativeSmoother {
         let usable = &self.grid.usable;
         for (k, o) in out.iter_mut().enumerate() {
             let p = k0 + k as i64;
-            let valid = p >= 0
-                && p < n
-                && usable[p as usize]
-                && (f == 0.0 || (p + 1 < n && usable[p as usize + 1]));
-            if !valid {
+            let c = if p >= 0 && p < n {
+                let a = if usable[p as usize] { 1.0 - f } else { 0.0 };
+                let b = if f > 0.0 && p + 1 < n && usable[p as usize + 1] { f } else { 0.0 };
+                a + b
+            } else {
+                0.0
+            };
+            if c <= 0.0 {
                 *o = f64::NAN;
+                cov[k] = 0.0;
                 continue;
             }
             // p + m_lo >= -pad since |m_lo| <= cut + 1 < pad.
@@ -247,7 +253,13 @@ impl Smoother for IterativeSmoother {
                 num += taps[t] * a[t];
                 den += taps[t] * w[t];
             }
-            *o = if den > 0.0 { num / den } else { f64::NAN };
+            if den > 0.0 {
+                *o = num / den;
+                cov[k] = c;
+            } else {
+                *o = f64::NAN;
+                cov[k] = 0.0;
+            }
         }
     }
 }

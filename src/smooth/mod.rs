@@ -13,10 +13,15 @@
 //! Both work in the coordinate `u = (ln λ − ln λ_0) / h`, the pixel index on the log grid
 //! (`h` = the median step in ln λ, 2.302585e-4 for MaNGA, i.e. 69.03 km/s per pixel), see [`LogGrid`].
 //!
-//! Validity: a smoothed spectrum is *valid* at `u` only if the two data pixels that bracket `u`
-//! are both usable (good, unmasked, ivar > 0), so the model is never used across a masked gap
-//! or beyond the ends of the data. Invalid positions evaluate to `None` (or NaN in the
-//! bulk evaluators).
+//! Coverage: between data pixels k and k+1 (`u = k + f`, 0 ≤ f < 1) the model's *coverage* is
+//! `(1 − f)·[k usable] + f·[k+1 usable]`, the linear interpolation of the usable flags: 1 where
+//! both bracketing pixels are usable, 0 inside a masked gap or beyond the data, and a ramp in the
+//! one interval at each edge of a gap. The estimator weights each shifted pixel by it, so that a
+//! pixel leaves the correlation *continuously* as a trial shift moves it into a gap. (A hard
+//! valid/invalid rule makes r(ΔV) jump whenever the shift crosses a whole pixel, which locks
+//! the estimate onto whole-pixel shifts: seen on real spectra with line masks, 138.1 km/s =
+//! 2.000 pixels in two bins.) The model is evaluated wherever the coverage is > 0 and is `None`
+//! (NaN in the bulk evaluators) elsewhere.
 
 pub mod iterative;
 pub mod spline;
@@ -77,6 +82,13 @@ pub struct SmoothConfig {
     /// Spline smoothing bound s: the spline has Σ w_i (F_i − g(x_i))² = s · m over its m usable
     /// pixels (χ² per point = s; the smoothest cubic spline that meets the bound). Default 1.
     pub spline_s: f64,
+    /// Continuum division before smoothing and correlating: half-width, in log-λ pixels, of
+    /// the broad continuum (a boxcar mean over the usable pixels applied twice, i.e. a
+    /// triangular kernel of half-width 2 × this); flux is divided by it and ivar multiplied
+    /// by its square. 0 = off (the paper's raw spectra). Default 100 (6900 km/s): on real
+    /// spectra the spaxels' continua differ in shape and, undivided, dominate r(ΔV) (see
+    /// docs/method.md).
+    pub continuum_pix: f64,
 }
 
 impl Default for SmoothConfig {
@@ -87,6 +99,7 @@ impl Default for SmoothConfig {
             n_iter: 10,
             kernel_trunc: 5.0,
             spline_s: 1.0,
+            continuum_pix: 100.0,
         }
     }
 }
@@ -116,8 +129,62 @@ impl SmoothConfig {
                 self.spline_s
             )));
         }
+        if !(self.continuum_pix.is_finite() && self.continuum_pix >= 0.0) {
+            return Err(Error::config(format!(
+                "continuum half-width must be finite and >= 0 pixels, got {}",
+                self.continuum_pix
+            )));
+        }
         Ok(())
     }
+}
+
+/// The broad continuum of `flux` over its `usable` pixels: a boxcar mean of half-width
+/// `half_width` pixels (over usable pixels only, equal weights), applied twice. Pixels with no
+/// usable pixel within reach get the nearest defined value. O(n).
+pub fn continuum(flux: &[f64], usable: &[bool], half_width: usize) -> Vec<f64> {
+    let n = flux.len();
+    let pass = |vals: &[f64], have: &[bool]| -> Vec<f64> {
+        // prefix sums of value and count
+        let mut sv = vec![0.0; n + 1];
+        let mut sc = vec![0.0; n + 1];
+        for i in 0..n {
+            let ok = have[i] && vals[i].is_finite();
+            sv[i + 1] = sv[i] + if ok { vals[i] } else { 0.0 };
+            sc[i + 1] = sc[i] + if ok { 1.0 } else { 0.0 };
+        }
+        let mut out = vec![f64::NAN; n];
+        for i in 0..n {
+            let lo = i.saturating_sub(half_width);
+            let hi = (i + half_width + 1).min(n);
+            let c = sc[hi] - sc[lo];
+            if c > 0.0 {
+                out[i] = (sv[hi] - sv[lo]) / c;
+            }
+        }
+        out
+    };
+    let first = pass(flux, usable);
+    let have: Vec<bool> = first.iter().map(|v| v.is_finite()).collect();
+    let mut out = pass(&first, &have);
+    // Fill any undefined ends from the nearest defined value.
+    let mut last = f64::NAN;
+    for v in out.iter_mut() {
+        if v.is_finite() {
+            last = *v;
+        } else {
+            *v = last;
+        }
+    }
+    let mut next = f64::NAN;
+    for v in out.iter_mut().rev() {
+        if v.is_finite() {
+            next = *v;
+        } else {
+            *v = next;
+        }
+    }
+    out
 }
 
 /// A smooth model of one spectrum, evaluable at any wavelength.
@@ -125,8 +192,18 @@ pub trait Smoother: Send + Sync + std::fmt::Debug {
     /// The data grid the model was built on.
     fn grid(&self) -> &LogGrid;
 
-    /// The model at grid coordinate `u` (pixel units, see [`LogGrid`]); `None` where invalid.
+    /// The model at grid coordinate `u` (pixel units, see [`LogGrid`]); `None` where the
+    /// coverage is 0.
     fn eval_u(&self, u: f64) -> Option<f64>;
+
+    /// The coverage at `u` (see the module docs), in [0, 1].
+    fn coverage_u(&self, u: f64) -> f64 {
+        let g = self.grid();
+        match g.locate(u) {
+            Some((k, f)) => g.coverage(k, f),
+            None => 0.0,
+        }
+    }
 
     /// The model at `x = ln(λ / Å)`; `None` where invalid.
     fn eval_ln(&self, x: f64) -> Option<f64> {
@@ -142,12 +219,15 @@ pub trait Smoother: Send + Sync + std::fmt::Debug {
         }
     }
 
-    /// The model at the uniformly spaced coordinates `u_start + k · du`, k = 0..out.len(),
-    /// written to `out` (NaN where invalid). Implementations make this fast when `du` = 1
-    /// (a target on the same log grid step), the case of every pair on one cube.
-    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64]) {
+    /// The model and its coverage at the uniformly spaced coordinates `u_start + k · du`,
+    /// k = 0..out.len(), written to `out` (NaN where the coverage is 0) and `cov` (same
+    /// length). Implementations make this fast when `du` = 1 (a target on the same log grid
+    /// step), the case of every pair on one cube.
+    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
         for (k, o) in out.iter_mut().enumerate() {
-            *o = self.eval_u(u_start + k as f64 * du).unwrap_or(f64::NAN);
+            let u = u_start + k as f64 * du;
+            *o = self.eval_u(u).unwrap_or(f64::NAN);
+            cov[k] = if o.is_nan() { 0.0 } else { self.coverage_u(u) };
         }
     }
 
@@ -270,11 +350,12 @@ impl LogGrid {
         Some((k, (u - self.u[k]) / (self.u[k + 1] - self.u[k])))
     }
 
-    /// Whether a smooth model is valid in interval `(k, f)`: both bracketing pixels usable
-    /// (only pixel `k` when `f` = 0).
+    /// The coverage in interval `(k, f)`: `(1 − f)·[k usable] + f·[k+1 usable]`.
     #[inline]
-    pub fn valid_at(&self, k: usize, f: f64) -> bool {
-        self.usable[k] && (f == 0.0 || (k + 1 < self.usable.len() && self.usable[k + 1]))
+    pub fn coverage(&self, k: usize, f: f64) -> f64 {
+        let a = if self.usable[k] { 1.0 - f } else { 0.0 };
+        let b = if f > 0.0 && k + 1 < self.usable.len() && self.usable[k + 1] { f } else { 0.0 };
+        a + b
     }
 }
 
@@ -315,10 +396,10 @@ impl Smoother for SmoothModel {
     fn eval_u(&self, u: f64) -> Option<f64> {
         self.inner().eval_u(u)
     }
-    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64]) {
+    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
         match self {
-            SmoothModel::Iterative(s) => s.eval_u_uniform(u_start, du, out),
-            SmoothModel::Spline(s) => s.eval_u_uniform(u_start, du, out),
+            SmoothModel::Iterative(s) => s.eval_u_uniform(u_start, du, out, cov),
+            SmoothModel::Spline(s) => s.eval_u_uniform(u_start, du, out, cov),
         }
     }
 }

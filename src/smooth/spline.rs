@@ -92,6 +92,18 @@ impl SplineSmoother {
         self.t.len()
     }
 
+    /// The knot interval `j` (knots j, j+1) that holds pixel interval `k` (pixels k, k+1).
+    fn interval_of(&self, k: usize) -> Option<usize> {
+        if self.grid.usable[k] {
+            return Some(self.knot_of[k] as usize);
+        }
+        let next = *self.knot_of.get(k + 1)?;
+        if next == u32::MAX || next == 0 {
+            return None;
+        }
+        Some(next as usize - 1)
+    }
+
     #[inline]
     fn eval_interval(&self, j: usize, u: f64) -> f64 {
         let h = self.t[j + 1] - self.t[j];
@@ -110,24 +122,30 @@ impl Smoother for SplineSmoother {
 
     fn eval_u(&self, u: f64) -> Option<f64> {
         let (k, f) = self.grid.locate(u)?;
-        if !self.grid.valid_at(k, f) {
+        if self.grid.coverage(k, f) <= 0.0 {
             return None;
         }
-        let j = self.knot_of[k] as usize;
-        if f == 0.0 {
+        let j = self.interval_of(k)?;
+        if f == 0.0 && self.grid.usable[k] {
             return Some(self.g[j]);
+        }
+        if j + 1 >= self.t.len() {
+            return None;
         }
         Some(self.eval_interval(j, u))
     }
 
-    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64]) {
+    fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
         if !(self.grid.uniform && (du - 1.0).abs() < 1e-9) {
             for (k, o) in out.iter_mut().enumerate() {
-                *o = self.eval_u(u_start + k as f64 * du).unwrap_or(f64::NAN);
+                let u = u_start + k as f64 * du;
+                *o = self.eval_u(u).unwrap_or(f64::NAN);
+                cov[k] = if o.is_nan() { 0.0 } else { self.coverage_u(u) };
             }
             return;
         }
-        // On a uniform grid every target point has the same fraction f and h = 1.
+        // On a uniform grid every target point has the same fraction f; between adjacent
+        // usable pixels h = 1 and the cubic's coefficients are shared.
         let n = self.grid.len() as i64;
         let k0 = u_start.floor();
         let f = u_start - k0;
@@ -137,20 +155,39 @@ impl Smoother for SplineSmoother {
         let usable = &self.grid.usable;
         for (k, o) in out.iter_mut().enumerate() {
             let p = k0 + k as i64;
-            if p < 0 || p >= n || !usable[p as usize] {
+            if p < 0 || p >= n {
                 *o = f64::NAN;
+                cov[k] = 0.0;
                 continue;
             }
-            let j = self.knot_of[p as usize] as usize;
-            if f == 0.0 {
-                *o = self.g[j];
-                continue;
-            }
-            if p + 1 >= n || !usable[p as usize + 1] {
+            let pu = p as usize;
+            let up = usable[pu];
+            let un = f > 0.0 && pu + 1 < n as usize && usable[pu + 1];
+            if up && (f == 0.0 || un) {
+                let j = self.knot_of[pu] as usize;
+                *o = if f == 0.0 {
+                    self.g[j]
+                } else {
+                    a * self.g[j] + b * self.g[j + 1] + c3 * self.gam[j] + c4 * self.gam[j + 1]
+                };
+                cov[k] = 1.0;
+            } else if up || un {
+                // Interval at the edge of a gap: the spline across the gap, partial coverage.
+                let u = u_start + k as f64;
+                match self.eval_u(u) {
+                    Some(v) => {
+                        *o = v;
+                        cov[k] = if up { a } else { b };
+                    }
+                    None => {
+                        *o = f64::NAN;
+                        cov[k] = 0.0;
+                    }
+                }
+            } else {
                 *o = f64::NAN;
-                continue;
+                cov[k] = 0.0;
             }
-            *o = a * self.g[j] + b * self.g[j + 1] + c3 * self.gam[j] + c4 * self.gam[j + 1];
         }
     }
 }

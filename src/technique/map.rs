@@ -169,6 +169,8 @@ pub struct LocalMap {
     /// The redshift used for the line mask, and where it came from.
     pub redshift: Option<f64>,
     pub redshift_source: RedshiftSource,
+    /// The line mask every spectrum was prepared with (needed to prepare more pairs later).
+    pub mask: LineMask,
     /// The white-light moments (centre, PA, axis ratio) and the PA actually used, degrees.
     pub moments: Option<Moments>,
     pub pa_deg: Option<f64>,
@@ -380,6 +382,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         pairs,
         redshift,
         redshift_source,
+        mask,
         moments: mom,
         pa_deg,
         selection,

@@ -11,6 +11,7 @@
 
 pub mod anchors;
 pub mod geometry;
+pub mod graph;
 pub mod map;
 pub mod reference;
 

@@ -51,7 +51,7 @@
 pub mod redshift;
 
 use crate::consts::C_KMS;
-use crate::smooth::{LogGrid, SmoothConfig, SmoothModel, Smoother};
+use crate::smooth::{continuum, LogGrid, SmoothConfig, SmoothModel, Smoother};
 use crate::spectrum::lines::LineMask;
 use crate::{Error, Result, Spectrum};
 
@@ -177,9 +177,9 @@ impl PairConfig {
 pub struct Prepared {
     /// Wavelengths, Å (vacuum, observed frame).
     pub wave_aa: Vec<f64>,
-    /// Raw flux.
+    /// Raw flux (divided by its broad continuum when `SmoothConfig::continuum_pix` > 0).
     pub flux: Vec<f64>,
-    /// Weights 1/σ² = ivar where usable, 0 elsewhere.
+    /// Weights 1/σ² of `flux` (ivar, times the continuum² when divided) where usable, 0 elsewhere.
     pub weight: Vec<f64>,
     /// Usable pixels: good ∧ finite ∧ ivar > 0 ∧ not line-masked.
     pub usable: Vec<bool>,
@@ -239,15 +239,41 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
             "spectrum has {n_usable} usable pixels (good, unmasked, ivar > 0); at least {MIN_USABLE_PIXELS} are needed"
         )));
     }
+    let mut flux = spec.flux.clone();
+    let mut flux_ref = swf / sw;
+    if smooth.continuum_pix > 0.0 {
+        let cont = continuum(&flux, &usable, smooth.continuum_pix.round().max(1.0) as usize);
+        let (mut sw, mut swf) = (0.0, 0.0);
+        for i in 0..n {
+            let c = cont[i];
+            if usable[i] && c.is_finite() && c > 0.0 {
+                flux[i] /= c;
+                weight[i] *= c * c;
+                sw += weight[i];
+                swf += weight[i] * flux[i];
+            } else if usable[i] {
+                // A non-positive continuum (a noise-dominated stretch): unusable.
+                usable[i] = false;
+                weight[i] = 0.0;
+                n_usable -= 1;
+            }
+        }
+        if n_usable < MIN_USABLE_PIXELS || sw <= 0.0 {
+            return Err(Error::data(format!(
+                "spectrum has {n_usable} usable pixels with a positive continuum; at least {MIN_USABLE_PIXELS} are needed"
+            )));
+        }
+        flux_ref = swf / sw;
+    }
     let grid = LogGrid::new(&spec.wave_aa, &usable)?;
-    let model = SmoothModel::build(grid, &spec.flux, &weight, smooth)?;
+    let model = SmoothModel::build(grid, &flux, &weight, smooth)?;
     Ok(Prepared {
         wave_aa: spec.wave_aa.clone(),
-        flux: spec.flux.clone(),
+        flux,
         weight,
         usable,
         n_usable,
-        flux_ref: swf / sw,
+        flux_ref,
         model,
     })
 }
@@ -378,33 +404,35 @@ struct Direction<'a> {
 impl Direction<'_> {
     /// Fill `buf[lo..hi]` with the source model at the target pixels shifted for a trial
     /// v_B − v_A of `dv` km/s.
-    fn fill(&self, dv: f64, lo: usize, hi: usize, buf: &mut [f64]) {
+    fn fill(&self, dv: f64, lo: usize, hi: usize, buf: &mut Work) {
         let q = self.sign * (dv / C_KMS).ln_1p();
         let gs = self.src.grid();
         let gt = self.tgt.grid();
         if gt.uniform {
             let u_start = (gt.ln_of(lo) - q - gs.x0) / gs.h;
-            gs_eval(&self.src.model, u_start, gt.h / gs.h, &mut buf[lo..hi]);
+            self.src.model.eval_u_uniform(u_start, gt.h / gs.h, &mut buf.val[lo..hi], &mut buf.cov[lo..hi]);
         } else {
-            for (i, b) in buf[lo..hi].iter_mut().enumerate() {
-                let x = gt.ln_of(lo + i) - q;
-                *b = self.src.model.eval_ln(x).unwrap_or(f64::NAN);
+            for i in lo..hi {
+                let u = gs.u_of_ln(gt.ln_of(i) - q);
+                let v = self.src.model.eval_u(u).unwrap_or(f64::NAN);
+                buf.val[i] = v;
+                buf.cov[i] = if v.is_nan() { 0.0 } else { self.src.model.coverage_u(u) };
             }
         }
     }
 
     /// Sums of bin pixel range `lo..hi` from a filled buffer.
     #[inline]
-    fn sums(&self, lo: usize, hi: usize, buf: &[f64]) -> Sums {
+    fn sums(&self, lo: usize, hi: usize, buf: &Work) -> Sums {
         let (ra, rb) = (self.src.flux_ref, self.tgt.flux_ref);
         let (fl, wt) = (&self.tgt.flux, &self.tgt.weight);
         let mut s = Sums::default();
+        let c = if buf.use_fix { &buf.fix } else { &buf.cov };
         for i in lo..hi {
-            let a = buf[i];
-            let w = wt[i];
-            // w > 0 only at usable target pixels; NaN a = invalid model.
-            if w > 0.0 && a.is_finite() {
-                let a = a - ra;
+            // w > 0 only at usable target pixels; coverage 0 = no model there.
+            let w = wt[i] * c[i];
+            if w > 0.0 {
+                let a = buf.val[i] - ra;
                 let b = fl[i] - rb;
                 s.n += 1;
                 s.w += w;
@@ -419,14 +447,14 @@ impl Direction<'_> {
     }
 
     /// r of bin `j` at trial dv.
-    fn r_bin(&self, j: usize, dv: f64, buf: &mut [f64], min_pixels: usize) -> f64 {
+    fn r_bin(&self, j: usize, dv: f64, buf: &mut Work, min_pixels: usize) -> f64 {
         let (lo, hi) = self.bins[j];
         self.fill(dv, lo, hi, buf);
         self.sums(lo, hi, buf).r(min_pixels)
     }
 
     /// Search every bin: returns per bin (value, at_edge).
-    fn search(&self, cfg: &PairConfig, buf: &mut [f64]) -> Vec<(Option<f64>, bool)> {
+    fn search(&self, cfg: &PairConfig, buf: &mut Work) -> Vec<(Option<f64>, bool)> {
         let nb = self.bins.len();
         let lo = self.bins.iter().map(|b| b.0).min().unwrap_or(0);
         let hi = self.bins.iter().map(|b| b.1).max().unwrap_or(0);
@@ -451,7 +479,7 @@ impl Direction<'_> {
         let mut out = Vec::with_capacity(nb);
         for j in 0..nb {
             let (rb, g) = best[j];
-            if g == usize::MAX || rb <= 0.0 {
+            if g == usize::MAX {
                 out.push((None, false));
                 continue;
             }
@@ -460,6 +488,22 @@ impl Direction<'_> {
                 continue;
             }
             let (a, b) = (v0 + (g - 1) as f64 * step, v0 + (g + 1) as f64 * step);
+            // Refinement on a fixed pixel set: the pixels fully covered at both ends of the
+            // bracket (which is < 1 pixel wide), so that r is smooth in the bracket and no
+            // pixel enters or leaves at a whole-pixel shift.
+            let (blo, bhi) = self.bins[j];
+            self.fill(a, blo, bhi, buf);
+            for i in blo..bhi {
+                buf.fix[i] = if buf.cov[i] >= 1.0 { 1.0 } else { 0.0 };
+            }
+            self.fill(b, blo, bhi, buf);
+            for i in blo..bhi {
+                if buf.cov[i] < 1.0 {
+                    buf.fix[i] = 0.0;
+                }
+            }
+            buf.use_fix = true;
+            let rb = self.r_bin(j, v0 + g as f64 * step, buf, cfg.min_pixels);
             let mut f = |dv: f64| {
                 let r = self.r_bin(j, dv, buf, cfg.min_pixels);
                 if r.is_finite() {
@@ -468,7 +512,9 @@ impl Direction<'_> {
                     f64::INFINITY
                 }
             };
-            let (x, fx) = brent_min(&mut f, a, v0 + g as f64 * step, b, -rb, cfg.tol_kms);
+            let f0 = if rb.is_finite() { -rb } else { f64::INFINITY };
+            let (x, fx) = brent_min(&mut f, a, v0 + g as f64 * step, b, f0, cfg.tol_kms);
+            buf.use_fix = false;
             if fx.is_finite() {
                 out.push((Some(x), false));
             } else {
@@ -479,9 +525,19 @@ impl Direction<'_> {
     }
 }
 
-#[inline]
-fn gs_eval(model: &SmoothModel, u_start: f64, du: f64, out: &mut [f64]) {
-    model.eval_u_uniform(u_start, du, out);
+/// Scratch buffers of one estimate: the shifted model and its coverage per target pixel.
+struct Work {
+    val: Vec<f64>,
+    cov: Vec<f64>,
+    /// Fixed pixel weights (0 or 1) used instead of `cov` during a refinement.
+    fix: Vec<f64>,
+    use_fix: bool,
+}
+
+impl Work {
+    fn new(n: usize) -> Self {
+        Work { val: vec![f64::NAN; n], cov: vec![0.0; n], fix: vec![0.0; n], use_fix: false }
+    }
 }
 
 /// Brent's minimisation of `f` in `[a, b]`, starting at `x0` (with value `f0`) inside.
@@ -580,15 +636,15 @@ fn range_for(tgt: &Prepared, lo_aa: f64, hi_aa: f64, scale: f64, last: bool) -> 
 
 /// The bins' wavelength limits (B frame, Å): explicit, or equal pixel counts over the pixels
 /// where B is usable and A's model is valid at the search centre.
-fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut [f64]) -> Vec<(f64, f64)> {
+fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut Work) -> Vec<(f64, f64)> {
     if let Some(e) = &cfg.bin_edges_aa {
         return e.windows(2).map(|w| (w[0], w[1])).collect();
     }
     let dir = Direction { src: a, tgt: b, sign: 1.0, bins: Vec::new() };
     let n = b.len();
     dir.fill(cfg.center_kms, 0, n, buf);
-    let first = (0..n).find(|&i| b.usable[i] && buf[i].is_finite());
-    let last = (0..n).rev().find(|&i| b.usable[i] && buf[i].is_finite());
+    let first = (0..n).find(|&i| b.usable[i] && buf.cov[i] > 0.0);
+    let last = (0..n).rev().find(|&i| b.usable[i] && buf.cov[i] > 0.0);
     let (first, last) = match (first, last) {
         (Some(f), Some(l)) if l > f => (f, l),
         _ => return Vec::new(),
@@ -614,7 +670,7 @@ pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstima
     if cfg.validate().is_err() {
         return combine(Vec::new(), &PairConfig { min_bins_pass: 1, ..PairConfig::default() });
     }
-    let mut buf = vec![f64::NAN; a.len().max(b.len())];
+    let mut buf = Work::new(a.len().max(b.len()));
     let limits = bin_limits(a, b, cfg, &mut buf);
     if limits.is_empty() {
         let bins = (0..cfg.n_bins)
@@ -687,7 +743,7 @@ pub fn correlation(
         sign: 1.0,
         bins: vec![range_for(raw, lo_aa, hi_aa, 1.0, true)],
     };
-    let mut buf = vec![f64::NAN; raw.len()];
+    let mut buf = Work::new(raw.len());
     dir.r_bin(0, dv_kms, &mut buf, min_pixels)
 }
 

@@ -9,7 +9,8 @@
 //! dv_e = w_b − w_a + ξ_e,   ξ_e ~ Gaussian or Student-t_ν with scale σ_e,
 //! σ_e² = (s σ_local,e)² + τ²,   ω_i = s c_i,
 //!
-//! where c_i² = φ/(1 − φ) · σ̃_i², φ the shared fraction of a spaxel's noise variance
+//! where c_i² = k_ν² φ/(1 − φ) · σ̃_i² (k_ν = sqrt(ν/(ν−2)) turns the t scale into an sd),
+//! φ the shared fraction of a spaxel's noise variance
 //! (model file), σ̃_i² the mean over node i's edges of its share of σ_local,e² (split between
 //! the two spaxels by inverse S/N²). The η are invisible in cycle closures (they cancel
 //! around any cycle), so they cannot be learnt from the data: φ comes from the local method's
@@ -245,6 +246,8 @@ pub struct Model {
     pub edges: Vec<ModelEdge>,
     /// c_i: shared-noise sd per unit s, km/s (ω_i = s c_i), per active node.
     pub omega_unit: Vec<f64>,
+    /// 1/σ_e² of every edge when s and τ are both fixed.
+    pub fixed_inv_var: Option<Vec<f64>>,
     /// Spatial neighbour pairs (active indices) for the CAR prior.
     pub car_pairs: Vec<(usize, usize)>,
     /// Rank m − k of the CAR precision.
@@ -317,12 +320,18 @@ impl Model {
             share_n[e.a] += 1;
             share_n[e.b] += 1;
         }
+        // ξ's sd per unit of its scale: 1 (Gaussian), sqrt(ν/(ν−2)) (Student-t, ν > 2; 1 for
+        // ν ≤ 2, whose variance is infinite).
+        let k_nu = match spec.likelihood {
+            Likelihood::StudentT { nu } if nu > 2.0 => (nu / (nu - 2.0)).sqrt(),
+            _ => 1.0,
+        };
         let omega_unit: Vec<f64> = (0..m)
             .map(|k| {
                 if share_n[k] == 0 || phi == 0.0 {
                     0.0
                 } else {
-                    (phi / (1.0 - phi) * share_sum[k] / share_n[k] as f64).sqrt()
+                    k_nu * (phi / (1.0 - phi) * share_sum[k] / share_n[k] as f64).sqrt()
                 }
             })
             .collect();
@@ -361,7 +370,14 @@ impl Model {
         let log_s = next(!matches!(spec.error_model.scale, HyperPrior::Fixed { .. }));
         let log_tau = next(!matches!(spec.error_model.floor_kms, HyperPrior::Fixed { .. }));
         let log_lambda = next(spec.smoothness.enabled);
+        let fixed_inv_var = match (spec.error_model.scale, spec.error_model.floor_kms) {
+            (HyperPrior::Fixed { value: sv }, HyperPrior::Fixed { value: tv }) => {
+                Some(edges.iter().map(|e| 1.0 / (sv * sv * e.sl2 + tv * tv)).collect())
+            }
+            _ => None,
+        };
         Ok(Model {
+            fixed_inv_var,
             spec: spec.clone(),
             n_nodes: n,
             active,
@@ -451,19 +467,44 @@ impl Model {
         let mut lp = 0.0;
         let tau2 = tau * tau;
         let s2 = s * s;
-        for e in &self.edges {
-            let r = e.d - (w[e.b] - w[e.a]);
-            let var = s2 * e.sl2 + tau2;
-            let (ll, dr, dvar) = match self.spec.likelihood {
-                Likelihood::Gaussian => gaussian::edge_logp(r, var),
-                Likelihood::StudentT { nu } => robust::edge_logp(r, var, nu),
-            };
-            lp += ll;
-            // r = d − w_b + w_a
-            gw[e.b] -= dr;
-            gw[e.a] += dr;
-            g_ls += dvar * 2.0 * s2 * e.sl2;
-            g_lt += dvar * 2.0 * tau2;
+        if let Some(iv) = &self.fixed_inv_var {
+            // Hyperparameters fixed: 1/σ_e² precomputed, ln σ_e² is a constant.
+            match self.spec.likelihood {
+                Likelihood::Gaussian => {
+                    for (e, &ivar) in self.edges.iter().zip(iv) {
+                        let r = e.d - (w[e.b] - w[e.a]);
+                        let dr = -r * ivar;
+                        lp += 0.5 * r * dr;
+                        gw[e.b] -= dr;
+                        gw[e.a] += dr;
+                    }
+                }
+                Likelihood::StudentT { nu } => {
+                    for (e, &ivar) in self.edges.iter().zip(iv) {
+                        let r = e.d - (w[e.b] - w[e.a]);
+                        let q = r * r * ivar / nu;
+                        lp -= 0.5 * (nu + 1.0) * q.ln_1p();
+                        let dr = -(nu + 1.0) * r * ivar / (nu * (1.0 + q));
+                        gw[e.b] -= dr;
+                        gw[e.a] += dr;
+                    }
+                }
+            }
+        } else {
+            for e in &self.edges {
+                let r = e.d - (w[e.b] - w[e.a]);
+                let var = s2 * e.sl2 + tau2;
+                let (ll, dr, dvar) = match self.spec.likelihood {
+                    Likelihood::Gaussian => gaussian::edge_logp(r, var),
+                    Likelihood::StudentT { nu } => robust::edge_logp(r, var, nu),
+                };
+                lp += ll;
+                // r = d − w_b + w_a
+                gw[e.b] -= dr;
+                gw[e.a] += dr;
+                g_ls += dvar * 2.0 * s2 * e.sl2;
+                g_lt += dvar * 2.0 * tau2;
+            }
         }
         // v gradient: from w (dw/dv = 1) and the CAR prior.
         let mut gv = gw.clone();

@@ -1,0 +1,152 @@
+//! Measurements of the global fit on the synthetic MaNGA-size graph (≈2650 spaxels,
+//! ≈10k edges, shared per-spaxel noise). Heavy: ignored by default. Run with
+//!
+//! ```text
+//! cargo test --release --test global_bench -- --ignored --nocapture --test-threads 1
+//! ```
+//!
+//! Prints the figures quoted in docs/global.md.
+
+use velmap::global::model::ModelSpec;
+use velmap::global::nuts::Integrator;
+use velmap::global::synth::{synthetic_graph, SynthConfig};
+use velmap::global::{fit, initial_map, FitConfig, FitResult, Method};
+
+fn coverage(r: &FitResult, truth: &[f64], reference: usize) -> (f64, f64, f64, usize) {
+    let (mut c68, mut c95, mut se, mut n) = (0usize, 0usize, 0.0, 0usize);
+    for i in 0..truth.len() {
+        if i == reference || !r.nodes.fitted[i] {
+            continue;
+        }
+        let t = truth[i];
+        if r.nodes.q160[i] <= t && t <= r.nodes.q840[i] {
+            c68 += 1;
+        }
+        if r.nodes.q025[i] <= t && t <= r.nodes.q975[i] {
+            c95 += 1;
+        }
+        se += (r.nodes.mean[i] - t).powi(2);
+        n += 1;
+    }
+    (c68 as f64 / n as f64, c95 as f64 / n as f64, (se / n as f64).sqrt(), n)
+}
+
+fn rms_local(truth: &[f64], v: &[f64], reference: usize) -> f64 {
+    let (mut se, mut n) = (0.0, 0);
+    for i in 0..truth.len() {
+        if i != reference && v[i].is_finite() {
+            se += (v[i] - truth[i]).powi(2);
+            n += 1;
+        }
+    }
+    (se / n as f64).sqrt()
+}
+
+fn report(label: &str, r: &FitResult, truth: &[f64], reference: usize) {
+    let s = &r.summary;
+    let (c68, c95, rms, n) = coverage(r, truth, reference);
+    println!("== {label}: model {} method {:?}", s.model.name, s.settings.method);
+    println!(
+        "   graph: {} nodes, {} edges {:?}, cycles {}, components {}",
+        s.graph.n_nodes, s.graph.n_usable_edges, s.graph.edges_by_kind, s.graph.n_independent_cycles, s.graph.n_components
+    );
+    println!(
+        "   warm start: {:.3} s, {} iterations, |g| {:.2e}, objective {:.3}",
+        s.warm_start.time_s, s.warm_start.iterations, s.warm_start.grad_norm, s.warm_start.objective
+    );
+    println!(
+        "   laplace: {:.3} s, {} Newton steps, |g| {:.2e}, dim {}, nnz(H) {}, nnz(L) {}",
+        s.laplace.time_s, s.laplace.newton_steps, s.laplace.grad_norm, s.laplace.dim, s.laplace.nnz_hessian, s.laplace.nnz_factor
+    );
+    if let Some(ss) = &s.sampler {
+        println!(
+            "   nuts: {:.2} s wall ({} chains x {} tune + {} draws), min bulk ESS {:.0}, min tail ESS {:.0}, max R-hat {:.4}, divergences {}, min ESS/s {:.0}",
+            ss.time_s, ss.settings.chains, ss.settings.tune, ss.settings.draws, ss.min_ess_bulk, ss.min_ess_tail, ss.max_rhat, ss.divergences, ss.min_ess_bulk_per_s
+        );
+        for c in &ss.chains {
+            println!(
+                "     chain: step {:.3}, mean depth {:.2}, grads/draw {:.1}, E-BFMI {:.2}, div {}",
+                c.step_size, c.mean_tree_depth, c.mean_gradients, c.ebfmi, c.divergences
+            );
+        }
+    }
+    for h in &s.hypers {
+        println!("   hyper {}: {:.3} ± {:.3} [{:.3}, {:.3}] rhat {:.4} ess {:.0}", h.name, h.mean, h.sd, h.q025, h.q975, h.rhat, h.ess_bulk);
+    }
+    println!(
+        "   ppc: rms z {:.3}, |z|>3 {:.4}, triangles {} (fail {:.4}), outliers {}",
+        s.ppc.residual_rms, s.ppc.frac_abs_gt3, s.ppc.n_triangles, s.ppc.closure_frac_failed, s.ppc.outliers.len()
+    );
+    println!("   truth: {n} spaxels, rms {rms:.3} km/s, coverage 68% {c68:.3}, 95% {c95:.3}");
+    println!("   warm start termination: {}", s.warm_start.termination);
+    println!("   warnings: {:?}", s.warnings);
+}
+
+#[test]
+#[ignore]
+fn manga_size_measurements() {
+    let which = std::env::var("VELMAP_BENCH").unwrap_or_else(|_| "all".into());
+    let synth = synthetic_graph(&SynthConfig::default(), 7);
+    let g = &synth.graph;
+    let local = initial_map(g);
+    println!("local (min-variance vector addition) rms {:.3} km/s", rms_local(&synth.v_true, &local, g.reference));
+    let gaussian = ModelSpec::builtin("gaussian").unwrap();
+    let robust = ModelSpec::builtin("robust").unwrap();
+    if which == "all" || which.contains("lap") {
+        for spec in [&gaussian, &robust] {
+            let cfg = FitConfig { method: Method::Laplace, ..Default::default() };
+            let r = fit(g, spec, None, &cfg, None).unwrap();
+            report("laplace", &r, &synth.v_true, g.reference);
+        }
+    }
+    if which == "all" || which.contains("gauss") {
+        for integ in [Integrator::Leapfrog, Integrator::ExactNormal] {
+            let mut cfg = FitConfig::default();
+            cfg.nuts.integrator = integ;
+            let r = fit(g, &gaussian, None, &cfg, None).unwrap();
+            report(&format!("nuts gaussian {integ:?}"), &r, &synth.v_true, g.reference);
+        }
+    }
+    if which == "all" || which.contains("robust") {
+        let cfg = FitConfig::default();
+        let r = fit(g, &robust, None, &cfg, None).unwrap();
+        report("nuts robust (default)", &r, &synth.v_true, g.reference);
+    }
+    if which == "all" || which.contains("smooth") {
+        let cfg = FitConfig::default();
+        let r = fit(g, &ModelSpec::builtin("smooth").unwrap(), None, &cfg, None).unwrap();
+        report("nuts smooth", &r, &synth.v_true, g.reference);
+    }
+    if which == "all" || which.contains("corrupt") {
+        let sc = SynthConfig { corrupt_fraction: 0.05, ..Default::default() };
+        let bad = synthetic_graph(&sc, 7);
+        let n_bad = bad.corrupted.iter().filter(|&&b| b).count();
+        println!("corrupted edges: {n_bad} of {}", bad.graph.edges.len());
+        for spec in [&gaussian, &robust] {
+            let cfg = FitConfig::default();
+            let r = fit(&bad.graph, spec, None, &cfg, None).unwrap();
+            report(&format!("corrupted 5% {}", spec.name), &r, &bad.v_true, bad.graph.reference);
+            let flagged: std::collections::HashSet<usize> = r.summary.ppc.outliers.iter().map(|o| o.edge).collect();
+            let hit = bad.corrupted.iter().enumerate().filter(|(k, &b)| b && flagged.contains(k)).count();
+            println!("   flagged {} edges, of which corrupted {hit} of {n_bad}", flagged.len());
+        }
+    }
+}
+
+#[test]
+#[ignore]
+fn logp_timing() {
+    let synth = synthetic_graph(&SynthConfig::default(), 7);
+    for name in ["gaussian", "robust", "smooth"] {
+        let spec = ModelSpec::builtin(name).unwrap();
+        let m = velmap::global::model::Model::new(&spec, &synth.graph).unwrap();
+        let th = m.initial_theta(&initial_map(&synth.graph));
+        let mut g = vec![0.0; th.len()];
+        let t = std::time::Instant::now();
+        let mut s = 0.0;
+        for _ in 0..1000 {
+            s += m.logp_grad(&th, &mut g);
+        }
+        println!("{name}: logp_grad {:.1} us ({s:.1})", t.elapsed().as_secs_f64() * 1e3);
+    }
+}

@@ -1,0 +1,194 @@
+//! Global fit: graph construction, edge files, model files, and the analytic gradient of
+//! every model against finite differences.
+
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use velmap::global::graph::{base_pairs, edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Node, WithinPatchPairs};
+use velmap::global::model::{Model, ModelSpec};
+use velmap::global::synth::{synthetic_graph, SynthConfig};
+use velmap::global::initial_map;
+
+fn small() -> velmap::global::synth::Synth {
+    synthetic_graph(&SynthConfig { radius_spaxels: 6.0, corrupt_fraction: 0.05, ..Default::default() }, 3)
+}
+
+/// Central finite differences of the log density along every coordinate.
+fn check_gradient(name: &str) {
+    let s = small();
+    let spec = ModelSpec::builtin(name).unwrap();
+    let model = Model::new(&spec, &s.graph).unwrap();
+    let mut th = model.initial_theta(&initial_map(&s.graph));
+    // Move away from any special point: velocities ± 20 km/s, ζ, hyperparameters ± 0.3.
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    for (i, t) in th.iter_mut().enumerate() {
+        let z: f64 = StandardNormal.sample(&mut rng);
+        *t += if i < model.active.len() - 1 { 20.0 * z } else { 0.3 * z };
+    }
+    let mut g = vec![0.0; th.len()];
+    model.logp_grad(&th, &mut g);
+    let mut scratch = vec![0.0; th.len()];
+    let mut worst: f64 = 0.0;
+    for i in 0..th.len() {
+        let h = 1e-5 * th[i].abs().max(1.0);
+        let mut p = th.clone();
+        p[i] += h;
+        let fp = model.logp_grad(&p, &mut scratch);
+        p[i] -= 2.0 * h;
+        let fm = model.logp_grad(&p, &mut scratch);
+        let fd = (fp - fm) / (2.0 * h);
+        let err = (fd - g[i]).abs() / (g[i].abs().max(1e-2));
+        worst = worst.max(err);
+        assert!(err < 1e-4, "{name}: coordinate {i}: analytic {} vs finite difference {fd}", g[i]);
+    }
+    assert!(worst.is_finite());
+}
+
+#[test]
+fn gradient_gaussian_matches_finite_differences() {
+    check_gradient("gaussian");
+}
+
+#[test]
+fn gradient_robust_matches_finite_differences() {
+    check_gradient("robust");
+}
+
+#[test]
+fn gradient_smooth_matches_finite_differences() {
+    check_gradient("smooth");
+}
+
+#[test]
+fn layouts_match_the_models() {
+    let s = small();
+    let m = s.graph.nodes.len();
+    let g = Model::new(&ModelSpec::builtin("gaussian").unwrap(), &s.graph).unwrap();
+    assert_eq!(g.dim(), m - 1, "gaussian: one velocity per non-reference spaxel, no hyperparameters");
+    let r = Model::new(&ModelSpec::builtin("robust").unwrap(), &s.graph).unwrap();
+    assert_eq!(r.dim(), m + 1, "robust: velocities + ln s + ln tau");
+    assert!(r.eta_posthoc());
+    let sm = Model::new(&ModelSpec::builtin("smooth").unwrap(), &s.graph).unwrap();
+    assert_eq!(sm.dim(), (m - 1) + m + 3, "smooth: velocities + zeta + ln s, ln tau, ln lambda");
+    assert!(!sm.car_pairs.is_empty());
+}
+
+#[test]
+fn model_files_parse_and_bad_ones_are_named() {
+    for n in ModelSpec::builtin_names() {
+        let spec = ModelSpec::builtin(n).unwrap();
+        assert_eq!(spec.name, n);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bad.toml");
+    std::fs::write(&p, "name = \"x\"\n[likelihood]\nfamily = \"cauchy\"\n").unwrap();
+    let e = ModelSpec::load(p.to_str().unwrap()).unwrap_err().to_string();
+    assert!(e.contains("bad.toml"), "{e}");
+    let e = ModelSpec::load("nonesuch").unwrap_err().to_string();
+    assert!(e.contains("gaussian, robust, smooth"), "{e}");
+    // A user's copy of a built-in model loads from its path.
+    let p2 = dir.path().join("mine.toml");
+    std::fs::write(&p2, include_str!("../models/global/robust.toml").replace("nu = 4.0", "nu = 6.0")).unwrap();
+    let spec = ModelSpec::load(p2.to_str().unwrap()).unwrap();
+    assert_eq!(spec.likelihood, velmap::global::model::Likelihood::StudentT { nu: 6.0 });
+}
+
+#[test]
+fn edge_sets_are_switchable_and_distinct() {
+    let s = small();
+    let pos: Vec<(f64, f64)> = s.graph.nodes.iter().map(|n| (n.x, n.y)).collect();
+    let patch: Vec<usize> = s.graph.nodes.iter().map(|n| n.patch.unwrap()).collect();
+    let centre = s.graph.reference;
+    let only = |f: fn(&mut EdgeSetConfig)| {
+        let mut c = EdgeSetConfig {
+            spaxel_anchor: false,
+            anchor_centre: false,
+            anchor_anchor: false,
+            spaxel_centre: false,
+            spaxel_neighbour: false,
+            neighbour_k: 4,
+            within_patch: false,
+        };
+        f(&mut c);
+        base_pairs(&pos, &s.anchors, centre, &patch, &c)
+    };
+    let n = pos.len();
+    let na = s.anchors.iter().collect::<std::collections::HashSet<_>>().len();
+    assert_eq!(na, 9, "nine distinct anchors");
+    assert_eq!(only(|c| c.spaxel_anchor = true).len(), n - na);
+    assert_eq!(only(|c| c.anchor_centre = true).len(), na - 1);
+    // All pairs of the nine when anchor-centre is off.
+    assert_eq!(only(|c| c.anchor_anchor = true).len(), na * (na - 1) / 2);
+    assert_eq!(only(|c| c.spaxel_centre = true).len(), n - na);
+    let nb = only(|c| c.spaxel_neighbour = true);
+    assert!(nb.iter().all(|&(a, b, k)| k == EdgeKind::SpaxelNeighbour && patch[a] == patch[b] && a < b));
+    assert!(nb.len() >= n && nb.len() <= 4 * n / 2 + n, "k = 4 gives about 2 edges per spaxel: {}", nb.len());
+    // Default: each unordered pair once.
+    let all = edge_pairs(&pos, &s.anchors, centre, &patch, &EdgeSetConfig::default());
+    let mut keys: Vec<(usize, usize)> = all.iter().map(|&(a, b, _)| (a.min(b), a.max(b))).collect();
+    keys.sort_unstable();
+    let before = keys.len();
+    keys.dedup();
+    assert_eq!(before, keys.len());
+    // Every pair within patches, streamed: Σ N_p (N_p − 1)/2 in total.
+    let wp = WithinPatchPairs::new(&patch, Default::default());
+    let total = wp.total();
+    assert_eq!(wp.count(), total);
+    let cfg = EdgeSetConfig { within_patch: true, ..Default::default() };
+    let with = edge_pairs(&pos, &s.anchors, centre, &patch, &cfg);
+    let base_in_patch = all.iter().filter(|&&(a, b, _)| patch[a] == patch[b]).count();
+    assert_eq!(with.len(), all.len() + total - base_in_patch);
+}
+
+#[test]
+fn report_counts_components_cycles_and_masks() {
+    let node = |x: f64| Node { x, y: 0.0, snr: 10.0, patch: None };
+    let e = |a, b| Edge { a, b, dv_kms: 1.0, sigma_kms: 5.0, n_bins_pass: 4, kind: EdgeKind::SpaxelNeighbour };
+    let mut bad = e(4, 5);
+    bad.dv_kms = f64::NAN;
+    // Triangle 0-1-2 plus a tail 2-3 (one cycle); 4-5 only through an unusable edge; 6-7 apart.
+    let g = Graph {
+        nodes: (0..8).map(|i| node(i as f64)).collect(),
+        edges: vec![e(0, 1), e(1, 2), e(2, 0), e(2, 3), bad, e(6, 7)],
+        reference: 0,
+    };
+    let r = g.report();
+    assert_eq!(r.n_usable_edges, 5);
+    assert_eq!(r.n_components, 4); // {0,1,2,3}, {4}, {5}, {6,7}
+    assert_eq!(r.n_independent_cycles, 5 + 4 - 8);
+    assert_eq!(r.reference_component_size, 4);
+    let masked: Vec<usize> = r.masked.iter().map(|m| m.node).collect();
+    assert_eq!(masked, vec![4, 5, 6, 7]);
+    assert!(r.masked[0].reason.contains("no usable"));
+    assert!(r.masked[2].reason.contains("not connected"));
+    let model = Model::new(&ModelSpec::builtin("gaussian").unwrap(), &g).unwrap();
+    assert_eq!(model.active, vec![0, 1, 2, 3]);
+}
+
+#[test]
+fn edge_csv_round_trip() {
+    let s = small();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("edges.csv");
+    s.graph.write_csv(&p).unwrap();
+    let g = Graph::read_csv(&p).unwrap();
+    assert_eq!(g.reference, s.graph.reference);
+    assert_eq!(g.nodes.len(), s.graph.nodes.len());
+    assert_eq!(g.edges.len(), s.graph.edges.len());
+    for (a, b) in g.edges.iter().zip(&s.graph.edges) {
+        assert_eq!((a.a, a.b, a.kind, a.n_bins_pass), (b.a, b.b, b.kind, b.n_bins_pass));
+        assert!((a.dv_kms - b.dv_kms).abs() <= 1e-12 * b.dv_kms.abs().max(1.0));
+        assert!((a.sigma_kms - b.sigma_kms).abs() <= 1e-12 * b.sigma_kms);
+    }
+    for (a, b) in g.nodes.iter().zip(&s.graph.nodes) {
+        assert_eq!((a.x, a.y, a.patch), (b.x, b.y, b.patch));
+    }
+    // Bad files: one sentence naming the file.
+    std::fs::write(&p, "hello\n").unwrap();
+    let e = Graph::read_csv(&p).unwrap_err().to_string();
+    assert!(e.contains("edges.csv") && e.contains("not a velmap edge file"), "{e}");
+    std::fs::write(&p, "# reference=0\na,b,dv_kms,sigma_kms,n_bins_pass,kind,ax,ay,bx,by,a_snr,b_snr,a_patch,b_patch\n0,1,2.0\n").unwrap();
+    let e = Graph::read_csv(&p).unwrap_err().to_string();
+    assert!(e.contains("line 3") && e.contains("14 columns"), "{e}");
+    let e = Graph::read_csv(&dir.path().join("missing.csv")).unwrap_err().to_string();
+    assert!(e.contains("missing.csv"), "{e}");
+}
