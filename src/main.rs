@@ -16,6 +16,10 @@ enum Command {
     Info(cli::info::InfoArgs),
     /// Measure the local velocity map of a cube (the paper's method): maps.fits, pairs.csv, summary.json, figures.
     Map(cli::map::MapArgs),
+    /// The pairwise velocity difference v_B − v_A between two spectra (paper §2), per bin and direction.
+    Pair(cli::pair::PairArgs),
+    /// Absolute cz of each spectrum in a file against a rest-frame template.
+    Redshift(cli::redshift::RedshiftArgs),
     /// Simulate a mock galaxy cube with known truth: cube.fits, truth.fits, mock.json.
     Simulate(cli::simulate::SimulateArgs),
     /// Validate the local method on a 1-D mock over S/N levels and seeds: validation.json and figures.
@@ -27,6 +31,8 @@ fn main() {
     let result: velmap::Result<()> = match cli.command {
         Command::Info(a) => cli::info::run(a),
         Command::Map(a) => cli::map::run(a),
+        Command::Pair(a) => cli::pair::run(a),
+        Command::Redshift(a) => cli::redshift::run(a),
         Command::Simulate(a) => cli::simulate::run(a),
         Command::Validate(a) => cli::validate::run(a),
     };

@@ -8,11 +8,18 @@ use std::process::Command;
 use velmap::cube::fits::{Card, Value};
 
 fn velmap(args: &[&str], cwd: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_velmap")).args(args).current_dir(cwd).output().expect("run velmap")
+    Command::new(env!("CARGO_BIN_EXE_velmap"))
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("run velmap")
 }
 
 fn listing(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     v.sort();
     v
 }
@@ -23,13 +30,41 @@ fn refuses(dir: &Path, file: &Path, expect: &str) {
     let before = listing(dir);
     let out = velmap(&["info", file.to_str().unwrap()], dir);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{}: exit {:?}, stderr {stderr}", file.display(), out.status.code());
-    assert!(out.stdout.is_empty(), "{}: stdout not empty", file.display());
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}: exit {:?}, stderr {stderr}",
+        file.display(),
+        out.status.code()
+    );
+    assert!(
+        out.stdout.is_empty(),
+        "{}: stdout not empty",
+        file.display()
+    );
     let lines: Vec<&str> = stderr.lines().collect();
-    assert_eq!(lines.len(), 1, "{}: stderr should be one line: {stderr}", file.display());
-    assert!(lines[0].contains(&file.display().to_string()), "message does not name the file: {}", lines[0]);
-    assert!(lines[0].to_lowercase().contains(&expect.to_lowercase()), "expected '{expect}' in: {}", lines[0]);
-    assert_eq!(listing(dir), before, "{}: something was written", file.display());
+    assert_eq!(
+        lines.len(),
+        1,
+        "{}: stderr should be one line: {stderr}",
+        file.display()
+    );
+    assert!(
+        lines[0].contains(&file.display().to_string()),
+        "message does not name the file: {}",
+        lines[0]
+    );
+    assert!(
+        lines[0].to_lowercase().contains(&expect.to_lowercase()),
+        "expected '{expect}' in: {}",
+        lines[0]
+    );
+    assert_eq!(
+        listing(dir),
+        before,
+        "{}: something was written",
+        file.display()
+    );
     println!("{}", lines[0]);
 }
 
@@ -40,12 +75,23 @@ fn put(dir: &Path, name: &str, bytes: &[u8]) -> PathBuf {
 }
 
 fn without(mut h: Vec<H>, name: &str) -> Vec<H> {
-    h.retain(|x| !x.cards.iter().any(|c| c.key == "EXTNAME" && c.value == Some(Value::Str(name.into()))));
+    h.retain(|x| {
+        !x.cards
+            .iter()
+            .any(|c| c.key == "EXTNAME" && c.value == Some(Value::Str(name.into())))
+    });
     h
 }
 
 fn replace(mut h: Vec<H>, name: &str, new: H) -> Vec<H> {
-    let i = h.iter().position(|x| x.cards.iter().any(|c| c.key == "EXTNAME" && c.value == Some(Value::Str(name.into())))).unwrap();
+    let i = h
+        .iter()
+        .position(|x| {
+            x.cards
+                .iter()
+                .any(|c| c.key == "EXTNAME" && c.value == Some(Value::Str(name.into())))
+        })
+        .unwrap();
     h[i] = new;
     h
 }
@@ -56,7 +102,9 @@ const NW: usize = 40;
 const N: usize = NX * NY * NW;
 
 fn wave() -> Vec<f64> {
-    (0..NW).map(|k| 3621.596 * 10f64.powf(1e-4 * k as f64)).collect()
+    (0..NW)
+        .map(|k| 3621.596 * 10f64.powf(1e-4 * k as f64))
+        .collect()
 }
 
 #[test]
@@ -64,31 +112,76 @@ fn the_valid_base_case_is_accepted() {
     // The corpus below is built by breaking this file; it must itself be fine.
     let d = tempfile::tempdir().unwrap();
     let p = put(d.path(), "ok.fits", &fits_bytes(&manga_hdus(NX, NY, NW)));
-    let out = velmap(&["info", p.to_str().unwrap(), "--min-good-pixels", "10"], d.path());
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = velmap(
+        &["info", p.to_str().unwrap(), "--min-good-pixels", "10"],
+        d.path(),
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let s = String::from_utf8_lossy(&out.stdout);
-    assert!(s.contains("MaNGA DRP LOGCUBE") && s.contains("6 of 6 spaxels selected"), "{s}");
+    assert!(
+        s.contains("MaNGA DRP LOGCUBE") && s.contains("6 of 6 spaxels selected"),
+        "{s}"
+    );
 }
 
 #[test]
 fn truncated_files() {
     let d = tempfile::tempdir().unwrap();
     let full = fits_bytes(&manga_hdus(NX, NY, NW));
-    refuses(d.path(), &put(d.path(), "trunc-data.fits", &full[..full.len() / 2 + 100]), "truncated");
-    refuses(d.path(), &put(d.path(), "trunc-header.fits", &full[..1000]), "truncated");
+    refuses(
+        d.path(),
+        &put(d.path(), "trunc-data.fits", &full[..full.len() / 2 + 100]),
+        "truncated",
+    );
+    refuses(
+        d.path(),
+        &put(d.path(), "trunc-header.fits", &full[..1000]),
+        "truncated",
+    );
     let gz = gzip(&full);
-    refuses(d.path(), &put(d.path(), "trunc.fits.gz", &gz[..gz.len() / 2]), "");
+    refuses(
+        d.path(),
+        &put(d.path(), "trunc.fits.gz", &gz[..gz.len() / 2]),
+        "",
+    );
     refuses(d.path(), &put(d.path(), "empty.fits", b""), "is empty");
 }
 
 #[test]
 fn not_fits_and_not_text() {
     let d = tempfile::tempdir().unwrap();
-    let png = [0x89u8, b'P', b'N', b'G', 13, 10, 26, 10, 0, 0, 0, 13, b'I', b'H', b'D', b'R', 0, 0, 1, 0];
-    refuses(d.path(), &put(d.path(), "image.fits", &png), "neither a FITS file nor a text spectrum");
-    refuses(d.path(), &put(d.path(), "words.txt", b"this is not\na spectrum at all\n"), "neither a FITS file nor a text spectrum");
-    refuses(d.path(), &put(d.path(), "late-words.txt", b"4000 1 1 1\n4001 1 1 1\nhello there\n"), "not numeric columns");
-    refuses(d.path(), &put(d.path(), "cols.txt", b"4000 1 2 1 5\n4001 1 2 1 5\n"), "5 columns");
+    let png = [
+        0x89u8, b'P', b'N', b'G', 13, 10, 26, 10, 0, 0, 0, 13, b'I', b'H', b'D', b'R', 0, 0, 1, 0,
+    ];
+    refuses(
+        d.path(),
+        &put(d.path(), "image.fits", &png),
+        "neither a FITS file nor a text spectrum",
+    );
+    refuses(
+        d.path(),
+        &put(d.path(), "words.txt", b"this is not\na spectrum at all\n"),
+        "neither a FITS file nor a text spectrum",
+    );
+    refuses(
+        d.path(),
+        &put(
+            d.path(),
+            "late-words.txt",
+            b"4000 1 1 1\n4001 1 1 1\nhello there\n",
+        ),
+        "not numeric columns",
+    );
+    refuses(
+        d.path(),
+        &put(d.path(), "cols.txt", b"4000 1 2 1 5\n4001 1 2 1 5\n"),
+        "5 columns",
+    );
     refuses(d.path(), &d.path().join("missing.fits"), "no such file");
     let sub = d.path().join("adir");
     std::fs::create_dir(&sub).unwrap();
@@ -98,14 +191,52 @@ fn not_fits_and_not_text() {
 #[test]
 fn missing_ivar_and_disagreeing_shapes() {
     let d = tempfile::tempdir().unwrap();
-    refuses(d.path(), &put(d.path(), "noivar.fits", &fits_bytes(&without(manga_hdus(NX, NY, NW), "IVAR"))), "no IVAR");
-    let short = image("IVAR", &[NX, NY, NW - 1], Data::F32(vec![1.0; NX * NY * (NW - 1)]), vec![]);
-    refuses(d.path(), &put(d.path(), "shapes.fits", &fits_bytes(&replace(manga_hdus(NX, NY, NW), "IVAR", short))), "must agree");
-    let w = image("WAVE", &[NW + 2], Data::F64((0..NW + 2).map(|k| 4000.0 + k as f64).collect()), vec![]);
-    refuses(d.path(), &put(d.path(), "wavelen.fits", &fits_bytes(&replace(manga_hdus(NX, NY, NW), "WAVE", w))), "42 wavelengths");
+    refuses(
+        d.path(),
+        &put(
+            d.path(),
+            "noivar.fits",
+            &fits_bytes(&without(manga_hdus(NX, NY, NW), "IVAR")),
+        ),
+        "no IVAR",
+    );
+    let short = image(
+        "IVAR",
+        &[NX, NY, NW - 1],
+        Data::F32(vec![1.0; NX * NY * (NW - 1)]),
+        vec![],
+    );
+    refuses(
+        d.path(),
+        &put(
+            d.path(),
+            "shapes.fits",
+            &fits_bytes(&replace(manga_hdus(NX, NY, NW), "IVAR", short)),
+        ),
+        "must agree",
+    );
+    let w = image(
+        "WAVE",
+        &[NW + 2],
+        Data::F64((0..NW + 2).map(|k| 4000.0 + k as f64).collect()),
+        vec![],
+    );
+    refuses(
+        d.path(),
+        &put(
+            d.path(),
+            "wavelen.fits",
+            &fits_bytes(&replace(manga_hdus(NX, NY, NW), "WAVE", w)),
+        ),
+        "42 wavelengths",
+    );
     let mut m = manga_hdus(NX, NY, NW);
     m.truncate(1); // primary only
-    refuses(d.path(), &put(d.path(), "primary-only.fits", &fits_bytes(&m)), "no FLUX or DATA");
+    refuses(
+        d.path(),
+        &put(d.path(), "primary-only.fits", &fits_bytes(&m)),
+        "no FLUX or DATA",
+    );
 }
 
 #[test]
@@ -113,35 +244,107 @@ fn bad_wavelengths() {
     let d = tempfile::tempdir().unwrap();
     let mut w = wave();
     w.swap(10, 11);
-    let h = replace(manga_hdus(NX, NY, NW), "WAVE", image("WAVE", &[NW], Data::F64(w), vec![]));
-    refuses(d.path(), &put(d.path(), "decreasing.fits", &fits_bytes(&h)), "not strictly increasing");
+    let h = replace(
+        manga_hdus(NX, NY, NW),
+        "WAVE",
+        image("WAVE", &[NW], Data::F64(w), vec![]),
+    );
+    refuses(
+        d.path(),
+        &put(d.path(), "decreasing.fits", &fits_bytes(&h)),
+        "not strictly increasing",
+    );
     let mut w = wave();
     w[5] = f64::NAN;
-    let h = replace(manga_hdus(NX, NY, NW), "WAVE", image("WAVE", &[NW], Data::F64(w), vec![]));
-    refuses(d.path(), &put(d.path(), "nanwave.fits", &fits_bytes(&h)), "not a finite positive number");
-    refuses(d.path(), &put(d.path(), "decreasing.txt", b"4000 1 1 1\n3999 1 1 1\n4001 1 1 1\n"), "not strictly increasing");
+    let h = replace(
+        manga_hdus(NX, NY, NW),
+        "WAVE",
+        image("WAVE", &[NW], Data::F64(w), vec![]),
+    );
+    refuses(
+        d.path(),
+        &put(d.path(), "nanwave.fits", &fits_bytes(&h)),
+        "not a finite positive number",
+    );
+    refuses(
+        d.path(),
+        &put(
+            d.path(),
+            "decreasing.txt",
+            b"4000 1 1 1\n3999 1 1 1\n4001 1 1 1\n",
+        ),
+        "not strictly increasing",
+    );
 }
 
 #[test]
 fn all_masked_and_negative_ivar() {
     let d = tempfile::tempdir().unwrap();
-    let h = replace(manga_hdus(NX, NY, NW), "MASK", image("MASK", &[NX, NY, NW], Data::I32(vec![1 << 10; N]), vec![]));
-    refuses(d.path(), &put(d.path(), "allmasked.fits", &fits_bytes(&h)), "no usable pixel");
-    let h = replace(manga_hdus(NX, NY, NW), "IVAR", image("IVAR", &[NX, NY, NW], Data::F32(vec![0.0; N]), vec![]));
-    refuses(d.path(), &put(d.path(), "zeroivar.fits", &fits_bytes(&h)), "no usable pixel");
+    let h = replace(
+        manga_hdus(NX, NY, NW),
+        "MASK",
+        image("MASK", &[NX, NY, NW], Data::I32(vec![1 << 10; N]), vec![]),
+    );
+    refuses(
+        d.path(),
+        &put(d.path(), "allmasked.fits", &fits_bytes(&h)),
+        "no usable pixel",
+    );
+    let h = replace(
+        manga_hdus(NX, NY, NW),
+        "IVAR",
+        image("IVAR", &[NX, NY, NW], Data::F32(vec![0.0; N]), vec![]),
+    );
+    refuses(
+        d.path(),
+        &put(d.path(), "zeroivar.fits", &fits_bytes(&h)),
+        "no usable pixel",
+    );
     let mut iv = vec![1.0f32; N];
     iv[17] = -3.0;
-    let h = replace(manga_hdus(NX, NY, NW), "IVAR", image("IVAR", &[NX, NY, NW], Data::F32(iv), vec![]));
-    refuses(d.path(), &put(d.path(), "negivar.fits", &fits_bytes(&h)), "negative");
-    refuses(d.path(), &put(d.path(), "negivar.txt", b"4000 1 1 1\n4001 1 -1 1\n4002 1 1 1\n"), "negative");
-    refuses(d.path(), &put(d.path(), "allflagged.txt", b"4000 1 1 0\n4001 1 1 0\n4002 1 1 0\n"), "no usable pixel");
+    let h = replace(
+        manga_hdus(NX, NY, NW),
+        "IVAR",
+        image("IVAR", &[NX, NY, NW], Data::F32(iv), vec![]),
+    );
+    refuses(
+        d.path(),
+        &put(d.path(), "negivar.fits", &fits_bytes(&h)),
+        "negative",
+    );
+    refuses(
+        d.path(),
+        &put(
+            d.path(),
+            "negivar.txt",
+            b"4000 1 1 1\n4001 1 -1 1\n4002 1 1 1\n",
+        ),
+        "negative",
+    );
+    refuses(
+        d.path(),
+        &put(
+            d.path(),
+            "allflagged.txt",
+            b"4000 1 1 0\n4001 1 1 0\n4002 1 1 0\n",
+        ),
+        "no usable pixel",
+    );
 }
 
 #[test]
 fn zero_size_axes_and_huge_claims() {
     let d = tempfile::tempdir().unwrap();
-    let h = replace(manga_hdus(NX, NY, NW), "FLUX", image("FLUX", &[NX, 0, NW], Data::F32(vec![]), vec![]));
-    refuses(d.path(), &put(d.path(), "zeroaxis.fits", &fits_bytes(&h)), "zero-length axis");
+    let h = replace(
+        manga_hdus(NX, NY, NW),
+        "FLUX",
+        image("FLUX", &[NX, 0, NW], Data::F32(vec![]), vec![]),
+    );
+    refuses(
+        d.path(),
+        &put(d.path(), "zeroaxis.fits", &fits_bytes(&h)),
+        "zero-length axis",
+    );
     // A header claiming a 200000 × 200000 × 4563 cube (1.6 PB of data), with no data behind it.
     let mut bytes = fits_bytes(&manga_hdus(NX, NY, NW)[..1]);
     let mut w = velmap::cube::fits::FitsWriter::new(Vec::new());
@@ -171,14 +374,25 @@ fn zero_size_axes_and_huge_claims() {
     bytes.extend_from_slice(hdr.as_bytes());
     bytes.extend_from_slice(&[0u8; 2880]);
     refuses(d.path(), &put(d.path(), "huge.fits", &bytes), "memory");
-    refuses(d.path(), &put(d.path(), "huge.fits.gz", &gzip(&bytes)), "memory");
+    refuses(
+        d.path(),
+        &put(d.path(), "huge.fits.gz", &gzip(&bytes)),
+        "memory",
+    );
     // A header that never ends: 1100 blocks of cards without END.
     let mut endless = String::new();
     endless.push_str(&format!("{:<80}", "SIMPLE  =                    T"));
     for i in 0..(1100 * 36 - 1) {
-        endless.push_str(&format!("{:<80}", format!("KEY{:05}=                    {}", i % 100000, i)));
+        endless.push_str(&format!(
+            "{:<80}",
+            format!("KEY{:05}=                    {}", i % 100000, i)
+        ));
     }
-    refuses(d.path(), &put(d.path(), "endless.fits", endless.as_bytes()), "no END card");
+    refuses(
+        d.path(),
+        &put(d.path(), "endless.fits", endless.as_bytes()),
+        "no END card",
+    );
 }
 
 #[test]
@@ -190,7 +404,15 @@ fn corrupt_gzip() {
         *b ^= 0x5a;
     }
     refuses(d.path(), &put(d.path(), "corrupt.fits.gz", &gz), "gzip");
-    refuses(d.path(), &put(d.path(), "fake.fits.gz", &[0x1f, 0x8b, 8, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]), "");
+    refuses(
+        d.path(),
+        &put(
+            d.path(),
+            "fake.fits.gz",
+            &[0x1f, 0x8b, 8, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12],
+        ),
+        "",
+    );
 }
 
 #[test]
@@ -202,19 +424,40 @@ fn muse_without_stat_and_tile_compressed() {
     let h = replace(
         h,
         "FLUX",
-        image("DATA", &[NX, NY, NW], Data::F32(vec![1.0; N]), vec![s("CTYPE3", "AWAV"), f("CRVAL3", 4800.0), f("CD3_3", 1.25), f("CRPIX3", 1.0)]),
+        image(
+            "DATA",
+            &[NX, NY, NW],
+            Data::F32(vec![1.0; N]),
+            vec![
+                s("CTYPE3", "AWAV"),
+                f("CRVAL3", 4800.0),
+                f("CD3_3", 1.25),
+                f("CRPIX3", 1.0),
+            ],
+        ),
     );
-    refuses(d.path(), &put(d.path(), "nostat.fits", &fits_bytes(&h)), "no STAT");
+    refuses(
+        d.path(),
+        &put(d.path(), "nostat.fits", &fits_bytes(&h)),
+        "no STAT",
+    );
     let mut h = manga_hdus(NX, NY, NW);
     h[1].cards.push(card("ZIMAGE", Value::Logical(true)));
-    refuses(d.path(), &put(d.path(), "tiles.fits", &fits_bytes(&h)), "tile-compressed");
+    refuses(
+        d.path(),
+        &put(d.path(), "tiles.fits", &fits_bytes(&h)),
+        "tile-compressed",
+    );
 }
 
 #[test]
 fn bad_options_are_refused_in_one_line() {
     let d = tempfile::tempdir().unwrap();
     let p = put(d.path(), "ok.fits", &fits_bytes(&manga_hdus(NX, NY, NW)));
-    let out = velmap(&["info", p.to_str().unwrap(), "--min-good-fraction", "1.5"], d.path());
+    let out = velmap(
+        &["info", p.to_str().unwrap(), "--min-good-fraction", "1.5"],
+        d.path(),
+    );
     assert_eq!(out.status.code(), Some(2));
     let e = String::from_utf8_lossy(&out.stderr);
     assert_eq!(e.lines().count(), 1, "{e}");
@@ -240,7 +483,15 @@ fn existing_output_without_force_through_the_cli() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("sim");
     let run = |force: bool| {
-        let mut a = vec!["simulate", "--mock", "paper-1d", "--seed", "3", "--out", out.to_str().unwrap()];
+        let mut a = vec![
+            "simulate",
+            "--mock",
+            "paper-1d",
+            "--seed",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+        ];
         if force {
             a.push("--force");
         }

@@ -99,6 +99,23 @@ fn manga_size_measurements() {
             report("laplace", &r, &synth.v_true, g.reference);
         }
     }
+    if which.contains("calib") {
+        // Coverage of the Laplace approximation under variants of the simulated errors.
+        for (label, sc) in [
+            ("exact sigma, no shared noise", SynthConfig { sigma_dof: 1e6, sigma_bias: 1.0, shared_fraction: 0.0, ..Default::default() }),
+            ("exact sigma, shared 0.35", SynthConfig { sigma_dof: 1e6, sigma_bias: 1.0, ..Default::default() }),
+            ("default synth", SynthConfig::default()),
+        ] {
+            let sy = synthetic_graph(&sc, 7);
+            for spec in [&gaussian, &robust] {
+                let cfg = FitConfig { method: Method::Laplace, ..Default::default() };
+                let r = fit(&sy.graph, spec, None, &cfg, None).unwrap();
+                let (c68, c95, rms, _) = coverage(&r, &sy.v_true, sy.graph.reference);
+                let hy: Vec<String> = r.summary.hypers.iter().map(|h| format!("{}={:.3}", h.name, h.q500)).collect();
+                println!("calib [{label}] {}: rms {rms:.2}, cov68 {c68:.3}, cov95 {c95:.3}, {hy:?}", spec.name);
+            }
+        }
+    }
     if which == "all" || which.contains("gauss") {
         for integ in [Integrator::Leapfrog, Integrator::ExactNormal] {
             let mut cfg = FitConfig::default();

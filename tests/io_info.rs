@@ -3,12 +3,23 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
 }
 
 fn info_json(p: &Path) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_velmap")).args(["info", "--json"]).arg(p).output().unwrap();
-    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_velmap"))
+        .args(["info", "--json"])
+        .arg(p)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -37,10 +48,18 @@ fn dap_test_spectra_list_eight_and_reject_index_5() {
     assert!(s6 > 0.5 && s6 < 3.0, "{s6}");
 
     // The text report says the same in words.
-    let out = Command::new(env!("CARGO_BIN_EXE_velmap")).arg("info").arg(data("MaNGA_test_spectra.fits.gz")).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_velmap"))
+        .arg("info")
+        .arg(data("MaNGA_test_spectra.fits.gz"))
+        .output()
+        .unwrap();
     let t = String::from_utf8_lossy(&out.stdout);
     assert!(t.contains("7 of 8 spectra selected"), "{t}");
-    assert!(t.lines().any(|l| l.trim_start().starts_with("5 ") && l.contains("rejected: no good pixel")), "{t}");
+    assert!(
+        t.lines()
+            .any(|l| l.trim_start().starts_with("5 ") && l.contains("rejected: no good pixel")),
+        "{t}"
+    );
 }
 
 #[test]
@@ -49,6 +68,9 @@ fn text_spaxels_of_7991_12701_have_der_snr_44_and_26() {
         let j = info_json(&data(name));
         assert_eq!(j["kind"], "text-spectrum");
         let snr = j["snr"]["median"].as_f64().unwrap();
-        assert!((snr - want).abs() < 1.5, "{name}: DER_SNR {snr}, expected about {want}");
+        assert!(
+            (snr - want).abs() < 1.5,
+            "{name}: DER_SNR {snr}, expected about {want}"
+        );
     }
 }

@@ -1,10 +1,13 @@
 //! The readers on the real files bundled in tests/data and models/templates.
+mod common;
 use std::path::{Path, PathBuf};
 use velmap::cube::{read, CubeKind, WaveMedium};
 use velmap::spectrum::snr::der_snr_f32;
 
 fn data(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
 }
 
 #[test]
@@ -18,10 +21,17 @@ fn dap_test_spectra_are_eight_rows_on_the_manga_grid() {
     // Index 5 is entirely DONOTUSE; the others are mostly good.
     assert_eq!(c.good_of(5).iter().filter(|&&g| g).count(), 0);
     for i in [0, 1, 2, 3, 4, 6, 7] {
-        assert!(c.good_of(i).iter().filter(|&&g| g).count() > 4000, "spectrum {i}");
+        assert!(
+            c.good_of(i).iter().filter(|&&g| g).count() > 4000,
+            "spectrum {i}"
+        );
     }
     assert_eq!(c.meta.spaxel_redshift.len(), 8);
-    assert!(c.meta.spaxel_redshift.iter().all(|z| (0.0..0.2).contains(z)));
+    assert!(c
+        .meta
+        .spaxel_redshift
+        .iter()
+        .all(|z| (0.0..0.2).contains(z)));
     let sres = c.specres.as_ref().expect("SRES read");
     assert!(sres.iter().all(|r| (1000.0..3000.0).contains(r)), "R range");
     // Median flux*sqrt(ivar), as the data README lists: 116, 67, 78, 67, 153, -, 1.5, 15.
@@ -32,7 +42,10 @@ fn dap_test_spectra_are_eight_rows_on_the_manga_grid() {
             .collect();
         v.sort_by(f64::total_cmp);
         let m = v[v.len() / 2];
-        assert!((m - want).abs() < 0.02 * want + 1.0, "spectrum {i}: {m} vs {want}");
+        assert!(
+            (m - want).abs() < 0.02 * want + 1.0,
+            "spectrum {i}: {m} vs {want}"
+        );
     }
 }
 
@@ -49,7 +62,8 @@ fn text_spaxels_have_the_documented_der_snr() {
 
 #[test]
 fn mastar_template_reads_its_log_wcs() {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/templates/MaStar-SSP-A09.000-Z+0.00.fits.gz");
+    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models/templates/MaStar-SSP-A09.000-Z+0.00.fits.gz");
     let c = read(&p).unwrap();
     assert_eq!(c.kind, CubeKind::Template);
     assert_eq!((c.nx, c.ny, c.nwave()), (1, 1, 4541));
@@ -59,4 +73,34 @@ fn mastar_template_reads_its_log_wcs() {
     assert!((r.log10() - 1e-4).abs() < 1e-12);
     assert!(c.good.iter().all(|&g| g));
     assert_eq!(c.specres.as_ref().map(|s| s.len()), Some(4541));
+}
+
+#[test]
+fn manga_cube_without_wave_hdu_uses_the_log_wcs() {
+    use common::*;
+    // MaNGA FLUX header convention: CTYPE3 = 'WAVE-LOG', CRVAL3 = first wavelength (Å),
+    // CD3_3 = CRVAL3 × ln(10) × 1e-4 (FITS WCS paper III logarithmic axis).
+    let mut h = manga_hdus(3, 2, 200);
+    h.pop(); // WAVE
+    let l0 = 3621.596;
+    h[1].cards.extend([
+        s("CTYPE3", "WAVE-LOG"),
+        s("CUNIT3", "Angstrom"),
+        f("CRPIX3", 1.0),
+        f("CRVAL3", l0),
+        f("CD3_3", l0 * std::f64::consts::LN_10 * 1e-4),
+    ]);
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("nowave.fits");
+    write_fits(&p, &h);
+    let c = read(&p).unwrap();
+    assert_eq!(c.medium, WaveMedium::Vacuum);
+    for k in [0, 1, 100, 199] {
+        let want = l0 * 10f64.powf(1e-4 * k as f64);
+        assert!(
+            (c.wave_aa[k] / want - 1.0).abs() < 1e-12,
+            "{k}: {} vs {want}",
+            c.wave_aa[k]
+        );
+    }
 }

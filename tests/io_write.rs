@@ -4,7 +4,9 @@ use std::path::Path;
 use velmap::cube::{read, write_logcube, Cube, CubeKind, CubeMeta, HeaderValue, WaveMedium};
 
 fn synthetic(nx: usize, ny: usize, nw: usize) -> Cube {
-    let wave: Vec<f64> = (0..nw).map(|k| 3621.596 * 10f64.powf(1e-4 * k as f64)).collect();
+    let wave: Vec<f64> = (0..nw)
+        .map(|k| 3621.596 * 10f64.powf(1e-4 * k as f64))
+        .collect();
     let n = nx * ny * nw;
     let mut flux = Vec::with_capacity(n);
     let mut ivar = Vec::with_capacity(n);
@@ -59,7 +61,10 @@ fn assert_same(a: &Cube, b: &Cube) {
     assert_eq!(a.good, b.good);
     assert_eq!(a.ivar, b.ivar);
     for (x, y) in a.flux.iter().zip(&b.flux) {
-        assert!(x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()), "{x} vs {y}");
+        assert!(
+            x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
+            "{x} vs {y}"
+        );
     }
     assert_eq!(a.specres, b.specres);
     assert_eq!(a.meta.object, b.meta.object);
@@ -86,7 +91,10 @@ fn round_trip_is_exact_plain_and_gzip() {
         assert_same(&c, &read(&p2).unwrap());
     }
     // No temporary file left behind.
-    let names: Vec<String> = std::fs::read_dir(d.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let names: Vec<String> = std::fs::read_dir(d.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     assert_eq!(names.len(), 4, "{names:?}");
 }
 
@@ -141,7 +149,10 @@ fn cfitsio_reads_what_we_write() {
         // FITS order: x fastest, then y, then wavelength.
         let (x, y, k) = (3, 2, 50);
         let s = y * 5 + x;
-        assert_eq!(flux[k * 20 + y * 5 + x].to_bits(), c.flux_of(s)[k].to_bits());
+        assert_eq!(
+            flux[k * 20 + y * 5 + x].to_bits(),
+            c.flux_of(s)[k].to_bits()
+        );
         let m = f.hdu("MASK").unwrap();
         let mask: Vec<i32> = m.read_image(&mut f).unwrap();
         for (i, &g) in c.good_of(s).iter().enumerate() {
@@ -169,7 +180,11 @@ fn real_spectrum_rows_survive_a_round_trip() {
     assert_eq!(a.good, b.good);
     assert_eq!(a.ivar, b.ivar);
     assert_eq!(a.specres, b.specres);
-    assert!(a.flux.iter().zip(&b.flux).all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(a
+        .flux
+        .iter()
+        .zip(&b.flux)
+        .all(|(x, y)| x.to_bits() == y.to_bits()));
 }
 
 /// MaNGA-size cube (74 × 74 × 4563): write and read back, timed. Heavy; run with
@@ -187,7 +202,12 @@ fn manga_size_round_trip_timing() {
         let t = std::time::Instant::now();
         let r = read(&p).unwrap();
         let tr = t.elapsed();
-        println!("{name}: {} bytes, write {:.2?}, read {:.2?}", std::fs::metadata(&p).unwrap().len(), tw, tr);
+        println!(
+            "{name}: {} bytes, write {:.2?}, read {:.2?}",
+            std::fs::metadata(&p).unwrap().len(),
+            tw,
+            tr
+        );
         assert_same(&c, &r);
         if let Ok(dir) = std::env::var("VELMAP_KEEP_BIG") {
             std::fs::copy(&p, Path::new(&dir).join(name)).unwrap();

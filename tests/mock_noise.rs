@@ -109,3 +109,30 @@ fn paper_2d_snr_masks_and_defects() {
         blue_red(centre)
     );
 }
+
+#[test]
+fn a_real_spectrum_as_template() {
+    // The paper-faithful template: the real central spaxel of 7991-12701 (DER_SNR ≈ 44, at
+    // z = 0.0282). Its bad pixels stay bad in the mock, and S/N targets above its own are refused.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/spaxel-38-38.txt");
+    let tpl = velmap::mock::Template::from_file(&path, 0.0282).unwrap();
+    let bad_in_template = tpl.good.iter().filter(|&&g| !g).count();
+    assert!(bad_in_template > 0);
+    let mut cfg = load_mock("paper-1d").unwrap();
+    assert!(
+        simulate(&cfg, 1, Some(&tpl)).is_err(),
+        "S/N(0) = 50 exceeds the real spectrum's own S/N"
+    );
+    cfg.snr.snr0 = 25.0;
+    let m = simulate(&cfg, 1, Some(&tpl)).unwrap();
+    assert_eq!(m.templates, vec![path.display().to_string()]);
+    let c = m.truth.ref_x;
+    let good = m.cube.good_of(c);
+    let ng = good.iter().filter(|&&g| g).count();
+    assert!(
+        ng < 4563 - bad_in_template + 10 && ng > 4000,
+        "{ng} good pixels"
+    );
+    let s = der_snr_f32(m.cube.flux_of(c), good).unwrap();
+    assert!((s / 25.0 - 1.0).abs() < 0.08, "DER_SNR {s}");
+}

@@ -31,12 +31,18 @@ pub struct InfoArgs {
 
 /// Read the file, select spaxels and print the report.
 pub fn run(args: InfoArgs) -> velmap::Result<()> {
-    let cfg = SelectionConfig { min_good_fraction: args.min_good_fraction, min_good_pixels: args.min_good_pixels, min_snr: args.min_snr };
-    cfg.validate().map_err(|e| velmap::Error::config(format!("--{}", e.to_string().replace('_', "-"))))?;
+    let cfg = SelectionConfig {
+        min_good_fraction: args.min_good_fraction,
+        min_good_pixels: args.min_good_pixels,
+        min_snr: args.min_snr,
+    };
+    cfg.validate()
+        .map_err(|e| velmap::Error::config(format!("--{}", e.to_string().replace('_', "-"))))?;
     let cube = velmap::cube::read(&args.file)?;
     let report = info(&cube, &cfg)?;
     let text = if args.json {
-        let s = serde_json::to_string_pretty(&report).map_err(|e| velmap::Error::data(format!("cannot format the report as JSON: {e}")))?;
+        let s = serde_json::to_string_pretty(&report)
+            .map_err(|e| velmap::Error::data(format!("cannot format the report as JSON: {e}")))?;
         format!("{s}\n")
     } else {
         report.to_string()
@@ -45,7 +51,9 @@ pub fn run(args: InfoArgs) -> velmap::Result<()> {
     use std::io::Write;
     let mut out = std::io::stdout().lock();
     match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(velmap::Error::output("<stdout>", e.to_string())),
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+            Err(velmap::Error::output("<stdout>", e.to_string()))
+        }
         _ => Ok(()),
     }
 }

@@ -2,5 +2,7 @@
 pub mod common;
 pub mod info;
 pub mod map;
+pub mod pair;
+pub mod redshift;
 pub mod simulate;
 pub mod validate;

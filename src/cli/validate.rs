@@ -66,13 +66,23 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
         "both" => vec![SmoothingKind::Iterative, SmoothingKind::Spline],
         "iterative" => vec![SmoothingKind::Iterative],
         "spline" => vec![SmoothingKind::Spline],
-        s => return Err(velmap::Error::config(format!("--smoothing must be both, iterative or spline, not '{s}'"))),
+        s => {
+            return Err(velmap::Error::config(format!(
+                "--smoothing must be both, iterative or spline, not '{s}'"
+            )))
+        }
     };
     if !(args.target_se.is_finite() && args.target_se > 0.0) {
-        return Err(velmap::Error::config(format!("--target-se must be positive, got {}", args.target_se)));
+        return Err(velmap::Error::config(format!(
+            "--target-se must be positive, got {}",
+            args.target_se
+        )));
     }
     if !(args.crit_scale.is_finite() && args.crit_scale > 0.0) {
-        return Err(velmap::Error::config(format!("--crit-scale must be positive, got {}", args.crit_scale)));
+        return Err(velmap::Error::config(format!(
+            "--crit-scale must be positive, got {}",
+            args.crit_scale
+        )));
     }
     cfg.levels = args.levels.clone().unwrap_or_else(|| PAPER_LEVELS.to_vec());
     cfg.min_seeds = args.seeds;
@@ -127,7 +137,8 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
         "threads": rayon::current_num_threads(),
     });
     let p = out.reserve("validation.json")?;
-    let text = serde_json::to_string_pretty(&json).map_err(|e| velmap::Error::output(&p, e.to_string()))?;
+    let text = serde_json::to_string_pretty(&json)
+        .map_err(|e| velmap::Error::output(&p, e.to_string()))?;
     std::fs::write(&p, text + "\n").map_err(|e| velmap::Error::output(&p, e.to_string()))?;
     let p = out.reserve("bias_vs_snr.png")?;
     figures::bias_vs_snr(&v, &p)?;
@@ -139,7 +150,13 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
     for c in &checks {
         println!("{} {}", if c.pass { "PASS" } else { "FAIL" }, c.requirement);
         for l in &c.levels {
-            println!("    S/N(0) {:>5} (median {:5.2}): {} {}", l.snr0, l.median_snr, if l.pass { "ok  " } else { "FAIL" }, l.detail);
+            println!(
+                "    S/N(0) {:>5} (median {:5.2}): {} {}",
+                l.snr0,
+                l.median_snr,
+                if l.pass { "ok  " } else { "FAIL" },
+                l.detail
+            );
         }
     }
     Ok(())

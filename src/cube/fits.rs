@@ -87,7 +87,11 @@ pub struct Card {
 impl Card {
     /// A card with a value and a comment.
     pub fn new(key: &str, value: Value, comment: &str) -> Self {
-        Card { key: key.to_string(), value: Some(value), comment: comment.to_string() }
+        Card {
+            key: key.to_string(),
+            value: Some(value),
+            comment: comment.to_string(),
+        }
     }
 }
 
@@ -114,7 +118,10 @@ pub struct Hdu {
 impl Hdu {
     /// The value of keyword `key` (first occurrence).
     pub fn get(&self, key: &str) -> Option<&Value> {
-        self.cards.iter().find(|c| c.key == key).and_then(|c| c.value.as_ref())
+        self.cards
+            .iter()
+            .find(|c| c.key == key)
+            .and_then(|c| c.value.as_ref())
     }
     pub fn get_f64(&self, key: &str) -> Option<f64> {
         self.get(key).and_then(Value::as_f64)
@@ -145,7 +152,9 @@ impl Hdu {
         }
         let mut n: u64 = 1;
         // Random groups (primary with NAXIS1 = 0 and GROUPS = T) do not count NAXIS1.
-        let groups = self.xtension.is_none() && self.naxes[0] == 0 && self.get("GROUPS").and_then(Value::as_bool) == Some(true);
+        let groups = self.xtension.is_none()
+            && self.naxes[0] == 0
+            && self.get("GROUPS").and_then(Value::as_bool) == Some(true);
         for (i, &a) in self.naxes.iter().enumerate() {
             if groups && i == 0 {
                 continue;
@@ -166,7 +175,11 @@ impl Hdu {
     }
     /// Shape as text, FITS order: `74×74×4563`.
     pub fn shape_text(&self) -> String {
-        self.naxes.iter().map(|n| n.to_string()).collect::<Vec<_>>().join("×")
+        self.naxes
+            .iter()
+            .map(|n| n.to_string())
+            .collect::<Vec<_>>()
+            .join("×")
     }
 }
 
@@ -204,7 +217,8 @@ pub enum Magic {
 pub fn sniff(path: &Path) -> Result<Magic> {
     let mut f = open_file(path)?;
     let mut buf = [0u8; 9];
-    let n = read_up_to(&mut f, &mut buf).map_err(|e| Error::input(path, format!("cannot be read: {e}")))?;
+    let n = read_up_to(&mut f, &mut buf)
+        .map_err(|e| Error::input(path, format!("cannot be read: {e}")))?;
     if n >= 2 && buf[0] == 0x1f && buf[1] == 0x8b {
         Ok(Magic::Gzip)
     } else if n == 9 && &buf == b"SIMPLE  =" {
@@ -215,8 +229,11 @@ pub fn sniff(path: &Path) -> Result<Magic> {
 }
 
 fn open_file(path: &Path) -> Result<File> {
-    let f = File::open(path).map_err(|e| Error::input(path, format!("cannot be opened: {}", io_text(&e))))?;
-    let md = f.metadata().map_err(|e| Error::input(path, format!("cannot be read: {}", io_text(&e))))?;
+    let f = File::open(path)
+        .map_err(|e| Error::input(path, format!("cannot be opened: {}", io_text(&e))))?;
+    let md = f
+        .metadata()
+        .map_err(|e| Error::input(path, format!("cannot be read: {}", io_text(&e))))?;
     if md.is_dir() {
         return Err(Error::input(path, "is a directory, not a file"));
     }
@@ -270,13 +287,28 @@ impl FitsReader {
         let magic = sniff(path)?;
         let f = open_file(path)?;
         let src = match magic {
-            Magic::Gzip => Source::Gz(Box::new(BufReader::with_capacity(1 << 20, flate2::read::MultiGzDecoder::new(BufReader::new(f))))),
+            Magic::Gzip => Source::Gz(Box::new(BufReader::with_capacity(
+                1 << 20,
+                flate2::read::MultiGzDecoder::new(BufReader::new(f)),
+            ))),
             _ => {
                 let len = f.metadata().map(|m| m.len()).unwrap_or(0);
-                Source::Plain { r: BufReader::with_capacity(1 << 20, f), len }
+                Source::Plain {
+                    r: BufReader::with_capacity(1 << 20, f),
+                    len,
+                }
             }
         };
-        Ok(FitsReader { path: path.to_path_buf(), src, pos: 0, cur_remaining: 0, cur_padding: 0, cur_label: String::new(), next_index: 0, ended: false })
+        Ok(FitsReader {
+            path: path.to_path_buf(),
+            src,
+            pos: 0,
+            cur_remaining: 0,
+            cur_padding: 0,
+            cur_label: String::new(),
+            next_index: 0,
+            ended: false,
+        })
     }
 
     /// The file being read.
@@ -291,10 +323,23 @@ impl FitsReader {
     fn io_err(&self, e: std::io::Error, what: &str) -> Error {
         if e.kind() == std::io::ErrorKind::UnexpectedEof {
             self.err(format!("is truncated: it ends in the middle of {what}"))
-        } else if matches!(self.src, Source::Gz(_)) && matches!(e.kind(), std::io::ErrorKind::InvalidInput | std::io::ErrorKind::InvalidData | std::io::ErrorKind::Other) {
-            self.err(format!("is a corrupt gzip file ({}) while reading {what}", io_text(&e)))
+        } else if matches!(self.src, Source::Gz(_))
+            && matches!(
+                e.kind(),
+                std::io::ErrorKind::InvalidInput
+                    | std::io::ErrorKind::InvalidData
+                    | std::io::ErrorKind::Other
+            )
+        {
+            self.err(format!(
+                "is a corrupt gzip file ({}) while reading {what}",
+                io_text(&e)
+            ))
         } else {
-            self.err(format!("cannot be read ({}) while reading {what}", io_text(&e)))
+            self.err(format!(
+                "cannot be read ({}) while reading {what}",
+                io_text(&e)
+            ))
         }
     }
 
@@ -332,7 +377,9 @@ impl FitsReader {
                     return Err(Error::input(&self.path, format!("is truncated: it ends in the middle of {what} ({n} bytes needed, {avail} left)")));
                 }
                 let target = self.pos + n;
-                r.seek(SeekFrom::Start(target)).map_err(|e| Error::input(&self.path, format!("cannot be read ({})", io_text(&e))))?;
+                r.seek(SeekFrom::Start(target)).map_err(|e| {
+                    Error::input(&self.path, format!("cannot be read ({})", io_text(&e)))
+                })?;
                 self.pos = target;
                 Ok(())
             }
@@ -391,7 +438,9 @@ impl FitsReader {
                     self.ended = true;
                     return Ok(None);
                 }
-                return Err(self.err(format!("is truncated: the header of HDU {index} has no END card")));
+                return Err(self.err(format!(
+                    "is truncated: the header of HDU {index} has no END card"
+                )));
             }
             if nblocks == 0 {
                 if index == 0 && &buf[..9] != b"SIMPLE  =" {
@@ -425,10 +474,19 @@ impl FitsReader {
             }
             let mut end = false;
             for c in buf.chunks(CARD) {
-                if c.iter().any(|&b| !(0x20..=0x7e).contains(&b)) {
-                    return Err(self.err(format!("has a corrupt header in HDU {index}: a card contains non-ASCII bytes")));
-                }
-                let s = std::str::from_utf8(c).unwrap_or_default();
+                // Header text must be printable ASCII; stray bytes (seen in the comments of
+                // some files) are read as '?' rather than refusing the file.
+                let s: String = c
+                    .iter()
+                    .map(|&b| {
+                        if (0x20..=0x7e).contains(&b) {
+                            b as char
+                        } else {
+                            '?'
+                        }
+                    })
+                    .collect();
+                let s = s.as_str();
                 if s.starts_with("END     ") || s.trim_end() == "END" {
                     end = true;
                     break;
@@ -441,7 +499,12 @@ impl FitsReader {
         }
         merge_continue(&mut cards);
         let hdu = self.decode_header(index, cards, header_offset + (nblocks * BLOCK) as u64)?;
-        let bytes = hdu.data_bytes().ok_or_else(|| self.err(format!("{} declares a data size that overflows 64 bits", hdu.label())))?;
+        let bytes = hdu.data_bytes().ok_or_else(|| {
+            self.err(format!(
+                "{} declares a data size that overflows 64 bits",
+                hdu.label()
+            ))
+        })?;
         self.cur_remaining = bytes;
         self.cur_label = hdu.label();
         self.cur_padding = (BLOCK as u64 - bytes % BLOCK as u64) % BLOCK as u64;
@@ -450,7 +513,12 @@ impl FitsReader {
     }
 
     fn decode_header(&self, index: usize, cards: Vec<Card>, data_offset: u64) -> Result<Hdu> {
-        let find = |k: &str| cards.iter().find(|c| c.key == k).and_then(|c| c.value.clone());
+        let find = |k: &str| {
+            cards
+                .iter()
+                .find(|c| c.key == k)
+                .and_then(|c| c.value.clone())
+        };
         let label = |ext: &Option<String>| match ext {
             Some(n) => format!("HDU {index} ({n})"),
             None if index == 0 => "the primary HDU".to_string(),
@@ -461,20 +529,32 @@ impl FitsReader {
         let xtension = if index == 0 {
             None
         } else {
-            Some(find("XTENSION").and_then(|v| v.as_str().map(|s| s.trim().to_uppercase())).unwrap_or_default())
+            Some(
+                find("XTENSION")
+                    .and_then(|v| v.as_str().map(|s| s.trim().to_uppercase()))
+                    .unwrap_or_default(),
+            )
         };
-        let bitpix = find("BITPIX").and_then(|v| v.as_i64()).ok_or_else(|| self.err(format!("{lab} has no valid BITPIX keyword")))?;
+        let bitpix = find("BITPIX")
+            .and_then(|v| v.as_i64())
+            .ok_or_else(|| self.err(format!("{lab} has no valid BITPIX keyword")))?;
         if ![8, 16, 32, 64, -32, -64].contains(&bitpix) {
             return Err(self.err(format!("{lab} has an invalid BITPIX = {bitpix}")));
         }
-        let naxis = find("NAXIS").and_then(|v| v.as_i64()).ok_or_else(|| self.err(format!("{lab} has no valid NAXIS keyword")))?;
+        let naxis = find("NAXIS")
+            .and_then(|v| v.as_i64())
+            .ok_or_else(|| self.err(format!("{lab} has no valid NAXIS keyword")))?;
         if !(0..=999).contains(&naxis) {
             return Err(self.err(format!("{lab} has an invalid NAXIS = {naxis}")));
         }
         let mut naxes = Vec::with_capacity(naxis as usize);
         for i in 1..=naxis {
             let k = format!("NAXIS{i}");
-            let v = find(&k).and_then(|v| v.as_i64()).ok_or_else(|| self.err(format!("{lab} has NAXIS = {naxis} but no valid {k} keyword")))?;
+            let v = find(&k).and_then(|v| v.as_i64()).ok_or_else(|| {
+                self.err(format!(
+                    "{lab} has NAXIS = {naxis} but no valid {k} keyword"
+                ))
+            })?;
             if v < 0 {
                 return Err(self.err(format!("{lab} has a negative axis length {k} = {v}")));
             }
@@ -485,7 +565,17 @@ impl FitsReader {
         if pcount < 0 || gcount < 0 {
             return Err(self.err(format!("{lab} has a negative PCOUNT or GCOUNT")));
         }
-        Ok(Hdu { index, xtension, extname, bitpix, naxes, pcount: pcount as u64, gcount: gcount as u64, cards, data_offset })
+        Ok(Hdu {
+            index,
+            xtension,
+            extname,
+            bitpix,
+            naxes,
+            pcount: pcount as u64,
+            gcount: gcount as u64,
+            cards,
+            data_offset,
+        })
     }
 
     /// Read the next `out.len()` values of the current image HDU as f64 (BSCALE/BZERO
@@ -494,7 +584,11 @@ impl FitsReader {
     pub fn read_f64(&mut self, hdu: &Hdu, out: &mut [f64]) -> Result<()> {
         let scale = hdu.get_f64("BSCALE").unwrap_or(1.0);
         let zero = hdu.get_f64("BZERO").unwrap_or(0.0);
-        let blank = if hdu.bitpix > 0 { hdu.get_i64("BLANK") } else { None };
+        let blank = if hdu.bitpix > 0 {
+            hdu.get_i64("BLANK")
+        } else {
+            None
+        };
         let ident = scale == 1.0 && zero == 0.0;
         self.read_raw(hdu, out.len(), |i, raw| {
             out[i] = match raw {
@@ -539,12 +633,19 @@ impl FitsReader {
     /// unsigned 32-bit masks stored with BZERO = 2147483648). Float images are refused.
     pub fn read_i64(&mut self, hdu: &Hdu, out: &mut [i64]) -> Result<()> {
         if hdu.bitpix < 0 {
-            return Err(self.err(format!("{} should hold integers but has floating-point BITPIX = {}", hdu.label(), hdu.bitpix)));
+            return Err(self.err(format!(
+                "{} should hold integers but has floating-point BITPIX = {}",
+                hdu.label(),
+                hdu.bitpix
+            )));
         }
         let zero = hdu.get_f64("BZERO").unwrap_or(0.0);
         let scale = hdu.get_f64("BSCALE").unwrap_or(1.0);
         if scale != 1.0 || zero.fract() != 0.0 {
-            return Err(self.err(format!("{} is an integer image with a non-integer BSCALE/BZERO", hdu.label())));
+            return Err(self.err(format!(
+                "{} is an integer image with a non-integer BSCALE/BZERO",
+                hdu.label()
+            )));
         }
         let z = zero as i64;
         self.read_raw(hdu, out.len(), |i, raw| {
@@ -558,7 +659,10 @@ impl FitsReader {
         let bpv = hdu.bitpix.unsigned_abs() as usize / 8;
         let need = (n * bpv) as u64;
         if need > self.cur_remaining {
-            return Err(self.err(format!("{}: attempt to read past the end of its data", hdu.label())));
+            return Err(self.err(format!(
+                "{}: attempt to read past the end of its data",
+                hdu.label()
+            )));
         }
         let what = format!("the data of {}", hdu.label());
         let chunk_vals = (1usize << 20) / bpv;
@@ -577,12 +681,31 @@ impl FitsReader {
             self.pos += b.len() as u64;
             self.cur_remaining -= b.len() as u64;
             match hdu.bitpix {
-                8 => b.iter().enumerate().for_each(|(i, &v)| put(done + i, Raw::I(v as i64))),
-                16 => b.chunks_exact(2).enumerate().for_each(|(i, c)| put(done + i, Raw::I(i16::from_be_bytes([c[0], c[1]]) as i64))),
-                32 => b.chunks_exact(4).enumerate().for_each(|(i, c)| put(done + i, Raw::I(i32::from_be_bytes(c.try_into().unwrap()) as i64))),
-                64 => b.chunks_exact(8).enumerate().for_each(|(i, c)| put(done + i, Raw::I(i64::from_be_bytes(c.try_into().unwrap())))),
-                -32 => b.chunks_exact(4).enumerate().for_each(|(i, c)| put(done + i, Raw::F(f32::from_be_bytes(c.try_into().unwrap()) as f64))),
-                -64 => b.chunks_exact(8).enumerate().for_each(|(i, c)| put(done + i, Raw::F(f64::from_be_bytes(c.try_into().unwrap())))),
+                8 => b
+                    .iter()
+                    .enumerate()
+                    .for_each(|(i, &v)| put(done + i, Raw::I(v as i64))),
+                16 => b.chunks_exact(2).enumerate().for_each(|(i, c)| {
+                    put(done + i, Raw::I(i16::from_be_bytes([c[0], c[1]]) as i64))
+                }),
+                32 => b.chunks_exact(4).enumerate().for_each(|(i, c)| {
+                    put(
+                        done + i,
+                        Raw::I(i32::from_be_bytes(c.try_into().unwrap()) as i64),
+                    )
+                }),
+                64 => b.chunks_exact(8).enumerate().for_each(|(i, c)| {
+                    put(done + i, Raw::I(i64::from_be_bytes(c.try_into().unwrap())))
+                }),
+                -32 => b.chunks_exact(4).enumerate().for_each(|(i, c)| {
+                    put(
+                        done + i,
+                        Raw::F(f32::from_be_bytes(c.try_into().unwrap()) as f64),
+                    )
+                }),
+                -64 => b.chunks_exact(8).enumerate().for_each(|(i, c)| {
+                    put(done + i, Raw::F(f64::from_be_bytes(c.try_into().unwrap())))
+                }),
                 _ => unreachable!("BITPIX validated in decode_header"),
             }
             done += k;
@@ -605,12 +728,24 @@ fn parse_card(s: &str) -> Card {
         if key == "CONTINUE" {
             // Long-string continuation: value without the indicator.
             let (v, c) = parse_value(rest.trim_start());
-            return Card { key, value: Some(v), comment: c };
+            return Card {
+                key,
+                value: Some(v),
+                comment: c,
+            };
         }
-        return Card { key, value: None, comment: rest.trim().to_string() };
+        return Card {
+            key,
+            value: None,
+            comment: rest.trim().to_string(),
+        };
     }
     let (value, comment) = parse_value(&rest[2..]);
-    Card { key, value: Some(value), comment }
+    Card {
+        key,
+        value: Some(value),
+        comment,
+    }
 }
 
 /// Parse a value field (after `= `): returns the value and the comment.
@@ -634,7 +769,10 @@ fn parse_value(field: &str) -> (Value, String) {
             }
         }
         let after: String = chars.collect();
-        let comment = after.find('/').map(|i| after[i + 1..].trim().to_string()).unwrap_or_default();
+        let comment = after
+            .find('/')
+            .map(|i| after[i + 1..].trim().to_string())
+            .unwrap_or_default();
         if !closed {
             return (Value::Undefined, comment);
         }
@@ -665,7 +803,11 @@ fn merge_continue(cards: &mut Vec<Card>) {
     let mut out: Vec<Card> = Vec::with_capacity(cards.len());
     for c in cards.drain(..) {
         if c.key == "CONTINUE" {
-            if let Some(Card { value: Some(Value::Str(prev)), .. }) = out.last_mut() {
+            if let Some(Card {
+                value: Some(Value::Str(prev)),
+                ..
+            }) = out.last_mut()
+            {
                 if prev.ends_with('&') {
                     prev.pop();
                     if let Some(Value::Str(s)) = &c.value {
@@ -713,7 +855,11 @@ pub fn format_card(c: &Card) -> String {
             }
         }
     }
-    let mut s: String = s.chars().filter(|ch| (' '..='~').contains(ch)).take(CARD).collect();
+    let mut s: String = s
+        .chars()
+        .filter(|ch| (' '..='~').contains(ch))
+        .take(CARD)
+        .collect();
     while s.len() < CARD {
         s.push(' ');
     }
@@ -730,7 +876,11 @@ pub fn format_float(f: f64) -> String {
     }
     let e = format!("{f:E}");
     let (m, x) = e.split_once('E').unwrap_or((&e, "0"));
-    let m = if m.contains('.') { m.to_string() } else { format!("{m}.0") };
+    let m = if m.contains('.') {
+        m.to_string()
+    } else {
+        format!("{m}.0")
+    };
     format!("{m}E{x}")
 }
 
@@ -777,28 +927,58 @@ impl FitsWriter<BufWriter<File>> {
 
 impl<W: Write> FitsWriter<W> {
     pub fn new(w: W) -> Self {
-        FitsWriter { w, expect: 0, written: 0, hdus: 0 }
+        FitsWriter {
+            w,
+            expect: 0,
+            written: 0,
+            hdus: 0,
+        }
     }
 
     /// Start an image HDU: writes the mandatory cards (SIMPLE or XTENSION, BITPIX, NAXIS,
     /// NAXISn, EXTEND / PCOUNT, GCOUNT), then `extra`, then END. `naxes` in FITS order
     /// (NAXIS1 first); empty for a header-only HDU. The data must follow with
     /// [`Self::write_f32`] etc. totalling the product of `naxes` values.
-    pub fn begin_image(&mut self, bitpix: Bitpix, naxes: &[usize], extra: &[Card]) -> std::io::Result<()> {
+    pub fn begin_image(
+        &mut self,
+        bitpix: Bitpix,
+        naxes: &[usize],
+        extra: &[Card],
+    ) -> std::io::Result<()> {
         if self.expect != 0 {
             return Err(std::io::Error::other("previous HDU's data incomplete"));
         }
         self.pad_data()?;
         let mut cards = Vec::new();
         if self.hdus == 0 {
-            cards.push(Card::new("SIMPLE", Value::Logical(true), "conforms to FITS standard"));
+            cards.push(Card::new(
+                "SIMPLE",
+                Value::Logical(true),
+                "conforms to FITS standard",
+            ));
         } else {
-            cards.push(Card::new("XTENSION", Value::Str("IMAGE".into()), "Image extension"));
+            cards.push(Card::new(
+                "XTENSION",
+                Value::Str("IMAGE".into()),
+                "Image extension",
+            ));
         }
-        cards.push(Card::new("BITPIX", Value::Int(bitpix.code()), "array data type"));
-        cards.push(Card::new("NAXIS", Value::Int(naxes.len() as i64), "number of array dimensions"));
+        cards.push(Card::new(
+            "BITPIX",
+            Value::Int(bitpix.code()),
+            "array data type",
+        ));
+        cards.push(Card::new(
+            "NAXIS",
+            Value::Int(naxes.len() as i64),
+            "number of array dimensions",
+        ));
         for (i, &n) in naxes.iter().enumerate() {
-            cards.push(Card::new(&format!("NAXIS{}", i + 1), Value::Int(n as i64), ""));
+            cards.push(Card::new(
+                &format!("NAXIS{}", i + 1),
+                Value::Int(n as i64),
+                "",
+            ));
         }
         if self.hdus == 0 {
             cards.push(Card::new("EXTEND", Value::Logical(true), ""));
@@ -822,7 +1002,11 @@ impl<W: Write> FitsWriter<W> {
         }
         self.w.write_all(text.as_bytes())?;
         self.hdus += 1;
-        self.expect = if naxes.is_empty() { 0 } else { naxes.iter().map(|&n| n as u64).product::<u64>() * bitpix.bytes() };
+        self.expect = if naxes.is_empty() {
+            0
+        } else {
+            naxes.iter().map(|&n| n as u64).product::<u64>() * bitpix.bytes()
+        };
         self.written = 0;
         Ok(())
     }
@@ -889,7 +1073,10 @@ mod tests {
 
     #[test]
     fn cards_parse_and_format_round_trip() {
-        let c = parse_card(&format!("{:<80}", "EXTNAME = 'FLUX    '           / extension name"));
+        let c = parse_card(&format!(
+            "{:<80}",
+            "EXTNAME = 'FLUX    '           / extension name"
+        ));
         assert_eq!(c.key, "EXTNAME");
         assert_eq!(c.value, Some(Value::Str("FLUX".into())));
         assert_eq!(c.comment, "extension name");

@@ -130,7 +130,16 @@ fn quantiles(mut v: Vec<f64>) -> Option<Quantiles> {
     }
     v.sort_by(f64::total_cmp);
     let q = |p| quantile_sorted(&v, p);
-    Some(Quantiles { n: v.len(), min: v[0], p10: q(0.1), p25: q(0.25), median: q(0.5), p75: q(0.75), p90: q(0.9), max: v[v.len() - 1] })
+    Some(Quantiles {
+        n: v.len(),
+        min: v[0],
+        p10: q(0.1),
+        p25: q(0.25),
+        median: q(0.5),
+        p75: q(0.75),
+        p90: q(0.9),
+        max: v[v.len() - 1],
+    })
 }
 
 /// Build the report for `cube` with selection rules `cfg`.
@@ -144,23 +153,53 @@ pub fn info(cube: &Cube, cfg: &SelectionConfig) -> Result<InfoReport> {
         max_aa: w[w.len() - 1],
         medium: cube.medium,
         sampling: sampling_with_tolerance(w, SAMPLING_TOLERANCE),
-        kms_per_pixel: if steps.is_empty() { f64::NAN } else { quantile_sorted(&steps, 0.5) },
+        kms_per_pixel: if steps.is_empty() {
+            f64::NAN
+        } else {
+            quantile_sorted(&steps, 0.5)
+        },
         kms_per_pixel_min: steps.first().copied().unwrap_or(f64::NAN),
         kms_per_pixel_max: steps.last().copied().unwrap_or(f64::NAN),
     };
     let specres = cube.specres.as_ref().and_then(|s| {
-        let mut v: Vec<f64> = s.iter().copied().filter(|x| x.is_finite() && *x > 0.0).collect();
+        let mut v: Vec<f64> = s
+            .iter()
+            .copied()
+            .filter(|x| x.is_finite() && *x > 0.0)
+            .collect();
         v.sort_by(f64::total_cmp);
-        (!v.is_empty()).then(|| Range { min: v[0], median: quantile_sorted(&v, 0.5), max: v[v.len() - 1] })
+        (!v.is_empty()).then(|| Range {
+            min: v[0],
+            median: quantile_sorted(&v, 0.5),
+            max: v[v.len() - 1],
+        })
     });
     let ngood = cube.good.iter().filter(|&&g| g).count();
     let mut spaxels = Vec::new();
     if cube.nspaxels() <= LIST_SPAXELS_UP_TO {
         for s in &sel.spaxels {
-            spaxels.push(SpaxelLine { index: s.index, x: s.x, y: s.y, n_good: s.n_good, snr: Some(s.snr), selected: true, reason: None, redshift: None });
+            spaxels.push(SpaxelLine {
+                index: s.index,
+                x: s.x,
+                y: s.y,
+                n_good: s.n_good,
+                snr: Some(s.snr),
+                selected: true,
+                reason: None,
+                redshift: None,
+            });
         }
         for r in &sel.rejections {
-            spaxels.push(SpaxelLine { index: r.index, x: r.x, y: r.y, n_good: r.n_good, snr: r.snr, selected: false, reason: Some(r.reason), redshift: None });
+            spaxels.push(SpaxelLine {
+                index: r.index,
+                x: r.x,
+                y: r.y,
+                n_good: r.n_good,
+                snr: r.snr,
+                selected: false,
+                reason: Some(r.reason),
+                redshift: None,
+            });
         }
         spaxels.sort_by_key(|s| s.index);
         for s in &mut spaxels {
@@ -170,7 +209,12 @@ pub fn info(cube: &Cube, cfg: &SelectionConfig) -> Result<InfoReport> {
     // Spaxels without any good pixel (outside the footprint, dead fibres) are only counted;
     // the examples are the informative rejections.
     let rejected_examples = if cube.nspaxels() > LIST_SPAXELS_UP_TO {
-        sel.rejections.iter().filter(|r| r.reason != RejectReason::NoGoodPixels).take(LIST_REJECTED_UP_TO).copied().collect()
+        sel.rejections
+            .iter()
+            .filter(|r| r.reason != RejectReason::NoGoodPixels)
+            .take(LIST_REJECTED_UP_TO)
+            .copied()
+            .collect()
     } else {
         Vec::new()
     };
@@ -191,7 +235,11 @@ pub fn info(cube: &Cube, cfg: &SelectionConfig) -> Result<InfoReport> {
             spatial_wcs: !cube.meta.spatial_wcs.is_empty(),
         },
         specres,
-        good_pixel_fraction: if cube.good.is_empty() { 0.0 } else { ngood as f64 / cube.good.len() as f64 },
+        good_pixel_fraction: if cube.good.is_empty() {
+            0.0
+        } else {
+            ngood as f64 / cube.good.len() as f64
+        },
         selection: SelectionInfo {
             config: cfg.clone(),
             min_good: sel.min_good,
@@ -216,7 +264,9 @@ fn kind_text(k: CubeKind) -> &'static str {
 }
 
 fn opt<T: fmt::Display>(v: &Option<T>) -> String {
-    v.as_ref().map(|x| x.to_string()).unwrap_or_else(|| "-".into())
+    v.as_ref()
+        .map(|x| x.to_string())
+        .unwrap_or_else(|| "-".into())
 }
 
 impl fmt::Display for InfoReport {
@@ -230,10 +280,17 @@ impl fmt::Display for InfoReport {
         } else {
             "spaxels"
         };
-        writeln!(f, "dimensions  {} × {} = {} {what}, {} wavelength pixels", self.nx, self.ny, self.nspaxels, self.nwave)?;
+        writeln!(
+            f,
+            "dimensions  {} × {} = {} {what}, {} wavelength pixels",
+            self.nx, self.ny, self.nspaxels, self.nwave
+        )?;
         let w = &self.wavelength;
         let samp = match w.sampling {
-            Sampling::Log { dlnl } => format!("log-uniform, Δlog10 λ = {:.4e}", dlnl / std::f64::consts::LN_10),
+            Sampling::Log { dlnl } => format!(
+                "log-uniform, Δlog10 λ = {:.4e}",
+                dlnl / std::f64::consts::LN_10
+            ),
             Sampling::Linear { step_aa } => format!("linear, Δλ = {step_aa:.4} Å"),
             Sampling::Irregular => "irregular".to_string(),
         };
@@ -241,14 +298,26 @@ impl fmt::Display for InfoReport {
             WaveMedium::Vacuum => "vacuum",
             WaveMedium::Air => "air",
         };
-        writeln!(f, "wavelength  {:.3} .. {:.3} Å ({med}), {samp}", w.min_aa, w.max_aa)?;
+        writeln!(
+            f,
+            "wavelength  {:.3} .. {:.3} Å ({med}), {samp}",
+            w.min_aa, w.max_aa
+        )?;
         if (w.kms_per_pixel_max - w.kms_per_pixel_min).abs() < 1e-3 * w.kms_per_pixel.abs() {
             writeln!(f, "sampling    {:.2} km/s per pixel", w.kms_per_pixel)?;
         } else {
-            writeln!(f, "sampling    {:.2} km/s per pixel (median; {:.2} .. {:.2})", w.kms_per_pixel, w.kms_per_pixel_min, w.kms_per_pixel_max)?;
+            writeln!(
+                f,
+                "sampling    {:.2} km/s per pixel (median; {:.2} .. {:.2})",
+                w.kms_per_pixel, w.kms_per_pixel_min, w.kms_per_pixel_max
+            )?;
         }
         if let Some(r) = &self.specres {
-            writeln!(f, "resolution  R = {:.0} .. {:.0} (median {:.0})", r.min, r.max, r.median)?;
+            writeln!(
+                f,
+                "resolution  R = {:.0} .. {:.0} (median {:.0})",
+                r.min, r.max, r.median
+            )?;
         }
         let id = &self.identity;
         writeln!(
@@ -261,14 +330,29 @@ impl fmt::Display for InfoReport {
             opt(&id.redshift),
             if id.spatial_wcs { "yes" } else { "no" }
         )?;
-        writeln!(f, "good pixels {:.1}% of all", 100.0 * self.good_pixel_fraction)?;
+        writeln!(
+            f,
+            "good pixels {:.1}% of all",
+            100.0 * self.good_pixel_fraction
+        )?;
         let s = &self.selection;
         let rule = match s.config.min_good_pixels {
             Some(n) => format!("at least {n} good pixels"),
-            None => format!("at least {} good pixels ({:.4} of {})", s.min_good, s.config.min_good_fraction, self.nwave),
+            None => format!(
+                "at least {} good pixels ({:.4} of {})",
+                s.min_good, s.config.min_good_fraction, self.nwave
+            ),
         };
-        let snr_rule = s.config.min_snr.map(|m| format!(", DER_SNR ≥ {m}")).unwrap_or_default();
-        writeln!(f, "selection   {} of {} {what} selected ({rule}{snr_rule})", s.n_selected, self.nspaxels)?;
+        let snr_rule = s
+            .config
+            .min_snr
+            .map(|m| format!(", DER_SNR ≥ {m}"))
+            .unwrap_or_default();
+        writeln!(
+            f,
+            "selection   {} of {} {what} selected ({rule}{snr_rule})",
+            s.n_selected, self.nspaxels
+        )?;
         let r = &s.rejected;
         if s.n_rejected > 0 {
             let mut parts = Vec::new();
@@ -296,22 +380,54 @@ impl fmt::Display for InfoReport {
         if !self.spaxels.is_empty() {
             writeln!(f)?;
             let has_z = self.spaxels.iter().any(|s| s.redshift.is_some());
-            writeln!(f, "{:>5} {:>4} {:>4} {:>7} {:>8}{}  status", "index", "x", "y", "n_good", "DER_SNR", if has_z { "        z" } else { "" })?;
+            writeln!(
+                f,
+                "{:>5} {:>4} {:>4} {:>7} {:>8}{}  status",
+                "index",
+                "x",
+                "y",
+                "n_good",
+                "DER_SNR",
+                if has_z { "        z" } else { "" }
+            )?;
             for s in &self.spaxels {
-                let snr = s.snr.map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into());
-                let z = if has_z { s.redshift.map(|z| format!(" {z:>8.5}")).unwrap_or_else(|| format!(" {:>8}", "-")) } else { String::new() };
+                let snr = s
+                    .snr
+                    .map(|v| format!("{v:.1}"))
+                    .unwrap_or_else(|| "-".into());
+                let z = if has_z {
+                    s.redshift
+                        .map(|z| format!(" {z:>8.5}"))
+                        .unwrap_or_else(|| format!(" {:>8}", "-"))
+                } else {
+                    String::new()
+                };
                 let status = match s.reason {
                     None => "selected".to_string(),
                     Some(r) => format!("rejected: {}", r.describe()),
                 };
-                writeln!(f, "{:>5} {:>4} {:>4} {:>7} {:>8}{z}  {status}", s.index, s.x, s.y, s.n_good, snr)?;
+                writeln!(
+                    f,
+                    "{:>5} {:>4} {:>4} {:>7} {:>8}{z}  {status}",
+                    s.index, s.x, s.y, s.n_good, snr
+                )?;
             }
         }
         if !self.rejected_examples.is_empty() {
             writeln!(f)?;
-            writeln!(f, "first rejected spaxels that have data (x, y: good pixels, reason):")?;
+            writeln!(
+                f,
+                "first rejected spaxels that have data (x, y: good pixels, reason):"
+            )?;
             for r in &self.rejected_examples {
-                writeln!(f, "  ({}, {}): {}, {}", r.x, r.y, r.n_good, r.reason.describe())?;
+                writeln!(
+                    f,
+                    "  ({}, {}): {}, {}",
+                    r.x,
+                    r.y,
+                    r.n_good,
+                    r.reason.describe()
+                )?;
             }
         }
         Ok(())

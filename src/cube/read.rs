@@ -40,7 +40,10 @@ const BYTES_PER_PIXEL: u64 = 9;
 /// Read a cube or spectrum file of any supported kind (see the module docs).
 pub fn read(path: &Path) -> Result<Cube> {
     let path_s = path.display().to_string();
-    if std::fs::metadata(path).map(|m| m.is_file() && m.len() == 0).unwrap_or(false) {
+    if std::fs::metadata(path)
+        .map(|m| m.is_file() && m.len() == 0)
+        .unwrap_or(false)
+    {
         return Err(Error::input(path, "is empty"));
     }
     let mut cube = match fits::sniff(path)? {
@@ -48,7 +51,12 @@ pub fn read(path: &Path) -> Result<Cube> {
         Magic::Gzip => {
             let mut s = fits::open_stream(path)?;
             let mut head = [0u8; 9];
-            let n = read_head(&mut s, &mut head).map_err(|e| Error::input(path, format!("is a corrupt gzip file ({})", fits::io_text(&e))))?;
+            let n = read_head(&mut s, &mut head).map_err(|e| {
+                Error::input(
+                    path,
+                    format!("is a corrupt gzip file ({})", fits::io_text(&e)),
+                )
+            })?;
             if n == 9 && &head == b"SIMPLE  =" {
                 read_fits(path)?
             } else {
@@ -76,7 +84,10 @@ fn read_head<R: Read>(r: &mut R, buf: &mut [u8]) -> std::io::Result<usize> {
 /// The memory velmap lets one cube take, bytes.
 pub fn memory_limit() -> u64 {
     let avail = std::fs::read_to_string("/proc/meminfo").ok().and_then(|s| {
-        s.lines().find(|l| l.starts_with("MemAvailable:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse::<u64>().ok())
+        s.lines()
+            .find(|l| l.starts_with("MemAvailable:"))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u64>().ok())
     });
     match avail {
         Some(kib) => ((kib * 1024) as f64 * MAX_MEMORY_FRACTION) as u64,
@@ -95,7 +106,13 @@ fn check_memory(path: &Path, hdu: &Hdu, n: u64) -> Result<()> {
     if need > limit {
         return Err(Error::input(
             path,
-            format!("{} claims a {} cube, which needs {} of memory but only {} is available", hdu.label(), hdu.shape_text(), gib(need), gib(limit)),
+            format!(
+                "{} claims a {} cube, which needs {} of memory but only {} is available",
+                hdu.label(),
+                hdu.shape_text(),
+                gib(need),
+                gib(limit)
+            ),
         ));
     }
     Ok(())
@@ -114,8 +131,6 @@ struct Parts {
     ivar: Option<(Hdu, Vec<f32>, Dims)>,
     /// Pixel usable according to MASK / DQ.
     flag_ok: Option<(Hdu, Vec<bool>, Dims)>,
-    /// Whether the variance came from STAT (MUSE).
-    from_stat: bool,
     wave: Option<(Hdu, Vec<f64>)>,
     specres: Option<Vec<f64>>,
     /// Per-plane median LSF sigma (Angstrom) from a 3-D LSF cube, when no SPECRES.
@@ -136,21 +151,58 @@ struct Dims {
 
 impl Dims {
     fn text(&self) -> String {
-        format!("{} spaxels × {} wavelengths ({}×{})", self.nx * self.ny, self.nw, self.nx, self.ny)
+        format!(
+            "{} spaxels × {} wavelengths ({}×{})",
+            self.nx * self.ny,
+            self.nw,
+            self.nx,
+            self.ny
+        )
     }
 }
 
 /// Dimensions of an image HDU as a set of spectra: 3-D (x, y, λ), 2-D (λ, spectrum) or 1-D (λ).
 fn dims_of(path: &Path, hdu: &Hdu) -> Result<Dims> {
     if let Some(i) = hdu.naxes.iter().position(|&n| n == 0) {
-        return Err(Error::input(path, format!("{} has a zero-length axis (NAXIS{} = 0)", hdu.label(), i + 1)));
+        return Err(Error::input(
+            path,
+            format!(
+                "{} has a zero-length axis (NAXIS{} = 0)",
+                hdu.label(),
+                i + 1
+            ),
+        ));
     }
     match hdu.naxes.as_slice() {
-        [nw] => Ok(Dims { nx: 1, ny: 1, nw: *nw }),
-        [nw, ns] => Ok(Dims { nx: *ns, ny: 1, nw: *nw }),
-        [nx, ny, nw] => Ok(Dims { nx: *nx, ny: *ny, nw: *nw }),
-        [nx, ny, nw, 1] => Ok(Dims { nx: *nx, ny: *ny, nw: *nw }),
-        _ => Err(Error::input(path, format!("{} has {} axes ({}); velmap expects 1 to 3", hdu.label(), hdu.naxes.len(), hdu.shape_text()))),
+        [nw] => Ok(Dims {
+            nx: 1,
+            ny: 1,
+            nw: *nw,
+        }),
+        [nw, ns] => Ok(Dims {
+            nx: *ns,
+            ny: 1,
+            nw: *nw,
+        }),
+        [nx, ny, nw] => Ok(Dims {
+            nx: *nx,
+            ny: *ny,
+            nw: *nw,
+        }),
+        [nx, ny, nw, 1] => Ok(Dims {
+            nx: *nx,
+            ny: *ny,
+            nw: *nw,
+        }),
+        _ => Err(Error::input(
+            path,
+            format!(
+                "{} has {} axes ({}); velmap expects 1 to 3",
+                hdu.label(),
+                hdu.naxes.len(),
+                hdu.shape_text()
+            ),
+        )),
     }
 }
 
@@ -169,8 +221,16 @@ fn read_spaxel_major<T: Copy + Default>(
     check_memory(r.path(), hdu, n as u64)?;
     let mut out = vec![T::default(); n];
     // Block of planes: about 4 MB of f64 values.
-    let planes_per_block = if hdu.naxes.len() >= 3 { ((1usize << 19) / nsp.max(1)).clamp(1, d.nw) } else { 1 };
-    let block_len = if hdu.naxes.len() >= 3 { nsp * planes_per_block } else { d.nw };
+    let planes_per_block = if hdu.naxes.len() >= 3 {
+        ((1usize << 19) / nsp.max(1)).clamp(1, d.nw)
+    } else {
+        1
+    };
+    let block_len = if hdu.naxes.len() >= 3 {
+        nsp * planes_per_block
+    } else {
+        d.nw
+    };
     let mut fbuf = vec![0f64; if as_int { 0 } else { block_len }];
     let mut ibuf = vec![0i64; if as_int { block_len } else { 0 }];
     if hdu.naxes.len() >= 3 {
@@ -186,7 +246,11 @@ fn read_spaxel_major<T: Copy + Default>(
             for s in 0..nsp {
                 let base = s * d.nw + k0;
                 for p in 0..np {
-                    let v = if as_int { ibuf[p * nsp + s] as f64 } else { fbuf[p * nsp + s] };
+                    let v = if as_int {
+                        ibuf[p * nsp + s] as f64
+                    } else {
+                        fbuf[p * nsp + s]
+                    };
                     out[base + p] = conv(v, base + p);
                 }
             }
@@ -271,7 +335,10 @@ fn read_fits(path: &Path) -> Result<Cube> {
         match name.as_str() {
             "FLUX" | "DATA" | "SCI" => {
                 if p.flux.is_some() && p.flux.as_ref().is_some_and(|f| f.0.index != 0) {
-                    return Err(Error::input(path, format!("has two flux HDUs ({} and an earlier one)", hdu.label())));
+                    return Err(Error::input(
+                        path,
+                        format!("has two flux HDUs ({} and an earlier one)", hdu.label()),
+                    ));
                 }
                 read_flux(&mut r, &mut p, &hdu, path)?;
             }
@@ -322,7 +389,6 @@ fn read_fits(path: &Path) -> Result<Cube> {
                     p.negative = Some((name.clone(), nneg, i));
                 }
                 p.ivar = Some((hdu, v, d));
-                p.from_stat = true;
             }
             "MASK" => {
                 let d = dims_of(path, &hdu)?;
@@ -336,7 +402,14 @@ fn read_fits(path: &Path) -> Result<Cube> {
             }
             "WAVE" | "WAVELENGTH" => {
                 if ndim != 1 {
-                    return Err(Error::input(path, format!("{} should be a 1-D list of wavelengths but has shape {}", hdu.label(), hdu.shape_text())));
+                    return Err(Error::input(
+                        path,
+                        format!(
+                            "{} should be a 1-D list of wavelengths but has shape {}",
+                            hdu.label(),
+                            hdu.shape_text()
+                        ),
+                    ));
                 }
                 dims_of(path, &hdu)?;
                 let w = read_1d(&mut r, &hdu)?;
@@ -362,7 +435,13 @@ fn read_fits(path: &Path) -> Result<Cube> {
     }
     if let Some(neg) = p.negative.take() {
         let (what, n, i) = neg;
-        let nw = p.flux.as_ref().map(|f| f.2.nw).or(p.ivar.as_ref().map(|f| f.2.nw)).unwrap_or(1).max(1);
+        let nw = p
+            .flux
+            .as_ref()
+            .map(|f| f.2.nw)
+            .or(p.ivar.as_ref().map(|f| f.2.nw))
+            .unwrap_or(1)
+            .max(1);
         let (s, k) = (i / nw, i % nw);
         return Err(Error::input(
             path,
@@ -390,7 +469,11 @@ fn median_over_spectra(v: &[f64], d: Dims) -> Vec<f64> {
     let mut col = Vec::with_capacity(nsp);
     for k in 0..d.nw {
         col.clear();
-        col.extend((0..nsp).map(|s| v[s * d.nw + k]).filter(|x| x.is_finite() && *x > 0.0));
+        col.extend(
+            (0..nsp)
+                .map(|s| v[s * d.nw + k])
+                .filter(|x| x.is_finite() && *x > 0.0),
+        );
         out.push(median_in_place(&mut col).unwrap_or(f64::NAN));
     }
     out
@@ -404,7 +487,11 @@ fn plane_medians(r: &mut FitsReader, hdu: &Hdu, d: Dims) -> Result<Vec<f64>> {
     let mut out = Vec::with_capacity(d.nw);
     for _ in 0..d.nw {
         r.read_f64(hdu, &mut buf)?;
-        let mut col: Vec<f64> = buf.iter().copied().filter(|x| x.is_finite() && *x > 0.0).collect();
+        let mut col: Vec<f64> = buf
+            .iter()
+            .copied()
+            .filter(|x| x.is_finite() && *x > 0.0)
+            .collect();
         out.push(median_in_place(&mut col).unwrap_or(f64::NAN));
     }
     Ok(out)
@@ -434,23 +521,59 @@ pub(crate) fn median_in_place(v: &mut [f64]) -> Option<f64> {
 /// (the MaStar and IRAF `DC-FLAG = 1` convention): λ = 10^(CRVAL + Δ (p − CRPIX)).
 /// CUNIT m, nm, um convert to Angstrom; missing CUNIT means Angstrom.
 /// Also returns the medium implied by CTYPE (`AWAV` air, `WAVE` vacuum), if any.
-fn wave_from_wcs(path: &Path, hdu: &Hdu, a: usize, n: usize) -> Result<(Vec<f64>, Option<WaveMedium>)> {
-    let ctype = hdu.get_str(&format!("CTYPE{a}")).unwrap_or("").trim().to_uppercase();
-    let crval = hdu
-        .get_f64(&format!("CRVAL{a}"))
-        .ok_or_else(|| Error::input(path, format!("{} has no WAVE HDU and no CRVAL{a} keyword to compute wavelengths from", hdu.label())))?;
+fn wave_from_wcs(
+    path: &Path,
+    hdu: &Hdu,
+    a: usize,
+    n: usize,
+) -> Result<(Vec<f64>, Option<WaveMedium>)> {
+    let ctype = hdu
+        .get_str(&format!("CTYPE{a}"))
+        .unwrap_or("")
+        .trim()
+        .to_uppercase();
+    let crval = hdu.get_f64(&format!("CRVAL{a}")).ok_or_else(|| {
+        Error::input(
+            path,
+            format!(
+                "{} has no WAVE HDU and no CRVAL{a} keyword to compute wavelengths from",
+                hdu.label()
+            ),
+        )
+    })?;
     let crpix = hdu.get_f64(&format!("CRPIX{a}")).unwrap_or(0.0);
     let step = hdu.get_f64(&format!("CD{a}_{a}")).or_else(|| {
-        hdu.get_f64(&format!("CDELT{a}")).map(|c| c * hdu.get_f64(&format!("PC{a}_{a}")).unwrap_or(1.0))
+        hdu.get_f64(&format!("CDELT{a}"))
+            .map(|c| c * hdu.get_f64(&format!("PC{a}_{a}")).unwrap_or(1.0))
     });
-    let step = step.ok_or_else(|| Error::input(path, format!("{} has no CD{a}_{a} or CDELT{a} keyword giving the wavelength step", hdu.label())))?;
-    let cunit = hdu.get_str(&format!("CUNIT{a}")).unwrap_or("").trim().to_lowercase();
+    let step = step.ok_or_else(|| {
+        Error::input(
+            path,
+            format!(
+                "{} has no CD{a}_{a} or CDELT{a} keyword giving the wavelength step",
+                hdu.label()
+            ),
+        )
+    })?;
+    let cunit = hdu
+        .get_str(&format!("CUNIT{a}"))
+        .unwrap_or("")
+        .trim()
+        .to_lowercase();
     let unit = match cunit.as_str() {
         "" | "angstrom" | "angstroms" | "aa" | "a" | "0.1 nm" => 1.0,
         "nm" | "nanometer" | "nanometers" => 10.0,
         "um" | "micron" | "microns" => 1e4,
         "m" | "meter" | "metre" => 1e10,
-        other => return Err(Error::input(path, format!("{} gives the wavelength unit CUNIT{a} = '{other}', which velmap does not know", hdu.label()))),
+        other => {
+            return Err(Error::input(
+                path,
+                format!(
+                    "{} gives the wavelength unit CUNIT{a} = '{other}', which velmap does not know",
+                    hdu.label()
+                ),
+            ))
+        }
     };
     let dcflag = hdu.get_i64("DC-FLAG") == Some(1);
     let is_log = ctype.ends_with("-LOG") || dcflag;
@@ -462,7 +585,13 @@ fn wave_from_wcs(path: &Path, hdu: &Hdu, a: usize, n: usize) -> Result<(Vec<f64>
         None
     };
     if !crval.is_finite() || !crpix.is_finite() || !step.is_finite() {
-        return Err(Error::input(path, format!("{} has a non-finite spectral WCS keyword (CRVAL{a}, CRPIX{a} or its step)", hdu.label())));
+        return Err(Error::input(
+            path,
+            format!(
+                "{} has a non-finite spectral WCS keyword (CRVAL{a}, CRPIX{a} or its step)",
+                hdu.label()
+            ),
+        ));
     }
     let w: Vec<f64> = (1..=n)
         .map(|p| {
@@ -493,7 +622,11 @@ fn medium_keyword(hdus: &[&Hdu]) -> Option<WaveMedium> {
             }
         }
         if let Some(b) = h.get("VACUUM").and_then(Value::as_bool) {
-            return Some(if b { WaveMedium::Vacuum } else { WaveMedium::Air });
+            return Some(if b {
+                WaveMedium::Vacuum
+            } else {
+                WaveMedium::Air
+            });
         }
     }
     None
@@ -511,8 +644,9 @@ fn header_value(v: &Value) -> Option<HeaderValue> {
 
 /// Spatial WCS keywords copied from the flux HDU.
 const SPATIAL_WCS_KEYS: &[&str] = &[
-    "WCSAXES", "CTYPE1", "CTYPE2", "CUNIT1", "CUNIT2", "CRPIX1", "CRPIX2", "CRVAL1", "CRVAL2", "CD1_1", "CD1_2", "CD2_1", "CD2_2", "CDELT1",
-    "CDELT2", "PC1_1", "PC1_2", "PC2_1", "PC2_2", "CROTA2", "RADESYS", "EQUINOX", "LONPOLE", "LATPOLE",
+    "WCSAXES", "CTYPE1", "CTYPE2", "CUNIT1", "CUNIT2", "CRPIX1", "CRPIX2", "CRVAL1", "CRVAL2",
+    "CD1_1", "CD1_2", "CD2_1", "CD2_2", "CDELT1", "CDELT2", "PC1_1", "PC1_2", "PC2_1", "PC2_2",
+    "CROTA2", "RADESYS", "EQUINOX", "LONPOLE", "LATPOLE",
 ];
 
 fn identity(meta: &mut CubeMeta, hdus: &[&Hdu]) {
@@ -547,12 +681,18 @@ fn identity(meta: &mut CubeMeta, hdus: &[&Hdu]) {
 }
 
 fn assemble(path: &Path, p: Parts) -> Result<Cube> {
-    let primary = p.primary.clone().ok_or_else(|| Error::input(path, "has no primary HDU"))?;
+    let primary = p
+        .primary
+        .clone()
+        .ok_or_else(|| Error::input(path, "has no primary HDU"))?;
     let Some((fhdu, flux, d)) = p.flux else {
         if let Some(f) = p.primary_1d {
             return assemble_template(path, &primary, f, p.specres);
         }
-        return Err(Error::input(path, "contains no FLUX or DATA image and no 1-D spectrum in its primary HDU"));
+        return Err(Error::input(
+            path,
+            "contains no FLUX or DATA image and no 1-D spectrum in its primary HDU",
+        ));
     };
     let is3d = fhdu.naxes.len() >= 3;
     let muse = is3d && (fhdu.extname.as_deref() != Some("FLUX"));
@@ -568,19 +708,43 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
         Error::input(
             path,
             if muse {
-                format!("has a {} HDU but no STAT (variance) HDU", fhdu.extname.as_deref().unwrap_or("DATA"))
+                format!(
+                    "has a {} HDU but no STAT (variance) HDU",
+                    fhdu.extname.as_deref().unwrap_or("DATA")
+                )
             } else {
-                format!("has a {} HDU but no IVAR (inverse variance) HDU", fhdu.extname.as_deref().unwrap_or("FLUX"))
+                format!(
+                    "has a {} HDU but no IVAR (inverse variance) HDU",
+                    fhdu.extname.as_deref().unwrap_or("FLUX")
+                )
             },
         )
     })?;
     if di != d {
-        return Err(Error::input(path, format!("{} has shape {} but {} has shape {}; they must agree", fl, fhdu.shape_text(), ihdu.label(), ihdu.shape_text())));
+        return Err(Error::input(
+            path,
+            format!(
+                "{} has shape {} but {} has shape {}; they must agree",
+                fl,
+                fhdu.shape_text(),
+                ihdu.label(),
+                ihdu.shape_text()
+            ),
+        ));
     }
     let mut good = match p.flag_ok {
         Some((mhdu, m, dm)) => {
             if dm != d {
-                return Err(Error::input(path, format!("{} has shape {} but {} has shape {}; they must agree", fl, fhdu.shape_text(), mhdu.label(), mhdu.shape_text())));
+                return Err(Error::input(
+                    path,
+                    format!(
+                        "{} has shape {} but {} has shape {}; they must agree",
+                        fl,
+                        fhdu.shape_text(),
+                        mhdu.label(),
+                        mhdu.shape_text()
+                    ),
+                ));
             }
             m
         }
@@ -591,7 +755,16 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
     let wave = match p.wave {
         Some((whdu, w)) => {
             if w.len() != d.nw {
-                return Err(Error::input(path, format!("{} has {} wavelengths but {} has {} pixels per spectrum", whdu.label(), w.len(), fl, d.nw)));
+                return Err(Error::input(
+                    path,
+                    format!(
+                        "{} has {} wavelengths but {} has {} pixels per spectrum",
+                        whdu.label(),
+                        w.len(),
+                        fl,
+                        d.nw
+                    ),
+                ));
             }
             w
         }
@@ -606,7 +779,13 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
         medium_ctype = wave_from_wcs(path, &fhdu, 3, 0).ok().and_then(|x| x.1);
     }
     check_wave(path, &wave)?;
-    let medium = medium_keyword(&[&fhdu, &primary]).or(medium_ctype).unwrap_or(if muse { WaveMedium::Air } else { WaveMedium::Vacuum });
+    let medium = medium_keyword(&[&fhdu, &primary])
+        .or(medium_ctype)
+        .unwrap_or(if muse {
+            WaveMedium::Air
+        } else {
+            WaveMedium::Vacuum
+        });
     // Good pixels.
     for i in 0..flux.len() {
         good[i] = good[i] && flux[i].is_finite() && ivar[i].is_finite() && ivar[i] > 0.0;
@@ -623,17 +802,28 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
     if specres.is_none() {
         if let Some(sig) = p.lsf_sigma {
             if sig.len() == d.nw {
-                specres = Some(wave.iter().zip(&sig).map(|(w, s)| w / (s * 2.0 * (2.0 * 2f64.ln()).sqrt())).collect());
+                specres = Some(
+                    wave.iter()
+                        .zip(&sig)
+                        .map(|(w, s)| w / (s * 2.0 * (2.0 * 2f64.ln()).sqrt()))
+                        .collect(),
+                );
             }
         }
     }
     let mut meta = CubeMeta::default();
     identity(&mut meta, &[&primary, &fhdu]);
-    meta.bunit = fhdu.get_str("BUNIT").or_else(|| primary.get_str("BUNIT")).map(|s| s.trim().to_string()).filter(|s| !s.is_empty());
+    meta.bunit = fhdu
+        .get_str("BUNIT")
+        .or_else(|| primary.get_str("BUNIT"))
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty());
     if is3d {
         // In the header's own order, first occurrence of each key.
         for c in &fhdu.cards {
-            if SPATIAL_WCS_KEYS.contains(&c.key.as_str()) && !meta.spatial_wcs.iter().any(|(k, _)| k == &c.key) {
+            if SPATIAL_WCS_KEYS.contains(&c.key.as_str())
+                && !meta.spatial_wcs.iter().any(|(k, _)| k == &c.key)
+            {
                 if let Some(v) = c.value.as_ref().and_then(header_value) {
                     meta.spatial_wcs.push((c.key.clone(), v));
                 }
@@ -645,25 +835,62 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
             meta.spaxel_redshift = z;
         }
     }
-    let _ = p.from_stat;
-    Ok(Cube { kind, nx: d.nx, ny: d.ny, wave_aa: wave, medium, flux, ivar, good, specres, meta })
+    Ok(Cube {
+        kind,
+        nx: d.nx,
+        ny: d.ny,
+        wave_aa: wave,
+        medium,
+        flux,
+        ivar,
+        good,
+        specres,
+        meta,
+    })
 }
 
-fn assemble_template(path: &Path, primary: &Hdu, f: Vec<f64>, specres: Option<Vec<f64>>) -> Result<Cube> {
+fn assemble_template(
+    path: &Path,
+    primary: &Hdu,
+    f: Vec<f64>,
+    specres: Option<Vec<f64>>,
+) -> Result<Cube> {
     let n = f.len();
     let (wave, m) = wave_from_wcs(path, primary, 1, n)?;
     check_wave(path, &wave)?;
-    let medium = medium_keyword(&[primary]).or(m).unwrap_or(WaveMedium::Vacuum);
+    let medium = medium_keyword(&[primary])
+        .or(m)
+        .unwrap_or(WaveMedium::Vacuum);
     let good: Vec<bool> = f.iter().map(|v| v.is_finite()).collect();
     if !good.iter().any(|&g| g) {
-        return Err(Error::input(path, "has no usable pixel: every flux value of its spectrum is NaN or infinite"));
+        return Err(Error::input(
+            path,
+            "has no usable pixel: every flux value of its spectrum is NaN or infinite",
+        ));
     }
-    let ivar: Vec<f32> = good.iter().map(|&g| if g { TEMPLATE_IVAR } else { 0.0 }).collect();
+    let ivar: Vec<f32> = good
+        .iter()
+        .map(|&g| if g { TEMPLATE_IVAR } else { 0.0 })
+        .collect();
     let mut meta = CubeMeta::default();
     identity(&mut meta, &[primary]);
-    meta.bunit = primary.get_str("BUNIT").map(|s| s.trim().to_string()).filter(|s| !s.is_empty());
+    meta.bunit = primary
+        .get_str("BUNIT")
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty());
     let specres = specres.filter(|s| s.len() == n);
-    Ok(Cube { kind: CubeKind::Template, nx: 1, ny: 1, wave_aa: wave, medium, flux: f.iter().map(|&v| v as f32).collect(), ivar, good, specres, meta })
+    Ok(Cube {
+        kind: CubeKind::Template,
+        nx: 1,
+        ny: 1,
+        wave_aa: wave,
+        medium,
+        flux: f.iter().map(|&v| v as f32).collect(),
+        ivar,
+        good,
+        specres,
+        meta,
+    })
 }
 
 /// Inverse variance given to every finite pixel of a template (a noiseless model has no
@@ -676,10 +903,24 @@ fn check_wave(path: &Path, w: &[f64]) -> Result<()> {
         return Err(Error::input(path, "has no wavelength pixel"));
     }
     if let Some(i) = w.iter().position(|v| !v.is_finite() || *v <= 0.0) {
-        return Err(Error::input(path, format!("has a wavelength that is not a finite positive number ({} at pixel {i})", w[i])));
+        return Err(Error::input(
+            path,
+            format!(
+                "has a wavelength that is not a finite positive number ({} at pixel {i})",
+                w[i]
+            ),
+        ));
     }
     if let Some(i) = (1..w.len()).find(|&i| w[i] <= w[i - 1]) {
-        return Err(Error::input(path, format!("has wavelengths that are not strictly increasing ({} at pixel {} follows {})", w[i], i, w[i - 1])));
+        return Err(Error::input(
+            path,
+            format!(
+                "has wavelengths that are not strictly increasing ({} at pixel {} follows {})",
+                w[i],
+                i,
+                w[i - 1]
+            ),
+        ));
     }
     Ok(())
 }
@@ -702,25 +943,42 @@ fn read_text(path: &Path) -> Result<Cube> {
     let mut flag = Vec::new();
     let mut ncol: Option<usize> = None;
     for (ln, line) in reader.split(b'\n').enumerate() {
-        let line = line.map_err(|e| Error::input(path, format!("cannot be read ({})", fits::io_text(&e))))?;
+        let line = line
+            .map_err(|e| Error::input(path, format!("cannot be read ({})", fits::io_text(&e))))?;
         let Ok(line) = std::str::from_utf8(&line) else {
-            return Err(Error::input(path, "is neither a FITS file nor a text spectrum (it contains binary data)"));
+            return Err(Error::input(
+                path,
+                "is neither a FITS file nor a text spectrum (it contains binary data)",
+            ));
         };
         if line.contains('\0') {
-            return Err(Error::input(path, "is neither a FITS file nor a text spectrum (it contains binary data)"));
+            return Err(Error::input(
+                path,
+                "is neither a FITS file nor a text spectrum (it contains binary data)",
+            ));
         }
         let t = line.trim();
         if t.is_empty() || t.starts_with('#') {
             continue;
         }
-        let cols: Vec<&str> = t.split(|c: char| c.is_whitespace() || c == ',').filter(|c| !c.is_empty()).collect();
+        let cols: Vec<&str> = t
+            .split(|c: char| c.is_whitespace() || c == ',')
+            .filter(|c| !c.is_empty())
+            .collect();
         let nums: Option<Vec<f64>> = cols.iter().map(|c| c.parse::<f64>().ok()).collect();
         let Some(nums) = nums else {
             if wave.is_empty() && ncol.is_none() && ln < 5 {
                 // A header line of column names.
                 continue;
             }
-            return Err(Error::input(path, format!("is not a text spectrum: line {} is not numeric columns ('{}')", ln + 1, truncate(t, 40))));
+            return Err(Error::input(
+                path,
+                format!(
+                    "is not a text spectrum: line {} is not numeric columns ('{}')",
+                    ln + 1,
+                    truncate(t, 40)
+                ),
+            ));
         };
         if !(2..=4).contains(&nums.len()) {
             return Err(Error::input(path, format!("is not a text spectrum: line {} has {} columns, expected 2 to 4 (wavelength, flux, ivar, flag)", ln + 1, nums.len())));
@@ -728,23 +986,39 @@ fn read_text(path: &Path) -> Result<Cube> {
         match ncol {
             None => ncol = Some(nums.len()),
             Some(c) if c != nums.len() => {
-                return Err(Error::input(path, format!("is not a text spectrum: line {} has {} columns but earlier lines have {c}", ln + 1, nums.len())));
+                return Err(Error::input(
+                    path,
+                    format!(
+                        "is not a text spectrum: line {} has {} columns but earlier lines have {c}",
+                        ln + 1,
+                        nums.len()
+                    ),
+                ));
             }
             _ => {}
         }
         wave.push(nums[0]);
         flux.push(nums[1]);
         ivar.push(if nums.len() >= 3 { nums[2] } else { 1.0 });
-        flag.push(if nums.len() >= 4 { nums[3] == 1.0 } else { true });
+        flag.push(if nums.len() >= 4 {
+            nums[3] == 1.0
+        } else {
+            true
+        });
     }
     if wave.is_empty() {
-        return Err(Error::input(path, "is neither a FITS file nor a text spectrum (it has no numeric lines)"));
+        return Err(Error::input(
+            path,
+            "is neither a FITS file nor a text spectrum (it has no numeric lines)",
+        ));
     }
     check_wave(path, &wave)?;
     if let Some(i) = ivar.iter().position(|&v| v < 0.0) {
         return Err(Error::input(path, format!("has a negative inverse variance ({} at pixel {i}); an inverse variance cannot be negative", ivar[i])));
     }
-    let good: Vec<bool> = (0..wave.len()).map(|i| flag[i] && flux[i].is_finite() && ivar[i].is_finite() && ivar[i] > 0.0).collect();
+    let good: Vec<bool> = (0..wave.len())
+        .map(|i| flag[i] && flux[i].is_finite() && ivar[i].is_finite() && ivar[i] > 0.0)
+        .collect();
     if !good.iter().any(|&g| g) {
         return Err(Error::input(path, format!("has no usable pixel: all {} are flagged or lack a finite flux and a positive inverse variance", wave.len())));
     }

@@ -43,7 +43,11 @@ pub struct SelectionConfig {
 
 impl Default for SelectionConfig {
     fn default() -> Self {
-        SelectionConfig { min_good_fraction: DEFAULT_MIN_GOOD_FRACTION, min_good_pixels: None, min_snr: None }
+        SelectionConfig {
+            min_good_fraction: DEFAULT_MIN_GOOD_FRACTION,
+            min_good_pixels: None,
+            min_snr: None,
+        }
     }
 }
 
@@ -51,11 +55,16 @@ impl SelectionConfig {
     /// Check the values; a bad value is a configuration error naming the option.
     pub fn validate(&self) -> Result<()> {
         if !(self.min_good_fraction.is_finite() && (0.0..=1.0).contains(&self.min_good_fraction)) {
-            return Err(Error::config(format!("min_good_fraction must be between 0 and 1, not {}", self.min_good_fraction)));
+            return Err(Error::config(format!(
+                "min_good_fraction must be between 0 and 1, not {}",
+                self.min_good_fraction
+            )));
         }
         if let Some(s) = self.min_snr {
             if !s.is_finite() {
-                return Err(Error::config(format!("min_snr must be a finite number, not {s}")));
+                return Err(Error::config(format!(
+                    "min_snr must be a finite number, not {s}"
+                )));
             }
         }
         Ok(())
@@ -66,7 +75,11 @@ impl SelectionConfig {
         match self.min_good_pixels {
             Some(n) => n.max(1),
             // The small allowance keeps 3780/4563 × 4563 from rounding up to 3781.
-            None => ((self.min_good_fraction * nwave as f64 - 1e-9).ceil().max(1.0)) as usize,
+            None => {
+                ((self.min_good_fraction * nwave as f64 - 1e-9)
+                    .ceil()
+                    .max(1.0)) as usize
+            }
         }
     }
 }
@@ -171,7 +184,9 @@ impl Selection {
 /// Number of good pixels of spaxel `i` (flag set, flux finite, ivar finite and > 0).
 pub fn n_good(cube: &Cube, i: usize) -> usize {
     let (f, v, g) = (cube.flux_of(i), cube.ivar_of(i), cube.good_of(i));
-    (0..f.len()).filter(|&k| g[k] && f[k].is_finite() && v[k].is_finite() && v[k] > 0.0).count()
+    (0..f.len())
+        .filter(|&k| g[k] && f[k].is_finite() && v[k].is_finite() && v[k] > 0.0)
+        .count()
 }
 
 /// Select the usable spaxels of `cube` (see the module docs). Spaxels are examined in
@@ -184,7 +199,9 @@ pub fn select(cube: &Cube, cfg: &SelectionConfig) -> Result<Selection> {
         .into_par_iter()
         .map(|i| {
             let (f, v, g) = (cube.flux_of(i), cube.ivar_of(i), cube.good_of(i));
-            let ok: Vec<bool> = (0..nw).map(|k| g[k] && f[k].is_finite() && v[k].is_finite() && v[k] > 0.0).collect();
+            let ok: Vec<bool> = (0..nw)
+                .map(|k| g[k] && f[k].is_finite() && v[k].is_finite() && v[k] > 0.0)
+                .collect();
             let n = ok.iter().filter(|&&b| b).count();
             if n == 0 {
                 return (0, None, Some(RejectReason::NoGoodPixels));
@@ -202,14 +219,33 @@ pub fn select(cube: &Cube, cfg: &SelectionConfig) -> Result<Selection> {
             (n, snr, reason)
         })
         .collect();
-    let mut sel = Selection { min_good, nwave: nw, spaxels: Vec::new(), rejected: RejectionCounts::default(), rejections: Vec::new() };
+    let mut sel = Selection {
+        min_good,
+        nwave: nw,
+        spaxels: Vec::new(),
+        rejected: RejectionCounts::default(),
+        rejections: Vec::new(),
+    };
     for (i, (n, snr, reason)) in per.into_iter().enumerate() {
         let (x, y) = cube.xy(i);
         match reason {
-            None => sel.spaxels.push(SelectedSpaxel { index: i, x, y, n_good: n, snr: snr.unwrap_or(f64::NAN) }),
+            None => sel.spaxels.push(SelectedSpaxel {
+                index: i,
+                x,
+                y,
+                n_good: n,
+                snr: snr.unwrap_or(f64::NAN),
+            }),
             Some(r) => {
                 sel.rejected.add(r);
-                sel.rejections.push(RejectedSpaxel { index: i, x, y, n_good: n, snr, reason: r });
+                sel.rejections.push(RejectedSpaxel {
+                    index: i,
+                    x,
+                    y,
+                    n_good: n,
+                    snr,
+                    reason: r,
+                });
             }
         }
     }
@@ -219,14 +255,102 @@ pub fn select(cube: &Cube, cfg: &SelectionConfig) -> Result<Selection> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cube::{CubeKind, CubeMeta, WaveMedium};
+
+    /// 5 spaxels of 100 pixels: 0 all good, 1 no good pixel, 2 with 50 good, 3 constant
+    /// flux (S/N undefined), 4 all good but noisy (low S/N).
+    fn cube() -> Cube {
+        let nw = 100;
+        let mut flux = Vec::new();
+        let mut good = Vec::new();
+        for s in 0..5 {
+            for k in 0..nw {
+                let ripple = if k % 3 == 0 { 1.0 } else { 0.0 };
+                flux.push(match s {
+                    3 => 10.0,
+                    4 => 1.0 + 20.0 * ripple,
+                    _ => 100.0 + ripple,
+                });
+                good.push(match s {
+                    1 => false,
+                    2 => k < 50,
+                    _ => true,
+                });
+            }
+        }
+        Cube {
+            kind: CubeKind::SpectrumRows,
+            nx: 5,
+            ny: 1,
+            wave_aa: (0..nw).map(|k| 4000.0 + k as f64).collect(),
+            medium: WaveMedium::Vacuum,
+            ivar: vec![1.0; 5 * nw],
+            flux,
+            good,
+            specres: None,
+            meta: CubeMeta::default(),
+        }
+    }
+
+    #[test]
+    fn every_rejection_reason_is_counted() {
+        let c = cube();
+        let sel = select(&c, &SelectionConfig::default()).unwrap();
+        assert_eq!(sel.min_good, 83); // ceil(0.8284 × 100)
+        let idx: Vec<usize> = sel.spaxels.iter().map(|s| s.index).collect();
+        assert_eq!(idx, vec![0, 4]);
+        assert_eq!(
+            sel.rejected,
+            RejectionCounts {
+                no_good_pixels: 1,
+                too_few_good_pixels: 1,
+                snr_undefined: 1,
+                below_min_snr: 0
+            }
+        );
+        let r: Vec<(usize, RejectReason)> =
+            sel.rejections.iter().map(|r| (r.index, r.reason)).collect();
+        assert_eq!(
+            r,
+            vec![
+                (1, RejectReason::NoGoodPixels),
+                (2, RejectReason::TooFewGoodPixels),
+                (3, RejectReason::SnrUndefined)
+            ]
+        );
+        assert_eq!(sel.rejections[1].n_good, 50);
+        // Spaxel 0: signal 100.33 (median of 100 / 101 values, 34 of them 101 -> 100),
+        // second differences |2F_i - F_{i-2} - F_{i+2}| are 0, 1 or 2 with median 1.
+        assert!(sel.spaxels[0].snr > 100.0);
+        let cut = SelectionConfig {
+            min_snr: Some(5.0),
+            ..Default::default()
+        };
+        let sel = select(&c, &cut).unwrap();
+        assert_eq!(sel.spaxels.len(), 1);
+        assert_eq!(sel.rejected.below_min_snr, 1);
+        let loose = SelectionConfig {
+            min_good_pixels: Some(50),
+            ..Default::default()
+        };
+        assert_eq!(select(&c, &loose).unwrap().spaxels.len(), 3);
+    }
 
     #[test]
     fn paper_threshold_on_the_manga_grid_is_3780() {
         let c = SelectionConfig::default();
         assert_eq!(c.min_good(4563), 3780);
         assert_eq!(c.min_good(3681), 3050); // 0.82840 × 3681 = 3049.3 -> 3050
-        let c = SelectionConfig { min_good_pixels: Some(100), ..Default::default() };
+        let c = SelectionConfig {
+            min_good_pixels: Some(100),
+            ..Default::default()
+        };
         assert_eq!(c.min_good(4563), 100);
-        assert!(SelectionConfig { min_good_fraction: 1.5, ..Default::default() }.validate().is_err());
+        assert!(SelectionConfig {
+            min_good_fraction: 1.5,
+            ..Default::default()
+        }
+        .validate()
+        .is_err());
     }
 }

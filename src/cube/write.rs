@@ -59,11 +59,17 @@ pub fn sampling_with_tolerance(wave: &[f64], tol: f64) -> Sampling {
     }
     let n = wave.len();
     let dl = (wave[n - 1] / wave[0]).ln() / (n - 1) as f64;
-    if wave.windows(2).all(|w| ((w[1] / w[0]).ln() - dl).abs() <= tol * dl.abs()) {
+    if wave
+        .windows(2)
+        .all(|w| ((w[1] / w[0]).ln() - dl).abs() <= tol * dl.abs())
+    {
         return Sampling::Log { dlnl: dl };
     }
     let d = (wave[n - 1] - wave[0]) / (n - 1) as f64;
-    if wave.windows(2).all(|w| ((w[1] - w[0]) - d).abs() <= tol * d.abs()) {
+    if wave
+        .windows(2)
+        .all(|w| ((w[1] - w[0]) - d).abs() <= tol * d.abs())
+    {
         return Sampling::Linear { step_aa: d };
     }
     Sampling::Irregular
@@ -80,7 +86,10 @@ fn hv(v: &HeaderValue) -> Value {
 /// True when the final file name (ignoring an [`crate::OutputSet`] temporary suffix
 /// `.tmp-<pid>` and a leading dot) ends in `.gz`.
 fn wants_gzip(path: &Path) -> bool {
-    let name = path.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let base = match name.rfind(".tmp-") {
         Some(i) if name[i + 5..].chars().all(|c| c.is_ascii_digit()) => &name[..i],
         _ => name.as_str(),
@@ -92,13 +101,18 @@ fn wants_gzip(path: &Path) -> bool {
 /// in `.gz`). See the module docs for the HDUs.
 pub fn write_logcube(cube: &Cube, path: &Path) -> Result<()> {
     validate(cube).map_err(|m| Error::output(path, m))?;
-    let fname = path.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "cube".into());
+    let fname = path
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "cube".into());
     let tmp: PathBuf = path.with_file_name(format!(".{fname}.partial-{}", std::process::id()));
     let res = (|| -> std::io::Result<()> {
         let f = std::fs::File::create(&tmp)?;
         let bw = std::io::BufWriter::with_capacity(1 << 20, f);
         if wants_gzip(path) {
-            let gz = flate2::GzBuilder::new().mtime(0).write(bw, flate2::Compression::new(GZIP_LEVEL));
+            let gz = flate2::GzBuilder::new()
+                .mtime(0)
+                .write(bw, flate2::Compression::new(GZIP_LEVEL));
             let gz = write_logcube_to(cube, gz)?;
             let mut bw = gz.finish()?;
             bw.flush()?;
@@ -123,7 +137,12 @@ pub fn write_logcube(cube: &Cube, path: &Path) -> Result<()> {
 fn validate(c: &Cube) -> std::result::Result<(), String> {
     let n = c.nspaxels() * c.nwave();
     if c.nx == 0 || c.ny == 0 || c.nwave() == 0 {
-        return Err(format!("the cube to write has a zero-length axis ({}×{}×{})", c.nx, c.ny, c.nwave()));
+        return Err(format!(
+            "the cube to write has a zero-length axis ({}×{}×{})",
+            c.nx,
+            c.ny,
+            c.nwave()
+        ));
     }
     if c.flux.len() != n || c.ivar.len() != n || c.good.len() != n {
         return Err(format!(
@@ -138,7 +157,11 @@ fn validate(c: &Cube) -> std::result::Result<(), String> {
     }
     if let Some(s) = &c.specres {
         if s.len() != c.nwave() {
-            return Err(format!("the cube to write has {} resolution values for {} wavelengths", s.len(), c.nwave()));
+            return Err(format!(
+                "the cube to write has {} resolution values for {} wavelengths",
+                s.len(),
+                c.nwave()
+            ));
         }
     }
     Ok(())
@@ -153,41 +176,106 @@ pub fn write_logcube_to<W: Write>(cube: &Cube, w: W) -> std::io::Result<W> {
     // PRIMARY
     let mut prim = Vec::new();
     if let Some(o) = &cube.meta.object {
-        prim.push(Card::new("PLATEIFU", Value::Str(o.clone()), "Object identifier (MaNGA plate-IFU or OBJECT)"));
+        prim.push(Card::new(
+            "PLATEIFU",
+            Value::Str(o.clone()),
+            "Object identifier (MaNGA plate-IFU or OBJECT)",
+        ));
     }
     if let Some(v) = cube.meta.ra_deg {
-        prim.push(Card::new("OBJRA", Value::Float(v), "[deg] Right ascension of the target"));
+        prim.push(Card::new(
+            "OBJRA",
+            Value::Float(v),
+            "[deg] Right ascension of the target",
+        ));
     }
     if let Some(v) = cube.meta.dec_deg {
-        prim.push(Card::new("OBJDEC", Value::Float(v), "[deg] Declination of the target"));
+        prim.push(Card::new(
+            "OBJDEC",
+            Value::Float(v),
+            "[deg] Declination of the target",
+        ));
     }
     if let Some(v) = cube.meta.redshift {
-        prim.push(Card::new("Z", Value::Float(v), "Redshift given by the source of this cube"));
+        prim.push(Card::new(
+            "Z",
+            Value::Float(v),
+            "Redshift given by the source of this cube",
+        ));
     }
-    prim.push(Card::new("AIRORVAC", Value::Str(if air { "air" } else { "vac" }.into()), "Wavelengths in air or vacuum"));
-    prim.push(Card::new("CREATOR", Value::Str(format!("velmap {}", env!("CARGO_PKG_VERSION"))), "Software that wrote this file"));
-    prim.push(Card { key: "COMMENT".into(), value: None, comment: "MaNGA DRP LOGCUBE layout: FLUX, IVAR, MASK, WAVE (, SPECRES)".into() });
+    prim.push(Card::new(
+        "AIRORVAC",
+        Value::Str(if air { "air" } else { "vac" }.into()),
+        "Wavelengths in air or vacuum",
+    ));
+    prim.push(Card::new(
+        "CREATOR",
+        Value::Str(format!("velmap {}", env!("CARGO_PKG_VERSION"))),
+        "Software that wrote this file",
+    ));
+    prim.push(Card {
+        key: "COMMENT".into(),
+        value: None,
+        comment: "MaNGA DRP LOGCUBE layout: FLUX, IVAR, MASK, WAVE (, SPECRES)".into(),
+    });
     fw.begin_image(Bitpix::F32, &[], &prim)?;
 
     // Spatial and spectral WCS shared by the three cubes.
-    let mut wcs: Vec<Card> = cube.meta.spatial_wcs.iter().map(|(k, v)| Card::new(k, hv(v), "")).collect();
-    let uses_cd = cube.meta.spatial_wcs.iter().any(|(k, _)| k.starts_with("CD"));
+    let mut wcs: Vec<Card> = cube
+        .meta
+        .spatial_wcs
+        .iter()
+        .map(|(k, v)| Card::new(k, hv(v), ""))
+        .collect();
+    let uses_cd = cube
+        .meta
+        .spatial_wcs
+        .iter()
+        .any(|(k, _)| k.starts_with("CD"));
     let step_key = if uses_cd { "CD3_3" } else { "CDELT3" };
-    let (ct_lin, ct_log) = if air { ("AWAV", "AWAV-LOG") } else { ("WAVE", "WAVE-LOG") };
+    let (ct_lin, ct_log) = if air {
+        ("AWAV", "AWAV-LOG")
+    } else {
+        ("WAVE", "WAVE-LOG")
+    };
     match sampling(&cube.wave_aa) {
         Sampling::Log { dlnl } => {
-            wcs.push(Card::new("CTYPE3", Value::Str(ct_log.into()), "Logarithmic wavelength axis (FITS WCS paper III)"));
+            wcs.push(Card::new(
+                "CTYPE3",
+                Value::Str(ct_log.into()),
+                "Logarithmic wavelength axis (FITS WCS paper III)",
+            ));
             wcs.push(Card::new("CUNIT3", Value::Str("Angstrom".into()), ""));
             wcs.push(Card::new("CRPIX3", Value::Float(1.0), ""));
-            wcs.push(Card::new("CRVAL3", Value::Float(cube.wave_aa[0]), "[Angstrom] First wavelength"));
-            wcs.push(Card::new(step_key, Value::Float(cube.wave_aa[0] * dlnl), "CRVAL3 * dln(lambda)"));
+            wcs.push(Card::new(
+                "CRVAL3",
+                Value::Float(cube.wave_aa[0]),
+                "[Angstrom] First wavelength",
+            ));
+            wcs.push(Card::new(
+                step_key,
+                Value::Float(cube.wave_aa[0] * dlnl),
+                "CRVAL3 * dln(lambda)",
+            ));
         }
         Sampling::Linear { step_aa } => {
-            wcs.push(Card::new("CTYPE3", Value::Str(ct_lin.into()), "Linear wavelength axis"));
+            wcs.push(Card::new(
+                "CTYPE3",
+                Value::Str(ct_lin.into()),
+                "Linear wavelength axis",
+            ));
             wcs.push(Card::new("CUNIT3", Value::Str("Angstrom".into()), ""));
             wcs.push(Card::new("CRPIX3", Value::Float(1.0), ""));
-            wcs.push(Card::new("CRVAL3", Value::Float(cube.wave_aa[0]), "[Angstrom] First wavelength"));
-            wcs.push(Card::new(step_key, Value::Float(step_aa), "[Angstrom] Wavelength step"));
+            wcs.push(Card::new(
+                "CRVAL3",
+                Value::Float(cube.wave_aa[0]),
+                "[Angstrom] First wavelength",
+            ));
+            wcs.push(Card::new(
+                step_key,
+                Value::Float(step_aa),
+                "[Angstrom] Wavelength step",
+            ));
         }
         Sampling::Irregular => {}
     }
@@ -197,15 +285,33 @@ pub fn write_logcube_to<W: Write>(cube: &Cube, w: W) -> std::io::Result<W> {
         Card::new("HDUCLASS", Value::Str("SDSS".into()), ""),
         Card::new("HDUCLAS1", Value::Str("CUBE".into()), "Data format"),
         Card::new("HDUCLAS2", Value::Str("DATA".into()), ""),
-        Card::new("ERRDATA", Value::Str("IVAR".into()), "Associated inverse variance"),
-        Card::new("QUALDATA", Value::Str("MASK".into()), "Associated quality mask"),
+        Card::new(
+            "ERRDATA",
+            Value::Str("IVAR".into()),
+            "Associated inverse variance",
+        ),
+        Card::new(
+            "QUALDATA",
+            Value::Str("MASK".into()),
+            "Associated quality mask",
+        ),
     ];
     if let Some(b) = &bunit {
-        fl.push(Card::new("BUNIT", Value::Str(b.clone()), "Unit of the flux"));
+        fl.push(Card::new(
+            "BUNIT",
+            Value::Str(b.clone()),
+            "Unit of the flux",
+        ));
     }
     fl.extend(wcs.iter().cloned());
     fw.begin_image(Bitpix::F32, &[nx, ny, nw], &fl)?;
-    write_planes(&mut fw, nx * ny, nw, |i| cube.flux[i], |fw, b| fw.write_f32(b))?;
+    write_planes(
+        &mut fw,
+        nx * ny,
+        nw,
+        |i| cube.flux[i],
+        |fw, b| fw.write_f32(b),
+    )?;
 
     let mut iv = vec![
         Card::new("EXTNAME", Value::Str("IVAR".into()), "extension name"),
@@ -217,11 +323,21 @@ pub fn write_logcube_to<W: Write>(cube: &Cube, w: W) -> std::io::Result<W> {
         Card::new("QUALDATA", Value::Str("MASK".into()), ""),
     ];
     if let Some(b) = &bunit {
-        iv.push(Card::new("BUNIT", Value::Str(format!("({b})^-2")), "Unit of the inverse variance"));
+        iv.push(Card::new(
+            "BUNIT",
+            Value::Str(format!("({b})^-2")),
+            "Unit of the inverse variance",
+        ));
     }
     iv.extend(wcs.iter().cloned());
     fw.begin_image(Bitpix::F32, &[nx, ny, nw], &iv)?;
-    write_planes(&mut fw, nx * ny, nw, |i| cube.ivar[i], |fw, b| fw.write_f32(b))?;
+    write_planes(
+        &mut fw,
+        nx * ny,
+        nw,
+        |i| cube.ivar[i],
+        |fw, b| fw.write_f32(b),
+    )?;
 
     let mut mk = vec![
         Card::new("EXTNAME", Value::Str("MASK".into()), "extension name"),
@@ -229,25 +345,42 @@ pub fn write_logcube_to<W: Write>(cube: &Cube, w: W) -> std::io::Result<W> {
         Card::new("HDUCLAS1", Value::Str("CUBE".into()), ""),
         Card::new("HDUCLAS2", Value::Str("QUALITY".into()), ""),
         Card::new("HDUCLAS3", Value::Str("FLAG32BIT".into()), ""),
-        Card::new("HDUCLAS4", Value::Str("MANGA_DRP3PIXMASK".into()), "Mask bit definitions"),
+        Card::new(
+            "HDUCLAS4",
+            Value::Str("MANGA_DRP3PIXMASK".into()),
+            "Mask bit definitions",
+        ),
         Card::new("SCIDATA", Value::Str("FLUX".into()), ""),
         Card::new("ERRDATA", Value::Str("IVAR".into()), ""),
     ];
     mk.extend(wcs.iter().cloned());
     fw.begin_image(Bitpix::I32, &[nx, ny, nw], &mk)?;
     let bad = 1i32 << MANGA_DONOTUSE_BIT;
-    write_planes(&mut fw, nx * ny, nw, |i| if cube.good[i] { 0 } else { bad }, |fw, b| fw.write_i32(b))?;
+    write_planes(
+        &mut fw,
+        nx * ny,
+        nw,
+        |i| if cube.good[i] { 0 } else { bad },
+        |fw, b| fw.write_i32(b),
+    )?;
 
     let wv = vec![
         Card::new("EXTNAME", Value::Str("WAVE".into()), "extension name"),
         Card::new("BUNIT", Value::Str("Angstrom".into()), ""),
-        Card::new("AIRORVAC", Value::Str(if air { "air" } else { "vac" }.into()), "Wavelengths in air or vacuum"),
+        Card::new(
+            "AIRORVAC",
+            Value::Str(if air { "air" } else { "vac" }.into()),
+            "Wavelengths in air or vacuum",
+        ),
     ];
     fw.begin_image(Bitpix::F64, &[nw], &wv)?;
     fw.write_f64(&cube.wave_aa)?;
 
     if let Some(s) = &cube.specres {
-        let sr = vec![Card::new("EXTNAME", Value::Str("SPECRES".into()), "extension name"), Card::new("BUNIT", Value::Str("".into()), "R = lambda / FWHM")];
+        let sr = vec![
+            Card::new("EXTNAME", Value::Str("SPECRES".into()), "extension name"),
+            Card::new("BUNIT", Value::Str("".into()), "R = lambda / FWHM"),
+        ];
         fw.begin_image(Bitpix::F64, &[nw], &sr)?;
         fw.write_f64(s)?;
     }

@@ -169,7 +169,7 @@ impl MockModel {
             NoiseCalibration::Median => Ok(sigma_for_median_snr(flux, good, snr)),
             NoiseCalibration::DerSnr => sigma_for_der_snr(flux, good, snr).map_err(|max| {
                 Error::config(format!(
-                    "mock '{}': target S/N {snr:.1} is above the noiseless spectrum's own DER_SNR {max:.1}; \
+                    "mock '{}': target S/N {snr:.2} is above the noiseless spectrum's own DER_SNR {max:.2}; \
                      lower snr0 or set snr.noise = \"median\"",
                     self.config.name
                 ))

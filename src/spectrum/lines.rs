@@ -7,11 +7,19 @@
 //! - gas lines, each over `λ_rest (1 + z) (1 ± gas_half_width_kms / c)` (default ±450 km/s:
 //!   rotation up to ±300 km/s plus about 2.5 σ of a 60 km/s wide line):
 //!   [OII] 3727.09, 3729.88; Hδ 4102.89; Hγ 4341.69; Hβ 4862.68; [OIII] 4960.30, 5008.24;
-//!   HeI 5877.25; [OI] 6302.05, 6365.54; [NII] 6549.86, 6585.27; Hα 6564.61;
-//!   [SII] 6718.29, 6732.67 (vacuum rest wavelengths from the MaNGA DAP line lists);
+//!   HeI 5877.25; NaI D 5891.58, 5897.56 (its interstellar absorption follows the gas, not
+//!   the stars: on 7991-12701 the NaD window alone gives +104 km/s against +150 elsewhere);
+//!   [OI] 6302.05, 6365.54; [NII] 6549.86, 6585.27; Hα 6564.61; [SII] 6718.29, 6732.67
+//!   (vacuum rest wavelengths from the MaNGA DAP line lists);
 //! - sky lines, each over `λ ± sky_half_width_aa` (default ±4 Å, about 1.5 instrumental FWHM
 //!   of MaNGA at 5600 Å): [OI] 5578.89, NaI 5891.58 and 5897.56 (street-light sodium),
 //!   [OI] 6302.05 and 6365.54 (vacuum);
+//! - everything redder than `max_wave_aa` (observed, default 7700 Å): beyond it MaNGA spectra
+//!   are dominated by OH sky and H₂O telluric residuals that sit at the same observed
+//!   wavelength in every spaxel and pull velocity differences towards 0 (on 7991-12701,
+//!   250 Å windows there give −79, +66, −26 km/s for a true +160); the DAP's own stellar
+//!   kinematics stop at 7400 Å rest for the same reason (the MILES range). Set it to
+//!   infinity to keep the red end (mocks without sky can use it);
 //! - optionally (`telluric`, default off) the 257 telluric absorption regions of the bundled
 //!   list `telluric.txt` (start Å, end Å, depth, centre Å; from the velmap data folder for
 //!   MaNGA 7991-12701, SDSS-IV MaNGA public data, free to use with the SDSS acknowledgement).
@@ -21,7 +29,7 @@
 use crate::consts::C_KMS;
 
 /// Vacuum rest wavelengths (Å) of the gas emission lines masked by default.
-pub const GAS_LINES_AA: [(&str, f64); 15] = [
+pub const GAS_LINES_AA: [(&str, f64); 17] = [
     ("[OII]3727", 3727.092),
     ("[OII]3729", 3729.875),
     ("Hdelta", 4102.892),
@@ -30,6 +38,8 @@ pub const GAS_LINES_AA: [(&str, f64); 15] = [
     ("[OIII]4960", 4960.295),
     ("[OIII]5008", 5008.240),
     ("HeI5877", 5877.249),
+    ("NaD5892-ISM", 5891.583),
+    ("NaD5898-ISM", 5897.558),
     ("[OI]6302", 6302.046),
     ("[OI]6365", 6365.535),
     ("[NII]6550", 6549.86),
@@ -65,6 +75,9 @@ pub struct LineMaskConfig {
     pub sky_half_width_aa: f64,
     /// Mask the bundled telluric absorption regions (observed frame). Default false.
     pub telluric: bool,
+    /// Mask everything redder than this observed wavelength, Å (sky/telluric-dominated red
+    /// end). `f64::INFINITY` = keep all. Default 7700.
+    pub max_wave_aa: f64,
 }
 
 impl Default for LineMaskConfig {
@@ -75,6 +88,7 @@ impl Default for LineMaskConfig {
             sky: true,
             sky_half_width_aa: 4.0,
             telluric: false,
+            max_wave_aa: 7700.0,
         }
     }
 }
@@ -92,7 +106,8 @@ impl LineMask {
         LineMask { intervals_aa: Vec::new() }
     }
 
-    /// The default mask (gas lines ± `gas_half_width_kms` at redshift `z`, sky lines ± 4 Å).
+    /// The default mask (gas lines ± `gas_half_width_kms` at redshift `z`, sky lines ± 4 Å,
+    /// nothing redder than 7700 Å).
     pub fn new(z: f64, gas_half_width_kms: f64) -> Self {
         Self::with_config(z, &LineMaskConfig { gas_half_width_kms, ..Default::default() })
     }
@@ -115,6 +130,9 @@ impl LineMask {
         }
         if cfg.telluric {
             iv.extend(telluric_regions());
+        }
+        if cfg.max_wave_aa.is_finite() {
+            iv.push((cfg.max_wave_aa, f64::MAX));
         }
         Self::from_intervals(iv)
     }

@@ -30,9 +30,16 @@ pub const DER_SNR_FACTOR: f64 = 0.6052697;
 /// # Panics
 /// If `flux` and `good` differ in length (a programming error, not bad input).
 pub fn der_snr(flux: &[f64], good: &[bool]) -> Option<f64> {
-    assert_eq!(flux.len(), good.len(), "der_snr: flux and good must have the same length");
+    assert_eq!(
+        flux.len(),
+        good.len(),
+        "der_snr: flux and good must have the same length"
+    );
     let ok = |i: usize| good[i] && flux[i].is_finite();
-    let mut sig: Vec<f64> = (0..flux.len()).filter(|&i| ok(i)).map(|i| flux[i]).collect();
+    let mut sig: Vec<f64> = (0..flux.len())
+        .filter(|&i| ok(i))
+        .map(|i| flux[i])
+        .collect();
     let signal = median(&mut sig)?;
     let mut d: Vec<f64> = (2..flux.len().saturating_sub(2))
         .filter(|&i| ok(i - 2) && ok(i) && ok(i + 2))
@@ -106,11 +113,15 @@ mod tests {
         // Deterministic pseudo-Gaussian noise (sum of 12 uniforms from an LCG).
         let mut s: u64 = 12345;
         let mut u = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
         let n = 20000;
-        let f: Vec<f64> = (0..n).map(|_| 50.0 + (0..12).map(|_| u()).sum::<f64>() - 6.0).collect();
+        let f: Vec<f64> = (0..n)
+            .map(|_| 50.0 + (0..12).map(|_| u()).sum::<f64>() - 6.0)
+            .collect();
         let snr = der_snr(&f, &vec![true; n]).unwrap();
         assert!((snr - 50.0).abs() < 2.0, "{snr}");
     }

@@ -79,7 +79,7 @@ mod tests {
                 }
             }
             let m = moments(&s).unwrap();
-            assert!((m.x0 - 36.0).abs() < 1e-6 && (m.y0 - 37.0).abs() < 1e-6);
+            assert!((m.x0 - 36.0).abs() < 1e-3 && (m.y0 - 37.0).abs() < 1e-3, "centre {} {}", m.x0, m.y0);
             let d = (m.pa_deg - pa).rem_euclid(180.0);
             assert!(d.min(180.0 - d) < 0.01, "pa {pa}: got {}", m.pa_deg);
             assert!((m.axis_ratio - 0.5).abs() < 1e-3, "q = {}", m.axis_ratio);

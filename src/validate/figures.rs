@@ -28,7 +28,8 @@ pub fn bias_vs_snr(v: &Paper1dValidation, path: &Path) -> Result<()> {
     for (ci, kind) in kinds(v).iter().enumerate() {
         let l = by_smoother(v, kind);
         let x: Vec<f64> = l.iter().map(|r| r.median_snr).collect();
-        let pct = |f: &dyn Fn(&LevelResult) -> f64| l.iter().map(|r| 100.0 * f(r)).collect::<Vec<f64>>();
+        let pct =
+            |f: &dyn Fn(&LevelResult) -> f64| l.iter().map(|r| 100.0 * f(r)).collect::<Vec<f64>>();
         series.push(
             Series::line(format!("{kind}: A"), x.clone(), pct(&|r| r.bias))
                 .with_errors(pct(&|r| r.bias_se))
@@ -42,7 +43,14 @@ pub fn bias_vs_snr(v: &Paper1dValidation, path: &Path) -> Result<()> {
                 .colour(2 * ci + 1),
         );
     }
-    error_bar_plot(path, &series, "paper-1d: velocity bias vs median S/N", "median S/N", "bias (%)", Some(0.0))
+    error_bar_plot(
+        path,
+        &series,
+        "paper-1d: velocity bias vs median S/N",
+        "median S/N",
+        "bias (%)",
+        Some(0.0),
+    )
 }
 
 /// Rms of ΔV − ΔV_true vs median S/N, all fit spaxels and those with S/N > 4, per smoother.
@@ -52,17 +60,32 @@ pub fn rms_vs_snr(v: &Paper1dValidation, path: &Path) -> Result<()> {
         let l = by_smoother(v, kind);
         let x: Vec<f64> = l.iter().map(|r| r.median_snr).collect();
         series.push(
-            Series::line(format!("{kind}: all fit"), x.clone(), l.iter().map(|r| r.rms_kms).collect())
-                .with_errors(l.iter().map(|r| r.rms_kms_se).collect())
-                .line_points()
-                .colour(2 * ci),
+            Series::line(
+                format!("{kind}: all fit"),
+                x.clone(),
+                l.iter().map(|r| r.rms_kms).collect(),
+            )
+            .with_errors(l.iter().map(|r| r.rms_kms_se).collect())
+            .line_points()
+            .colour(2 * ci),
         );
         series.push(
-            Series::line(format!("{kind}: S/N > 4"), x, l.iter().map(|r| r.rms_kms_snr_gt4).collect())
-                .with_errors(l.iter().map(|r| r.rms_kms_snr_gt4_se).collect())
-                .dashed()
-                .colour(2 * ci + 1),
+            Series::line(
+                format!("{kind}: S/N > 4"),
+                x,
+                l.iter().map(|r| r.rms_kms_snr_gt4).collect(),
+            )
+            .with_errors(l.iter().map(|r| r.rms_kms_snr_gt4_se).collect())
+            .dashed()
+            .colour(2 * ci + 1),
         );
     }
-    error_bar_plot(path, &series, "paper-1d: rms velocity error vs median S/N", "median S/N", "rms (km/s)", None)
+    error_bar_plot(
+        path,
+        &series,
+        "paper-1d: rms velocity error vs median S/N",
+        "median S/N",
+        "rms (km/s)",
+        None,
+    )
 }

@@ -193,19 +193,41 @@ fn stats(seeds: &[SeedResult]) -> Stats {
     let s = seeds.len() as f64;
     let corr = if s > 1.0 { s / (s - 1.0) } else { f64::NAN };
     let fit = |p: &&PairRecord| p.dv.is_finite();
-    let all: Vec<&PairRecord> = seeds.iter().flat_map(|r| r.pairs.iter()).filter(fit).collect();
+    let all: Vec<&PairRecord> = seeds
+        .iter()
+        .flat_map(|r| r.pairs.iter())
+        .filter(fit)
+        .collect();
     let n_total = seeds.iter().map(|r| r.pairs.len()).sum();
     let n_fit = all.len();
     if n_fit == 0 {
         let nan = f64::NAN;
-        return Stats { bias: nan, bias_se: nan, kappa: nan, kappa_se: nan, rms: nan, rms_se: nan, rms4: nan, rms4_se: nan, n_fit, n_total };
+        return Stats {
+            bias: nan,
+            bias_se: nan,
+            kappa: nan,
+            kappa_se: nan,
+            rms: nan,
+            rms_se: nan,
+            rms4: nan,
+            rms4_se: nan,
+            n_fit,
+            n_total,
+        };
     }
     // A: mean of relative errors.
     let rel = |p: &PairRecord| (p.dv - p.dv_true) / p.dv_true;
     let bias = all.iter().map(|p| rel(p)).sum::<f64>() / n_fit as f64;
     let bias_var: f64 = seeds
         .iter()
-        .map(|r| r.pairs.iter().filter(fit).map(|p| rel(p) - bias).sum::<f64>().powi(2))
+        .map(|r| {
+            r.pairs
+                .iter()
+                .filter(fit)
+                .map(|p| rel(p) - bias)
+                .sum::<f64>()
+                .powi(2)
+        })
         .sum::<f64>()
         * corr
         / (n_fit as f64).powi(2);
@@ -214,7 +236,14 @@ fn stats(seeds: &[SeedResult]) -> Stats {
     let slope = all.iter().map(|p| p.dv * p.dv_true).sum::<f64>() / stt;
     let k_var: f64 = seeds
         .iter()
-        .map(|r| r.pairs.iter().filter(fit).map(|p| p.dv_true * (p.dv - slope * p.dv_true)).sum::<f64>().powi(2))
+        .map(|r| {
+            r.pairs
+                .iter()
+                .filter(fit)
+                .map(|p| p.dv_true * (p.dv - slope * p.dv_true))
+                .sum::<f64>()
+                .powi(2)
+        })
         .sum::<f64>()
         * corr
         / (stt * stt);
@@ -229,7 +258,13 @@ fn stats(seeds: &[SeedResult]) -> Stats {
         let v: f64 = seeds
             .iter()
             .map(|r| {
-                r.pairs.iter().filter(fit).filter(|p| keep(p)).map(|p| (p.dv - p.dv_true).powi(2) - ms).sum::<f64>().powi(2)
+                r.pairs
+                    .iter()
+                    .filter(fit)
+                    .filter(|p| keep(p))
+                    .map(|p| (p.dv - p.dv_true).powi(2) - ms)
+                    .sum::<f64>()
+                    .powi(2)
             })
             .sum::<f64>()
             * corr
@@ -239,7 +274,18 @@ fn stats(seeds: &[SeedResult]) -> Stats {
     };
     let (rms, rms_se) = rms_of(&|_| true);
     let (rms4, rms4_se) = rms_of(&|p| p.snr_target > 4.0);
-    Stats { bias, bias_se: bias_var.sqrt(), kappa: slope - 1.0, kappa_se: k_var.sqrt(), rms, rms_se, rms4, rms4_se, n_fit, n_total }
+    Stats {
+        bias,
+        bias_se: bias_var.sqrt(),
+        kappa: slope - 1.0,
+        kappa_se: k_var.sqrt(),
+        rms,
+        rms_se,
+        rms4,
+        rms4_se,
+        n_fit,
+        n_total,
+    }
 }
 
 /// One level's model state: the noise sigma of every spaxel at this S/N(0).
@@ -250,15 +296,33 @@ struct Level<'a> {
 }
 
 impl Level<'_> {
-    fn run_seed(&self, seed: u64, smooth: &SmoothConfig, pair: &PairConfig, mask: &LineMask) -> Result<SeedResult> {
+    fn run_seed(
+        &self,
+        seed: u64,
+        smooth: &SmoothConfig,
+        pair: &PairConfig,
+        mask: &LineMask,
+    ) -> Result<SeedResult> {
         let m = self.model;
         let n = m.geometry.len();
         let c = m.ref_index();
-        let specs: Vec<_> = (0..n).map(|i| m.realise_spaxel(i, seed, &self.noiseless[i], self.sigmas[i])).collect();
-        let mut snrs: Vec<f64> = specs.iter().filter_map(|s| der_snr(&s.flux, &s.good)).collect();
+        let specs: Vec<_> = (0..n)
+            .map(|i| m.realise_spaxel(i, seed, &self.noiseless[i], self.sigmas[i]))
+            .collect();
+        let mut snrs: Vec<f64> = specs
+            .iter()
+            .filter_map(|s| der_snr(&s.flux, &s.good))
+            .collect();
         snrs.sort_by(f64::total_cmp);
-        let median_der_snr = if snrs.is_empty() { f64::NAN } else { snrs[snrs.len() / 2] };
-        let prepared: Vec<_> = specs.iter().map(|s| prepare(s, smooth, mask)).collect::<Result<_>>()?;
+        let median_der_snr = if snrs.is_empty() {
+            f64::NAN
+        } else {
+            snrs[snrs.len() / 2]
+        };
+        let prepared: Vec<_> = specs
+            .iter()
+            .map(|s| prepare(s, smooth, mask))
+            .collect::<Result<_>>()?;
         let vc = m.geometry[c].v_kms;
         let pairs = (0..n)
             .filter(|&i| i != c)
@@ -271,13 +335,19 @@ impl Level<'_> {
                 }
             })
             .collect();
-        Ok(SeedResult { pairs, median_der_snr })
+        Ok(SeedResult {
+            pairs,
+            median_der_snr,
+        })
     }
 }
 
 /// Run the paper-1d validation. `progress` is called after each batch of seeds with the level's
 /// current result (for a log), and once more when the level is done.
-pub fn paper_1d(cfg: &Paper1dConfig, progress: &(dyn Fn(&LevelResult, bool) + Sync)) -> Result<Paper1dValidation> {
+pub fn paper_1d(
+    cfg: &Paper1dConfig,
+    progress: &(dyn Fn(&LevelResult, bool) + Sync),
+) -> Result<Paper1dValidation> {
     cfg.validate()?;
     let mut levels = Vec::new();
     for &snr0 in &cfg.levels {
@@ -287,16 +357,33 @@ pub fn paper_1d(cfg: &Paper1dConfig, progress: &(dyn Fn(&LevelResult, bool) + Sy
         let n = model.geometry.len();
         let noiseless: Vec<_> = (0..n).map(|i| model.noiseless(i)).collect();
         let sigmas = (0..n)
-            .map(|i| model.noise_sigma(&noiseless[i].0, &noiseless[i].1, model.geometry[i].snr_target))
+            .map(|i| {
+                model.noise_sigma(
+                    &noiseless[i].0,
+                    &noiseless[i].1,
+                    model.geometry[i].snr_target,
+                )
+            })
             .collect::<Result<Vec<_>>>()?;
-        let level = Level { model: &model, noiseless: &noiseless, sigmas };
+        let level = Level {
+            model: &model,
+            noiseless: &noiseless,
+            sigmas,
+        };
         let mut targets: Vec<f64> = model.geometry.iter().map(|g| g.snr_target).collect();
         targets.sort_by(f64::total_cmp);
         let median_snr = targets[targets.len() / 2];
-        let mask = if cfg.line_mask { LineMask::new(mock.redshift, 400.0) } else { LineMask::none() };
+        let mask = if cfg.line_mask {
+            LineMask::new(mock.redshift, 400.0)
+        } else {
+            LineMask::none()
+        };
         for &kind in &cfg.smoothings {
             let t0 = std::time::Instant::now();
-            let smooth = SmoothConfig { kind, ..cfg.smooth.clone() };
+            let smooth = SmoothConfig {
+                kind,
+                ..cfg.smooth.clone()
+            };
             let adaptive = median_snr >= cfg.adaptive_min_median_snr;
             let mut results: Vec<SeedResult> = Vec::new();
             let mut next = cfg.min_seeds;
@@ -309,7 +396,8 @@ pub fn paper_1d(cfg: &Paper1dConfig, progress: &(dyn Fn(&LevelResult, bool) + Sy
                 results.extend(batch);
                 let st = stats(&results);
                 let converged = !adaptive || st.kappa_se <= cfg.target_scale_bias_se;
-                let measured = results.iter().map(|r| r.median_der_snr).sum::<f64>() / results.len() as f64;
+                let measured =
+                    results.iter().map(|r| r.median_der_snr).sum::<f64>() / results.len() as f64;
                 let r = LevelResult {
                     smoothing: kind_name(kind).to_string(),
                     snr0,
@@ -339,7 +427,10 @@ pub fn paper_1d(cfg: &Paper1dConfig, progress: &(dyn Fn(&LevelResult, bool) + Sy
             levels.push(result);
         }
     }
-    Ok(Paper1dValidation { settings: cfg.clone(), levels })
+    Ok(Paper1dValidation {
+        settings: cfg.clone(),
+        levels,
+    })
 }
 
 /// One requirement of issue 3 checked on a validation.
@@ -367,35 +458,72 @@ pub struct CheckedLevel {
 /// spline |κ| ≤ 2% at median S/N ≥ 7 (S/N(0) = 12.3).
 pub fn requirements(v: &Paper1dValidation) -> Vec<Check> {
     let mut out = Vec::new();
-    let mut check = |req: &str, kind: &str, min_median: f64, f: &dyn Fn(&LevelResult) -> (bool, String)| {
-        let levels: Vec<CheckedLevel> = v
-            .levels
-            .iter()
-            .filter(|l| l.smoothing == kind && l.median_snr >= min_median)
-            .map(|l| {
-                let (pass, detail) = f(l);
-                CheckedLevel { snr0: l.snr0, median_snr: l.median_snr, pass, detail }
-            })
-            .collect();
-        let pass = !levels.is_empty() && levels.iter().all(|l| l.pass);
-        out.push(Check { requirement: req.to_string(), levels, pass });
-    };
+    let mut check =
+        |req: &str, kind: &str, min_median: f64, f: &dyn Fn(&LevelResult) -> (bool, String)| {
+            let levels: Vec<CheckedLevel> = v
+                .levels
+                .iter()
+                .filter(|l| l.smoothing == kind && l.median_snr >= min_median)
+                .map(|l| {
+                    let (pass, detail) = f(l);
+                    CheckedLevel {
+                        snr0: l.snr0,
+                        median_snr: l.median_snr,
+                        pass,
+                        detail,
+                    }
+                })
+                .collect();
+            let pass = !levels.is_empty() && levels.iter().all(|l| l.pass);
+            out.push(Check {
+                requirement: req.to_string(),
+                levels,
+                pass,
+            });
+        };
     check(
         "iterative: |κ| ≤ 1% with scale_bias_se ≤ 0.3 points at every median S/N ≥ 4",
         "iterative",
         3.99,
         &|l| {
             let ok = l.scale_bias.abs() <= 0.01 && l.scale_bias_se <= 0.003;
-            (ok, format!("κ = {:+.2} ± {:.2}%", 100.0 * l.scale_bias, 100.0 * l.scale_bias_se))
+            (
+                ok,
+                format!(
+                    "κ = {:+.2} ± {:.2}%",
+                    100.0 * l.scale_bias,
+                    100.0 * l.scale_bias_se
+                ),
+            )
         },
     );
-    check("iterative: A consistent with |A| ≤ 1% within 2 SE at every median S/N ≥ 4", "iterative", 3.99, &|l| {
-        let ok = l.bias.abs() <= 0.01 + 2.0 * l.bias_se;
-        (ok, format!("A = {:+.2} ± {:.2}%", 100.0 * l.bias, 100.0 * l.bias_se))
-    });
-    check("spline: |κ| ≤ 2% at every median S/N ≥ 7", "spline", 6.99, &|l| {
-        let ok = l.scale_bias.abs() <= 0.02;
-        (ok, format!("κ = {:+.2} ± {:.2}%", 100.0 * l.scale_bias, 100.0 * l.scale_bias_se))
-    });
+    check(
+        "iterative: A consistent with |A| ≤ 1% within 2 SE at every median S/N ≥ 4",
+        "iterative",
+        3.99,
+        &|l| {
+            let ok = l.bias.abs() <= 0.01 + 2.0 * l.bias_se;
+            (
+                ok,
+                format!("A = {:+.2} ± {:.2}%", 100.0 * l.bias, 100.0 * l.bias_se),
+            )
+        },
+    );
+    check(
+        "spline: |κ| ≤ 2% at every median S/N ≥ 7",
+        "spline",
+        6.99,
+        &|l| {
+            let ok = l.scale_bias.abs() <= 0.02;
+            (
+                ok,
+                format!(
+                    "κ = {:+.2} ± {:.2}%",
+                    100.0 * l.scale_bias,
+                    100.0 * l.scale_bias_se
+                ),
+            )
+        },
+    );
     out
 }

@@ -42,7 +42,10 @@
 //!
 //! Bin j passes at scale c when `|dv_ab + dv_ba| ≤ c · max(0.05 |dv_ab − dv_ba|, 10 km/s)`,
 //! i.e. when `c ≥ c_min,j = |dv_ab + dv_ba| / max(0.05 |dv_ab − dv_ba|, 10 km/s)` (∞ when a
-//! direction has no value). The pair is *fit* when at least `min_bins_pass` (2) bins pass at
+//! direction has no value). With a search centre `center_kms` ≠ 0 (absolute redshifts) the
+//! criterion is applied to the estimates relative to it, `dv_ab − center` and
+//! `dv_ba + center`, so that its 5 % term is 5 % of the velocity offset found, not of 2 cz.
+//! The pair is *fit* when at least `min_bins_pass` (2) bins pass at
 //! `crit_scale`; then `dv_kms` is the mean of the 2k passing estimates {dv_ab,j, −dv_ba,j}
 //! and `sigma_kms` their standard deviation (population form, divisor 2k, as numpy's `std`).
 //! The pair's `c_min` is the smallest c at which `min_bins_pass` bins pass: the
@@ -337,8 +340,16 @@ pub fn bin_c_min(dv_ab: Option<f64>, dv_ba: Option<f64>, frac: f64, floor_kms: f
 pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
     let mut vals = Vec::with_capacity(2 * bins.len());
     let mut cmins = Vec::with_capacity(bins.len());
+    // The criterion compares the estimates relative to the search centre (for a centre of 0,
+    // the paper's; for an absolute redshift it keeps the 5 % term relative, not 5 % of 2 cz).
+    let c0 = cfg.center_kms;
     for b in bins.iter_mut() {
-        b.c_min = bin_c_min(b.dv_ab_kms, b.dv_ba_kms, cfg.crit_frac, cfg.crit_floor_kms);
+        b.c_min = bin_c_min(
+            b.dv_ab_kms.map(|v| v - c0),
+            b.dv_ba_kms.map(|v| v + c0),
+            cfg.crit_frac,
+            cfg.crit_floor_kms,
+        );
         b.pass = b.c_min.is_finite() && b.c_min <= cfg.crit_scale;
         cmins.push(b.c_min);
         if b.pass {
@@ -478,7 +489,7 @@ impl Direction<'_> {
         }
         let mut out = Vec::with_capacity(nb);
         for j in 0..nb {
-            let (rb, g) = best[j];
+            let (_, g) = best[j];
             if g == usize::MAX {
                 out.push((None, false));
                 continue;

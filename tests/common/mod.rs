@@ -34,11 +34,21 @@ pub fn image(name: &str, naxes: &[usize], data: Data, mut cards: Vec<Card>) -> H
         _ => Bitpix::F32,
     };
     cards.insert(0, s("EXTNAME", name));
-    H { bitpix, naxes: naxes.to_vec(), cards, data }
+    H {
+        bitpix,
+        naxes: naxes.to_vec(),
+        cards,
+        data,
+    }
 }
 
 pub fn primary(cards: Vec<Card>) -> H {
-    H { bitpix: Bitpix::F32, naxes: vec![], cards, data: Data::None }
+    H {
+        bitpix: Bitpix::F32,
+        naxes: vec![],
+        cards,
+        data: Data::None,
+    }
 }
 
 /// Bytes of a FITS file made of `hdus` (the first is the primary).
@@ -75,14 +85,29 @@ pub fn manga_hdus(nx: usize, ny: usize, nw: usize) -> Vec<H> {
     for k in 0..nw {
         for y in 0..ny {
             for x in 0..nx {
-                flux[(k * ny + y) * nx + x] = 10.0 + x as f32 + 100.0 * y as f32 + 0.001 * k as f32 + if k % 3 == 0 { 0.05 } else { 0.0 };
+                flux[(k * ny + y) * nx + x] = 10.0
+                    + x as f32
+                    + 100.0 * y as f32
+                    + 0.001 * k as f32
+                    + if k % 3 == 0 { 0.05 } else { 0.0 };
             }
         }
     }
-    let wave: Vec<f64> = (0..nw).map(|k| 3621.596 * 10f64.powf(1e-4 * k as f64)).collect();
+    let wave: Vec<f64> = (0..nw)
+        .map(|k| 3621.596 * 10f64.powf(1e-4 * k as f64))
+        .collect();
     vec![
-        primary(vec![s("PLATEIFU", "1-2"), f("OBJRA", 10.0), f("OBJDEC", -5.0)]),
-        image("FLUX", &[nx, ny, nw], Data::F32(flux), vec![s("BUNIT", "1E-17 erg/s/cm^2/Ang/spaxel")]),
+        primary(vec![
+            s("PLATEIFU", "1-2"),
+            f("OBJRA", 10.0),
+            f("OBJDEC", -5.0),
+        ]),
+        image(
+            "FLUX",
+            &[nx, ny, nw],
+            Data::F32(flux),
+            vec![s("BUNIT", "1E-17 erg/s/cm^2/Ang/spaxel")],
+        ),
         image("IVAR", &[nx, ny, nw], Data::F32(vec![4.0; n]), vec![]),
         image("MASK", &[nx, ny, nw], Data::I32(vec![0; n]), vec![]),
         image("WAVE", &[nw], Data::F64(wave), vec![]),
