@@ -1,4 +1,5 @@
 //! velmap: template-free stellar velocity maps from integral-field spectroscopy cubes.
+pub mod bench;
 pub mod consts;
 pub mod cube;
 pub mod error;

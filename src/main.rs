@@ -12,6 +12,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Time every stage (read, smooth, pair, map, graph, warm start, Laplace, NUTS) on the paper-2d mock.
+    Bench(cli::bench::BenchArgs),
     /// Describe a cube or spectrum file: kind, grid, identity, spaxel selection, S/N.
     Info(cli::info::InfoArgs),
     /// Measure the local velocity map of a cube (the paper's method): maps.fits, pairs.csv, summary.json, figures.
@@ -29,6 +31,7 @@ enum Command {
 fn main() {
     let cli = Cli::parse();
     let result: velmap::Result<()> = match cli.command {
+        Command::Bench(a) => cli::bench::run(a),
         Command::Info(a) => cli::info::run(a),
         Command::Map(a) => cli::map::run(a),
         Command::Pair(a) => cli::pair::run(a),

@@ -28,7 +28,12 @@ fn coverage(r: &FitResult, truth: &[f64], reference: usize) -> (f64, f64, f64, u
         se += (r.nodes.mean[i] - t).powi(2);
         n += 1;
     }
-    (c68 as f64 / n as f64, c95 as f64 / n as f64, (se / n as f64).sqrt(), n)
+    (
+        c68 as f64 / n as f64,
+        c95 as f64 / n as f64,
+        (se / n as f64).sqrt(),
+        n,
+    )
 }
 
 fn rms_local(truth: &[f64], v: &[f64], reference: usize) -> f64 {
@@ -45,18 +50,33 @@ fn rms_local(truth: &[f64], v: &[f64], reference: usize) -> f64 {
 fn report(label: &str, r: &FitResult, truth: &[f64], reference: usize) {
     let s = &r.summary;
     let (c68, c95, rms, n) = coverage(r, truth, reference);
-    println!("== {label}: model {} method {:?}", s.model.name, s.settings.method);
+    println!(
+        "== {label}: model {} method {:?}",
+        s.model.name, s.settings.method
+    );
     println!(
         "   graph: {} nodes, {} edges {:?}, cycles {}, components {}",
-        s.graph.n_nodes, s.graph.n_usable_edges, s.graph.edges_by_kind, s.graph.n_independent_cycles, s.graph.n_components
+        s.graph.n_nodes,
+        s.graph.n_usable_edges,
+        s.graph.edges_by_kind,
+        s.graph.n_independent_cycles,
+        s.graph.n_components
     );
     println!(
         "   warm start: {:.3} s, {} iterations, |g| {:.2e}, objective {:.3}",
-        s.warm_start.time_s, s.warm_start.iterations, s.warm_start.grad_norm, s.warm_start.objective
+        s.warm_start.time_s,
+        s.warm_start.iterations,
+        s.warm_start.grad_norm,
+        s.warm_start.objective
     );
     println!(
         "   laplace: {:.3} s, {} Newton steps, |g| {:.2e}, dim {}, nnz(H) {}, nnz(L) {}",
-        s.laplace.time_s, s.laplace.newton_steps, s.laplace.grad_norm, s.laplace.dim, s.laplace.nnz_hessian, s.laplace.nnz_factor
+        s.laplace.time_s,
+        s.laplace.newton_steps,
+        s.laplace.grad_norm,
+        s.laplace.dim,
+        s.laplace.nnz_hessian,
+        s.laplace.nnz_factor
     );
     if let Some(ss) = &s.sampler {
         println!(
@@ -71,11 +91,18 @@ fn report(label: &str, r: &FitResult, truth: &[f64], reference: usize) {
         }
     }
     for h in &s.hypers {
-        println!("   hyper {}: {:.3} ± {:.3} [{:.3}, {:.3}] rhat {:.4} ess {:.0}", h.name, h.mean, h.sd, h.q025, h.q975, h.rhat, h.ess_bulk);
+        println!(
+            "   hyper {}: {:.3} ± {:.3} [{:.3}, {:.3}] rhat {:.4} ess {:.0}",
+            h.name, h.mean, h.sd, h.q025, h.q975, h.rhat, h.ess_bulk
+        );
     }
     println!(
         "   ppc: rms z {:.3}, |z|>3 {:.4}, triangles {} (fail {:.4}), outliers {}",
-        s.ppc.residual_rms, s.ppc.frac_abs_gt3, s.ppc.n_triangles, s.ppc.closure_frac_failed, s.ppc.outliers.len()
+        s.ppc.residual_rms,
+        s.ppc.frac_abs_gt3,
+        s.ppc.n_triangles,
+        s.ppc.closure_frac_failed,
+        s.ppc.outliers.len()
     );
     println!("   truth: {n} spaxels, rms {rms:.3} km/s, coverage 68% {c68:.3}, 95% {c95:.3}");
     println!("   warm start termination: {}", s.warm_start.termination);
@@ -89,12 +116,18 @@ fn manga_size_measurements() {
     let synth = synthetic_graph(&SynthConfig::default(), 7);
     let g = &synth.graph;
     let local = initial_map(g);
-    println!("local (min-variance vector addition) rms {:.3} km/s", rms_local(&synth.v_true, &local, g.reference));
+    println!(
+        "local (min-variance vector addition) rms {:.3} km/s",
+        rms_local(&synth.v_true, &local, g.reference)
+    );
     let gaussian = ModelSpec::builtin("gaussian").unwrap();
     let robust = ModelSpec::builtin("robust").unwrap();
     if which == "all" || which.contains("lap") {
         for spec in [&gaussian, &robust] {
-            let cfg = FitConfig { method: Method::Laplace, ..Default::default() };
+            let cfg = FitConfig {
+                method: Method::Laplace,
+                ..Default::default()
+            };
             let r = fit(g, spec, None, &cfg, None).unwrap();
             report("laplace", &r, &synth.v_true, g.reference);
         }
@@ -102,26 +135,69 @@ fn manga_size_measurements() {
     if which.contains("calib") {
         // Coverage of the Laplace approximation under variants of the simulated errors.
         for (label, sc) in [
-            ("exact sigma, no shared noise", SynthConfig { sigma_dof: 1e6, sigma_bias: 1.0, shared_fraction: 0.0, ..Default::default() }),
-            ("exact sigma, shared 0.35", SynthConfig { sigma_dof: 1e6, sigma_bias: 1.0, ..Default::default() }),
+            (
+                "exact sigma, no shared noise",
+                SynthConfig {
+                    sigma_dof: 1e6,
+                    sigma_bias: 1.0,
+                    shared_fraction: 0.0,
+                    ..Default::default()
+                },
+            ),
+            (
+                "exact sigma, shared 0.35",
+                SynthConfig {
+                    sigma_dof: 1e6,
+                    sigma_bias: 1.0,
+                    ..Default::default()
+                },
+            ),
             ("default synth", SynthConfig::default()),
         ] {
             let sy = synthetic_graph(&sc, 7);
-            for spec in [&gaussian, &robust] {
-                let cfg = FitConfig { method: Method::Laplace, ..Default::default() };
+            let mut gshared = robust.clone();
+            gshared.name = "gaussian+shared(s,tau learnt)".into();
+            gshared.likelihood = velmap::global::model::Likelihood::Gaussian;
+            let mut t8 = robust.clone();
+            t8.name = "robust nu=8".into();
+            t8.likelihood = velmap::global::model::Likelihood::StudentT { nu: 8.0 };
+            for spec in [&gaussian, &robust, &gshared, &t8] {
+                let cfg = FitConfig {
+                    method: Method::Laplace,
+                    ..Default::default()
+                };
                 let r = fit(&sy.graph, spec, None, &cfg, None).unwrap();
                 let (c68, c95, rms, _) = coverage(&r, &sy.v_true, sy.graph.reference);
-                let hy: Vec<String> = r.summary.hypers.iter().map(|h| format!("{}={:.3}", h.name, h.q500)).collect();
-                println!("calib [{label}] {}: rms {rms:.2}, cov68 {c68:.3}, cov95 {c95:.3}, {hy:?}", spec.name);
+                let hy: Vec<String> = r
+                    .summary
+                    .hypers
+                    .iter()
+                    .map(|h| format!("{}={:.3}", h.name, h.q500))
+                    .collect();
+                println!(
+                    "calib [{label}] {}: rms {rms:.2}, cov68 {c68:.3}, cov95 {c95:.3}, {hy:?}",
+                    spec.name
+                );
             }
         }
     }
     if which == "all" || which.contains("gauss") {
-        for integ in [Integrator::Leapfrog, Integrator::ExactNormal] {
+        for (integ, ta, jit) in [
+            (Integrator::Leapfrog, 0.8, 0.0),
+            (Integrator::Leapfrog, 0.65, 0.0),
+            (Integrator::ExactNormal, 0.8, 0.5),
+        ] {
             let mut cfg = FitConfig::default();
             cfg.nuts.integrator = integ;
+            cfg.nuts.target_accept = ta;
+            cfg.nuts.step_jitter = jit;
             let r = fit(g, &gaussian, None, &cfg, None).unwrap();
-            report(&format!("nuts gaussian {integ:?}"), &r, &synth.v_true, g.reference);
+            report(
+                &format!("nuts gaussian {integ:?} target_accept {ta} jitter {jit}"),
+                &r,
+                &synth.v_true,
+                g.reference,
+            );
         }
     }
     if which == "all" || which.contains("robust") {
@@ -135,17 +211,34 @@ fn manga_size_measurements() {
         report("nuts smooth", &r, &synth.v_true, g.reference);
     }
     if which == "all" || which.contains("corrupt") {
-        let sc = SynthConfig { corrupt_fraction: 0.05, ..Default::default() };
+        let sc = SynthConfig {
+            corrupt_fraction: 0.05,
+            ..Default::default()
+        };
         let bad = synthetic_graph(&sc, 7);
         let n_bad = bad.corrupted.iter().filter(|&&b| b).count();
         println!("corrupted edges: {n_bad} of {}", bad.graph.edges.len());
         for spec in [&gaussian, &robust] {
             let cfg = FitConfig::default();
             let r = fit(&bad.graph, spec, None, &cfg, None).unwrap();
-            report(&format!("corrupted 5% {}", spec.name), &r, &bad.v_true, bad.graph.reference);
-            let flagged: std::collections::HashSet<usize> = r.summary.ppc.outliers.iter().map(|o| o.edge).collect();
-            let hit = bad.corrupted.iter().enumerate().filter(|(k, &b)| b && flagged.contains(k)).count();
-            println!("   flagged {} edges, of which corrupted {hit} of {n_bad}", flagged.len());
+            report(
+                &format!("corrupted 5% {}", spec.name),
+                &r,
+                &bad.v_true,
+                bad.graph.reference,
+            );
+            let flagged: std::collections::HashSet<usize> =
+                r.summary.ppc.outliers.iter().map(|o| o.edge).collect();
+            let hit = bad
+                .corrupted
+                .iter()
+                .enumerate()
+                .filter(|(k, &b)| b && flagged.contains(k))
+                .count();
+            println!(
+                "   flagged {} edges, of which corrupted {hit} of {n_bad}",
+                flagged.len()
+            );
         }
     }
 }
@@ -164,6 +257,9 @@ fn logp_timing() {
         for _ in 0..1000 {
             s += m.logp_grad(&th, &mut g);
         }
-        println!("{name}: logp_grad {:.1} us ({s:.1})", t.elapsed().as_secs_f64() * 1e3);
+        println!(
+            "{name}: logp_grad {:.1} us ({s:.1})",
+            t.elapsed().as_secs_f64() * 1e3
+        );
     }
 }

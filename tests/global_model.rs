@@ -3,13 +3,22 @@
 
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
-use velmap::global::graph::{base_pairs, edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Node, WithinPatchPairs};
+use velmap::global::graph::{
+    base_pairs, edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Node, WithinPatchPairs,
+};
+use velmap::global::initial_map;
 use velmap::global::model::{Model, ModelSpec};
 use velmap::global::synth::{synthetic_graph, SynthConfig};
-use velmap::global::initial_map;
 
 fn small() -> velmap::global::synth::Synth {
-    synthetic_graph(&SynthConfig { radius_spaxels: 6.0, corrupt_fraction: 0.05, ..Default::default() }, 3)
+    synthetic_graph(
+        &SynthConfig {
+            radius_spaxels: 6.0,
+            corrupt_fraction: 0.05,
+            ..Default::default()
+        },
+        3,
+    )
 }
 
 /// Central finite differences of the log density along every coordinate.
@@ -22,7 +31,11 @@ fn check_gradient(name: &str) {
     let mut rng = rand::rngs::StdRng::seed_from_u64(11);
     for (i, t) in th.iter_mut().enumerate() {
         let z: f64 = StandardNormal.sample(&mut rng);
-        *t += if i < model.active.len() - 1 { 20.0 * z } else { 0.3 * z };
+        *t += if i < model.active.len() - 1 {
+            20.0 * z
+        } else {
+            0.3 * z
+        };
     }
     let mut g = vec![0.0; th.len()];
     model.logp_grad(&th, &mut g);
@@ -38,7 +51,11 @@ fn check_gradient(name: &str) {
         let fd = (fp - fm) / (2.0 * h);
         let err = (fd - g[i]).abs() / (g[i].abs().max(1e-2));
         worst = worst.max(err);
-        assert!(err < 1e-4, "{name}: coordinate {i}: analytic {} vs finite difference {fd}", g[i]);
+        assert!(
+            err < 1e-4,
+            "{name}: coordinate {i}: analytic {} vs finite difference {fd}",
+            g[i]
+        );
     }
     assert!(worst.is_finite());
 }
@@ -63,12 +80,20 @@ fn layouts_match_the_models() {
     let s = small();
     let m = s.graph.nodes.len();
     let g = Model::new(&ModelSpec::builtin("gaussian").unwrap(), &s.graph).unwrap();
-    assert_eq!(g.dim(), m - 1, "gaussian: one velocity per non-reference spaxel, no hyperparameters");
+    assert_eq!(
+        g.dim(),
+        m - 1,
+        "gaussian: one velocity per non-reference spaxel, no hyperparameters"
+    );
     let r = Model::new(&ModelSpec::builtin("robust").unwrap(), &s.graph).unwrap();
     assert_eq!(r.dim(), m + 1, "robust: velocities + ln s + ln tau");
     assert!(r.eta_posthoc());
     let sm = Model::new(&ModelSpec::builtin("smooth").unwrap(), &s.graph).unwrap();
-    assert_eq!(sm.dim(), (m - 1) + m + 3, "smooth: velocities + zeta + ln s, ln tau, ln lambda");
+    assert_eq!(
+        sm.dim(),
+        (m - 1) + m + 3,
+        "smooth: velocities + zeta + ln s, ln tau, ln lambda"
+    );
     assert!(!sm.car_pairs.is_empty());
 }
 
@@ -81,15 +106,24 @@ fn model_files_parse_and_bad_ones_are_named() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.toml");
     std::fs::write(&p, "name = \"x\"\n[likelihood]\nfamily = \"cauchy\"\n").unwrap();
-    let e = ModelSpec::load(p.to_str().unwrap()).unwrap_err().to_string();
+    let e = ModelSpec::load(p.to_str().unwrap())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("bad.toml"), "{e}");
     let e = ModelSpec::load("nonesuch").unwrap_err().to_string();
     assert!(e.contains("gaussian, robust, smooth"), "{e}");
     // A user's copy of a built-in model loads from its path.
     let p2 = dir.path().join("mine.toml");
-    std::fs::write(&p2, include_str!("../models/global/robust.toml").replace("nu = 4.0", "nu = 6.0")).unwrap();
+    std::fs::write(
+        &p2,
+        include_str!("../models/global/robust.toml").replace("nu = 4.0", "nu = 6.0"),
+    )
+    .unwrap();
     let spec = ModelSpec::load(p2.to_str().unwrap()).unwrap();
-    assert_eq!(spec.likelihood, velmap::global::model::Likelihood::StudentT { nu: 6.0 });
+    assert_eq!(
+        spec.likelihood,
+        velmap::global::model::Likelihood::StudentT { nu: 6.0 }
+    );
 }
 
 #[test]
@@ -112,7 +146,11 @@ fn edge_sets_are_switchable_and_distinct() {
         base_pairs(&pos, &s.anchors, centre, &patch, &c)
     };
     let n = pos.len();
-    let na = s.anchors.iter().collect::<std::collections::HashSet<_>>().len();
+    let na = s
+        .anchors
+        .iter()
+        .collect::<std::collections::HashSet<_>>()
+        .len();
     assert_eq!(na, 9, "nine distinct anchors");
     assert_eq!(only(|c| c.spaxel_anchor = true).len(), n - na);
     assert_eq!(only(|c| c.anchor_centre = true).len(), na - 1);
@@ -120,8 +158,14 @@ fn edge_sets_are_switchable_and_distinct() {
     assert_eq!(only(|c| c.anchor_anchor = true).len(), na * (na - 1) / 2);
     assert_eq!(only(|c| c.spaxel_centre = true).len(), n - na);
     let nb = only(|c| c.spaxel_neighbour = true);
-    assert!(nb.iter().all(|&(a, b, k)| k == EdgeKind::SpaxelNeighbour && patch[a] == patch[b] && a < b));
-    assert!(nb.len() >= n && nb.len() <= 4 * n / 2 + n, "k = 4 gives about 2 edges per spaxel: {}", nb.len());
+    assert!(nb
+        .iter()
+        .all(|&(a, b, k)| k == EdgeKind::SpaxelNeighbour && patch[a] == patch[b] && a < b));
+    assert!(
+        nb.len() >= n && nb.len() <= 4 * n / 2 + n,
+        "k = 4 gives about 2 edges per spaxel: {}",
+        nb.len()
+    );
     // Default: each unordered pair once.
     let all = edge_pairs(&pos, &s.anchors, centre, &patch, &EdgeSetConfig::default());
     let mut keys: Vec<(usize, usize)> = all.iter().map(|&(a, b, _)| (a.min(b), a.max(b))).collect();
@@ -133,16 +177,34 @@ fn edge_sets_are_switchable_and_distinct() {
     let wp = WithinPatchPairs::new(&patch, Default::default());
     let total = wp.total();
     assert_eq!(wp.count(), total);
-    let cfg = EdgeSetConfig { within_patch: true, ..Default::default() };
+    let cfg = EdgeSetConfig {
+        within_patch: true,
+        ..Default::default()
+    };
     let with = edge_pairs(&pos, &s.anchors, centre, &patch, &cfg);
-    let base_in_patch = all.iter().filter(|&&(a, b, _)| patch[a] == patch[b]).count();
+    let base_in_patch = all
+        .iter()
+        .filter(|&&(a, b, _)| patch[a] == patch[b])
+        .count();
     assert_eq!(with.len(), all.len() + total - base_in_patch);
 }
 
 #[test]
 fn report_counts_components_cycles_and_masks() {
-    let node = |x: f64| Node { x, y: 0.0, snr: 10.0, patch: None };
-    let e = |a, b| Edge { a, b, dv_kms: 1.0, sigma_kms: 5.0, n_bins_pass: 4, kind: EdgeKind::SpaxelNeighbour };
+    let node = |x: f64| Node {
+        x,
+        y: 0.0,
+        snr: 10.0,
+        patch: None,
+    };
+    let e = |a, b| Edge {
+        a,
+        b,
+        dv_kms: 1.0,
+        sigma_kms: 5.0,
+        n_bins_pass: 4,
+        kind: EdgeKind::SpaxelNeighbour,
+    };
     let mut bad = e(4, 5);
     bad.dv_kms = f64::NAN;
     // Triangle 0-1-2 plus a tail 2-3 (one cycle); 4-5 only through an unusable edge; 6-7 apart.
@@ -175,7 +237,10 @@ fn edge_csv_round_trip() {
     assert_eq!(g.nodes.len(), s.graph.nodes.len());
     assert_eq!(g.edges.len(), s.graph.edges.len());
     for (a, b) in g.edges.iter().zip(&s.graph.edges) {
-        assert_eq!((a.a, a.b, a.kind, a.n_bins_pass), (b.a, b.b, b.kind, b.n_bins_pass));
+        assert_eq!(
+            (a.a, a.b, a.kind, a.n_bins_pass),
+            (b.a, b.b, b.kind, b.n_bins_pass)
+        );
         assert!((a.dv_kms - b.dv_kms).abs() <= 1e-12 * b.dv_kms.abs().max(1.0));
         assert!((a.sigma_kms - b.sigma_kms).abs() <= 1e-12 * b.sigma_kms);
     }
@@ -185,10 +250,15 @@ fn edge_csv_round_trip() {
     // Bad files: one sentence naming the file.
     std::fs::write(&p, "hello\n").unwrap();
     let e = Graph::read_csv(&p).unwrap_err().to_string();
-    assert!(e.contains("edges.csv") && e.contains("not a velmap edge file"), "{e}");
+    assert!(
+        e.contains("edges.csv") && e.contains("not a velmap edge file"),
+        "{e}"
+    );
     std::fs::write(&p, "# reference=0\na,b,dv_kms,sigma_kms,n_bins_pass,kind,ax,ay,bx,by,a_snr,b_snr,a_patch,b_patch\n0,1,2.0\n").unwrap();
     let e = Graph::read_csv(&p).unwrap_err().to_string();
     assert!(e.contains("line 3") && e.contains("14 columns"), "{e}");
-    let e = Graph::read_csv(&dir.path().join("missing.csv")).unwrap_err().to_string();
+    let e = Graph::read_csv(&dir.path().join("missing.csv"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("missing.csv"), "{e}");
 }

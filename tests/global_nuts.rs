@@ -10,7 +10,15 @@ use velmap::global::{fit, FitConfig, Method};
 /// (e_b − e_a)(e_b − e_a)ᵀ over the non-reference nodes, mean H⁻¹ Σ_e (dv/σ²)(e_b − e_a).
 fn exact(g: &velmap::global::graph::Graph) -> (Vec<f64>, Vec<f64>) {
     let n = g.nodes.len();
-    let idx = |i: usize| if i == g.reference { None } else if i < g.reference { Some(i) } else { Some(i - 1) };
+    let idx = |i: usize| {
+        if i == g.reference {
+            None
+        } else if i < g.reference {
+            Some(i)
+        } else {
+            Some(i - 1)
+        }
+    };
     let mut h = DMatrix::<f64>::zeros(n - 1, n - 1);
     let mut b = DVector::<f64>::zeros(n - 1);
     for e in &g.edges {
@@ -44,7 +52,13 @@ fn exact(g: &velmap::global::graph::Graph) -> (Vec<f64>, Vec<f64>) {
 }
 
 fn small() -> velmap::global::synth::Synth {
-    synthetic_graph(&SynthConfig { radius_spaxels: 5.0, ..Default::default() }, 5)
+    synthetic_graph(
+        &SynthConfig {
+            radius_spaxels: 5.0,
+            ..Default::default()
+        },
+        5,
+    )
 }
 
 #[test]
@@ -69,7 +83,10 @@ fn nuts_matches_the_exact_gaussian_posterior() {
         }
         worst_sd = worst_sd.max((r.nodes.sd[i] / sd[i] - 1.0).abs());
     }
-    assert!(ok_mean as f64 >= 0.99 * n as f64, "{ok_mean} of {n} means within 4 MCSE");
+    assert!(
+        ok_mean as f64 >= 0.99 * n as f64,
+        "{ok_mean} of {n} means within 4 MCSE"
+    );
     assert!(worst_sd < 0.10, "worst relative sd error {worst_sd}");
     let ss = r.summary.sampler.as_ref().unwrap();
     assert_eq!(ss.divergences, 0);
@@ -81,11 +98,24 @@ fn laplace_is_exact_for_the_gaussian_model() {
     let s = small();
     let (m, sd) = exact(&s.graph);
     let spec = ModelSpec::builtin("gaussian").unwrap();
-    let cfg = FitConfig { method: Method::Laplace, ..Default::default() };
+    let cfg = FitConfig {
+        method: Method::Laplace,
+        ..Default::default()
+    };
     let r = fit(&s.graph, &spec, None, &cfg, None).unwrap();
     for i in 0..m.len() {
-        assert!((r.nodes.mean[i] - m[i]).abs() < 1e-6, "node {i}: {} vs {}", r.nodes.mean[i], m[i]);
-        assert!((r.nodes.sd[i] - sd[i]).abs() < 1e-8 * sd[i].max(1.0), "node {i}: sd {} vs {}", r.nodes.sd[i], sd[i]);
+        assert!(
+            (r.nodes.mean[i] - m[i]).abs() < 1e-6,
+            "node {i}: {} vs {}",
+            r.nodes.mean[i],
+            m[i]
+        );
+        assert!(
+            (r.nodes.sd[i] - sd[i]).abs() < 1e-8 * sd[i].max(1.0),
+            "node {i}: sd {} vs {}",
+            r.nodes.sd[i],
+            sd[i]
+        );
     }
     // Symmetric Gaussian quantiles.
     let i = (s.graph.reference + 1) % m.len();
@@ -94,14 +124,23 @@ fn laplace_is_exact_for_the_gaussian_model() {
 
 #[test]
 fn same_seed_same_draws_whatever_the_thread_count() {
-    let s = synthetic_graph(&SynthConfig { radius_spaxels: 4.0, ..Default::default() }, 9);
+    let s = synthetic_graph(
+        &SynthConfig {
+            radius_spaxels: 4.0,
+            ..Default::default()
+        },
+        9,
+    );
     let spec = ModelSpec::builtin("robust").unwrap();
     let mut cfg = FitConfig::default();
     cfg.nuts.tune = 200;
     cfg.nuts.draws = 100;
     cfg.nuts.seed = 42;
     let run = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| fit(&s.graph, &spec, None, &cfg, None).unwrap())
     };
     let a = run(1);
@@ -114,6 +153,10 @@ fn same_seed_same_draws_whatever_the_thread_count() {
     assert_ne!(a.draws.velocities, c.draws.velocities);
 }
 
-fn pool_free(g: &velmap::global::graph::Graph, spec: &ModelSpec, cfg: &FitConfig) -> velmap::global::FitResult {
+fn pool_free(
+    g: &velmap::global::graph::Graph,
+    spec: &ModelSpec,
+    cfg: &FitConfig,
+) -> velmap::global::FitResult {
     fit(g, spec, None, cfg, None).unwrap()
 }

@@ -50,10 +50,13 @@ fn anchors_and_centre_maps_follow_the_truth() {
         let nfit = map.n_fit();
         assert!(nfit as f64 > 0.9 * n as f64, "{technique}: {nfit} of {n} fit");
         // The truth spans ±130 km/s here; at S/N ≥ 8 errors are a few km/s, at S/N 5-8 ~10.
+        // Anchors add their own (lower-S/N) noise to every spaxel of their patch, so with a
+        // single population they are a little noisier than the centre technique.
+        let (limit, limit_mad) = if technique == Technique::Center { (10.0, 8.0) } else { (15.0, 12.0) };
         let rms8 = rms(&errors(&map, truth, 8.0));
-        assert!(rms8 < 10.0, "{technique}: rms at S/N >= 8 {rms8:.1} km/s");
+        assert!(rms8 < limit, "{technique}: rms at S/N >= 8 {rms8:.1} km/s");
         let mad5 = median_abs(&errors(&map, truth, 5.0));
-        assert!(mad5 < 8.0, "{technique}: median |error| at S/N >= 5 {mad5:.1} km/s");
+        assert!(mad5 < limit_mad, "{technique}: median |error| at S/N >= 5 {mad5:.1} km/s");
         // The quoted sigmas are the right size: most errors within 3 of them.
         let within = map
             .spaxels

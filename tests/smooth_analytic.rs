@@ -3,12 +3,17 @@
 use velmap::smooth::{LogGrid, SmoothConfig, SmoothModel, Smoother, SmoothingKind};
 
 fn grid(n: usize) -> Vec<f64> {
-    (0..n).map(|i| 10f64.powf(3621.596f64.log10() + 1e-4 * i as f64)).collect()
+    (0..n)
+        .map(|i| 10f64.powf(3621.596f64.log10() + 1e-4 * i as f64))
+        .collect()
 }
 
 fn build(kind: SmoothingKind, wave: &[f64], y: &[f64], w: &[f64], usable: &[bool]) -> SmoothModel {
     let g = LogGrid::new(wave, usable).unwrap();
-    let cfg = SmoothConfig { kind, ..Default::default() };
+    let cfg = SmoothConfig {
+        kind,
+        ..Default::default()
+    };
     SmoothModel::build(g, y, w, &cfg).unwrap()
 }
 
@@ -16,7 +21,9 @@ fn build(kind: SmoothingKind, wave: &[f64], y: &[f64], w: &[f64], usable: &[bool
 fn normals(n: usize, seed: u64) -> Vec<f64> {
     let mut s = seed;
     let mut u = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((s >> 11) as f64 / (1u64 << 53) as f64).max(1e-300)
     };
     (0..n)
@@ -69,7 +76,11 @@ fn iterative_reproduces_a_slow_sine_and_a_line_anywhere() {
 fn iterative_uniform_fast_path_matches_exact_evaluation() {
     let n = 600;
     let wave = grid(n);
-    let y: Vec<f64> = normals(n, 7).iter().enumerate().map(|(i, z)| 1.0 + 0.1 * z + 0.001 * i as f64).collect();
+    let y: Vec<f64> = normals(n, 7)
+        .iter()
+        .enumerate()
+        .map(|(i, z)| 1.0 + 0.1 * z + 0.001 * i as f64)
+        .collect();
     let w: Vec<f64> = (0..n).map(|i| 50.0 + (i % 7) as f64).collect();
     let mut usable = vec![true; n];
     for i in 200..215 {
@@ -83,10 +94,16 @@ fn iterative_uniform_fast_path_matches_exact_evaluation() {
         for (k, &o) in out.iter().enumerate() {
             let u = 30.437 + k as f64;
             let e = m.eval_u(u);
-            assert!((cov[k] - m.coverage_u(u)).abs() < 1e-12, "{kind}: k={k}: coverage");
+            assert!(
+                (cov[k] - m.coverage_u(u)).abs() < 1e-12,
+                "{kind}: k={k}: coverage"
+            );
             match e {
                 Some(v) => assert!((v - o).abs() < 1e-10, "{kind}: k={k}: {v} vs {o}"),
-                None => assert!(o.is_nan() && cov[k] == 0.0, "{kind}: k={k}: expected invalid"),
+                None => assert!(
+                    o.is_nan() && cov[k] == 0.0,
+                    "{kind}: k={k}: expected invalid"
+                ),
             }
         }
         // No model inside the masked gap; partial coverage at its edges; full next to it.
@@ -144,13 +161,21 @@ fn spline_meets_chi2_bound_and_smooths_noise() {
     let m = (usable.iter().filter(|&&u| u).count()) as f64;
     for s in [1.0, 0.5, 2.0] {
         let g = LogGrid::new(&wave, &usable).unwrap();
-        let cfg = SmoothConfig { kind: SmoothingKind::Spline, spline_s: s, ..Default::default() };
+        let cfg = SmoothConfig {
+            kind: SmoothingKind::Spline,
+            spline_s: s,
+            ..Default::default()
+        };
         let model = SmoothModel::build(g, &y, &w, &cfg).unwrap();
         let chi2: f64 = (0..n)
             .filter(|&i| usable[i])
             .map(|i| w[i] * (y[i] - model.eval_u(i as f64).unwrap()).powi(2))
             .sum();
-        assert!((chi2 / (s * m) - 1.0).abs() < 1e-3, "s={s}: chi2 {chi2} vs {}", s * m);
+        assert!(
+            (chi2 / (s * m) - 1.0).abs() < 1e-3,
+            "s={s}: chi2 {chi2} vs {}",
+            s * m
+        );
         if let SmoothModel::Spline(sp) = &model {
             assert!((sp.chi2() - chi2).abs() < 1e-6 * chi2);
         }
@@ -168,7 +193,11 @@ fn spline_meets_chi2_bound_and_smooths_noise() {
     }
     // s = 0: interpolating spline reproduces the data exactly.
     let g = LogGrid::new(&wave, &usable).unwrap();
-    let cfg = SmoothConfig { kind: SmoothingKind::Spline, spline_s: 0.0, ..Default::default() };
+    let cfg = SmoothConfig {
+        kind: SmoothingKind::Spline,
+        spline_s: 0.0,
+        ..Default::default()
+    };
     let model = SmoothModel::build(g, &y, &w, &cfg).unwrap();
     assert!((model.eval_u(77.0).unwrap() - y[77]).abs() < 1e-9);
 }
@@ -180,7 +209,13 @@ fn spline_reproduces_a_cubic_exactly_between_knots() {
     let n = 300;
     let wave = grid(n);
     let y: Vec<f64> = (0..n).map(|i| 2.0 - 0.002 * i as f64).collect();
-    let m = build(SmoothingKind::Spline, &wave, &y, &vec![1.0; n], &vec![true; n]);
+    let m = build(
+        SmoothingKind::Spline,
+        &wave,
+        &y,
+        &vec![1.0; n],
+        &vec![true; n],
+    );
     for &u in &[0.0, 17.3, 150.5, 298.9] {
         assert!((m.eval_u(u).unwrap() - (2.0 - 0.002 * u)).abs() < 1e-9);
     }
@@ -192,8 +227,16 @@ fn iterative_noise_reduction_matches_kernel_width() {
     let n = 4000;
     let wave = grid(n);
     let y = normals(n, 3);
-    let m = build(SmoothingKind::Iterative, &wave, &y, &vec![1.0; n], &vec![true; n]);
-    let var = (100..n - 100).map(|i| m.eval_u(i as f64 + 0.5).unwrap().powi(2)).sum::<f64>()
+    let m = build(
+        SmoothingKind::Iterative,
+        &wave,
+        &y,
+        &vec![1.0; n],
+        &vec![true; n],
+    );
+    let var = (100..n - 100)
+        .map(|i| m.eval_u(i as f64 + 0.5).unwrap().powi(2))
+        .sum::<f64>()
         / (n - 200) as f64;
     eprintln!("variance after iterative smoothing {var:.3}");
     assert!(var > 0.1 && var < 0.8, "var {var}");

@@ -11,14 +11,19 @@ use velmap::xcorr::{estimate_pair, prepare, PairConfig};
 use velmap::Spectrum;
 
 fn manga_grid() -> Vec<f64> {
-    (0..4563).map(|i| 10f64.powf(3621.596f64.log10() + 1e-4 * i as f64)).collect()
+    (0..4563)
+        .map(|i| 10f64.powf(3621.596f64.log10() + 1e-4 * i as f64))
+        .collect()
 }
 
 /// Deterministic pseudo-random numbers in [0, 1).
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (self.0 >> 11) as f64 / (1u64 << 53) as f64
     }
 }
@@ -76,11 +81,19 @@ fn spectrum(v_kms: f64, snr: f64, noise_seed: Option<u64>) -> Spectrum {
         good[i] = false;
     }
     good[3000] = false;
-    Spectrum { wave_aa: wave, flux, ivar, good }
+    Spectrum {
+        wave_aa: wave,
+        flux,
+        ivar,
+        good,
+    }
 }
 
 fn run(va: f64, vb: f64, kind: SmoothingKind) -> velmap::xcorr::PairEstimate {
-    let sc = SmoothConfig { kind, ..Default::default() };
+    let sc = SmoothConfig {
+        kind,
+        ..Default::default()
+    };
     let a = prepare(&spectrum(va, 100.0, None), &sc, &LineMask::none()).unwrap();
     let b = prepare(&spectrum(vb, 100.0, None), &sc, &LineMask::none()).unwrap();
     estimate_pair(&a, &b, &PairConfig::default())
@@ -93,7 +106,13 @@ fn expected(va: f64, vb: f64) -> f64 {
 
 #[test]
 fn noiseless_injected_shift_both_signs_iterative() {
-    for &(va, vb) in &[(0.0, 137.3), (0.0, -211.7), (50.0, -95.4), (0.0, 12.6), (0.0, 0.0)] {
+    for &(va, vb) in &[
+        (0.0, 137.3),
+        (0.0, -211.7),
+        (50.0, -95.4),
+        (0.0, 12.6),
+        (0.0, 0.0),
+    ] {
         let e = run(va, vb, SmoothingKind::Iterative);
         let want = expected(va, vb);
         eprintln!("iterative {va} -> {vb}: {:?}", e);
@@ -102,8 +121,19 @@ fn noiseless_injected_shift_both_signs_iterative() {
         for b in &e.bins {
             let ab = b.dv_ab_kms.unwrap();
             let ba = b.dv_ba_kms.unwrap();
-            assert!((ab - want).abs() < 1.0, "bin {}-{}: dv_ab {ab} vs {want}", b.lo_aa, b.hi_aa);
-            assert!((ba + want).abs() < 1.0, "bin {}-{}: dv_ba {ba} vs {}", b.lo_aa, b.hi_aa, -want);
+            assert!(
+                (ab - want).abs() < 1.0,
+                "bin {}-{}: dv_ab {ab} vs {want}",
+                b.lo_aa,
+                b.hi_aa
+            );
+            assert!(
+                (ba + want).abs() < 1.0,
+                "bin {}-{}: dv_ba {ba} vs {}",
+                b.lo_aa,
+                b.hi_aa,
+                -want
+            );
         }
         assert!((e.dv_kms - want).abs() < 0.5, "dv {} vs {want}", e.dv_kms);
     }
@@ -131,7 +161,14 @@ fn peak_beyond_range_is_flagged_not_reported() {
     let sc = SmoothConfig::default();
     let a = prepare(&spectrum(0.0, 100.0, None), &sc, &LineMask::none()).unwrap();
     let b = prepare(&spectrum(1500.0, 100.0, None), &sc, &LineMask::none()).unwrap();
-    let e = estimate_pair(&a, &b, &PairConfig { center_kms: 1200.0, ..Default::default() });
+    let e = estimate_pair(
+        &a,
+        &b,
+        &PairConfig {
+            center_kms: 1200.0,
+            ..Default::default()
+        },
+    );
     assert!(e.fit && (e.dv_kms - 1500.0).abs() < 1.0, "{:?}", e);
 }
 
@@ -141,8 +178,18 @@ fn noisy_pair_is_unbiased() {
     let sc = SmoothConfig::default();
     let mut errs = Vec::new();
     for seed in 0..6u64 {
-        let a = prepare(&spectrum(0.0, 20.0, Some(100 + seed)), &sc, &LineMask::none()).unwrap();
-        let b = prepare(&spectrum(160.0, 20.0, Some(200 + seed)), &sc, &LineMask::none()).unwrap();
+        let a = prepare(
+            &spectrum(0.0, 20.0, Some(100 + seed)),
+            &sc,
+            &LineMask::none(),
+        )
+        .unwrap();
+        let b = prepare(
+            &spectrum(160.0, 20.0, Some(200 + seed)),
+            &sc,
+            &LineMask::none(),
+        )
+        .unwrap();
         let e = estimate_pair(&a, &b, &PairConfig::default());
         assert!(e.fit, "{e:?}");
         errs.push(e.dv_kms - 160.0);
@@ -150,4 +197,82 @@ fn noisy_pair_is_unbiased() {
     let mean = errs.iter().sum::<f64>() / errs.len() as f64;
     eprintln!("noisy errors {errs:?}");
     assert!(mean.abs() < 3.0, "mean error {mean}");
+}
+
+#[test]
+fn no_pixel_locking_over_fractional_shifts() {
+    // Shifts in tenths of a pixel (69.03 km/s) over two pixels, with the default line mask
+    // cutting gaps into both spectra: the error of the pair estimate stays below 0.5 km/s and
+    // shows no pull towards whole pixels (the errors vary smoothly with the shift).
+    let px = C_KMS * ((1e-4 * std::f64::consts::LN_10).exp() - 1.0);
+    let mask = LineMask::new(0.0, 450.0);
+    for kind in [SmoothingKind::Iterative, SmoothingKind::Spline] {
+        let sc = SmoothConfig {
+            kind,
+            ..Default::default()
+        };
+        let a = prepare(&spectrum(0.0, 100.0, None), &sc, &mask).unwrap();
+        let mut worst_bin: f64 = 0.0;
+        let mut worst: f64 = 0.0;
+        for k in 1..=20 {
+            let v = px * k as f64 / 10.0;
+            let b = prepare(&spectrum(v, 100.0, None), &sc, &mask).unwrap();
+            let e = estimate_pair(&a, &b, &PairConfig::default());
+            assert!(e.fit);
+            worst = worst.max((e.dv_kms - v).abs());
+            let errs: Vec<String> = e
+                .bins
+                .iter()
+                .map(|b| {
+                    format!(
+                        "{:+.2}/{:+.2}",
+                        b.dv_ab_kms.unwrap() - v,
+                        b.dv_ba_kms.unwrap() + v
+                    )
+                })
+                .collect();
+            eprintln!("{kind} k={k}: {}", errs.join(" "));
+            for bin in &e.bins {
+                worst_bin = worst_bin.max((bin.dv_ab_kms.unwrap() - v).abs());
+                worst_bin = worst_bin.max((bin.dv_ba_kms.unwrap() + v).abs());
+            }
+        }
+        eprintln!("{kind}: worst pair error {worst:.3} km/s, worst bin error {worst_bin:.3} km/s");
+        assert!(worst < 0.5, "{kind}: {worst}");
+        // Single directions carry an offset that the mirror cancels (the smoothed spectrum's
+        // line shapes near a masked gap): the mean above is the estimate.
+        let bin_tol = if kind == SmoothingKind::Iterative {
+            1.0
+        } else {
+            2.5
+        };
+        assert!(worst_bin < bin_tol, "{kind}: {worst_bin}");
+    }
+}
+
+#[test]
+fn prepare_and_pair_are_fast() {
+    // Not a benchmark, a guard: one prepare and one pair stay in the millisecond range.
+    let s = spectrum(0.0, 30.0, Some(5));
+    let t = spectrum(100.0, 30.0, Some(6));
+    for kind in [SmoothingKind::Iterative, SmoothingKind::Spline] {
+        let sc = SmoothConfig {
+            kind,
+            ..Default::default()
+        };
+        let t0 = std::time::Instant::now();
+        let a = prepare(&s, &sc, &LineMask::none()).unwrap();
+        let b = prepare(&t, &sc, &LineMask::none()).unwrap();
+        let t1 = std::time::Instant::now();
+        let n = 10;
+        for _ in 0..n {
+            let e = estimate_pair(&a, &b, &PairConfig::default());
+            assert!(e.fit);
+        }
+        let t2 = std::time::Instant::now();
+        let prep_ms = (t1 - t0).as_secs_f64() * 1e3 / 2.0;
+        let pair_ms = (t2 - t1).as_secs_f64() * 1e3 / n as f64;
+        eprintln!("{kind}: prepare {prep_ms:.2} ms, pair {pair_ms:.2} ms");
+        assert!(pair_ms < 100.0 && prep_ms < 100.0);
+    }
 }

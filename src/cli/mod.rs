@@ -1,4 +1,5 @@
 //! One file per subcommand: its clap arguments and a `run` that calls the library.
+pub mod bench;
 pub mod common;
 pub mod info;
 pub mod map;

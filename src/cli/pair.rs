@@ -46,7 +46,10 @@ fn read_spec(arg: &str) -> Result<(Spectrum, Option<f64>, String)> {
                 if x >= cube.nx || y >= cube.ny {
                     return Err(Error::input(
                         &p,
-                        format!("spaxel ({x}, {y}) is outside the {} x {} grid", cube.nx, cube.ny),
+                        format!(
+                            "spaxel ({x}, {y}) is outside the {} x {} grid",
+                            cube.nx, cube.ny
+                        ),
                     ));
                 }
                 let i = cube.index(x, y);
@@ -61,7 +64,12 @@ fn read_spec(arg: &str) -> Result<(Spectrum, Option<f64>, String)> {
 
 /// The redshift for the line mask: `--z`, else the file's, else measured on A against the
 /// bundled template.
-fn mask_redshift(args: &PairArgs, a: &Spectrum, za: Option<f64>, zb: Option<f64>) -> Result<(f64, String)> {
+fn mask_redshift(
+    args: &PairArgs,
+    a: &Spectrum,
+    za: Option<f64>,
+    zb: Option<f64>,
+) -> Result<(f64, String)> {
     if let Some(z) = args.method.z {
         return Ok((z, "--z".into()));
     }
@@ -69,10 +77,19 @@ fn mask_redshift(args: &PairArgs, a: &Spectrum, za: Option<f64>, zb: Option<f64>
         return Ok((z, "file header".into()));
     }
     let tpl = xcorr::redshift::read_template(xcorr::redshift::DEFAULT_TEMPLATE)?;
-    let cfg = xcorr::redshift::RedshiftConfig { smooth: args.method.smooth(), ..Default::default() };
+    let cfg = xcorr::redshift::RedshiftConfig {
+        smooth: args.method.smooth(),
+        ..Default::default()
+    };
     let r = xcorr::redshift::measure_cz(a, &tpl, &cfg);
     if r.status == "ok" {
-        Ok((r.cz_kms / velmap::consts::C_KMS, format!("measured on A against {}", xcorr::redshift::DEFAULT_TEMPLATE)))
+        Ok((
+            r.cz_kms / velmap::consts::C_KMS,
+            format!(
+                "measured on A against {}",
+                xcorr::redshift::DEFAULT_TEMPLATE
+            ),
+        ))
     } else {
         Err(Error::data(format!(
             "{}: no redshift for the line mask (none in the file, and measuring it failed: {}); pass --z or --no-line-mask",
@@ -100,7 +117,10 @@ pub fn run(args: PairArgs) -> Result<()> {
     let smooth = args.method.smooth();
     let pa = xcorr::prepare(&sa, &smooth, &mask).map_err(|e| Error::data(format!("{la}: {e}")))?;
     let pb = xcorr::prepare(&sb, &smooth, &mask).map_err(|e| Error::data(format!("{lb}: {e}")))?;
-    let pc = xcorr::PairConfig { n_bins: args.n_bins, ..args.method.pair() };
+    let pc = xcorr::PairConfig {
+        n_bins: args.n_bins,
+        ..args.method.pair()
+    };
     pc.validate()?;
     let t0 = std::time::Instant::now();
     let e = xcorr::estimate_pair(&pa, &pb, &pc);
@@ -119,7 +139,10 @@ pub fn run(args: PairArgs) -> Result<()> {
             "bins": e.bins,
             "elapsed_ms": ms,
         });
-        println!("{}", serde_json::to_string_pretty(&v).map_err(|e| Error::data(e.to_string()))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&v).map_err(|e| Error::data(e.to_string()))?
+        );
     } else {
         print_table(&la, &lb, &e, z_info.as_ref(), ms, pc.min_bins_pass);
     }
@@ -130,14 +153,24 @@ fn finite(v: f64) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 
-fn print_table(la: &str, lb: &str, e: &PairEstimate, z: Option<&(f64, String)>, ms: f64, need: usize) {
+fn print_table(
+    la: &str,
+    lb: &str,
+    e: &PairEstimate,
+    z: Option<&(f64, String)>,
+    ms: f64,
+    need: usize,
+) {
     println!("A = {la}");
     println!("B = {lb}");
     match z {
         Some((z, s)) => println!("line mask at z = {z:.5} ({s})"),
         None => println!("line mask: off"),
     }
-    println!("{:>9} {:>9} {:>10} {:>10} {:>5} {:>7}", "lo_aa", "hi_aa", "dv_ab", "dv_ba", "pass", "c_min");
+    println!(
+        "{:>9} {:>9} {:>10} {:>10} {:>5} {:>7}",
+        "lo_aa", "hi_aa", "dv_ab", "dv_ba", "pass", "c_min"
+    );
     for b in &e.bins {
         let f = |v: Option<f64>, edge: bool| match v {
             Some(v) => format!("{v:.1}"),
@@ -155,9 +188,15 @@ fn print_table(la: &str, lb: &str, e: &PairEstimate, z: Option<&(f64, String)>, 
         );
     }
     if e.fit {
-        println!("dv_kms = {:.1} ± {:.1} (v_B − v_A), {} bins pass, c_min {:.2}", e.dv_kms, e.sigma_kms, e.n_bins_pass, e.c_min);
+        println!(
+            "dv_kms = {:.1} ± {:.1} (v_B − v_A), {} bins pass, c_min {:.2}",
+            e.dv_kms, e.sigma_kms, e.n_bins_pass, e.c_min
+        );
     } else {
-        println!("no fit: {} bins pass (need {need}), c_min {:.2}", e.n_bins_pass, e.c_min);
+        println!(
+            "no fit: {} bins pass (need {need}), c_min {:.2}",
+            e.n_bins_pass, e.c_min
+        );
     }
     println!("({ms:.1} ms)");
 }

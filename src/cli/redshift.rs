@@ -40,13 +40,21 @@ pub struct RedshiftArgs {
 }
 
 pub fn run(args: RedshiftArgs) -> Result<()> {
-    if !(args.cz_min.is_finite() && args.cz_max.is_finite() && args.cz_max > args.cz_min + 1000.0 && args.cz_min > -50000.0) {
+    if !(args.cz_min.is_finite()
+        && args.cz_max.is_finite()
+        && args.cz_max > args.cz_min + 1000.0
+        && args.cz_min > -50000.0)
+    {
         return Err(Error::config(format!(
             "--cz-min/--cz-max must be finite with cz_max > cz_min + 1000 km/s, got {} .. {}",
             args.cz_min, args.cz_max
         )));
     }
-    let smooth = SmoothConfig { kind: args.smoothing, delta_pix: args.delta, ..Default::default() };
+    let smooth = SmoothConfig {
+        kind: args.smoothing,
+        delta_pix: args.delta,
+        ..Default::default()
+    };
     smooth.validate()?;
     let mut cfg = RedshiftConfig {
         cz_min_kms: args.cz_min,
@@ -83,9 +91,15 @@ pub fn run(args: RedshiftArgs) -> Result<()> {
                 })
             })
             .collect();
-        println!("{}", serde_json::to_string_pretty(&v).map_err(|e| Error::data(e.to_string()))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&v).map_err(|e| Error::data(e.to_string()))?
+        );
     } else {
-        println!("{:>5} {:>10} {:>8} {:>5} {:>9}  reason", "index", "cz_kms", "sigma", "bins", "status");
+        println!(
+            "{:>5} {:>10} {:>8} {:>5} {:>9}  reason",
+            "index", "cz_kms", "sigma", "bins", "status"
+        );
         for r in &out {
             println!(
                 "{:>5} {:>10.1} {:>8.1} {:>5} {:>9}  {}",

@@ -101,7 +101,7 @@ fn gib(b: u64) -> String {
 
 /// Refuse, before allocating, a cube of `n` pixels that would not fit in memory.
 fn check_memory(path: &Path, hdu: &Hdu, n: u64) -> Result<()> {
-    let need = n.checked_mul(BYTES_PER_PIXEL).unwrap_or(u64::MAX);
+    let need = n.saturating_mul(BYTES_PER_PIXEL);
     let limit = memory_limit();
     if need > limit {
         return Err(Error::input(
@@ -216,8 +216,8 @@ fn read_spaxel_major<T: Copy + Default>(
     mut conv: impl FnMut(f64, usize) -> T,
     as_int: bool,
 ) -> Result<Vec<T>> {
-    let nsp = d.nx.checked_mul(d.ny).unwrap_or(usize::MAX);
-    let n = nsp.checked_mul(d.nw).unwrap_or(usize::MAX);
+    let nsp = d.nx.saturating_mul(d.ny);
+    let n = nsp.saturating_mul(d.nw);
     check_memory(r.path(), hdu, n as u64)?;
     let mut out = vec![T::default(); n];
     // Block of planes: about 4 MB of f64 values.

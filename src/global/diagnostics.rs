@@ -7,7 +7,7 @@
 
 use std::sync::Arc;
 
-use realfft::{RealFftPlanner, RealToComplex, ComplexToReal};
+use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
 use serde::{Deserialize, Serialize};
 
 /// Diagnostics of one scalar quantity over all chains.
@@ -33,14 +33,40 @@ pub fn norm_ppf(p: f64) -> f64 {
     if p >= 1.0 {
         return f64::INFINITY;
     }
-    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
-    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
-    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
-    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383577518672690e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
     let plow = 0.02425;
     let x = if p < plow {
         let q = (-2.0 * p.ln()).sqrt();
-        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
     } else if p <= 1.0 - plow {
         let q = p - 0.5;
         let r = q * q;
@@ -48,7 +74,8 @@ pub fn norm_ppf(p: f64) -> f64 {
             / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
     } else {
         let q = (-2.0 * (1.0 - p).ln()).sqrt();
-        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+        -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
     };
     // One Halley step with the complementary error function.
     let e = 0.5 * erfc(-x / std::f64::consts::SQRT_2) - p;
@@ -66,7 +93,10 @@ fn erfc(x: f64) -> f64 {
             + t * (1.00002368
                 + t * (0.37409196
                     + t * (0.09678418
-                        + t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277)))))))))
+                        + t * (-0.18628806
+                            + t * (0.27886807
+                                + t * (-1.13520398
+                                    + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277)))))))))
             .exp();
     if x >= 0.0 {
         r
@@ -100,7 +130,12 @@ impl Diagnoser {
     pub fn new(n: usize) -> Diagnoser {
         let len = (2 * n.max(1)).next_power_of_two();
         let mut planner = RealFftPlanner::<f64>::new();
-        Diagnoser { n, len, fwd: planner.plan_fft_forward(len), inv: planner.plan_fft_inverse(len) }
+        Diagnoser {
+            n,
+            len,
+            fwd: planner.plan_fft_forward(len),
+            inv: planner.plan_fft_inverse(len),
+        }
     }
 
     /// Biased autocovariance of one chain at lags 0..n.
@@ -112,12 +147,16 @@ impl Diagnoser {
             *b = v - mean;
         }
         let mut spec = self.fwd.make_output_vec();
-        self.fwd.process(&mut buf, &mut spec).expect("fft sizes match");
+        self.fwd
+            .process(&mut buf, &mut spec)
+            .expect("fft sizes match");
         for c in spec.iter_mut() {
             *c = realfft::num_complex::Complex::new(c.norm_sqr(), 0.0);
         }
         let mut out = self.inv.make_output_vec();
-        self.inv.process(&mut spec, &mut out).expect("fft sizes match");
+        self.inv
+            .process(&mut spec, &mut out)
+            .expect("fft sizes match");
         let scale = 1.0 / (self.len as f64 * n as f64);
         out.truncate(n);
         out.iter_mut().for_each(|v| *v *= scale);
@@ -132,8 +171,15 @@ impl Diagnoser {
             return f64::NAN;
         }
         let acov: Vec<Vec<f64>> = chains.iter().map(|c| self.autocov(c)).collect();
-        let means: Vec<f64> = chains.iter().map(|c| c.iter().sum::<f64>() / n as f64).collect();
-        let mean_var = acov.iter().map(|a| a[0] * n as f64 / (n as f64 - 1.0)).sum::<f64>() / m as f64;
+        let means: Vec<f64> = chains
+            .iter()
+            .map(|c| c.iter().sum::<f64>() / n as f64)
+            .collect();
+        let mean_var = acov
+            .iter()
+            .map(|a| a[0] * n as f64 / (n as f64 - 1.0))
+            .sum::<f64>()
+            / m as f64;
         let mut var_plus = mean_var * (n as f64 - 1.0) / n as f64;
         if m > 1 {
             let mm = means.iter().sum::<f64>() / m as f64;
@@ -186,7 +232,10 @@ fn rhat_basic(chains: &[Vec<f64>]) -> f64 {
     if m < 2 || n < 2 {
         return f64::NAN;
     }
-    let means: Vec<f64> = chains.iter().map(|c| c.iter().sum::<f64>() / n as f64).collect();
+    let means: Vec<f64> = chains
+        .iter()
+        .map(|c| c.iter().sum::<f64>() / n as f64)
+        .collect();
     let vars: Vec<f64> = chains
         .iter()
         .zip(&means)
@@ -215,7 +264,13 @@ pub fn split(chains: &[&[f64]]) -> Vec<Vec<f64>> {
 /// Normal scores of pooled ranks (average ranks for ties): Φ⁻¹((r − 3/8)/(S + 1/4)).
 fn rank_normalize(chains: &[Vec<f64>]) -> Vec<Vec<f64>> {
     let s: usize = chains.iter().map(|c| c.len()).sum();
-    let mut all: Vec<(f64, usize)> = chains.iter().flatten().copied().enumerate().map(|(i, x)| (x, i)).collect();
+    let mut all: Vec<(f64, usize)> = chains
+        .iter()
+        .flatten()
+        .copied()
+        .enumerate()
+        .map(|(i, x)| (x, i))
+        .collect();
     all.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut ranks = vec![0.0; s];
     let mut i = 0;
@@ -233,7 +288,12 @@ fn rank_normalize(chains: &[Vec<f64>]) -> Vec<Vec<f64>> {
     let mut out = Vec::with_capacity(chains.len());
     let mut off = 0;
     for c in chains {
-        out.push(ranks[off..off + c.len()].iter().map(|&r| norm_ppf((r - 0.375) / (s as f64 + 0.25))).collect());
+        out.push(
+            ranks[off..off + c.len()]
+                .iter()
+                .map(|&r| norm_ppf((r - 0.375) / (s as f64 + 0.25)))
+                .collect(),
+        );
         off += c.len();
     }
     out
@@ -243,7 +303,13 @@ impl Diagnoser {
     /// All diagnostics of one quantity; `chains[c]` holds chain c's draws (equal lengths,
     /// `2 * self.n` or `2 * self.n + 1` each).
     pub fn scalar(&self, chains: &[&[f64]]) -> ScalarDiagnostics {
-        let nan = ScalarDiagnostics { rhat: f64::NAN, ess_bulk: f64::NAN, ess_tail: f64::NAN, ess_mean: f64::NAN, mcse_mean: f64::NAN };
+        let nan = ScalarDiagnostics {
+            rhat: f64::NAN,
+            ess_bulk: f64::NAN,
+            ess_tail: f64::NAN,
+            ess_mean: f64::NAN,
+            mcse_mean: f64::NAN,
+        };
         let all: Vec<f64> = chains.iter().flat_map(|c| c.iter().copied()).collect();
         if all.is_empty() || all.iter().any(|x| !x.is_finite()) {
             return nan;
@@ -256,17 +322,33 @@ impl Diagnoser {
         let sp = split(chains);
         let z = rank_normalize(&sp);
         let med = quantile_sorted(&sorted, 0.5);
-        let folded: Vec<Vec<f64>> = sp.iter().map(|c| c.iter().map(|x| (x - med).abs()).collect()).collect();
+        let folded: Vec<Vec<f64>> = sp
+            .iter()
+            .map(|c| c.iter().map(|x| (x - med).abs()).collect())
+            .collect();
         let zf = rank_normalize(&folded);
         let rhat = rhat_basic(&z).max(rhat_basic(&zf));
         let ess_bulk = self.ess(&z);
-        let (q05, q95) = (quantile_sorted(&sorted, 0.05), quantile_sorted(&sorted, 0.95));
-        let ind = |q: f64| -> Vec<Vec<f64>> { sp.iter().map(|c| c.iter().map(|&x| if x <= q { 1.0 } else { 0.0 }).collect()).collect() };
+        let (q05, q95) = (
+            quantile_sorted(&sorted, 0.05),
+            quantile_sorted(&sorted, 0.95),
+        );
+        let ind = |q: f64| -> Vec<Vec<f64>> {
+            sp.iter()
+                .map(|c| c.iter().map(|&x| if x <= q { 1.0 } else { 0.0 }).collect())
+                .collect()
+        };
         let ess_tail = self.ess(&ind(q05)).min(self.ess(&ind(q95)));
         let ess_mean = self.ess(&sp);
         let n = all.len() as f64;
         let mean = all.iter().sum::<f64>() / n;
         let sd = (all.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-        ScalarDiagnostics { rhat, ess_bulk, ess_tail, ess_mean, mcse_mean: sd / ess_mean.sqrt() }
+        ScalarDiagnostics {
+            rhat,
+            ess_bulk,
+            ess_tail,
+            ess_mean,
+            mcse_mean: sd / ess_mean.sqrt(),
+        }
     }
 }

@@ -202,7 +202,13 @@ pub fn base_pairs(
                 if cfg.anchor_centre && (a == centre || b == centre) {
                     continue;
                 }
-                let (lo, hi) = if a == centre { (a, b) } else if b == centre { (b, a) } else { (a.min(b), a.max(b)) };
+                let (lo, hi) = if a == centre {
+                    (a, b)
+                } else if b == centre {
+                    (b, a)
+                } else {
+                    (a.min(b), a.max(b))
+                };
                 push(lo, hi, EdgeKind::AnchorAnchor, &mut out);
             }
         }
@@ -220,7 +226,9 @@ pub fn base_pairs(
         let cell = 1.0f64;
         let mut grid: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
         for (i, &(x, y)) in positions.iter().enumerate() {
-            grid.entry(((x / cell).floor() as i64, (y / cell).floor() as i64)).or_default().push(i);
+            grid.entry(((x / cell).floor() as i64, (y / cell).floor() as i64))
+                .or_default()
+                .push(i);
         }
         for i in 0..n {
             let (xi, yi) = positions[i];
@@ -234,7 +242,8 @@ pub fn base_pairs(
                         if let Some(v) = grid.get(&(gx, gy)) {
                             for &j in v {
                                 if j != i && patch_of_node[j] == patch_of_node[i] {
-                                    let d2 = (positions[j].0 - xi).powi(2) + (positions[j].1 - yi).powi(2);
+                                    let d2 = (positions[j].0 - xi).powi(2)
+                                        + (positions[j].1 - yi).powi(2);
                                     cand.push((d2, j));
                                 }
                             }
@@ -242,7 +251,10 @@ pub fn base_pairs(
                     }
                 }
                 // Candidates within `ring` cells are complete up to distance `ring`.
-                let complete = cand.iter().filter(|c| c.0 <= (ring as f64 * cell).powi(2)).count();
+                let complete = cand
+                    .iter()
+                    .filter(|c| c.0 <= (ring as f64 * cell).powi(2))
+                    .count();
                 if complete >= cfg.neighbour_k || ring > 64 {
                     break;
                 }
@@ -276,12 +288,21 @@ impl WithinPatchPairs {
         for (i, &p) in patch_of_node.iter().enumerate() {
             patches[p].push(i);
         }
-        WithinPatchPairs { patches, exclude, p: 0, i: 0, j: 1 }
+        WithinPatchPairs {
+            patches,
+            exclude,
+            p: 0,
+            i: 0,
+            j: 1,
+        }
     }
 
     /// Number of pairs (before exclusion): Σ_p N_p (N_p − 1) / 2.
     pub fn total(&self) -> usize {
-        self.patches.iter().map(|v| v.len() * v.len().saturating_sub(1) / 2).sum()
+        self.patches
+            .iter()
+            .map(|v| v.len() * v.len().saturating_sub(1) / 2)
+            .sum()
     }
 }
 
@@ -463,13 +484,26 @@ impl Graph {
         if self.reference >= self.nodes.len() {
             return Err(Error::input(
                 what,
-                format!("reference node {} is out of range (0..{})", self.reference, self.nodes.len()),
+                format!(
+                    "reference node {} is out of range (0..{})",
+                    self.reference,
+                    self.nodes.len()
+                ),
             ));
         }
-        if let Some(e) = self.edges.iter().find(|e| e.a >= self.nodes.len() || e.b >= self.nodes.len()) {
+        if let Some(e) = self
+            .edges
+            .iter()
+            .find(|e| e.a >= self.nodes.len() || e.b >= self.nodes.len())
+        {
             return Err(Error::input(
                 what,
-                format!("edge ({}, {}) names a node beyond the {} nodes", e.a, e.b, self.nodes.len()),
+                format!(
+                    "edge ({}, {}) names a node beyond the {} nodes",
+                    e.a,
+                    e.b,
+                    self.nodes.len()
+                ),
             ));
         }
         Ok(())
@@ -487,7 +521,11 @@ impl Graph {
         writeln!(w, "# velmap-edges v1").map_err(io)?;
         writeln!(w, "# reference={}", self.reference).map_err(io)?;
         writeln!(w, "# n_nodes={}", self.nodes.len()).map_err(io)?;
-        writeln!(w, "a,b,dv_kms,sigma_kms,n_bins_pass,kind,ax,ay,bx,by,a_snr,b_snr,a_patch,b_patch").map_err(io)?;
+        writeln!(
+            w,
+            "a,b,dv_kms,sigma_kms,n_bins_pass,kind,ax,ay,bx,by,a_snr,b_snr,a_patch,b_patch"
+        )
+        .map_err(io)?;
         let pid = |p: Option<usize>| p.map_or(-1i64, |p| p as i64);
         for e in &self.edges {
             let (na, nb) = (&self.nodes[e.a], &self.nodes[e.b]);
@@ -517,7 +555,8 @@ impl Graph {
     /// Reads a CSV file written by [`Graph::write_csv`]. Nodes that appear in no edge get
     /// NaN positions and are masked in a fit.
     pub fn read_csv(path: &Path) -> Result<Graph> {
-        let f = std::fs::File::open(path).map_err(|e| Error::input(path, format!("cannot open: {e}")))?;
+        let f = std::fs::File::open(path)
+            .map_err(|e| Error::input(path, format!("cannot open: {e}")))?;
         let r = std::io::BufReader::new(f);
         let mut reference: Option<usize> = None;
         let mut n_nodes: Option<usize> = None;
@@ -534,14 +573,20 @@ impl Graph {
                 let c = c.trim();
                 if let Some(v) = c.strip_prefix("reference=") {
                     reference = Some(v.trim().parse().map_err(|_| {
-                        Error::input(path, format!("line {}: bad reference index {v:?}", lineno + 1))
+                        Error::input(
+                            path,
+                            format!("line {}: bad reference index {v:?}", lineno + 1),
+                        )
                     })?);
                 } else if let Some(v) = c.strip_prefix("n_nodes=") {
                     let nn: usize = v.trim().parse().map_err(|_| {
                         Error::input(path, format!("line {}: bad node count {v:?}", lineno + 1))
                     })?;
                     if nn > 50_000_000 {
-                        return Err(Error::input(path, format!("claims {nn} nodes, more than any IFU cube has")));
+                        return Err(Error::input(
+                            path,
+                            format!("claims {nn} nodes, more than any IFU cube has"),
+                        ));
                     }
                     n_nodes = Some(nn);
                 }
@@ -562,24 +607,43 @@ impl Graph {
             if f.len() != 14 {
                 return Err(bad(&format!("expected 14 columns, found {}", f.len())));
             }
-            let us = |s: &str, what: &str| s.trim().parse::<usize>().map_err(|_| bad(&format!("bad {what} {s:?}")));
+            let us = |s: &str, what: &str| {
+                s.trim()
+                    .parse::<usize>()
+                    .map_err(|_| bad(&format!("bad {what} {s:?}")))
+            };
             let fl = |s: &str, what: &str| {
                 let t = s.trim();
                 if t.eq_ignore_ascii_case("nan") {
                     Ok(f64::NAN)
                 } else {
-                    t.parse::<f64>().map_err(|_| bad(&format!("bad {what} {s:?}")))
+                    t.parse::<f64>()
+                        .map_err(|_| bad(&format!("bad {what} {s:?}")))
                 }
             };
             let a = us(f[0], "node index a")?;
             let b = us(f[1], "node index b")?;
-            let kind = EdgeKind::from_name(f[5].trim()).ok_or_else(|| bad(&format!("unknown edge kind {:?}", f[5])))?;
+            let kind = EdgeKind::from_name(f[5].trim())
+                .ok_or_else(|| bad(&format!("unknown edge kind {:?}", f[5])))?;
             let patch = |s: &str| -> Result<Option<usize>> {
-                let v: i64 = s.trim().parse().map_err(|_| bad(&format!("bad patch {s:?}")))?;
+                let v: i64 = s
+                    .trim()
+                    .parse()
+                    .map_err(|_| bad(&format!("bad patch {s:?}")))?;
                 Ok(if v < 0 { None } else { Some(v as usize) })
             };
-            let na = Node { x: fl(f[6], "ax")?, y: fl(f[7], "ay")?, snr: fl(f[10], "a_snr")?, patch: patch(f[12])? };
-            let nb = Node { x: fl(f[8], "bx")?, y: fl(f[9], "by")?, snr: fl(f[11], "b_snr")?, patch: patch(f[13])? };
+            let na = Node {
+                x: fl(f[6], "ax")?,
+                y: fl(f[7], "ay")?,
+                snr: fl(f[10], "a_snr")?,
+                patch: patch(f[12])?,
+            };
+            let nb = Node {
+                x: fl(f[8], "bx")?,
+                y: fl(f[9], "by")?,
+                snr: fl(f[11], "b_snr")?,
+                patch: patch(f[13])?,
+            };
             let limit = n_nodes.unwrap_or(50_000_000);
             if a >= limit || b >= limit {
                 return Err(bad(&format!("node index beyond n_nodes={limit}")));
@@ -606,11 +670,150 @@ impl Graph {
         nodes.resize(n, None);
         let nodes = nodes
             .into_iter()
-            .map(|n| n.unwrap_or(Node { x: f64::NAN, y: f64::NAN, snr: f64::NAN, patch: None }))
+            .map(|n| {
+                n.unwrap_or(Node {
+                    x: f64::NAN,
+                    y: f64::NAN,
+                    snr: f64::NAN,
+                    patch: None,
+                })
+            })
             .collect();
-        let reference = reference.ok_or_else(|| Error::input(path, "has no '# reference=' line"))?;
-        let g = Graph { nodes, edges, reference };
+        let reference =
+            reference.ok_or_else(|| Error::input(path, "has no '# reference=' line"))?;
+        let g = Graph {
+            nodes,
+            edges,
+            reference,
+        };
         g.validate(path)?;
         Ok(g)
+    }
+
+    /// Builds a graph from a `velmap map` output's `pairs.csv` (columns found by name:
+    /// `a_x, a_y, b_x, b_y, kind, a_snr, b_snr, dv_kms, sigma_kms, n_bins_pass`; empty
+    /// `dv_kms` = not fit). Nodes are the distinct spaxels in order of appearance; the
+    /// reference is the first spaxel of the `ref-*` pairs. Kinds map as `ref-spaxel` →
+    /// spaxel-centre, `ref-anchor` → anchor-centre, `anchor-spaxel` → spaxel-anchor,
+    /// `anchor-candidate` and other anchor pairs → anchor-anchor.
+    pub fn read_pairs_csv(path: &Path) -> Result<Graph> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
+        let mut lines = text
+            .lines()
+            .filter(|l| !l.trim().is_empty() && !l.starts_with('#'));
+        let header: Vec<&str> = lines
+            .next()
+            .ok_or_else(|| Error::input(path, "is empty"))?
+            .split(',')
+            .map(str::trim)
+            .collect();
+        let col = |name: &str| {
+            header
+                .iter()
+                .position(|h| *h == name)
+                .ok_or_else(|| Error::input(path, format!("has no column {name:?}")))
+        };
+        let (iax, iay, ibx, iby) = (col("a_x")?, col("a_y")?, col("b_x")?, col("b_y")?);
+        let (ikind, iasn, ibsn, idv, isg, inb) = (
+            col("kind")?,
+            col("a_snr")?,
+            col("b_snr")?,
+            col("dv_kms")?,
+            col("sigma_kms")?,
+            col("n_bins_pass")?,
+        );
+        let mut index: std::collections::HashMap<(i64, i64), usize> = Default::default();
+        let mut nodes: Vec<Node> = Vec::new();
+        let mut edges = Vec::new();
+        let mut reference = None;
+        for (ln, line) in lines.enumerate() {
+            let f: Vec<&str> = line.split(',').collect();
+            let bad = |m: String| Error::input(path, format!("data row {}: {m}", ln + 1));
+            if f.len() < header.len() {
+                return Err(bad(format!(
+                    "expected {} columns, found {}",
+                    header.len(),
+                    f.len()
+                )));
+            }
+            let int = |i: usize| {
+                f[i].trim()
+                    .parse::<i64>()
+                    .map_err(|_| bad(format!("bad {} {:?}", header[i], f[i])))
+            };
+            let flt = |i: usize| -> Result<f64> {
+                let t = f[i].trim();
+                if t.is_empty() || t.eq_ignore_ascii_case("nan") {
+                    Ok(f64::NAN)
+                } else {
+                    t.parse::<f64>()
+                        .map_err(|_| bad(format!("bad {} {:?}", header[i], f[i])))
+                }
+            };
+            let mut node = |x: i64, y: i64, snr: f64| -> usize {
+                *index.entry((x, y)).or_insert_with(|| {
+                    nodes.push(Node {
+                        x: x as f64,
+                        y: y as f64,
+                        snr,
+                        patch: None,
+                    });
+                    nodes.len() - 1
+                })
+            };
+            let a = node(int(iax)?, int(iay)?, flt(iasn)?);
+            let b = node(int(ibx)?, int(iby)?, flt(ibsn)?);
+            let kind_s = f[ikind].trim();
+            let kind = match kind_s {
+                "ref-spaxel" => EdgeKind::SpaxelCentre,
+                "ref-anchor" => EdgeKind::AnchorCentre,
+                "anchor-spaxel" => EdgeKind::SpaxelAnchor,
+                "spaxel-neighbour" => EdgeKind::SpaxelNeighbour,
+                "within-patch" => EdgeKind::WithinPatch,
+                _ => EdgeKind::AnchorAnchor,
+            };
+            if kind_s.starts_with("ref-") && reference.is_none() {
+                reference = Some(a);
+            }
+            let nb = flt(inb)?;
+            edges.push(Edge {
+                a,
+                b,
+                dv_kms: flt(idv)?,
+                sigma_kms: flt(isg)?,
+                n_bins_pass: if nb.is_finite() && nb >= 0.0 {
+                    nb as u32
+                } else {
+                    0
+                },
+                kind,
+            });
+        }
+        let reference = reference.ok_or_else(|| {
+            Error::input(
+                path,
+                "has no ref-spaxel or ref-anchor pair, so no reference spaxel",
+            )
+        })?;
+        let g = Graph {
+            nodes,
+            edges,
+            reference,
+        };
+        g.validate(path)?;
+        Ok(g)
+    }
+
+    /// Scatters per-node `values` onto an `nx × ny` grid (index `y * nx + x`, NaN elsewhere
+    /// and for nodes outside the grid).
+    pub fn node_grid(&self, values: &[f64], nx: usize, ny: usize) -> Vec<f64> {
+        let mut out = vec![f64::NAN; nx * ny];
+        for (n, &v) in self.nodes.iter().zip(values) {
+            if n.x >= 0.0 && n.y >= 0.0 && (n.x as usize) < nx && (n.y as usize) < ny {
+                out[n.y as usize * nx + n.x as usize] = v;
+            }
+        }
+        out
     }
 }

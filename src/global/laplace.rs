@@ -69,8 +69,14 @@ impl SparseFactor {
         let mut perm_inv = vec![0usize; n];
         {
             let mut mem = MemBuffer::new(amd::order_scratch::<usize>(n, nnz));
-            amd::order(&mut perm, &mut perm_inv, sym, amd::Control::default(), MemStack::new(&mut mem))
-                .map_err(|e| Error::data(format!("AMD ordering failed: {e:?}")))?;
+            amd::order(
+                &mut perm,
+                &mut perm_inv,
+                sym,
+                amd::Control::default(),
+                MemStack::new(&mut mem),
+            )
+            .map_err(|e| Error::data(format!("AMD ordering failed: {e:?}")))?;
         }
         // Permuted upper triangle: entry (r, c) goes to (inv[r], inv[c]), swapped if needed.
         let mut pt = Vec::with_capacity(nnz);
@@ -102,7 +108,10 @@ impl SparseFactor {
         };
         let mut values = vec![0.0f64; symbolic.len_val()];
         {
-            let mut mem = MemBuffer::new(simplicial::factorize_simplicial_numeric_llt_scratch::<usize, f64>(n));
+            let mut mem = MemBuffer::new(simplicial::factorize_simplicial_numeric_llt_scratch::<
+                usize,
+                f64,
+            >(n));
             simplicial::factorize_simplicial_numeric_llt::<usize, f64>(
                 &mut values,
                 SparseColMatRef::new(psym, &pva),
@@ -110,17 +119,31 @@ impl SparseFactor {
                 &symbolic,
                 MemStack::new(&mut mem),
             )
-            .map_err(|e| Error::data(format!("the Hessian at the mode is not positive definite ({e:?})")))?;
+            .map_err(|e| {
+                Error::data(format!(
+                    "the Hessian at the mode is not positive definite ({e:?})"
+                ))
+            })?;
         }
         let col_ptr = symbolic.col_ptr().to_vec();
         let row_idx = symbolic.row_idx().to_vec();
         // Check the layout we rely on: the diagonal first in each column.
         for j in 0..n {
             if col_ptr[j] == col_ptr[j + 1] || row_idx[col_ptr[j]] != j {
-                return Err(Error::data("unexpected Cholesky factor layout (diagonal not first)"));
+                return Err(Error::data(
+                    "unexpected Cholesky factor layout (diagonal not first)",
+                ));
             }
         }
-        Ok(SparseFactor { n, perm, perm_inv, col_ptr, row_idx, values, nnz_h: nnz })
+        Ok(SparseFactor {
+            n,
+            perm,
+            perm_inv,
+            col_ptr,
+            row_idx,
+            values,
+            nnz_h: nnz,
+        })
     }
 
     /// Non-zeros of L.
@@ -220,7 +243,9 @@ impl SparseFactor {
 
     /// ln det H = 2 Σ ln L_jj.
     pub fn log_det(&self) -> f64 {
-        (0..self.n).map(|j| 2.0 * self.values[self.col_ptr[j]].ln()).sum()
+        (0..self.n)
+            .map(|j| 2.0 * self.values[self.col_ptr[j]].ln())
+            .sum()
     }
 }
 
@@ -236,7 +261,10 @@ pub struct LaplaceConfig {
 
 impl Default for LaplaceConfig {
     fn default() -> Self {
-        LaplaceConfig { max_newton_steps: 20, tol_grad: 1e-8 }
+        LaplaceConfig {
+            max_newton_steps: 20,
+            tol_grad: 1e-8,
+        }
     }
 }
 
@@ -255,6 +283,8 @@ pub struct LaplaceReport {
     pub nnz_hessian: usize,
     /// Non-zeros of the Cholesky factor.
     pub nnz_factor: usize,
+    /// Shift added to ln s and ln τ by the degrees-of-freedom correction (0 if none).
+    pub dof_shift: f64,
     /// Wall time, seconds (polishing, factorisation and marginal variances).
     pub time_s: f64,
 }
@@ -317,7 +347,11 @@ pub fn laplace(model: &Model, theta: Vec<f64>, cfg: &LaplaceConfig) -> Result<La
         }
         factor = fisher_factor(model, &th)?;
     }
-    let sd: Vec<f64> = factor.inverse_diagonal().into_iter().map(f64::sqrt).collect();
+    let sd: Vec<f64> = factor
+        .inverse_diagonal()
+        .into_iter()
+        .map(f64::sqrt)
+        .collect();
     let report = LaplaceReport {
         newton_steps: steps,
         grad_norm: norm(&g),
@@ -325,7 +359,54 @@ pub fn laplace(model: &Model, theta: Vec<f64>, cfg: &LaplaceConfig) -> Result<La
         dim: n,
         nnz_hessian: factor.nnz_h,
         nnz_factor: factor.nnz_l(),
+        dof_shift: 0.0,
         time_s: t0.elapsed().as_secs_f64(),
     };
-    Ok(Laplace { mode: th, factor, sd, report })
+    let lap = Laplace {
+        mode: th,
+        factor,
+        sd,
+        report,
+    };
+    dof_correct(model, lap, t0)
+}
+
+/// Degrees-of-freedom correction of the error-model hyperparameters.
+///
+/// At the joint mode of (velocities, ln s, ln τ) the edge variances are underestimated by
+/// the fraction of edges the velocities use up: the residual sum of squares has E − V
+/// degrees of freedom, not E (E edges, V = m − 1 free velocities; the REML argument). The
+/// marginal posterior of the variance scale sits at the joint mode times E/(E − V). On the
+/// MaNGA-size synthetic graph the joint mode gave s = 0.70 where the truth is 0.806, and
+/// 0.70 · sqrt(10781/8135) = 0.806. The correction multiplies s and τ by sqrt(E/(E − V))
+/// (ln s, ln τ += ½ ln(E/(E − V))); the velocities' mode does not depend on a common
+/// variance scale for Gaussian edges (and little for Student-t ones). The Fisher factor
+/// is recomputed there. Without it the Laplace intervals are too narrow and NUTS starts
+/// many Laplace sd away from where the hyperparameters' posterior lies.
+fn dof_correct(model: &Model, mut lap: Laplace, t0: std::time::Instant) -> Result<Laplace> {
+    let e = model.edges.len() as f64;
+    let v = (model.active.len() - 1) as f64;
+    let (ls, lt) = (model.layout.log_s, model.layout.log_tau);
+    if e <= v + 1.0 || (ls.is_none() && lt.is_none()) {
+        return Ok(lap);
+    }
+    let shift = 0.5 * (e / (e - v)).ln();
+    for i in [ls, lt].into_iter().flatten() {
+        lap.mode[i] += shift;
+    }
+    lap.factor = fisher_factor(model, &lap.mode)?;
+    lap.sd = lap
+        .factor
+        .inverse_diagonal()
+        .into_iter()
+        .map(f64::sqrt)
+        .collect();
+    let mut g = vec![0.0; lap.mode.len()];
+    let lp = model.logp_grad(&lap.mode, &mut g);
+    lap.report.objective = -lp;
+    lap.report.grad_norm = norm(&g);
+    lap.report.dof_shift = shift;
+    lap.report.nnz_factor = lap.factor.nnz_l();
+    lap.report.time_s = t0.elapsed().as_secs_f64();
+    Ok(lap)
 }

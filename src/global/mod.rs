@@ -284,7 +284,10 @@ pub fn initial_map(graph: &Graph) -> Vec<f64> {
     v
 }
 
-fn summarise_scalar(chains: &[&[f64]], dg: Option<&Diagnoser>) -> (f64, f64, [f64; 5], diagnostics::ScalarDiagnostics) {
+fn summarise_scalar(
+    chains: &[&[f64]],
+    dg: Option<&Diagnoser>,
+) -> (f64, f64, [f64; 5], diagnostics::ScalarDiagnostics) {
     let mut all: Vec<f64> = chains.iter().flat_map(|c| c.iter().copied()).collect();
     let n = all.len() as f64;
     let mean = all.iter().sum::<f64>() / n;
@@ -293,7 +296,13 @@ fn summarise_scalar(chains: &[&[f64]], dg: Option<&Diagnoser>) -> (f64, f64, [f6
     let q = [0.025, 0.16, 0.5, 0.84, 0.975].map(|p| quantile_sorted(&all, p));
     let d = match dg {
         Some(dg) => dg.scalar(chains),
-        None => diagnostics::ScalarDiagnostics { rhat: f64::NAN, ess_bulk: f64::NAN, ess_tail: f64::NAN, ess_mean: f64::NAN, mcse_mean: f64::NAN },
+        None => diagnostics::ScalarDiagnostics {
+            rhat: f64::NAN,
+            ess_bulk: f64::NAN,
+            ess_tail: f64::NAN,
+            ess_mean: f64::NAN,
+            mcse_mean: f64::NAN,
+        },
     };
     (mean, sd, q, d)
 }
@@ -344,8 +353,11 @@ pub fn fit(
             nn
         ));
     }
-    if ws.grad_norm > 1e-3 && lap.report.grad_norm > 1e-3 {
-        warnings.push(format!("the optimiser did not converge (gradient norm {:.3e})", lap.report.grad_norm));
+    if ws.grad_norm > 1e-3 && lap.report.grad_norm > 1e-3 && lap.report.dof_shift == 0.0 {
+        warnings.push(format!(
+            "the optimiser did not converge (gradient norm {:.3e})",
+            lap.report.grad_norm
+        ));
     }
 
     let mut nodes = NodeSummaries {
@@ -368,7 +380,13 @@ pub fn fit(
             // Analytic Gaussian summaries; draws from the approximation for the outputs.
             let (s, _) = model.scale_floor(&lap.mode);
             let vmode = model.node_velocities(&lap.mode, None);
-            let zq = [-1.959963984540054, -0.994457883209753, 0.0, 0.994457883209753, 1.959963984540054];
+            let zq = [
+                -1.959963984540054,
+                -0.994457883209753,
+                0.0,
+                0.994457883209753,
+                1.959963984540054,
+            ];
             let cref = s * model.omega_unit[model.ref_active];
             for (k, &node) in model.active.iter().enumerate() {
                 let var_w = model.layout.vel[k].map_or(0.0, |i| lap.sd[i].powi(2));
@@ -388,19 +406,27 @@ pub fn fit(
                 nodes.q975[node] = q[4];
             }
             let nd = cfg.nuts.draws as usize;
-            let mut rng = rand::rngs::StdRng::seed_from_u64(nuts::mix_seed(cfg.nuts.seed, u64::MAX));
+            let mut rng =
+                rand::rngs::StdRng::seed_from_u64(nuts::mix_seed(cfg.nuts.seed, u64::MAX));
             let dim = model.dim();
-            let (mut z, mut d, mut work, mut th) = (vec![0.0; dim], vec![0.0; dim], vec![0.0; dim], vec![0.0; dim]);
+            let (mut z, mut d, mut work, mut th) = (
+                vec![0.0; dim],
+                vec![0.0; dim],
+                vec![0.0; dim],
+                vec![0.0; dim],
+            );
             let mut xi = vec![0.0; m];
             let mut vel = Vec::with_capacity(nd * m);
             let mut hyp = Vec::with_capacity(nd * nh);
             for _ in 0..nd {
-                z.iter_mut().for_each(|x| *x = StandardNormal.sample(&mut rng));
+                z.iter_mut()
+                    .for_each(|x| *x = StandardNormal.sample(&mut rng));
                 factor.unwhiten(&z, &mut d, &mut work);
                 for i in 0..dim {
                     th[i] = lap.mode[i] + d[i];
                 }
-                xi.iter_mut().for_each(|x| *x = StandardNormal.sample(&mut rng));
+                xi.iter_mut()
+                    .for_each(|x| *x = StandardNormal.sample(&mut rng));
                 let v = model.node_velocities(&th, Some(&xi));
                 vel.extend(model.active.iter().map(|&node| v[node]));
                 hyp.extend(slots.iter().map(|(_, i, f)| f(th[*i])));
@@ -409,10 +435,17 @@ pub fn fit(
                 .iter()
                 .map(|(name, i, f)| {
                     let (mu, sd) = (lap.mode[*i], lap.sd[*i]);
-                    let (a, b) = (f(mu - 1.959963984540054 * sd), f(mu + 1.959963984540054 * sd));
-                    let col: Vec<f64> = (0..nd).map(|d| hyp[d * nh + slots.iter().position(|s| s.1 == *i).unwrap()]).collect();
+                    let (a, b) = (
+                        f(mu - 1.959963984540054 * sd),
+                        f(mu + 1.959963984540054 * sd),
+                    );
+                    let col: Vec<f64> = (0..nd)
+                        .map(|d| hyp[d * nh + slots.iter().position(|s| s.1 == *i).unwrap()])
+                        .collect();
                     let mean = col.iter().sum::<f64>() / nd.max(1) as f64;
-                    let sdv = (col.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (nd.max(2) - 1) as f64).sqrt();
+                    let sdv = (col.iter().map(|x| (x - mean).powi(2)).sum::<f64>()
+                        / (nd.max(2) - 1) as f64)
+                        .sqrt();
                     HyperSummary {
                         name: name.to_string(),
                         mean,
@@ -447,10 +480,22 @@ pub fn fit(
             let per_node: Vec<(f64, f64, [f64; 5], diagnostics::ScalarDiagnostics)> = (0..m)
                 .into_par_iter()
                 .map(|k| {
-                    let cols: Vec<Vec<f64>> =
-                        (0..nc).map(|c| (0..nd).map(|d| out.velocities[(c * nd + d) * m + k]).collect()).collect();
+                    let cols: Vec<Vec<f64>> = (0..nc)
+                        .map(|c| {
+                            (0..nd)
+                                .map(|d| out.velocities[(c * nd + d) * m + k])
+                                .collect()
+                        })
+                        .collect();
                     let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
-                    summarise_scalar(&refs, if k == model.ref_active { None } else { Some(&dg) })
+                    summarise_scalar(
+                        &refs,
+                        if k == model.ref_active {
+                            None
+                        } else {
+                            Some(&dg)
+                        },
+                    )
                 })
                 .collect();
             for (k, &node) in model.active.iter().enumerate() {
@@ -469,8 +514,9 @@ pub fn fit(
             }
             let hypers: Vec<HyperSummary> = (0..nh)
                 .map(|h| {
-                    let cols: Vec<Vec<f64>> =
-                        (0..nc).map(|c| (0..nd).map(|d| out.hypers[(c * nd + d) * nh + h]).collect()).collect();
+                    let cols: Vec<Vec<f64>> = (0..nc)
+                        .map(|c| (0..nd).map(|d| out.hypers[(c * nd + d) * nh + h]).collect())
+                        .collect();
                     let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
                     let (mean, sd, q, d) = summarise_scalar(&refs, Some(&dg));
                     HyperSummary {
@@ -486,10 +532,21 @@ pub fn fit(
                     }
                 })
                 .collect();
-            let fin = |v: &Vec<f64>| v.iter().copied().filter(|x| x.is_finite()).collect::<Vec<f64>>();
-            let min_ess_bulk = fin(&nodes.ess_bulk).into_iter().fold(f64::INFINITY, f64::min);
-            let min_ess_tail = fin(&nodes.ess_tail).into_iter().fold(f64::INFINITY, f64::min);
-            let max_rhat = fin(&nodes.rhat).into_iter().fold(f64::NEG_INFINITY, f64::max);
+            let fin = |v: &Vec<f64>| {
+                v.iter()
+                    .copied()
+                    .filter(|x| x.is_finite())
+                    .collect::<Vec<f64>>()
+            };
+            let min_ess_bulk = fin(&nodes.ess_bulk)
+                .into_iter()
+                .fold(f64::INFINITY, f64::min);
+            let min_ess_tail = fin(&nodes.ess_tail)
+                .into_iter()
+                .fold(f64::INFINITY, f64::min);
+            let max_rhat = fin(&nodes.rhat)
+                .into_iter()
+                .fold(f64::NEG_INFINITY, f64::max);
             let divergences: u64 = out.chains.iter().map(|c| c.divergences).sum();
             let ss = SamplerSummary {
                 settings: cfg.nuts,
@@ -504,7 +561,10 @@ pub fn fit(
             // Warnings.
             let n_rhat = nodes.rhat.iter().filter(|&&r| r > cfg.rhat_warn).count();
             if n_rhat > 0 {
-                warnings.push(format!("{n_rhat} velocities have R-hat > {} (max {:.4})", cfg.rhat_warn, max_rhat));
+                warnings.push(format!(
+                    "{n_rhat} velocities have R-hat > {} (max {:.4})",
+                    cfg.rhat_warn, max_rhat
+                ));
             }
             let n_ess = (0..nn)
                 .filter(|&i| nodes.ess_bulk[i] < cfg.ess_warn || nodes.ess_tail[i] < cfg.ess_warn)
@@ -516,7 +576,8 @@ pub fn fit(
                 ));
             }
             for h in &hypers {
-                if h.rhat > cfg.rhat_warn || h.ess_bulk < cfg.ess_warn || h.ess_tail < cfg.ess_warn {
+                if h.rhat > cfg.rhat_warn || h.ess_bulk < cfg.ess_warn || h.ess_tail < cfg.ess_warn
+                {
                     warnings.push(format!(
                         "hyperparameter {} mixes poorly (R-hat {:.4}, bulk ESS {:.0}, tail ESS {:.0})",
                         h.name, h.rhat, h.ess_bulk, h.ess_tail
@@ -531,7 +592,10 @@ pub fn fit(
                     warnings.push(format!("chain {c}: E-BFMI {:.2} < 0.3", st.ebfmi));
                 }
                 if st.max_depth_hits > 0 {
-                    warnings.push(format!("chain {c}: {} draws hit the maximum tree depth", st.max_depth_hits));
+                    warnings.push(format!(
+                        "chain {c}: {} draws hit the maximum tree depth",
+                        st.max_depth_hits
+                    ));
                 }
             }
             // θ at the posterior mean of the hyperparameters and velocities for the PPC.
@@ -564,7 +628,10 @@ pub fn fit(
     let t3 = std::time::Instant::now();
     let ppc = ppc::ppc(&model, graph, &theta_point);
     if !ppc.outliers.is_empty() {
-        warnings.push(format!("{} edges flagged as outliers by the posterior predictive checks", ppc.outliers.len()));
+        warnings.push(format!(
+            "{} edges flagged as outliers by the posterior predictive checks",
+            ppc.outliers.len()
+        ));
     }
     timings.summaries_s += t3.elapsed().as_secs_f64();
     if cfg.method == Method::Laplace {
@@ -584,5 +651,11 @@ pub fn fit(
         warnings,
         timings,
     };
-    Ok(FitResult { summary, nodes, draws, model, theta_point })
+    Ok(FitResult {
+        summary,
+        nodes,
+        draws,
+        model,
+        theta_point,
+    })
 }

@@ -11,7 +11,10 @@
 
 use std::sync::Arc;
 
-use nuts_rs::{Chain, CpuLogpFunc, CpuMath, CpuMathError, DiagNutsSettings, HasDims, KineticEnergyKind, LogpError, Settings};
+use nuts_rs::{
+    Chain, CpuLogpFunc, CpuMath, CpuMathError, DiagNutsSettings, HasDims, KineticEnergyKind,
+    LogpError, Settings,
+};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
@@ -50,6 +53,10 @@ pub struct NutsConfig {
     pub max_depth: u64,
     /// Integrator. Default leapfrog.
     pub integrator: Integrator,
+    /// Step-size jitter: each draw's step is multiplied by a uniform factor in
+    /// [1 − j, 1 + j] (0 ≤ j < 1; 0 = none). Breaks the periodicity of nearly exact
+    /// trajectories (the `exact-normal` integrator). Default 0.
+    pub step_jitter: f64,
 }
 
 impl Default for NutsConfig {
@@ -62,6 +69,7 @@ impl Default for NutsConfig {
             target_accept: 0.8,
             max_depth: 10,
             integrator: Integrator::Leapfrog,
+            step_jitter: 0.0,
         }
     }
 }
@@ -139,7 +147,10 @@ struct WhitenedLogp {
 impl HasDims for WhitenedLogp {
     fn dim_sizes(&self) -> std::collections::HashMap<String, u64> {
         std::collections::HashMap::from([
-            ("unconstrained_parameter".to_string(), self.mode.len() as u64),
+            (
+                "unconstrained_parameter".to_string(),
+                self.mode.len() as u64,
+            ),
             ("dim".to_string(), self.mode.len() as u64),
         ])
     }
@@ -167,7 +178,11 @@ impl CpuLogpFunc for WhitenedLogp {
         Ok(lp)
     }
 
-    fn expand_vector<R>(&mut self, _rng: &mut R, array: &[f64]) -> std::result::Result<Vec<f64>, CpuMathError>
+    fn expand_vector<R>(
+        &mut self,
+        _rng: &mut R,
+        array: &[f64],
+    ) -> std::result::Result<Vec<f64>, CpuMathError>
     where
         R: rand::Rng + ?Sized,
     {
@@ -177,7 +192,10 @@ impl CpuLogpFunc for WhitenedLogp {
 
 /// A 64-bit mix (splitmix64) to derive per-chain seeds.
 pub fn mix_seed(seed: u64, stream: u64) -> u64 {
-    let mut z = seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
+    let mut z = seed
+        ^ stream
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(0xD1B5_4A32_D192_ED03);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -195,10 +213,16 @@ pub fn sample(
         return Err(Error::config("--chains and --draws must be at least 1"));
     }
     if !(cfg.target_accept > 0.0 && cfg.target_accept < 1.0) {
-        return Err(Error::config(format!("--target-accept must be in (0, 1), got {}", cfg.target_accept)));
+        return Err(Error::config(format!(
+            "--target-accept must be in (0, 1), got {}",
+            cfg.target_accept
+        )));
     }
     if cfg.max_depth == 0 || cfg.max_depth > 20 {
-        return Err(Error::config(format!("--max-depth must be in 1..=20, got {}", cfg.max_depth)));
+        return Err(Error::config(format!(
+            "--max-depth must be in 1..=20, got {}",
+            cfg.max_depth
+        )));
     }
     let t0 = std::time::Instant::now();
     let dim = mode.len();
@@ -216,6 +240,15 @@ pub fn sample(
         ..Default::default()
     };
     settings.adapt_options.step_size_settings.target_accept = cfg.target_accept;
+    if !(0.0..1.0).contains(&cfg.step_jitter) {
+        return Err(Error::config(format!(
+            "step jitter must be in [0, 1), got {}",
+            cfg.step_jitter
+        )));
+    }
+    if cfg.step_jitter > 0.0 {
+        settings.adapt_options.step_size_settings.jitter = Some(cfg.step_jitter);
+    }
     settings.trajectory_kind = match cfg.integrator {
         Integrator::Leapfrog => KineticEnergyKind::Euclidean,
         Integrator::ExactNormal => KineticEnergyKind::ExactNormal,
@@ -241,13 +274,16 @@ pub fn sample(
                 0.5 * x
             })
             .collect();
-        chain.set_position(&z0).map_err(|e| Error::data(format!("sampler start failed: {e}")))?;
+        chain
+            .set_position(&z0)
+            .map_err(|e| Error::data(format!("sampler start failed: {e}")))?;
         let total = cfg.tune + cfg.draws;
         let nd = cfg.draws as usize;
         let mut vel = Vec::with_capacity(nd * m);
         let mut hyp = Vec::with_capacity(nd * nh);
         let mut energies = Vec::with_capacity(nd);
-        let (mut div, mut depth_sum, mut depth_hits, mut grads, mut step) = (0u64, 0u64, 0u64, 0u64, f64::NAN);
+        let (mut div, mut depth_sum, mut depth_hits, mut grads, mut step) =
+            (0u64, 0u64, 0u64, 0u64, f64::NAN);
         let mut theta = vec![0.0; dim];
         let mut work = vec![0.0; dim];
         let mut xi = vec![0.0; m];
@@ -257,8 +293,9 @@ pub fn sample(
             if !tuning && t_sample.is_none() {
                 t_sample = Some(std::time::Instant::now());
             }
-            let (z, _, stats, prog) =
-                chain.expanded_draw().map_err(|e| Error::data(format!("sampler failed in chain {c}: {e}")))?;
+            let (z, _, stats, prog) = chain
+                .expanded_draw()
+                .map_err(|e| Error::data(format!("sampler failed in chain {c}: {e}")))?;
             if !tuning {
                 if prog.diverging {
                     div += 1;
@@ -287,7 +324,13 @@ pub fn sample(
                 hyp.extend(slots.iter().map(|(_, i, f)| f(theta[*i])));
             }
             if let Some(p) = progress {
-                p(ProgressUpdate { chain: c, done: it + 1, total, tuning, divergences: div });
+                p(ProgressUpdate {
+                    chain: c,
+                    done: it + 1,
+                    total,
+                    tuning,
+                    divergences: div,
+                });
             }
         }
         let ebfmi = {
@@ -309,7 +352,12 @@ pub fn sample(
             ebfmi,
             mean_gradients: grads as f64 / nd as f64,
         };
-        Ok((vel, hyp, st, t_sample.map_or(0.0, |t| t.elapsed().as_secs_f64())))
+        Ok((
+            vel,
+            hyp,
+            st,
+            t_sample.map_or(0.0, |t| t.elapsed().as_secs_f64()),
+        ))
     };
     let results: Vec<Result<(Vec<f64>, Vec<f64>, ChainStats, f64)>> =
         (0..cfg.chains).into_par_iter().map(run_chain).collect();

@@ -90,8 +90,17 @@ pub fn ppc(model: &Model, graph: &Graph, theta: &[f64]) -> PpcSummary {
         }
     }
     let ne = model.edges.len();
-    let sig: Vec<f64> = model.edges.iter().map(|e| model.edge_sigma(theta, e)).collect();
-    let z: Vec<f64> = model.edges.iter().zip(&sig).map(|(e, s)| (e.d - (w[e.b] - w[e.a])) / s).collect();
+    let sig: Vec<f64> = model
+        .edges
+        .iter()
+        .map(|e| model.edge_sigma(theta, e))
+        .collect();
+    let z: Vec<f64> = model
+        .edges
+        .iter()
+        .zip(&sig)
+        .map(|(e, s)| (e.d - (w[e.b] - w[e.a])) / s)
+        .collect();
     let thr = model.spec.ppc.outlier_z;
     // Triangles: adjacency (neighbour, model edge) sorted by neighbour; first edge of a pair.
     let mut adj: Vec<Vec<(usize, usize)>> = vec![Vec::new(); m];
@@ -130,7 +139,8 @@ pub fn ppc(model: &Model, graph: &Graph, theta: &[f64]) -> PpcSummary {
                     if x > v {
                         let (euw, evw) = (au[i].1, av[j].1);
                         let c = signed(euv, u) + signed(evw, v) + signed(euw, x);
-                        let cz = c / (sig[euv].powi(2) + sig[evw].powi(2) + sig[euw].powi(2)).sqrt();
+                        let cz =
+                            c / (sig[euv].powi(2) + sig[evw].powi(2) + sig[euw].powi(2)).sqrt();
                         n_tri += 1;
                         c2 += cz * cz;
                         let fail = cz.abs() > thr;
@@ -194,11 +204,24 @@ pub fn ppc(model: &Model, graph: &Graph, theta: &[f64]) -> PpcSummary {
         frac_abs_gt3: absz.iter().filter(|&&x| x > 3.0).count() as f64 / nf,
         n_triangles: n_tri,
         triangles_truncated: truncated,
-        closure_rms: if n_tri > 0 { (c2 / n_tri as f64).sqrt() } else { f64::NAN },
-        closure_frac_failed: if n_tri > 0 { n_fail as f64 / n_tri as f64 } else { f64::NAN },
+        closure_rms: if n_tri > 0 {
+            (c2 / n_tri as f64).sqrt()
+        } else {
+            f64::NAN
+        },
+        closure_frac_failed: if n_tri > 0 {
+            n_fail as f64 / n_tri as f64
+        } else {
+            f64::NAN
+        },
         outlier_z: thr,
         outliers,
         outliers_by_kind: by_kind,
-        residuals: model.edges.iter().zip(&z).map(|(e, &zz)| (e.graph_edge, zz)).collect(),
+        residuals: model
+            .edges
+            .iter()
+            .zip(&z)
+            .map(|(e, &zz)| (e.graph_edge, zz))
+            .collect(),
     }
 }

@@ -137,10 +137,22 @@ pub fn synthetic_graph(cfg: &SynthConfig, seed: u64) -> Synth {
         (-major.0 * a1, -major.1 * a1),
         (minor.0 * a2, minor.1 * a2),
         (-minor.0 * a2, -minor.1 * a2),
-        ((major.0 + minor.0) * s45 * a3, (major.1 + minor.1) * s45 * a3),
-        (-(major.0 + minor.0) * s45 * a3, -(major.1 + minor.1) * s45 * a3),
-        ((major.0 - minor.0) * s45 * a3, (major.1 - minor.1) * s45 * a3),
-        (-(major.0 - minor.0) * s45 * a3, -(major.1 - minor.1) * s45 * a3),
+        (
+            (major.0 + minor.0) * s45 * a3,
+            (major.1 + minor.1) * s45 * a3,
+        ),
+        (
+            -(major.0 + minor.0) * s45 * a3,
+            -(major.1 + minor.1) * s45 * a3,
+        ),
+        (
+            (major.0 - minor.0) * s45 * a3,
+            (major.1 - minor.1) * s45 * a3,
+        ),
+        (
+            -(major.0 - minor.0) * s45 * a3,
+            -(major.1 - minor.1) * s45 * a3,
+        ),
     ];
     for (dx, dy) in dirs {
         anchors.push(nearest(c + dx, c + dy));
@@ -165,9 +177,17 @@ pub fn synthetic_graph(cfg: &SynthConfig, seed: u64) -> Synth {
     for (i, &(x, y)) in pos.iter().enumerate() {
         let (v, rr) = vel(x, y);
         v_true.push(v - v0);
-        nodes.push(Node { x, y, snr: cfg.snr0 * (-rr / 25.0).exp(), patch: Some(patch[i]) });
+        nodes.push(Node {
+            x,
+            y,
+            snr: cfg.snr0 * (-rr / 25.0).exp(),
+            patch: Some(patch[i]),
+        });
     }
-    let noise: Vec<f64> = nodes.iter().map(|n| cfg.noise_kms_at_snr1 / n.snr).collect();
+    let noise: Vec<f64> = nodes
+        .iter()
+        .map(|n| cfg.noise_kms_at_snr1 / n.snr)
+        .collect();
     let eta: Vec<f64> = noise
         .iter()
         .map(|&ni| {
@@ -189,8 +209,24 @@ pub fn synthetic_graph(cfg: &SynthConfig, seed: u64) -> Synth {
             dv += cfg.corrupt_kms;
         }
         let sigma = sd * (chi.sample(&mut rng) / cfg.sigma_dof).sqrt() * cfg.sigma_bias;
-        edges.push(Edge { a, b, dv_kms: dv, sigma_kms: sigma, n_bins_pass: 4, kind });
+        edges.push(Edge {
+            a,
+            b,
+            dv_kms: dv,
+            sigma_kms: sigma,
+            n_bins_pass: 4,
+            kind,
+        });
         corrupted.push(bad);
     }
-    Synth { graph: Graph { nodes, edges, reference: centre }, v_true, corrupted, anchors }
+    Synth {
+        graph: Graph {
+            nodes,
+            edges,
+            reference: centre,
+        },
+        v_true,
+        corrupted,
+        anchors,
+    }
 }

@@ -1,7 +1,7 @@
 //! Warm start: the posterior mode by L-BFGS (argmin), from an initial map.
 //!
 //! As in argmin, the problem (cost and gradient of the negative log posterior, [`Objective`])
-//! is separate from the solver (L-BFGS with a backtracking Armijo line search) and the executor.
+//! is separate from the solver (L-BFGS with a Moré–Thuente line search) and the executor.
 //!
 //! The graph makes the problem badly conditioned (velocities far from the reference are
 //! tied to it through chains of edges; plain L-BFGS needed ~600 iterations on the MaNGA-size
@@ -10,8 +10,7 @@
 //! problem is then exactly isotropic and one line search finds the mode.
 
 use argmin::core::{CostFunction, Executor, Gradient, State};
-use argmin::solver::linesearch::condition::ArmijoCondition;
-use argmin::solver::linesearch::BacktrackingLineSearch;
+use argmin::solver::linesearch::MoreThuenteLineSearch;
 use argmin::solver::quasinewton::LBFGS;
 use serde::{Deserialize, Serialize};
 
@@ -23,20 +22,26 @@ use crate::{Error, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct WarmStartConfig {
-    /// Maximum L-BFGS iterations. Default 5000.
+    /// Maximum L-BFGS iterations (all rounds). Default 300.
     pub max_iters: u64,
     /// L-BFGS history length (pairs of vectors). Default 20.
     pub memory: usize,
     /// Iterations per round; each round refreshes the Fisher preconditioner. Default 25.
     pub iters_per_round: u64,
     /// Stop when the Euclidean norm of the gradient in the preconditioned coordinates
-    /// (dimensionless: in units of the posterior sd) is below this. Default 1e-6.
+    /// (dimensionless: in units of the posterior sd) is below this. Default 1e-3: the
+    /// Laplace step's Fisher-scoring iterations then polish the mode to 1e-8.
     pub tol_grad: f64,
 }
 
 impl Default for WarmStartConfig {
     fn default() -> Self {
-        WarmStartConfig { max_iters: 5000, memory: 20, iters_per_round: 25, tol_grad: 1e-6 }
+        WarmStartConfig {
+            max_iters: 300,
+            memory: 20,
+            iters_per_round: 25,
+            tol_grad: 1e-3,
+        }
     }
 }
 
@@ -109,12 +114,18 @@ fn norm(g: &[f64]) -> f64 {
 }
 
 /// Runs preconditioned L-BFGS from `theta0`; returns the mode and the report.
-pub fn warm_start(model: &Model, theta0: Vec<f64>, cfg: &WarmStartConfig) -> Result<(Vec<f64>, WarmStartReport)> {
+pub fn warm_start(
+    model: &Model,
+    theta0: Vec<f64>,
+    cfg: &WarmStartConfig,
+) -> Result<(Vec<f64>, WarmStartReport)> {
     let t0 = std::time::Instant::now();
     let mut g = vec![0.0; theta0.len()];
     let lp0 = model.logp_grad(&theta0, &mut g);
     if !lp0.is_finite() {
-        return Err(Error::data("the log posterior is not finite at the initial map"));
+        return Err(Error::data(
+            "the log posterior is not finite at the initial map",
+        ));
     }
     // Rounds of L-BFGS, each preconditioned by the Fisher information at its start point:
     // the preconditioner is refreshed as the hyperparameters (and the Student-t weights)
@@ -125,28 +136,44 @@ pub fn warm_start(model: &Model, theta0: Vec<f64>, cfg: &WarmStartConfig) -> Res
     let per_round = cfg.iters_per_round.max(1);
     while iterations < cfg.max_iters {
         let factor = fisher_factor(model, &theta)?;
-        // Backtracking (Armijo): in these coordinates the unit step is nearly always right,
-        // and Moré–Thuente spent ~40 evaluations per iteration on the Student-t models.
-        let ls = BacktrackingLineSearch::new(
-            ArmijoCondition::new(1e-4).map_err(|e| Error::config(format!("warm start line search: {e}")))?,
-        );
+        let ls = MoreThuenteLineSearch::new();
         let solver = LBFGS::new(ls, cfg.memory.max(1))
             .with_tolerance_grad(cfg.tol_grad)
             .and_then(|s| s.with_tolerance_cost(0.0))
             .map_err(|e| Error::config(format!("warm start settings: {e}")))?;
         let budget = per_round.min(cfg.max_iters - iterations);
         let start = theta.clone();
-        let obj = Objective { model, theta0: &start, factor: &factor };
+        let obj = Objective {
+            model,
+            theta0: &start,
+            factor: &factor,
+        };
         let res = Executor::new(obj, solver)
-            .configure(|state| state.param(vec![0.0; start.len()]).max_iters(budget).counting(true))
+            .configure(|state| {
+                state
+                    .param(vec![0.0; start.len()])
+                    .max_iters(budget)
+                    .counting(true)
+            })
             .run();
-        let obj = Objective { model, theta0: &start, factor: &factor };
+        let obj = Objective {
+            model,
+            theta0: &start,
+            factor: &factor,
+        };
         let (z, it, status) = match res {
             Ok(r) => {
                 let st = r.state();
                 evals += st.get_func_counts().values().sum::<u64>();
-                let z = st.get_best_param().cloned().unwrap_or_else(|| vec![0.0; start.len()]);
-                (z, st.get_iter(), format!("{:?}", st.get_termination_status()))
+                let z = st
+                    .get_best_param()
+                    .cloned()
+                    .unwrap_or_else(|| vec![0.0; start.len()]);
+                (
+                    z,
+                    st.get_iter(),
+                    format!("{:?}", st.get_termination_status()),
+                )
             }
             Err(e) => return Err(Error::data(format!("the warm-start optimiser failed: {e}"))),
         };

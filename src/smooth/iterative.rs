@@ -234,7 +234,11 @@ impl Smoother for IterativeSmoother {
             let p = k0 + k as i64;
             let c = if p >= 0 && p < n {
                 let a = if usable[p as usize] { 1.0 - f } else { 0.0 };
-                let b = if f > 0.0 && p + 1 < n && usable[p as usize + 1] { f } else { 0.0 };
+                let b = if f > 0.0 && p + 1 < n && usable[p as usize + 1] {
+                    f
+                } else {
+                    0.0
+                };
                 a + b
             } else {
                 0.0

@@ -114,7 +114,10 @@ impl SmoothConfig {
             )));
         }
         if self.n_iter > 10_000 {
-            return Err(Error::config(format!("n_iter must be at most 10000, got {}", self.n_iter)));
+            return Err(Error::config(format!(
+                "n_iter must be at most 10000, got {}",
+                self.n_iter
+            )));
         }
         if !(self.kernel_trunc.is_finite() && self.kernel_trunc >= 1.0 && self.kernel_trunc <= 20.0)
         {
@@ -235,7 +238,13 @@ pub trait Smoother: Send + Sync + std::fmt::Debug {
     fn eval_at_pixels(&self) -> Vec<f64> {
         let g = self.grid();
         (0..g.len())
-            .map(|i| if g.usable[i] { self.eval_u(g.u[i]).unwrap_or(f64::NAN) } else { f64::NAN })
+            .map(|i| {
+                if g.usable[i] {
+                    self.eval_u(g.u[i]).unwrap_or(f64::NAN)
+                } else {
+                    f64::NAN
+                }
+            })
             .collect()
     }
 }
@@ -262,7 +271,9 @@ impl LogGrid {
     pub fn new(wave_aa: &[f64], usable: &[bool]) -> Result<LogGrid> {
         let n = wave_aa.len();
         if n < 4 {
-            return Err(Error::data(format!("a spectrum needs at least 4 pixels, got {n}")));
+            return Err(Error::data(format!(
+                "a spectrum needs at least 4 pixels, got {n}"
+            )));
         }
         if usable.len() != n {
             return Err(Error::data("usable flags and wavelengths differ in length"));
@@ -305,7 +316,13 @@ impl LogGrid {
             let h = steps[steps.len() / 2];
             (h, wave_aa.iter().map(|w| (w.ln() - x0) / h).collect())
         };
-        Ok(LogGrid { x0, h, u, uniform, usable: usable.to_vec() })
+        Ok(LogGrid {
+            x0,
+            h,
+            u,
+            uniform,
+            usable: usable.to_vec(),
+        })
     }
 
     /// Number of pixels.
@@ -354,7 +371,11 @@ impl LogGrid {
     #[inline]
     pub fn coverage(&self, k: usize, f: f64) -> f64 {
         let a = if self.usable[k] { 1.0 - f } else { 0.0 };
-        let b = if f > 0.0 && k + 1 < self.usable.len() && self.usable[k + 1] { f } else { 0.0 };
+        let b = if f > 0.0 && k + 1 < self.usable.len() && self.usable[k + 1] {
+            f
+        } else {
+            0.0
+        };
         a + b
     }
 }
@@ -408,7 +429,9 @@ impl Smoother for SmoothModel {
 pub(crate) fn check_inputs(grid: &LogGrid, flux: &[f64], weight: &[f64]) -> Result<usize> {
     let n = grid.len();
     if flux.len() != n || weight.len() != n {
-        return Err(Error::data("flux, weights and wavelengths differ in length"));
+        return Err(Error::data(
+            "flux, weights and wavelengths differ in length",
+        ));
     }
     let mut m = 0;
     for i in 0..n {
@@ -423,7 +446,9 @@ pub(crate) fn check_inputs(grid: &LogGrid, flux: &[f64], weight: &[f64]) -> Resu
         }
     }
     if m < 4 {
-        return Err(Error::data(format!("only {m} usable pixels: at least 4 are needed to smooth")));
+        return Err(Error::data(format!(
+            "only {m} usable pixels: at least 4 are needed to smooth"
+        )));
     }
     Ok(m)
 }

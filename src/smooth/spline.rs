@@ -74,7 +74,15 @@ impl SplineSmoother {
         } else {
             find_alpha(&solver, &y, target)?
         };
-        Ok(SplineSmoother { grid, t, g: fit.g, gam: fit.gam, knot_of, alpha, chi2: fit.chi2 })
+        Ok(SplineSmoother {
+            grid,
+            t,
+            g: fit.g,
+            gam: fit.gam,
+            knot_of,
+            alpha,
+            chi2: fit.chi2,
+        })
     }
 
     /// The multiplier α of the penalised fit (0 = interpolating spline).
@@ -92,16 +100,16 @@ impl SplineSmoother {
         self.t.len()
     }
 
-    /// The knot interval `j` (knots j, j+1) that holds pixel interval `k` (pixels k, k+1).
-    fn interval_of(&self, k: usize) -> Option<usize> {
-        if self.grid.usable[k] {
-            return Some(self.knot_of[k] as usize);
+    /// dg/du at knot `j`.
+    fn slope_at(&self, j: usize) -> f64 {
+        let m = self.t.len();
+        if j + 1 < m {
+            let h = self.t[j + 1] - self.t[j];
+            (self.g[j + 1] - self.g[j]) / h - h * (2.0 * self.gam[j] + self.gam[j + 1]) / 6.0
+        } else {
+            let h = self.t[j] - self.t[j - 1];
+            (self.g[j] - self.g[j - 1]) / h + h * (self.gam[j - 1] + 2.0 * self.gam[j]) / 6.0
         }
-        let next = *self.knot_of.get(k + 1)?;
-        if next == u32::MAX || next == 0 {
-            return None;
-        }
-        Some(next as usize - 1)
     }
 
     #[inline]
@@ -125,14 +133,25 @@ impl Smoother for SplineSmoother {
         if self.grid.coverage(k, f) <= 0.0 {
             return None;
         }
-        let j = self.interval_of(k)?;
-        if f == 0.0 && self.grid.usable[k] {
-            return Some(self.g[j]);
+        let us = &self.grid.usable;
+        let next_usable = k + 1 < us.len() && us[k + 1];
+        if us[k] && (f == 0.0 || next_usable) {
+            let j = self.knot_of[k] as usize;
+            return Some(if f == 0.0 {
+                self.g[j]
+            } else {
+                self.eval_interval(j, u)
+            });
         }
-        if j + 1 >= self.t.len() {
-            return None;
-        }
-        Some(self.eval_interval(j, u))
+        // Partial coverage at the edge of a gap or of the data: first-order extrapolation from
+        // the usable side's knot (C¹ there), not the cubic across the gap, whose excursions
+        // over a long masked stretch are unconstrained.
+        let j = if us[k] {
+            self.knot_of[k] as usize
+        } else {
+            self.knot_of[k + 1] as usize
+        };
+        Some(self.g[j] + self.slope_at(j) * (u - self.t[j]))
     }
 
     fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
@@ -172,7 +191,7 @@ impl Smoother for SplineSmoother {
                 };
                 cov[k] = 1.0;
             } else if up || un {
-                // Interval at the edge of a gap: the spline across the gap, partial coverage.
+                // Interval at the edge of a gap: extrapolated from the usable side, partial coverage.
                 let u = u_start + k as f64;
                 match self.eval_u(u) {
                     Some(v) => {
@@ -212,7 +231,7 @@ impl<'a> Penalised<'a> {
         let h = &self.h;
         let w = self.w;
         let nn = m - 2; // interior knots c = 1..=m-2, stored at c-1
-        // Band of A = R + α QᵀW⁻¹Q: d (diag), e (c, c+1), f (c, c+2).
+                        // Band of A = R + α QᵀW⁻¹Q: d (diag), e (c, c+1), f (c, c+2).
         let mut d = vec![0.0; nn];
         let mut e = vec![0.0; nn];
         let mut f = vec![0.0; nn];
@@ -294,7 +313,11 @@ fn find_alpha(solver: &Penalised, y: &[f64], target: f64) -> Result<(f64, Fit)> 
     let lt = target.ln();
     let (mut xa, mut fa) = (lo.ln(), fit_lo.chi2.ln() - lt);
     let (mut xb, mut fb) = (hi.ln(), fit_hi.chi2.ln() - lt);
-    let mut best = if fa.abs() < fb.abs() { (lo, fit_lo) } else { (hi, fit_hi) };
+    let mut best = if fa.abs() < fb.abs() {
+        (lo, fit_lo)
+    } else {
+        (hi, fit_hi)
+    };
     let mut side = 0i32;
     for _ in 0..100 {
         if (best.1.chi2 / target - 1.0).abs() < 1e-4 {

@@ -103,13 +103,21 @@ pub struct LineMask {
 impl LineMask {
     /// Mask nothing.
     pub fn none() -> Self {
-        LineMask { intervals_aa: Vec::new() }
+        LineMask {
+            intervals_aa: Vec::new(),
+        }
     }
 
     /// The default mask (gas lines ± `gas_half_width_kms` at redshift `z`, sky lines ± 4 Å,
     /// nothing redder than 7700 Å).
     pub fn new(z: f64, gas_half_width_kms: f64) -> Self {
-        Self::with_config(z, &LineMaskConfig { gas_half_width_kms, ..Default::default() })
+        Self::with_config(
+            z,
+            &LineMaskConfig {
+                gas_half_width_kms,
+                ..Default::default()
+            },
+        )
     }
 
     /// The mask described by `cfg` for a galaxy at redshift `z` (gas lines at

@@ -24,11 +24,16 @@ pub struct AnchorConfig {
     pub snr_frac: f64,
     /// See `max_radius_frac`. Default 5 (DER_SNR).
     pub min_snr: f64,
+    /// See `max_radius_frac`. Default 10 km/s.
+    pub max_sigma_kms: f64,
+    /// Automatic anchors lie at least this far from the reference, spaxels (an anchor next
+    /// to the centre adds a link and no reach). Default 2.
+    pub min_radius: f64,
 }
 
 impl Default for AnchorConfig {
     fn default() -> Self {
-        Self { pa_deg: None, radii: None, max_radius_frac: 0.5, snr_frac: 0.5, min_snr: 5.0 }
+        Self { pa_deg: None, radii: None, max_radius_frac: 0.5, snr_frac: 0.5, min_snr: 5.0, max_sigma_kms: 10.0, min_radius: 2.0 }
     }
 }
 

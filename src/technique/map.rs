@@ -494,14 +494,27 @@ fn place_anchors(
                 })
             } else {
                 let extent = cands.last().map(|c| c.0).unwrap_or(0.0);
+                let anchor = |node: usize, rr: f64| Anchor {
+                    name: name.into(),
+                    node,
+                    x: positions[node].0,
+                    y: positions[node].1,
+                    radius: rr,
+                };
                 let mut chosen = None;
+                // Fallback when no candidate meets every condition: the fit candidate with the
+                // most bins passing, then the smallest spread (its record index, anchor, spectrum).
+                let mut fallback: Option<(usize, Anchor, Prepared, (usize, f64))> = None;
                 for &(rr, node) in cands.iter().rev() {
-                    if rr > acfg.max_radius_frac * extent || !(snr[node] >= snr_min) {
+                    if rr > acfg.max_radius_frac * extent || rr < acfg.min_radius || !(snr[node] >= snr_min) {
                         continue;
                     }
                     let Ok(p) = prep(node) else { continue };
                     let est = estimate_pair(ref_prep, &p, &cfg.pair);
-                    let all_pass = est.fit && est.n_bins_pass == cfg.pair.n_bins;
+                    let all_pass =
+                        est.fit && est.n_bins_pass == cfg.pair.n_bins && est.sigma_kms <= acfg.max_sigma_kms;
+                    let score = (est.n_bins_pass, est.sigma_kms);
+                    let fit = est.fit;
                     records.push(PairRecord {
                         a: reference,
                         b: node,
@@ -509,11 +522,20 @@ fn place_anchors(
                         estimate: est,
                     });
                     if all_pass {
-                        chosen = Some((
-                            Anchor { name: name.into(), node, x: positions[node].0, y: positions[node].1, radius: rr },
-                            p,
-                        ));
+                        chosen = Some((anchor(node, rr), p));
                         break;
+                    }
+                    let better = fallback
+                        .as_ref()
+                        .is_none_or(|f| score.0 > f.3 .0 || (score.0 == f.3 .0 && score.1 < f.3 .1));
+                    if fit && better {
+                        fallback = Some((records.len() - 1, anchor(node, rr), p, score));
+                    }
+                }
+                if chosen.is_none() {
+                    if let Some((k, a, p, _)) = fallback {
+                        records[k].kind = PairKind::RefAnchor;
+                        chosen = Some((a, p));
                     }
                 }
                 chosen

@@ -111,7 +111,10 @@ impl PairConfig {
     /// Check the values; one sentence naming the bad option.
     pub fn validate(&self) -> Result<()> {
         if self.n_bins == 0 || self.n_bins > 64 {
-            return Err(Error::config(format!("n_bins must be 1..64, got {}", self.n_bins)));
+            return Err(Error::config(format!(
+                "n_bins must be 1..64, got {}",
+                self.n_bins
+            )));
         }
         if let Some(e) = &self.bin_edges_aa {
             if e.len() != self.n_bins + 1 || e.windows(2).any(|w| !(w[1] > w[0])) {
@@ -148,10 +151,15 @@ impl PairConfig {
             )));
         }
         if (2.0 * self.range_kms / self.coarse_step_kms) > 1e6 {
-            return Err(Error::config("search grid too fine: over a million trial shifts"));
+            return Err(Error::config(
+                "search grid too fine: over a million trial shifts",
+            ));
         }
         if !(self.tol_kms.is_finite() && self.tol_kms > 0.0) {
-            return Err(Error::config(format!("tolerance must be positive, got {}", self.tol_kms)));
+            return Err(Error::config(format!(
+                "tolerance must be positive, got {}",
+                self.tol_kms
+            )));
         }
         if !(self.crit_scale.is_finite() && self.crit_scale >= 0.0) {
             return Err(Error::config(format!(
@@ -192,6 +200,8 @@ pub struct Prepared {
     pub flux_ref: f64,
     /// The smoothed model of the flux (evaluable at any wavelength).
     pub model: SmoothModel,
+    /// The model at its own pixels (NaN where not usable), for the coarse search grid.
+    pub model_px: Vec<f64>,
 }
 
 impl Prepared {
@@ -245,7 +255,11 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
     let mut flux = spec.flux.clone();
     let mut flux_ref = swf / sw;
     if smooth.continuum_pix > 0.0 {
-        let cont = continuum(&flux, &usable, smooth.continuum_pix.round().max(1.0) as usize);
+        let cont = continuum(
+            &flux,
+            &usable,
+            smooth.continuum_pix.round().max(1.0) as usize,
+        );
         let (mut sw, mut swf) = (0.0, 0.0);
         for i in 0..n {
             let c = cont[i];
@@ -270,7 +284,9 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
     }
     let grid = LogGrid::new(&spec.wave_aa, &usable)?;
     let model = SmoothModel::build(grid, &flux, &weight, smooth)?;
+    let model_px = model.eval_at_pixels();
     Ok(Prepared {
+        model_px,
         wave_aa: spec.wave_aa.clone(),
         flux,
         weight,
@@ -372,7 +388,14 @@ pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
     } else {
         (f64::NAN, f64::NAN)
     };
-    PairEstimate { dv_kms: dv, sigma_kms: sd, n_bins_pass: n_pass, fit, c_min, bins }
+    PairEstimate {
+        dv_kms: dv,
+        sigma_kms: sd,
+        n_bins_pass: n_pass,
+        fit,
+        c_min,
+        bins,
+    }
 }
 
 /// Weighted sums of one bin at one trial shift (values offset by the spectra's means).
@@ -421,13 +444,22 @@ impl Direction<'_> {
         let gt = self.tgt.grid();
         if gt.uniform {
             let u_start = (gt.ln_of(lo) - q - gs.x0) / gs.h;
-            self.src.model.eval_u_uniform(u_start, gt.h / gs.h, &mut buf.val[lo..hi], &mut buf.cov[lo..hi]);
+            self.src.model.eval_u_uniform(
+                u_start,
+                gt.h / gs.h,
+                &mut buf.val[lo..hi],
+                &mut buf.cov[lo..hi],
+            );
         } else {
             for i in lo..hi {
                 let u = gs.u_of_ln(gt.ln_of(i) - q);
                 let v = self.src.model.eval_u(u).unwrap_or(f64::NAN);
                 buf.val[i] = v;
-                buf.cov[i] = if v.is_nan() { 0.0 } else { self.src.model.coverage_u(u) };
+                buf.cov[i] = if v.is_nan() {
+                    0.0
+                } else {
+                    self.src.model.coverage_u(u)
+                };
             }
         }
     }
@@ -465,6 +497,85 @@ impl Direction<'_> {
     }
 
     /// Search every bin: returns per bin (value, at_edge).
+    /// Fill `buf[lo..hi]` for the coarse grid: the source model's values at its own pixels
+    /// (precomputed) interpolated linearly to the shifted positions, with the same coverage as
+    /// [`Self::fill`]. Only used to pick the bracket; the refinement evaluates the model exactly.
+    fn fill_coarse(&self, dv: f64, lo: usize, hi: usize, buf: &mut Work) {
+        let gs = self.src.grid();
+        let gt = self.tgt.grid();
+        if !(gs.uniform && gt.uniform && (gt.h / gs.h - 1.0).abs() < 1e-9) {
+            self.fill(dv, lo, hi, buf);
+            return;
+        }
+        let q = self.sign * (dv / C_KMS).ln_1p();
+        let u_start = (gt.ln_of(lo) - q - gs.x0) / gs.h;
+        let n = gs.len() as i64;
+        let k0f = u_start.floor();
+        let f = u_start - k0f;
+        let k0 = k0f as i64;
+        let m = &self.src.model_px;
+        let us = &gs.usable;
+        for (k, i) in (lo..hi).enumerate() {
+            let p = k0 + k as i64;
+            if p < 0 || p >= n {
+                buf.val[i] = f64::NAN;
+                buf.cov[i] = 0.0;
+                continue;
+            }
+            let pu = p as usize;
+            let a = us[pu];
+            let b = f > 0.0 && pu + 1 < n as usize && us[pu + 1];
+            let (v, c) = match (a, b) {
+                (true, true) => ((1.0 - f) * m[pu] + f * m[pu + 1], 1.0),
+                (true, false) => (m[pu], 1.0 - f),
+                (false, true) => (m[pu + 1], f),
+                (false, false) => (f64::NAN, 0.0),
+            };
+            buf.val[i] = v;
+            buf.cov[i] = c;
+        }
+    }
+
+    /// Maximise r of bin `j` by Brent's method in the bracket around grid point `g`, on the
+    /// pixel set fully covered at both ends of the bracket (so that r is smooth there and no
+    /// pixel enters or leaves at a whole-pixel shift). Returns (dv, r) or None.
+    fn refine(
+        &self,
+        j: usize,
+        a: f64,
+        x0: f64,
+        b: f64,
+        cfg: &PairConfig,
+        buf: &mut Work,
+    ) -> Option<(f64, f64)> {
+        let (blo, bhi) = self.bins[j];
+        self.fill(a, blo, bhi, buf);
+        for i in blo..bhi {
+            buf.fix[i] = if buf.cov[i] >= 1.0 { 1.0 } else { 0.0 };
+        }
+        self.fill(b, blo, bhi, buf);
+        for i in blo..bhi {
+            if buf.cov[i] < 1.0 {
+                buf.fix[i] = 0.0;
+            }
+        }
+        buf.use_fix = true;
+        let r0 = self.r_bin(j, x0, buf, cfg.min_pixels);
+        let mut f = |dv: f64| {
+            let r = self.r_bin(j, dv, buf, cfg.min_pixels);
+            if r.is_finite() {
+                -r
+            } else {
+                f64::INFINITY
+            }
+        };
+        let f0 = if r0.is_finite() { -r0 } else { f64::INFINITY };
+        let (x, fx) = brent_min(&mut f, a, x0, b, f0, cfg.tol_kms);
+        buf.use_fix = false;
+        fx.is_finite().then_some((x, -fx))
+    }
+
+    /// Search every bin: returns per bin (value, at_edge).
     fn search(&self, cfg: &PairConfig, buf: &mut Work) -> Vec<(Option<f64>, bool)> {
         let nb = self.bins.len();
         let lo = self.bins.iter().map(|b| b.0).min().unwrap_or(0);
@@ -473,14 +584,12 @@ impl Direction<'_> {
         let step = 2.0 * cfg.range_kms / (ng - 1) as f64;
         let v0 = cfg.center_kms - cfg.range_kms;
         let mut best = vec![(f64::NEG_INFINITY, usize::MAX); nb];
-        let mut rgrid = vec![f64::NAN; nb * ng];
         if lo < hi {
             for g in 0..ng {
                 let dv = v0 + g as f64 * step;
-                self.fill(dv, lo, hi, buf);
+                self.fill_coarse(dv, lo, hi, buf);
                 for (j, &(blo, bhi)) in self.bins.iter().enumerate() {
                     let r = self.sums(blo, bhi, buf).r(cfg.min_pixels);
-                    rgrid[j * ng + g] = r;
                     if r.is_finite() && r > best[j].0 {
                         best[j] = (r, g);
                     }
@@ -488,49 +597,44 @@ impl Direction<'_> {
             }
         }
         let mut out = Vec::with_capacity(nb);
-        for j in 0..nb {
-            let (_, g) = best[j];
-            if g == usize::MAX {
+        for (j, &(_, g0)) in best.iter().enumerate() {
+            if g0 == usize::MAX {
                 out.push((None, false));
                 continue;
             }
-            if g == 0 || g == ng - 1 {
-                out.push((None, true));
-                continue;
-            }
-            let (a, b) = (v0 + (g - 1) as f64 * step, v0 + (g + 1) as f64 * step);
-            // Refinement on a fixed pixel set: the pixels fully covered at both ends of the
-            // bracket (which is < 1 pixel wide), so that r is smooth in the bracket and no
-            // pixel enters or leaves at a whole-pixel shift.
-            let (blo, bhi) = self.bins[j];
-            self.fill(a, blo, bhi, buf);
-            for i in blo..bhi {
-                buf.fix[i] = if buf.cov[i] >= 1.0 { 1.0 } else { 0.0 };
-            }
-            self.fill(b, blo, bhi, buf);
-            for i in blo..bhi {
-                if buf.cov[i] < 1.0 {
-                    buf.fix[i] = 0.0;
+            let mut g = g0;
+            let mut res = (None, false);
+            // If the refined maximum sits on a bracket end, move the bracket one step that
+            // way (the coarse grid is approximate) — at most a few times.
+            for _ in 0..4 {
+                if g == 0 || g == ng - 1 {
+                    res = (None, true);
+                    break;
+                }
+                let (a, x0, b) = (
+                    v0 + (g - 1) as f64 * step,
+                    v0 + g as f64 * step,
+                    v0 + (g + 1) as f64 * step,
+                );
+                match self.refine(j, a, x0, b, cfg, buf) {
+                    None => {
+                        res = (None, false);
+                        break;
+                    }
+                    Some((x, _)) => {
+                        res = (Some(x), false);
+                        let near = 3.0 * cfg.tol_kms;
+                        if x - a < near {
+                            g -= 1;
+                        } else if b - x < near {
+                            g += 1;
+                        } else {
+                            break;
+                        }
+                    }
                 }
             }
-            buf.use_fix = true;
-            let rb = self.r_bin(j, v0 + g as f64 * step, buf, cfg.min_pixels);
-            let mut f = |dv: f64| {
-                let r = self.r_bin(j, dv, buf, cfg.min_pixels);
-                if r.is_finite() {
-                    -r
-                } else {
-                    f64::INFINITY
-                }
-            };
-            let f0 = if rb.is_finite() { -rb } else { f64::INFINITY };
-            let (x, fx) = brent_min(&mut f, a, v0 + g as f64 * step, b, f0, cfg.tol_kms);
-            buf.use_fix = false;
-            if fx.is_finite() {
-                out.push((Some(x), false));
-            } else {
-                out.push((None, false));
-            }
+            out.push(res);
         }
         out
     }
@@ -547,7 +651,12 @@ struct Work {
 
 impl Work {
     fn new(n: usize) -> Self {
-        Work { val: vec![f64::NAN; n], cov: vec![0.0; n], fix: vec![0.0; n], use_fix: false }
+        Work {
+            val: vec![f64::NAN; n],
+            cov: vec![0.0; n],
+            fix: vec![0.0; n],
+            use_fix: false,
+        }
     }
 }
 
@@ -599,7 +708,11 @@ pub(crate) fn brent_min(
             e = if x >= xm { a - x } else { b - x };
             d = CGOLD * e;
         }
-        let u = if d.abs() >= tol1 { x + d } else { x + if d >= 0.0 { tol1 } else { -tol1 } };
+        let u = if d.abs() >= tol1 {
+            x + d
+        } else {
+            x + if d >= 0.0 { tol1 } else { -tol1 }
+        };
         let fu = f(u);
         if fu <= fx {
             if u >= x {
@@ -651,7 +764,12 @@ fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut Work) -> V
     if let Some(e) = &cfg.bin_edges_aa {
         return e.windows(2).map(|w| (w[0], w[1])).collect();
     }
-    let dir = Direction { src: a, tgt: b, sign: 1.0, bins: Vec::new() };
+    let dir = Direction {
+        src: a,
+        tgt: b,
+        sign: 1.0,
+        bins: Vec::new(),
+    };
     let n = b.len();
     dir.fill(cfg.center_kms, 0, n, buf);
     let first = (0..n).find(|&i| b.usable[i] && buf.cov[i] > 0.0);
@@ -666,9 +784,17 @@ fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut Work) -> V
         .map(|j| {
             let s = first + j * npx / nb;
             let e = first + (j + 1) * npx / nb; // exclusive
-            // Limits halfway between pixels so that no pixel is on a boundary.
-            let lo = if s == 0 { b.wave_aa[0] * (1.0 - 1e-9) } else { (b.wave_aa[s - 1] * b.wave_aa[s]).sqrt() };
-            let hi = if e >= n { b.wave_aa[n - 1] * (1.0 + 1e-9) } else { (b.wave_aa[e - 1] * b.wave_aa[e]).sqrt() };
+                                                // Limits halfway between pixels so that no pixel is on a boundary.
+            let lo = if s == 0 {
+                b.wave_aa[0] * (1.0 - 1e-9)
+            } else {
+                (b.wave_aa[s - 1] * b.wave_aa[s]).sqrt()
+            };
+            let hi = if e >= n {
+                b.wave_aa[n - 1] * (1.0 + 1e-9)
+            } else {
+                (b.wave_aa[e - 1] * b.wave_aa[e]).sqrt()
+            };
             (lo, hi)
         })
         .collect()
@@ -679,7 +805,13 @@ fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut Work) -> V
 /// `cfg` must be valid ([`PairConfig::validate`]); an invalid one gives a no-fit estimate.
 pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstimate {
     if cfg.validate().is_err() {
-        return combine(Vec::new(), &PairConfig { min_bins_pass: 1, ..PairConfig::default() });
+        return combine(
+            Vec::new(),
+            &PairConfig {
+                min_bins_pass: 1,
+                ..PairConfig::default()
+            },
+        );
     }
     let mut buf = Work::new(a.len().max(b.len()));
     let limits = bin_limits(a, b, cfg, &mut buf);
@@ -780,7 +912,12 @@ mod tests {
             c_min: 0.0,
         };
         let cfg = PairConfig::default();
-        let bins = vec![mk(100.0, -98.0), mk(104.0, -100.0), mk(215.0, -185.0), mk(0.0, 50.0)];
+        let bins = vec![
+            mk(100.0, -98.0),
+            mk(104.0, -100.0),
+            mk(215.0, -185.0),
+            mk(0.0, 50.0),
+        ];
         let e = combine(bins, &cfg);
         assert_eq!(e.n_bins_pass, 2);
         assert!(e.fit);
@@ -789,9 +926,21 @@ mod tests {
         assert!((e.sigma_kms - 4.75f64.sqrt()).abs() < 1e-12);
         // c_mins: 0.2, 0.4, 1.5, 5 -> pair c_min = 0.4
         assert!((e.c_min - 0.4).abs() < 1e-12);
-        let e2 = combine(e.bins.clone(), &PairConfig { crit_scale: 0.3, ..cfg.clone() });
+        let e2 = combine(
+            e.bins.clone(),
+            &PairConfig {
+                crit_scale: 0.3,
+                ..cfg.clone()
+            },
+        );
         assert!(!e2.fit && e2.n_bins_pass == 1 && e2.dv_kms.is_nan());
-        let e3 = combine(e.bins, &PairConfig { crit_scale: 1.5, ..cfg });
+        let e3 = combine(
+            e.bins,
+            &PairConfig {
+                crit_scale: 1.5,
+                ..cfg
+            },
+        );
         assert_eq!(e3.n_bins_pass, 3);
     }
 }

@@ -140,7 +140,11 @@ pub fn prepare_template(template: &Spectrum, cfg: &RedshiftConfig) -> crate::Res
     }
     let w = (cfg.template_snr / med).powi(2);
     for i in 0..t.len() {
-        t.ivar[i] = if t.good[i] && t.flux[i].is_finite() { w } else { 0.0 };
+        t.ivar[i] = if t.good[i] && t.flux[i].is_finite() {
+            w
+        } else {
+            0.0
+        };
     }
     prepare(&t, &cfg.smooth, &LineMask::none())
 }
@@ -192,7 +196,9 @@ fn wide_scan(tpl: &Prepared, spec: &Prepared, cfg: &RedshiftConfig) -> Option<(f
 /// Measure cz of `spec` against the rest-frame `template` (see the module docs).
 pub fn measure_cz(spec: &Spectrum, template: &Spectrum, cfg: &RedshiftConfig) -> RedshiftResult {
     if spec.n_good() == 0 {
-        return RedshiftResult::rejected("no good pixel (every pixel flagged DONOTUSE or ivar = 0)");
+        return RedshiftResult::rejected(
+            "no good pixel (every pixel flagged DONOTUSE or ivar = 0)",
+        );
     }
     let tpl = match prepare_template(template, cfg) {
         Ok(t) => t,
@@ -202,9 +208,15 @@ pub fn measure_cz(spec: &Spectrum, template: &Spectrum, cfg: &RedshiftConfig) ->
 }
 
 /// As [`measure_cz`], with the template already prepared by [`prepare_template`].
-pub fn measure_cz_prepared(spec: &Spectrum, tpl: &Prepared, cfg: &RedshiftConfig) -> RedshiftResult {
+pub fn measure_cz_prepared(
+    spec: &Spectrum,
+    tpl: &Prepared,
+    cfg: &RedshiftConfig,
+) -> RedshiftResult {
     if spec.n_good() == 0 {
-        return RedshiftResult::rejected("no good pixel (every pixel flagged DONOTUSE or ivar = 0)");
+        return RedshiftResult::rejected(
+            "no good pixel (every pixel flagged DONOTUSE or ivar = 0)",
+        );
     }
     let first = match prepare(spec, &cfg.smooth, &mask_at(cfg.z_guess, cfg)) {
         Ok(p) => p,
@@ -233,9 +245,17 @@ pub fn measure_cz_prepared(spec: &Spectrum, tpl: &Prepared, cfg: &RedshiftConfig
             Ok(p) => p,
             Err(e) => return RedshiftResult::rejected(e.to_string()),
         };
-        let pc = PairConfig { center_kms: cz, range_kms: cfg.refine_range_kms, ..cfg.pair.clone() };
+        let pc = PairConfig {
+            center_kms: cz,
+            range_kms: cfg.refine_range_kms,
+            ..cfg.pair.clone()
+        };
         let est = estimate_pair(tpl, &p, &pc);
-        let moved = if est.fit { (est.dv_kms - cz).abs() } else { 0.0 };
+        let moved = if est.fit {
+            (est.dv_kms - cz).abs()
+        } else {
+            0.0
+        };
         let new_cz = if est.fit { est.dv_kms } else { cz };
         last = Some(est);
         if moved <= cfg.remask_tol_kms {
@@ -257,13 +277,21 @@ pub fn measure_cz_prepared(spec: &Spectrum, tpl: &Prepared, cfg: &RedshiftConfig
             estimate: None,
         }
     } else {
-        let n_edge = est.bins.iter().filter(|b| b.at_edge_ab || b.at_edge_ba).count();
+        let n_edge = est
+            .bins
+            .iter()
+            .filter(|b| b.at_edge_ab || b.at_edge_ba)
+            .count();
         let mut r = RedshiftResult::rejected(format!(
             "only {} of {} bins pass the symmetry criterion (need {}){}",
             est.n_bins_pass,
             est.bins.len(),
             cfg.pair.min_bins_pass,
-            if n_edge > 0 { format!("; {n_edge} bins peak at the search-range edge") } else { String::new() }
+            if n_edge > 0 {
+                format!("; {n_edge} bins peak at the search-range edge")
+            } else {
+                String::new()
+            }
         ));
         r.n_bins_pass = est.n_bins_pass;
         r.wide_r = r0;
@@ -281,8 +309,9 @@ pub const DEFAULT_TEMPLATE: &str = "MaStar-SSP-A09.000-Z+0.00";
 /// ([`crate::mock::template::BUNDLED_TEMPLATES`]), else any spectrum file
 /// [`crate::cube::read`] opens (its first spectrum).
 pub fn read_template(name_or_path: &str) -> crate::Result<Spectrum> {
-    if let Some((_, bytes)) =
-        crate::mock::template::BUNDLED_TEMPLATES.iter().find(|(n, _)| *n == name_or_path)
+    if let Some((_, bytes)) = crate::mock::template::BUNDLED_TEMPLATES
+        .iter()
+        .find(|(n, _)| *n == name_or_path)
     {
         static COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
         let k = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -297,18 +326,26 @@ pub fn read_template(name_or_path: &str) -> crate::Result<Spectrum> {
     }
     let path = std::path::Path::new(name_or_path);
     if !path.exists() {
-        let names: Vec<&str> =
-            crate::mock::template::BUNDLED_TEMPLATES.iter().map(|(n, _)| *n).collect();
+        let names: Vec<&str> = crate::mock::template::BUNDLED_TEMPLATES
+            .iter()
+            .map(|(n, _)| *n)
+            .collect();
         return Err(crate::Error::input(
             path,
-            format!("no such file, and not a bundled template ({})", names.join(", ")),
+            format!(
+                "no such file, and not a bundled template ({})",
+                names.join(", ")
+            ),
         ));
     }
     let cube = crate::cube::read(path)?;
     if cube.nspaxels() != 1 {
         return Err(crate::Error::input(
             path,
-            format!("holds {} spectra; a template must hold exactly one", cube.nspaxels()),
+            format!(
+                "holds {} spectra; a template must hold exactly one",
+                cube.nspaxels()
+            ),
         ));
     }
     Ok(cube.spectrum(0))

@@ -8,7 +8,11 @@
 #[inline]
 pub fn edge_logp(r: f64, var: f64) -> (f64, f64, f64) {
     let q = r * r / var;
-    (-0.5 * q - 0.5 * var.ln(), -r / var, 0.5 * q / var - 0.5 / var)
+    (
+        -0.5 * q - 0.5 * var.ln(),
+        -r / var,
+        0.5 * q / var - 0.5 / var,
+    )
 }
 
 /// Fisher information of one edge: `(I_location, I_variance)`.

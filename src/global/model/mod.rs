@@ -122,7 +122,10 @@ pub struct ModelSpec {
 }
 
 const BUILTIN: [(&str, &str); 3] = [
-    ("gaussian", include_str!("../../../models/global/gaussian.toml")),
+    (
+        "gaussian",
+        include_str!("../../../models/global/gaussian.toml"),
+    ),
     ("robust", include_str!("../../../models/global/robust.toml")),
     ("smooth", include_str!("../../../models/global/smooth.toml")),
 ];
@@ -148,7 +151,8 @@ impl ModelSpec {
     pub fn load(name_or_path: &str) -> Result<ModelSpec> {
         let p = Path::new(name_or_path);
         if p.exists() || name_or_path.ends_with(".toml") {
-            let text = std::fs::read_to_string(p).map_err(|e| Error::input(p, format!("cannot read model file: {e}")))?;
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| Error::input(p, format!("cannot read model file: {e}")))?;
             Self::parse(&text, p)
         } else {
             Self::builtin(name_or_path)
@@ -157,8 +161,8 @@ impl ModelSpec {
 
     /// Parses and checks a model file's text; errors name `path`.
     pub fn parse(text: &str, path: &Path) -> Result<ModelSpec> {
-        let spec: ModelSpec =
-            toml::from_str(text).map_err(|e| Error::input(path, format!("is not a valid model file: {e}")))?;
+        let spec: ModelSpec = toml::from_str(text)
+            .map_err(|e| Error::input(path, format!("is not a valid model file: {e}")))?;
         spec.check().map_err(|m| Error::input(path, m))?;
         Ok(spec)
     }
@@ -169,7 +173,10 @@ impl ModelSpec {
                 return Err(format!("likelihood nu must be positive, got {nu}"));
             }
         }
-        for (what, p) in [("error_model.scale", self.error_model.scale), ("error_model.floor_kms", self.error_model.floor_kms)] {
+        for (what, p) in [
+            ("error_model.scale", self.error_model.scale),
+            ("error_model.floor_kms", self.error_model.floor_kms),
+        ] {
             let ok = match p {
                 HyperPrior::Fixed { value } => value >= 0.0 && value.is_finite(),
                 HyperPrior::Lognormal { mu, sigma } => mu.is_finite() && sigma > 0.0,
@@ -185,9 +192,14 @@ impl ModelSpec {
             }
         }
         if !(0.0..1.0).contains(&self.shared_noise.fraction) {
-            return Err(format!("shared_noise.fraction must be in [0, 1), got {}", self.shared_noise.fraction));
+            return Err(format!(
+                "shared_noise.fraction must be in [0, 1), got {}",
+                self.shared_noise.fraction
+            ));
         }
-        if self.smoothness.enabled && !(self.smoothness.radius_spaxels > 0.0 && self.smoothness.sd_prior_scale_kms > 0.0) {
+        if self.smoothness.enabled
+            && !(self.smoothness.radius_spaxels > 0.0 && self.smoothness.sd_prior_scale_kms > 0.0)
+        {
             return Err("smoothness.radius_spaxels and sd_prior_scale_kms must be positive".into());
         }
         if !(self.ppc.outlier_z > 0.0) {
@@ -296,14 +308,22 @@ impl Model {
         }
         let m = active.len();
         if m < 2 {
-            return Err(Error::data("no spaxel is connected to the reference by a usable pair estimate"));
+            return Err(Error::data(
+                "no spaxel is connected to the reference by a usable pair estimate",
+            ));
         }
         let ref_active = node_to_active[graph.reference].expect("reference is connected to itself");
         let mut edges = Vec::new();
         for (k, e) in graph.edges.iter().enumerate() {
             if e.usable(n) {
                 if let (Some(a), Some(b)) = (node_to_active[e.a], node_to_active[e.b]) {
-                    edges.push(ModelEdge { a, b, d: e.dv_kms, sl2: e.sigma_kms * e.sigma_kms, graph_edge: k });
+                    edges.push(ModelEdge {
+                        a,
+                        b,
+                        d: e.dv_kms,
+                        sl2: e.sigma_kms * e.sigma_kms,
+                        graph_edge: k,
+                    });
                 }
             }
         }
@@ -311,10 +331,23 @@ impl Model {
         let phi = spec.shared_noise.fraction;
         let mut share_sum = vec![0.0; m];
         let mut share_n = vec![0usize; m];
-        let inv2 = |snr: f64| if snr.is_finite() && snr > 0.0 { 1.0 / (snr * snr) } else { f64::NAN };
+        let inv2 = |snr: f64| {
+            if snr.is_finite() && snr > 0.0 {
+                1.0 / (snr * snr)
+            } else {
+                f64::NAN
+            }
+        };
         for e in &edges {
-            let (ia, ib) = (inv2(graph.nodes[active[e.a]].snr), inv2(graph.nodes[active[e.b]].snr));
-            let qa = if ia.is_finite() && ib.is_finite() { ia / (ia + ib) } else { 0.5 };
+            let (ia, ib) = (
+                inv2(graph.nodes[active[e.a]].snr),
+                inv2(graph.nodes[active[e.b]].snr),
+            );
+            let qa = if ia.is_finite() && ib.is_finite() {
+                ia / (ia + ib)
+            } else {
+                0.5
+            };
             share_sum[e.a] += qa * e.sl2;
             share_sum[e.b] += (1.0 - qa) * e.sl2;
             share_n[e.a] += 1;
@@ -336,7 +369,10 @@ impl Model {
             })
             .collect();
         let (car_pairs, car_rank) = if spec.smoothness.enabled {
-            let pos: Vec<(f64, f64)> = active.iter().map(|&i| (graph.nodes[i].x, graph.nodes[i].y)).collect();
+            let pos: Vec<(f64, f64)> = active
+                .iter()
+                .map(|&i| (graph.nodes[i].x, graph.nodes[i].y))
+                .collect();
             let (p, k) = smooth::neighbour_pairs(&pos, spec.smoothness.radius_spaxels);
             (p, (m - k) as f64)
         } else {
@@ -368,12 +404,18 @@ impl Model {
             }
         };
         let log_s = next(!matches!(spec.error_model.scale, HyperPrior::Fixed { .. }));
-        let log_tau = next(!matches!(spec.error_model.floor_kms, HyperPrior::Fixed { .. }));
+        let log_tau = next(!matches!(
+            spec.error_model.floor_kms,
+            HyperPrior::Fixed { .. }
+        ));
         let log_lambda = next(spec.smoothness.enabled);
         let fixed_inv_var = match (spec.error_model.scale, spec.error_model.floor_kms) {
-            (HyperPrior::Fixed { value: sv }, HyperPrior::Fixed { value: tv }) => {
-                Some(edges.iter().map(|e| 1.0 / (sv * sv * e.sl2 + tv * tv)).collect())
-            }
+            (HyperPrior::Fixed { value: sv }, HyperPrior::Fixed { value: tv }) => Some(
+                edges
+                    .iter()
+                    .map(|e| 1.0 / (sv * sv * e.sl2 + tv * tv))
+                    .collect(),
+            ),
             _ => None,
         };
         Ok(Model {
@@ -387,7 +429,14 @@ impl Model {
             omega_unit,
             car_pairs,
             car_rank,
-            layout: Layout { vel, zeta, log_s, log_tau, log_lambda, dim },
+            layout: Layout {
+                vel,
+                zeta,
+                log_s,
+                log_tau,
+                log_lambda,
+                dim,
+            },
         })
     }
 
@@ -418,7 +467,11 @@ impl Model {
     /// medians (λ from the map's neighbour differences).
     pub fn initial_theta(&self, v_init: &[f64]) -> Vec<f64> {
         let mut th = vec![0.0; self.dim()];
-        let vref = v_init.get(self.active[self.ref_active]).copied().filter(|v| v.is_finite()).unwrap_or(0.0);
+        let vref = v_init
+            .get(self.active[self.ref_active])
+            .copied()
+            .filter(|v| v.is_finite())
+            .unwrap_or(0.0);
         for (k, slot) in self.layout.vel.iter().enumerate() {
             if let Some(i) = slot {
                 let v = v_init.get(self.active[k]).copied().unwrap_or(f64::NAN);
@@ -552,7 +605,8 @@ impl Model {
         let l = &self.layout;
         let (s, tau) = self.scale_floor(theta);
         let (s2, tau2) = (s * s, tau * tau);
-        let mut t: Vec<(usize, usize, f64)> = Vec::with_capacity(self.edges.len() * 12 + self.dim());
+        let mut t: Vec<(usize, usize, f64)> =
+            Vec::with_capacity(self.edges.len() * 12 + self.dim());
         let push = |t: &mut Vec<(usize, usize, f64)>, i: usize, j: usize, v: f64| {
             if v != 0.0 {
                 t.push((i.min(j), i.max(j), v));
@@ -583,7 +637,10 @@ impl Model {
                 jl[nj] = (z0 + e.a, -s * self.omega_unit[e.a]);
                 nj += 1;
                 if let Some(ls) = l.log_s {
-                    jl[nj] = (ls, s * (self.omega_unit[e.b] * zeta(e.b) - self.omega_unit[e.a] * zeta(e.a)));
+                    jl[nj] = (
+                        ls,
+                        s * (self.omega_unit[e.b] * zeta(e.b) - self.omega_unit[e.a] * zeta(e.a)),
+                    );
                     nj += 1;
                 }
             }
@@ -636,7 +693,12 @@ impl Model {
                 }
             }
             let c = self.spec.smoothness.sd_prior_scale_kms;
-            push(&mut t, ul, ul, 0.5 * self.car_rank + 0.5 * (-theta[ul]).exp() / (c * c));
+            push(
+                &mut t,
+                ul,
+                ul,
+                0.5 * self.car_rank + 0.5 * (-theta[ul]).exp() / (c * c),
+            );
         }
         t
     }
@@ -647,7 +709,9 @@ impl Model {
     pub fn node_velocities(&self, theta: &[f64], xi: Option<&[f64]>) -> Vec<f64> {
         let mut out = vec![f64::NAN; self.n_nodes];
         let (s, _) = self.scale_floor(theta);
-        let xref = xi.map_or(0.0, |x| x[self.ref_active] * s * self.omega_unit[self.ref_active]);
+        let xref = xi.map_or(0.0, |x| {
+            x[self.ref_active] * s * self.omega_unit[self.ref_active]
+        });
         for (k, &node) in self.active.iter().enumerate() {
             let mut v = self.layout.vel[k].map_or(0.0, |i| theta[i]);
             if let (Some(x), true) = (xi, self.eta_posthoc()) {

@@ -19,5 +19,8 @@ pub fn edge_logp(r: f64, var: f64, nu: f64) -> (f64, f64, f64) {
 /// Fisher information of one edge: `(I_location, I_variance)`.
 #[inline]
 pub fn edge_fisher(var: f64, nu: f64) -> (f64, f64) {
-    ((nu + 1.0) / ((nu + 3.0) * var), nu / (2.0 * (nu + 3.0) * var * var))
+    (
+        (nu + 1.0) / ((nu + 3.0) * var),
+        nu / (2.0 * (nu + 3.0) * var * var),
+    )
 }

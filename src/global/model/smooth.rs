@@ -15,7 +15,9 @@ pub fn neighbour_pairs(pos: &[(f64, f64)], radius: f64) -> (Vec<(usize, usize)>,
     let mut grid: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
     for (i, &(x, y)) in pos.iter().enumerate() {
         if x.is_finite() && y.is_finite() {
-            grid.entry(((x / cell).floor() as i64, (y / cell).floor() as i64)).or_default().push(i);
+            grid.entry(((x / cell).floor() as i64, (y / cell).floor() as i64))
+                .or_default()
+                .push(i);
         }
     }
     let mut pairs = Vec::new();
@@ -28,7 +30,10 @@ pub fn neighbour_pairs(pos: &[(f64, f64)], radius: f64) -> (Vec<(usize, usize)>,
             for gy in cy - 1..=cy + 1 {
                 if let Some(v) = grid.get(&(gx, gy)) {
                     for &j in v {
-                        if j > i && (pos[j].0 - x).powi(2) + (pos[j].1 - y).powi(2) <= radius * radius + 1e-9 {
+                        if j > i
+                            && (pos[j].0 - x).powi(2) + (pos[j].1 - y).powi(2)
+                                <= radius * radius + 1e-9
+                        {
                             pairs.push((i, j));
                         }
                     }
@@ -52,13 +57,21 @@ pub fn neighbour_pairs(pos: &[(f64, f64)], radius: f64) -> (Vec<(usize, usize)>,
             parent[a.max(b)] = a.min(b);
         }
     }
-    let k = (0..pos.len()).filter(|&i| find(&mut parent, i) == i).count();
+    let k = (0..pos.len())
+        .filter(|&i| find(&mut parent, i) == i)
+        .count();
     (pairs, k)
 }
 
 /// CAR log density (up to a constant) given u = ln λ: returns ℓ, adds ∂ℓ/∂v to `gv` and
 /// returns ∂ℓ/∂u as the second value. `rank` = m − k.
-pub fn car_logp(v: &[f64], pairs: &[(usize, usize)], u: f64, rank: f64, gv: &mut [f64]) -> (f64, f64) {
+pub fn car_logp(
+    v: &[f64],
+    pairs: &[(usize, usize)],
+    u: f64,
+    rank: f64,
+    gv: &mut [f64],
+) -> (f64, f64) {
     let lam = u.exp();
     let mut ss = 0.0;
     for &(i, j) in pairs {

@@ -1,0 +1,154 @@
+//! Golden outputs that guard every optimisation of the hot loops (smoothing, pair
+//! estimates, the map pipeline): velocities of a small deterministic mock map with both
+//! smoothers, and one pair estimate on the real spectra in tests/data, compared with stored
+//! values to [`TOL_KMS`].
+//!
+//! The stored values are in `tests/data/golden/`. After a change that is *meant* to change
+//! results, regenerate them with
+//!
+//! ```text
+//! VELMAP_BLESS=1 cargo test --release --test golden_map
+//! ```
+//!
+//! and say why in the commit message.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use velmap::mock::config::Layout;
+use velmap::mock::{load_mock, simulate};
+use velmap::progress::NoProgress;
+use velmap::smooth::{SmoothConfig, SmoothingKind};
+use velmap::spectrum::lines::LineMask;
+use velmap::technique::{run_map, MapConfig, Technique};
+use velmap::xcorr::{estimate_pair, prepare, PairConfig};
+
+/// Largest allowed change of a velocity or σ, km/s.
+const TOL_KMS: f64 = 1e-6;
+
+fn golden_path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/golden")
+        .join(name)
+}
+
+/// One line per value: `key value`, values printed with 12 decimals (km/s).
+fn check_or_bless(name: &str, rows: &[(String, f64)]) {
+    let path = golden_path(name);
+    if std::env::var_os("VELMAP_BLESS").is_some() {
+        let mut s = String::from("# golden values (km/s); regenerate: VELMAP_BLESS=1 cargo test --release --test golden_map\n");
+        for (k, v) in rows {
+            writeln!(s, "{k} {v:.12}").unwrap();
+        }
+        std::fs::write(&path, s).unwrap();
+        eprintln!("wrote {}", path.display());
+        return;
+    }
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let stored: Vec<(String, f64)> = text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| {
+            let (k, v) = l.split_once(' ').unwrap();
+            (k.to_string(), v.trim().parse::<f64>().unwrap())
+        })
+        .collect();
+    assert_eq!(stored.len(), rows.len(), "{name}: number of values");
+    let mut bad = Vec::new();
+    for ((k0, v0), (k, v)) in stored.iter().zip(rows) {
+        assert_eq!(k0, k, "{name}: keys differ");
+        let same = (v0.is_nan() && v.is_nan()) || (v0 == v) || (v - v0).abs() <= TOL_KMS;
+        if !same {
+            bad.push(format!("{k}: stored {v0} now {v}"));
+        }
+    }
+    assert!(
+        bad.is_empty(),
+        "{name}: {} of {} values changed by more than {TOL_KMS} km/s:\n{}",
+        bad.len(),
+        rows.len(),
+        bad.join("\n")
+    );
+}
+
+/// The small hexagon of tests/map_pipeline.rs (radius 9, ~210 spaxels), seed 7, S/N(0) 25.
+fn small_hexagon() -> velmap::mock::Mock {
+    let mut cfg = load_mock("paper-2d").unwrap();
+    cfg.layout = Layout::Hexagon {
+        nx: 21,
+        ny: 21,
+        centre_x: 10,
+        centre_y: 10,
+        hex_radius_spaxels: 9.0,
+        hex_orient_deg: 0.0,
+    };
+    cfg.defects.dead_fibres.clear();
+    cfg.snr.snr0 = 25.0;
+    cfg.snr.rc_spaxels = 8.0;
+    cfg.flux.scale_length_spaxels = 8.0;
+    cfg.population.outer_template = String::new();
+    simulate(&cfg, 7, None).unwrap()
+}
+
+fn map_rows(kind: SmoothingKind) -> Vec<(String, f64)> {
+    let mock = small_hexagon();
+    let cfg = MapConfig {
+        technique: Technique::Anchors,
+        smooth: SmoothConfig {
+            kind,
+            ..SmoothConfig::default()
+        },
+        ..MapConfig::default()
+    };
+    let map = run_map(&mock.cube, &cfg, &NoProgress).unwrap();
+    let mut rows = Vec::new();
+    for s in &map.spaxels {
+        let id = format!("{},{}", s.x, s.y);
+        rows.push((format!("v[{id}]"), s.v_kms));
+        rows.push((format!("sigma[{id}]"), s.sigma_kms));
+        rows.push((format!("nbins[{id}]"), s.n_bins_pass as f64));
+    }
+    rows
+}
+
+#[test]
+fn golden_map_iterative() {
+    check_or_bless("map_iterative.txt", &map_rows(SmoothingKind::Iterative));
+}
+
+#[test]
+fn golden_map_spline() {
+    check_or_bless("map_spline.txt", &map_rows(SmoothingKind::Spline));
+}
+
+#[test]
+fn golden_real_pair() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let a = velmap::cube::read(&dir.join("spaxel-38-38.txt"))
+        .unwrap()
+        .spectrum(0);
+    let b = velmap::cube::read(&dir.join("spaxel-38-26.txt"))
+        .unwrap()
+        .spectrum(0);
+    let mask = LineMask::new(0.0282, 450.0);
+    let mut rows = Vec::new();
+    for kind in [SmoothingKind::Iterative, SmoothingKind::Spline] {
+        let sc = SmoothConfig {
+            kind,
+            ..SmoothConfig::default()
+        };
+        let e = estimate_pair(
+            &prepare(&a, &sc, &mask).unwrap(),
+            &prepare(&b, &sc, &mask).unwrap(),
+            &PairConfig::default(),
+        );
+        let k = format!("{kind:?}").to_lowercase();
+        rows.push((format!("{k}.dv"), e.dv_kms));
+        rows.push((format!("{k}.sigma"), e.sigma_kms));
+        rows.push((format!("{k}.nbins"), e.n_bins_pass as f64));
+        for (i, bin) in e.bins.iter().enumerate() {
+            rows.push((format!("{k}.bin{i}.ab"), bin.dv_ab_kms.unwrap_or(f64::NAN)));
+            rows.push((format!("{k}.bin{i}.ba"), bin.dv_ba_kms.unwrap_or(f64::NAN)));
+        }
+    }
+    check_or_bless("real_pair.txt", &rows);
+}
