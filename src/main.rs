@@ -18,6 +18,8 @@ enum Command {
     Info(cli::info::InfoArgs),
     /// Measure the local velocity map of a cube (the paper's method): maps.fits, pairs.csv, summary.json, figures.
     Map(cli::map::MapArgs),
+    /// Fit all spaxel velocities together (argmin warm start, Laplace, NUTS): posterior maps and draws.
+    Fit(cli::fit::FitArgs),
     /// The pairwise velocity difference v_B − v_A between two spectra (paper §2), per bin and direction.
     Pair(cli::pair::PairArgs),
     /// Absolute cz of each spectrum in a file against a rest-frame template.
@@ -34,6 +36,7 @@ fn main() {
         Command::Bench(a) => cli::bench::run(a),
         Command::Info(a) => cli::info::run(a),
         Command::Map(a) => cli::map::run(a),
+        Command::Fit(a) => cli::fit::run(a),
         Command::Pair(a) => cli::pair::run(a),
         Command::Redshift(a) => cli::redshift::run(a),
         Command::Simulate(a) => cli::simulate::run(a),

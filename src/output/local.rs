@@ -104,22 +104,8 @@ pub fn on_grid(map: &LocalMap, value: impl Fn(&crate::technique::SpaxelResult) -
 /// slice its title and `(signed radius in spaxels, spaxel index into map.spaxels)`.
 pub fn rotation_slices(map: &LocalMap) -> Vec<(String, Vec<(f64, usize)>)> {
     let pa = map.pa_deg.or(map.moments.map(|m| m.pa_deg)).unwrap_or(0.0);
-    let mut node_at = vec![usize::MAX; map.nx * map.ny];
-    for (n, s) in map.spaxels.iter().enumerate() {
-        node_at[s.index] = n;
-    }
-    let lookup = |x: usize, y: usize| {
-        let n = node_at[y * map.nx + x];
-        (n != usize::MAX).then_some(n)
-    };
-    let r = &map.spaxels[map.reference];
-    [("major axis", 0.0), ("diagonal +45°", 45.0), ("diagonal −45°", -45.0)]
-        .iter()
-        .map(|&(name, off)| {
-            let s = crate::technique::anchors::slice(r.x, r.y, map.reference, pa, off, map.nx, map.ny, &lookup);
-            (format!("{name} (PA {:.0}°{:+.0}°)", pa, off), s)
-        })
-        .collect()
+    let positions: Vec<(usize, usize)> = map.spaxels.iter().map(|s| (s.x, s.y)).collect();
+    crate::technique::anchors::major_and_diagonal_slices(&positions, map.reference, pa, map.nx, map.ny)
 }
 
 /// Draw the paper's figures for `map` into `out`: the velocity map, the c-scan map

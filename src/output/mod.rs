@@ -5,6 +5,7 @@ pub mod images;
 pub mod local;
 pub mod maps;
 pub mod pairs;
+pub mod posterior;
 pub mod plot;
 pub mod summary;
 

@@ -164,3 +164,33 @@ pub fn slice(
     out.extend(plus);
     out
 }
+
+/// The rotation-curve slices of the paper's Fig. rcs through the reference node: the major
+/// axis and the diagonals at ±45°, each as `(title, [(signed radius, node)])`. `positions`
+/// are the nodes' grid positions on an `nx × ny` grid.
+pub fn major_and_diagonal_slices(
+    positions: &[(usize, usize)],
+    reference: usize,
+    pa_deg: f64,
+    nx: usize,
+    ny: usize,
+) -> Vec<(String, Vec<(f64, usize)>)> {
+    let mut node_at = vec![usize::MAX; nx * ny];
+    for (n, &(x, y)) in positions.iter().enumerate() {
+        if x < nx && y < ny {
+            node_at[y * nx + x] = n;
+        }
+    }
+    let lookup = |x: usize, y: usize| {
+        let n = node_at[y * nx + x];
+        (n != usize::MAX).then_some(n)
+    };
+    let (x0, y0) = positions[reference];
+    [("major axis", 0.0), ("diagonal +45°", 45.0), ("diagonal −45°", -45.0)]
+        .iter()
+        .map(|&(name, off)| {
+            let s = slice(x0, y0, reference, pa_deg, off, nx, ny, &lookup);
+            (format!("{name} (PA {pa_deg:.0}°{off:+.0}°)"), s)
+        })
+        .collect()
+}

@@ -924,8 +924,8 @@ mod tests {
         // passing values 100, 98, 104, 100: mean 100.5, population sd sqrt(4.75)
         assert!((e.dv_kms - 100.5).abs() < 1e-12);
         assert!((e.sigma_kms - 4.75f64.sqrt()).abs() < 1e-12);
-        // c_mins: 0.2, 0.4, 1.5, 5 -> pair c_min = 0.4
-        assert!((e.c_min - 0.4).abs() < 1e-12);
+        // c_mins: 2/10 = 0.2, 4/10.2 = 0.392, 30/20 = 1.5, 50/10 = 5 -> pair c_min = 4/10.2
+        assert!((e.c_min - 4.0 / 10.2).abs() < 1e-12);
         let e2 = combine(
             e.bins.clone(),
             &PairConfig {

@@ -1,0 +1,228 @@
+//! `velmap fit INPUT --out DIR`: the global probabilistic fit of all spaxel velocities.
+//!
+//! INPUT is a cube (the local stage runs first, anchors technique, and the graph's extra
+//! edges are estimated), a `velmap map` output directory (its `pairs.csv` is reused), or an
+//! edge CSV file written by a previous fit (`edges.csv`).
+
+use super::common::{Bar, MethodArgs};
+use super::map::parse_xy;
+use clap::Args;
+use std::path::{Path, PathBuf};
+use velmap::cube::CubeMeta;
+use velmap::global::graph::{EdgeSetConfig, Graph};
+use velmap::global::model::ModelSpec;
+use velmap::global::nuts::NutsConfig;
+use velmap::global::{FitConfig, FitResult, Method};
+use velmap::output::posterior::{write_fit_outputs, FitGeometry, FIT_OUTPUTS};
+use velmap::technique::{AnchorConfig, MapConfig, Technique};
+use velmap::{Error, OutputSet};
+
+#[derive(Debug, Clone, Args)]
+pub struct SamplerArgs {
+    /// Probabilistic model: a name in models/global (`gaussian`, `robust`, `smooth`) or a TOML path.
+    #[arg(long, default_value = "robust")]
+    pub model: String,
+    /// `nuts` (Hamiltonian Monte Carlo around the Laplace approximation) or `laplace` (seconds).
+    #[arg(long, default_value = "nuts")]
+    pub method: String,
+    /// Chains, run in parallel.
+    #[arg(long, default_value_t = 4)]
+    pub chains: usize,
+    /// Tuning iterations per chain (discarded).
+    #[arg(long, default_value_t = 1000)]
+    pub tune: u64,
+    /// Kept draws per chain.
+    #[arg(long, default_value_t = 1000)]
+    pub draws: u64,
+    /// Seed of the sampler (same seed, same draws, whatever the thread count).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Target acceptance probability of the step-size adaptation.
+    #[arg(long, default_value_t = 0.8)]
+    pub target_accept: f64,
+    /// Maximum tree depth (at most 2^depth steps per draw).
+    #[arg(long, default_value_t = 10)]
+    pub max_depth: u64,
+    /// Keep every N-th draw in draws.fits.
+    #[arg(long, default_value_t = 1)]
+    pub thin: usize,
+    /// Nearest neighbours per spaxel within its patch (spaxel-neighbour edges; 0 = none).
+    #[arg(long, default_value_t = 4)]
+    pub neighbour_k: usize,
+    /// Add every pair within each patch (the paper's 9(N/9)² edges; slow, for high precision).
+    #[arg(long)]
+    pub within_patch: bool,
+}
+
+impl SamplerArgs {
+    /// The model, the fit settings and the edge sets these options describe.
+    pub fn configs(&self) -> velmap::Result<(ModelSpec, FitConfig, EdgeSetConfig)> {
+        let spec = ModelSpec::load(&self.model)?;
+        let method = match self.method.as_str() {
+            "nuts" => Method::Nuts,
+            "laplace" => Method::Laplace,
+            m => return Err(Error::config(format!("--method must be 'nuts' or 'laplace', got '{m}'"))),
+        };
+        if self.chains == 0 || self.draws == 0 {
+            return Err(Error::config("--chains and --draws must be at least 1"));
+        }
+        if !(self.target_accept > 0.0 && self.target_accept < 1.0) {
+            return Err(Error::config(format!("--target-accept must be in (0, 1), got {}", self.target_accept)));
+        }
+        if self.max_depth == 0 || self.max_depth > 20 {
+            return Err(Error::config(format!("--max-depth must be 1..20, got {}", self.max_depth)));
+        }
+        let nuts = NutsConfig {
+            chains: self.chains,
+            tune: self.tune,
+            draws: self.draws,
+            seed: self.seed,
+            target_accept: self.target_accept,
+            max_depth: self.max_depth,
+            ..NutsConfig::default()
+        };
+        let cfg = FitConfig { method, nuts, ..FitConfig::default() };
+        let sets = EdgeSetConfig {
+            spaxel_neighbour: self.neighbour_k > 0,
+            neighbour_k: self.neighbour_k.max(1),
+            within_patch: self.within_patch,
+            ..EdgeSetConfig::default()
+        };
+        Ok((spec, cfg, sets))
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct FitArgs {
+    /// A cube, a `velmap map` output directory, or an edge CSV file (`edges.csv`).
+    pub input: PathBuf,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Overwrite existing outputs.
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub sampler: SamplerArgs,
+    #[command(flatten)]
+    pub method: MethodArgs,
+    /// Reference spaxel `X,Y` (cube input only).
+    #[arg(long, value_parser = parse_xy)]
+    pub reference: Option<(usize, usize)>,
+    /// Position angle of the major axis, degrees east of north (cube input only).
+    #[arg(long)]
+    pub pa: Option<f64>,
+}
+
+/// The nuts progress bar: one bar over all chains' iterations.
+pub fn nuts_progress(bar: &Bar, chains: usize, per_chain: u64) -> impl Fn(velmap::global::nuts::ProgressUpdate) + Sync + '_ {
+    use velmap::progress::Progress;
+    bar.stage("sampling", chains as u64 * per_chain);
+    let done = std::sync::Mutex::new(vec![0u64; chains]);
+    move |u| {
+        let mut d = done.lock().expect("progress lock");
+        if u.chain < d.len() && u.done > d[u.chain] {
+            bar.inc(u.done - d[u.chain]);
+            d[u.chain] = u.done;
+        }
+    }
+}
+
+/// Print the end-of-fit report: timings, diagnostics and warnings.
+pub fn report_fit(fit: &FitResult) {
+    let s = &fit.summary;
+    let t = &s.timings;
+    println!(
+        "fit: model {}, {} nodes fit, {} edges; warm start {:.2} s, Laplace {:.2} s, sampling {:.2} s",
+        s.model.name, s.n_fitted, s.graph.n_edges, t.warm_start_s, t.laplace_s, t.nuts_s
+    );
+    if let Some(sm) = &s.sampler {
+        println!(
+            "sampler: {} chains, max R-hat {:.4}, min bulk ESS {:.0}, min tail ESS {:.0}, {} divergences",
+            sm.chains.len(),
+            sm.max_rhat,
+            sm.min_ess_bulk,
+            sm.min_ess_tail,
+            sm.divergences
+        );
+    }
+    for w in &s.warnings {
+        println!("warning: {w}");
+    }
+}
+
+pub fn run(args: FitArgs) -> velmap::Result<()> {
+    let (spec, cfg, sets) = args.sampler.configs()?;
+    args.method.validate()?;
+    let out = OutputSet::new(&args.out, args.force)?;
+    out.check_free(FIT_OUTPUTS)?;
+    let bar = Bar::new();
+    let (graph, meta, nx, ny, pa) = load_graph(&args, &sets, &bar)?;
+    let progress = nuts_progress(&bar, cfg.nuts.chains, cfg.nuts.tune + cfg.nuts.draws);
+    let fit = velmap::global::fit(&graph, &spec, None, &cfg, Some(&progress))?;
+    velmap::progress::Progress::finish_stage(&bar);
+    let config_json = serde_json::json!({ "model": spec, "fit": cfg, "edges": sets }).to_string();
+    let geo = FitGeometry { meta: &meta, nx, ny, pa_deg: pa, config_json, thin: args.sampler.thin };
+    let mut out = out;
+    write_fit_outputs(&graph, &fit, &geo, &mut out)?;
+    let files = out.commit()?;
+    report_fit(&fit);
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
+}
+
+/// The graph to fit, with the header facts, grid size and PA of its source.
+fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result<(Graph, CubeMeta, usize, usize, Option<f64>)> {
+    let input = &args.input;
+    if input.is_dir() {
+        let pairs = input.join("pairs.csv");
+        let summary = input.join("summary.json");
+        if !pairs.exists() || !summary.exists() {
+            return Err(Error::input(input, "is a directory without pairs.csv and summary.json: give a `velmap map` output directory, a cube or an edge CSV file"));
+        }
+        let graph = Graph::read_pairs_csv(&pairs)?;
+        let (meta, nx, ny, pa) = read_map_summary(&summary)?;
+        return Ok((graph, meta, nx, ny, pa));
+    }
+    if input.extension().is_some_and(|e| e == "csv") {
+        let graph = Graph::read_csv(input)?;
+        let nx = graph.nodes.iter().map(|n| n.x as usize + 1).max().unwrap_or(1);
+        let ny = graph.nodes.iter().map(|n| n.y as usize + 1).max().unwrap_or(1);
+        return Ok((graph, CubeMeta { path: input.display().to_string(), ..CubeMeta::default() }, nx, ny, None));
+    }
+    let cube = velmap::cube::read(input)?;
+    let map_cfg = MapConfig {
+        technique: Technique::Anchors,
+        smooth: args.method.smooth(),
+        pair: args.method.pair(),
+        redshift: args.method.z,
+        line_mask: !args.method.no_line_mask,
+        reference: args.reference,
+        anchors: AnchorConfig { pa_deg: args.pa, ..AnchorConfig::default() },
+        ..MapConfig::default()
+    };
+    let map = velmap::technique::run_map(&cube, &map_cfg, bar)?;
+    let graph = velmap::technique::graph::build_graph(&cube, &map, sets, bar)?;
+    Ok((graph, cube.meta.clone(), cube.nx, cube.ny, map.pa_deg))
+}
+
+/// Grid size, header facts and PA from a map directory's `summary.json`.
+fn read_map_summary(path: &Path) -> velmap::Result<(CubeMeta, usize, usize, Option<f64>)> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::input(path, format!("is not valid JSON: {e}")))?;
+    let get = |k: &str| v.get(k).and_then(|x| x.as_u64()).map(|x| x as usize);
+    let (Some(nx), Some(ny)) = (get("nx"), get("ny")) else {
+        return Err(Error::input(path, "has no nx and ny: is it a velmap map summary?"));
+    };
+    let meta: CubeMeta = v
+        .get("input")
+        .cloned()
+        .map(serde_json::from_value)
+        .transpose()
+        .map_err(|e| Error::input(path, format!("has an unreadable 'input' section: {e}")))?
+        .unwrap_or_default();
+    Ok((meta, nx, ny, v.get("pa_deg").and_then(|x| x.as_f64())))
+}

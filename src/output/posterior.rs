@@ -1,0 +1,206 @@
+//! Everything `velmap fit` writes: `posterior.fits`, `draws.fits`, `edges.csv`,
+//! `fit_summary.json` and the posterior figures.
+
+use crate::cube::CubeMeta;
+use crate::global::graph::Graph;
+use crate::global::FitResult;
+use crate::output::figures as fig;
+use crate::output::maps::{write_draws, write_posterior, Draws, HyperSummary, PosteriorImages, DISCONNECTED, NOCOV, UNCONVERGED};
+use crate::output::summary::to_json;
+use crate::output::OutputSet;
+use crate::{Error, Result};
+
+/// The files a fit writes, relative to its output directory.
+pub const FIT_OUTPUTS: &[&str] = &[
+    "posterior.fits",
+    "draws.fits",
+    "edges.csv",
+    "fit_summary.json",
+    "posterior_mean.png",
+    "posterior_sd.png",
+    "posterior_rotation_curves.png",
+    "edge_residuals.png",
+    "rank_plot.png",
+];
+
+/// Where the fit's spaxels sit: the grid, the header facts, and the geometry of the
+/// rotation-curve slices.
+#[derive(Debug, Clone)]
+pub struct FitGeometry<'a> {
+    pub meta: &'a CubeMeta,
+    pub nx: usize,
+    pub ny: usize,
+    /// Position angle of the major axis, degrees east of north, for the slices (if known).
+    pub pa_deg: Option<f64>,
+    /// The run's configuration, as JSON (written in every FITS primary header).
+    pub config_json: String,
+    /// Keep every `thin`-th draw in `draws.fits` (1 = all).
+    pub thin: usize,
+}
+
+fn units(name: &str) -> String {
+    if name.ends_with("_kms") {
+        "km/s".into()
+    } else {
+        String::new()
+    }
+}
+
+/// Write all fit outputs into `out` (under temporary names until `out` is committed).
+pub fn write_fit_outputs(graph: &Graph, fit: &FitResult, geo: &FitGeometry, out: &mut OutputSet) -> Result<()> {
+    let (nx, ny) = (geo.nx, geo.ny);
+    let grid = |v: &[f64]| graph.node_grid(v, nx, ny);
+    let ns = &fit.nodes;
+    let rx = graph.nodes[graph.reference].x as usize;
+    let ry = graph.nodes[graph.reference].y as usize;
+    let s = &fit.summary;
+    let mut mask = vec![NOCOV; nx * ny];
+    for (k, n) in graph.nodes.iter().enumerate() {
+        let i = n.y as usize * nx + n.x as usize;
+        mask[i] = if !ns.fitted[k] {
+            DISCONNECTED
+        } else if k != graph.reference
+            && (ns.rhat[k].is_finite() && ns.rhat[k] > s.settings.rhat_warn
+                || ns.ess_bulk[k].is_finite() && ns.ess_bulk[k] < s.settings.ess_warn)
+        {
+            UNCONVERGED
+        } else {
+            0
+        };
+    }
+    let hyper: Vec<HyperSummary> = s
+        .hypers
+        .iter()
+        .map(|h| HyperSummary {
+            name: h.name.clone(),
+            unit: units(&h.name),
+            mean: h.mean,
+            sd: h.sd,
+            q025: h.q025,
+            q160: f64::NAN,
+            q500: h.q500,
+            q840: f64::NAN,
+            q975: h.q975,
+            rhat: h.rhat,
+            ess_bulk: h.ess_bulk,
+            ess_tail: h.ess_tail,
+        })
+        .collect();
+    let method = if s.sampler.is_some() { "nuts" } else { "laplace" };
+    let images = PosteriorImages {
+        meta: geo.meta,
+        nx,
+        ny,
+        vel_mean: grid(&ns.mean),
+        vel_sd: grid(&ns.sd),
+        vel_q025: grid(&ns.q025),
+        vel_q160: grid(&ns.q160),
+        vel_q500: grid(&ns.q500),
+        vel_q840: grid(&ns.q840),
+        vel_q975: grid(&ns.q975),
+        rhat: grid(&ns.rhat),
+        ess_bulk: grid(&ns.ess_bulk),
+        ess_tail: grid(&ns.ess_tail),
+        vel_mask: mask,
+        ref_xy: (rx, ry),
+        model: s.model.name.clone(),
+        method: method.into(),
+        hyper,
+        config_json: geo.config_json.clone(),
+        extra_primary: Vec::new(),
+    };
+    write_posterior(&out.reserve("posterior.fits")?, &images)?;
+
+    // Draws, thinned.
+    let d = &fit.draws;
+    let thin = geo.thin.max(1);
+    let kept: Vec<usize> = (0..d.n_draws).step_by(thin).collect();
+    let nn = d.nodes.len();
+    let nh = d.hyper_names.len();
+    let mut vel = Vec::with_capacity(d.n_chains * kept.len() * nn);
+    let mut hyp = Vec::with_capacity(d.n_chains * kept.len() * nh);
+    for c in 0..d.n_chains {
+        for &k in &kept {
+            let row = c * d.n_draws + k;
+            vel.extend_from_slice(&d.velocities[row * nn..(row + 1) * nn]);
+            hyp.extend_from_slice(&d.hypers[row * nh..(row + 1) * nh]);
+        }
+    }
+    let draws = Draws {
+        meta: geo.meta,
+        n_chains: d.n_chains,
+        n_draws: kept.len(),
+        node_xy: d.nodes.iter().map(|&k| (graph.nodes[k].x as usize, graph.nodes[k].y as usize)).collect(),
+        vel_kms: vel,
+        hyper_names: d.hyper_names.clone(),
+        hyper_units: d.hyper_names.iter().map(|n| units(n)).collect(),
+        hyper: hyp,
+        sample_stats: Vec::new(),
+        thin,
+        ref_xy: (rx, ry),
+        model: s.model.name.clone(),
+        config_json: geo.config_json.clone(),
+        extra_primary: Vec::new(),
+    };
+    write_draws(&out.reserve("draws.fits")?, &draws)?;
+    graph.write_csv(&out.reserve("edges.csv")?)?;
+    let p = out.reserve("fit_summary.json")?;
+    std::fs::write(&p, to_json(s)?).map_err(|e| Error::output(&p, e.to_string()))?;
+    write_fit_figures(graph, fit, geo, out)
+}
+
+/// The posterior figures: mean and sd maps, rotation-curve slices with 68% and 95%
+/// bands, the standardised edge-residual histogram, and rank plots of the worst-mixing
+/// velocities.
+fn write_fit_figures(graph: &Graph, fit: &FitResult, geo: &FitGeometry, out: &mut OutputSet) -> Result<()> {
+    let (nx, ny) = (geo.nx, geo.ny);
+    let ns = &fit.nodes;
+    let model = &fit.summary.model.name;
+    fig::velocity_map(&out.reserve("posterior_mean.png")?, nx, ny, &graph.node_grid(&ns.mean, nx, ny), &format!("posterior mean velocity ({model})"), "km/s", None)?;
+    fig::sd_map(&out.reserve("posterior_sd.png")?, nx, ny, &graph.node_grid(&ns.sd, nx, ny), &format!("posterior sd ({model})"), "km/s", None)?;
+
+    // Rotation-curve slices through the reference.
+    let positions: Vec<(usize, usize)> = graph.nodes.iter().map(|n| (n.x as usize, n.y as usize)).collect();
+    let slices = crate::technique::anchors::major_and_diagonal_slices(&positions, graph.reference, geo.pa_deg.unwrap_or(0.0), nx, ny);
+    let panels: Vec<fig::Panel> = slices
+        .into_iter()
+        .map(|(title, nodes)| {
+            let keep: Vec<&(f64, usize)> = nodes.iter().filter(|(_, k)| ns.fitted[*k]).collect();
+            let col = |v: &[f64]| keep.iter().map(|(_, k)| v[*k]).collect::<Vec<f64>>();
+            let x: Vec<f64> = keep.iter().map(|(r, _)| *r).collect();
+            let series = fig::Series::line(format!("posterior mean ({model})"), x, col(&ns.mean))
+                .with_bands((col(&ns.q160), col(&ns.q840)), Some((col(&ns.q025), col(&ns.q975))))
+                .line_points()
+                .colour(0);
+            fig::Panel { title, series: vec![series] }
+        })
+        .collect();
+    fig::curves_with_bands(&out.reserve("posterior_rotation_curves.png")?, &panels, "rotation-curve slices, 68% and 95% credible bands", "radius (spaxels)", "velocity (km/s)")?;
+
+    let z: Vec<f64> = fit.summary.ppc.residuals.iter().map(|r| r.1).collect();
+    fig::histogram(&out.reserve("edge_residuals.png")?, &z, 50, None, "standardised edge residuals", "z = (dv − (v_b − v_a)) / σ_edge", true)?;
+
+    // Rank plots of the (up to) six velocities with the largest R-hat.
+    let d = &fit.draws;
+    let nn = d.nodes.len();
+    let mut order: Vec<usize> = (0..nn).filter(|&j| ns.rhat[d.nodes[j]].is_finite()).collect();
+    order.sort_by(|&a, &b| ns.rhat[d.nodes[b]].total_cmp(&ns.rhat[d.nodes[a]]));
+    let params: Vec<(String, Vec<Vec<f64>>)> = order
+        .iter()
+        .take(6)
+        .map(|&j| {
+            let k = d.nodes[j];
+            let chains = (0..d.n_chains)
+                .map(|c| (0..d.n_draws).map(|t| d.velocities[(c * d.n_draws + t) * nn + j]).collect())
+                .collect();
+            (format!("v({}, {}) R-hat {:.3}", graph.nodes[k].x, graph.nodes[k].y, ns.rhat[k]), chains)
+        })
+        .collect();
+    let rank_path = out.reserve("rank_plot.png")?;
+    if params.is_empty() || d.n_chains < 2 {
+        // Laplace draws or a single chain: no between-chain ranks; say so in the figure.
+        fig::histogram(&rank_path, &[], 1, Some((0.0, 1.0)), "rank plot: needs NUTS with at least two chains", "rank", false)
+    } else {
+        fig::rank_plot(&rank_path, &params, 20, "rank plots of the worst-mixing velocities")
+    }
+}
