@@ -18,6 +18,8 @@ enum Command {
     Info(cli::info::InfoArgs),
     /// Measure the local velocity map of a cube (the paper's method): maps.fits, pairs.csv, summary.json, figures.
     Map(cli::map::MapArgs),
+    /// The built-in main job: simulate the paper-2d galaxy, map it, fit it, compare with the truth.
+    Demo(cli::demo::DemoArgs),
     /// Fit all spaxel velocities together (argmin warm start, Laplace, NUTS): posterior maps and draws.
     Fit(cli::fit::FitArgs),
     /// The pairwise velocity difference v_B − v_A between two spectra (paper §2), per bin and direction.
@@ -36,6 +38,7 @@ fn main() {
         Command::Bench(a) => cli::bench::run(a),
         Command::Info(a) => cli::info::run(a),
         Command::Map(a) => cli::map::run(a),
+        Command::Demo(a) => cli::demo::run(a),
         Command::Fit(a) => cli::fit::run(a),
         Command::Pair(a) => cli::pair::run(a),
         Command::Redshift(a) => cli::redshift::run(a),

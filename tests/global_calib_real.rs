@@ -27,8 +27,8 @@ fn graph_for(snr0: f64, seed: u64, dir: &PathBuf) -> (Graph, Vec<f64>, usize) {
         Graph::read_csv(&path).expect("cached graph")
     } else {
         let t0 = std::time::Instant::now();
-        let map = velmap::technique::run_map(&mock.cube, &Default::default(), &NoProgress)
-            .expect("map");
+        let map =
+            velmap::technique::run_map(&mock.cube, &Default::default(), &NoProgress).expect("map");
         let g = velmap::technique::graph::build_graph(
             &mock.cube,
             &map,
@@ -37,7 +37,11 @@ fn graph_for(snr0: f64, seed: u64, dir: &PathBuf) -> (Graph, Vec<f64>, usize) {
         )
         .expect("graph");
         g.write_csv(&path).expect("write graph");
-        println!("   built graph in {:.1} s -> {}", t0.elapsed().as_secs_f64(), path.display());
+        println!(
+            "   built graph in {:.1} s -> {}",
+            t0.elapsed().as_secs_f64(),
+            path.display()
+        );
         g
     };
     (graph, mock.truth.vel_kms.clone(), nx)
@@ -64,7 +68,10 @@ fn calibration_on_real_edges() {
         let t_ref = truth[flat(graph.reference)];
         for name in models.split(',') {
             let spec = ModelSpec::builtin(name).expect("model");
-            let cfg = FitConfig { method, ..Default::default() };
+            let cfg = FitConfig {
+                method,
+                ..Default::default()
+            };
             let r = fit(&graph, &spec, None, &cfg, None).expect("fit");
             let (mut c68, mut c95, mut se, mut zz, mut n) = (0usize, 0usize, 0.0, 0.0, 0usize);
             for i in 0..graph.nodes.len() {

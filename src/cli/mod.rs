@@ -1,6 +1,7 @@
 //! One file per subcommand: its clap arguments and a `run` that calls the library.
 pub mod bench;
 pub mod common;
+pub mod demo;
 pub mod fit;
 pub mod info;
 pub mod map;

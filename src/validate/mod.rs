@@ -21,6 +21,7 @@
 //! (common random numbers: level-to-level differences are not blurred by independent noise).
 //! A 1-D mock needs no cube: spectra are realised directly from the [`MockModel`].
 
+pub mod accuracy;
 pub mod figures;
 
 use crate::error::{Error, Result};
