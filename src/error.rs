@@ -26,11 +26,17 @@ pub enum Error {
 impl Error {
     /// An input-file error for `path`.
     pub fn input(path: impl AsRef<Path>, msg: impl Into<String>) -> Self {
-        Error::Input { path: path.as_ref().to_path_buf(), msg: msg.into() }
+        Error::Input {
+            path: path.as_ref().to_path_buf(),
+            msg: msg.into(),
+        }
     }
     /// An output-file error for `path`.
     pub fn output(path: impl AsRef<Path>, msg: impl Into<String>) -> Self {
-        Error::Output { path: path.as_ref().to_path_buf(), msg: msg.into() }
+        Error::Output {
+            path: path.as_ref().to_path_buf(),
+            msg: msg.into(),
+        }
     }
     /// A configuration error.
     pub fn config(msg: impl Into<String>) -> Self {

@@ -4,7 +4,11 @@ mod cli;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "velmap", version, about = "Template-free stellar velocity maps from IFU cubes")]
+#[command(
+    name = "velmap",
+    version,
+    about = "Template-free stellar velocity maps from IFU cubes"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

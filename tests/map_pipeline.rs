@@ -9,7 +9,14 @@ use velmap::technique::{run_map, MapConfig, Technique};
 /// A small hexagon (radius 9 spaxels, ~210 spaxels) with the paper-2d disc and S/N profile.
 fn small_hexagon(snr0: f64, seed: u64) -> velmap::mock::Mock {
     let mut cfg = load_mock("paper-2d").unwrap();
-    cfg.layout = Layout::Hexagon { nx: 21, ny: 21, centre_x: 10, centre_y: 10, hex_radius_spaxels: 9.0, hex_orient_deg: 0.0 };
+    cfg.layout = Layout::Hexagon {
+        nx: 21,
+        ny: 21,
+        centre_x: 10,
+        centre_y: 10,
+        hex_radius_spaxels: 9.0,
+        hex_orient_deg: 0.0,
+    };
     cfg.defects.dead_fibres.clear();
     cfg.snr.snr0 = snr0;
     // A compact S/N and light profile, so that the small footprint spans S/N 25 .. ~4.
@@ -22,7 +29,11 @@ fn small_hexagon(snr0: f64, seed: u64) -> velmap::mock::Mock {
 
 /// Errors against the truth of the fit spaxels with S/N ≥ `snr_min`.
 fn errors(map: &velmap::technique::LocalMap, truth: &[f64], snr_min: f64) -> Vec<f64> {
-    map.spaxels.iter().filter(|s| s.fit && s.snr >= snr_min).map(|s| s.v_kms - truth[s.index]).collect()
+    map.spaxels
+        .iter()
+        .filter(|s| s.fit && s.snr >= snr_min)
+        .map(|s| s.v_kms - truth[s.index])
+        .collect()
 }
 
 fn median_abs(v: &[f64]) -> f64 {
@@ -40,7 +51,10 @@ fn anchors_and_centre_maps_follow_the_truth() {
     let mock = small_hexagon(25.0, 3);
     let truth = &mock.truth.vel_kms;
     for technique in [Technique::Center, Technique::Anchors] {
-        let cfg = MapConfig { technique, ..MapConfig::default() };
+        let cfg = MapConfig {
+            technique,
+            ..MapConfig::default()
+        };
         let map = run_map(&mock.cube, &cfg, &NoProgress).unwrap();
         let r = &map.spaxels[map.reference];
         assert_eq!((r.x, r.y), (10, 10), "the reference is the bright centre");
@@ -48,15 +62,25 @@ fn anchors_and_centre_maps_follow_the_truth() {
         let n = map.spaxels.len();
         assert!(n > 180, "selected {n}");
         let nfit = map.n_fit();
-        assert!(nfit as f64 > 0.9 * n as f64, "{technique}: {nfit} of {n} fit");
+        assert!(
+            nfit as f64 > 0.9 * n as f64,
+            "{technique}: {nfit} of {n} fit"
+        );
         // The truth spans ±130 km/s here; at S/N ≥ 8 errors are a few km/s, at S/N 5-8 ~10.
         // Anchors add their own (lower-S/N) noise to every spaxel of their patch, so with a
         // single population they are a little noisier than the centre technique.
-        let (limit, limit_mad) = if technique == Technique::Center { (10.0, 8.0) } else { (15.0, 12.0) };
+        let (limit, limit_mad) = if technique == Technique::Center {
+            (10.0, 8.0)
+        } else {
+            (15.0, 12.0)
+        };
         let rms8 = rms(&errors(&map, truth, 8.0));
         assert!(rms8 < limit, "{technique}: rms at S/N >= 8 {rms8:.1} km/s");
         let mad5 = median_abs(&errors(&map, truth, 5.0));
-        assert!(mad5 < limit_mad, "{technique}: median |error| at S/N >= 5 {mad5:.1} km/s");
+        assert!(
+            mad5 < limit_mad,
+            "{technique}: median |error| at S/N >= 5 {mad5:.1} km/s"
+        );
         // The quoted sigmas are the right size: most errors within 3 of them.
         let within = map
             .spaxels
@@ -64,7 +88,10 @@ fn anchors_and_centre_maps_follow_the_truth() {
             .filter(|s| s.fit && s.index != map.spaxels[map.reference].index)
             .filter(|s| (s.v_kms - truth[s.index]).abs() < 3.0 * s.sigma_kms.max(2.0))
             .count();
-        assert!(within as f64 > 0.7 * nfit as f64, "{technique}: {within} of {nfit} within 3 sigma");
+        assert!(
+            within as f64 > 0.7 * nfit as f64,
+            "{technique}: {within} of {nfit} within 3 sigma"
+        );
         // The map's redshift for the line mask came from the cube header.
         assert_eq!(map.redshift, Some(mock.config.redshift));
         match technique {
@@ -79,17 +106,43 @@ fn anchors_and_centre_maps_follow_the_truth() {
                 assert!(d.min(180.0 - d) < 5.0, "PA {:?}", map.pa_deg);
                 // Every spaxel is in the patch of its nearest anchor.
                 for s in &map.spaxels {
-                    let d = |k: usize| (s.x as f64 - map.anchors[k].x as f64).hypot(s.y as f64 - map.anchors[k].y as f64);
+                    let d = |k: usize| {
+                        (s.x as f64 - map.anchors[k].x as f64)
+                            .hypot(s.y as f64 - map.anchors[k].y as f64)
+                    };
                     assert!((0..9).all(|k| d(s.patch) <= d(k) + 1e-9));
                 }
                 // An anchored spaxel's velocity is the vector sum of its two pairs.
-                let s = map.spaxels.iter().find(|s| s.fit && s.patch > 0 && map.anchors[s.patch].node != map.spaxels.iter().position(|t| t == *s).unwrap()).unwrap();
+                let s = map
+                    .spaxels
+                    .iter()
+                    .find(|s| {
+                        s.fit
+                            && s.patch > 0
+                            && map.anchors[s.patch].node
+                                != map.spaxels.iter().position(|t| t == *s).unwrap()
+                    })
+                    .unwrap();
                 let a = &map.anchors[s.patch];
                 let node = map.spaxels.iter().position(|t| t.index == s.index).unwrap();
-                let p_anchor = map.pairs.iter().find(|p| p.b == a.node && p.a == map.reference && p.estimate.fit).unwrap();
-                let p_own = map.pairs.iter().find(|p| p.b == node && p.a == a.node).unwrap();
-                assert!((s.v_kms - (p_anchor.estimate.dv_kms + p_own.estimate.dv_kms)).abs() < 1e-9);
-                assert!((s.sigma_kms - p_anchor.estimate.sigma_kms.hypot(p_own.estimate.sigma_kms)).abs() < 1e-9);
+                let p_anchor = map
+                    .pairs
+                    .iter()
+                    .find(|p| p.b == a.node && p.a == map.reference && p.estimate.fit)
+                    .unwrap();
+                let p_own = map
+                    .pairs
+                    .iter()
+                    .find(|p| p.b == node && p.a == a.node)
+                    .unwrap();
+                assert!(
+                    (s.v_kms - (p_anchor.estimate.dv_kms + p_own.estimate.dv_kms)).abs() < 1e-9
+                );
+                assert!(
+                    (s.sigma_kms - p_anchor.estimate.sigma_kms.hypot(p_own.estimate.sigma_kms))
+                        .abs()
+                        < 1e-9
+                );
             }
         }
     }
@@ -112,7 +165,12 @@ fn given_reference_pa_and_radii_are_used() {
             n if n.starts_with("minor") => 3.0,
             _ => 4.0,
         };
-        assert!((a.radius - want).abs() <= 0.75, "{} at radius {}", a.name, a.radius);
+        assert!(
+            (a.radius - want).abs() <= 0.75,
+            "{} at radius {}",
+            a.name,
+            a.radius
+        );
     }
     // A reference that is not a selected spaxel is a configuration error, not a panic.
     cfg.reference = Some((0, 0));

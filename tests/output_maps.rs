@@ -3,16 +3,26 @@
 use fitsio::FitsFile;
 use velmap::cube::{CubeMeta, HeaderValue};
 use velmap::output::maps::{
-    mask_names, write_draws, write_local_maps, write_posterior, Draws, HyperSummary, LocalMapImages, PosteriorImages,
-    DONOTUSE, NOTFIT, NOTSELECTED,
+    mask_names, write_draws, write_local_maps, write_posterior, Draws, HyperSummary,
+    LocalMapImages, PosteriorImages, DONOTUSE, NOTFIT, NOTSELECTED,
 };
 
 fn long_key(f: &mut FitsFile, key: &str) -> String {
     let k = std::ffi::CString::new(key).unwrap();
     let (mut status, mut ptr) = (0, std::ptr::null_mut());
-    unsafe { fitsio::sys::ffgkls(f.as_raw(), k.as_ptr(), &mut ptr, std::ptr::null_mut(), &mut status) };
+    unsafe {
+        fitsio::sys::ffgkls(
+            f.as_raw(),
+            k.as_ptr(),
+            &mut ptr,
+            std::ptr::null_mut(),
+            &mut status,
+        )
+    };
     assert_eq!(status, 0);
-    let s = unsafe { std::ffi::CStr::from_ptr(ptr) }.to_string_lossy().into_owned();
+    let s = unsafe { std::ffi::CStr::from_ptr(ptr) }
+        .to_string_lossy()
+        .into_owned();
     unsafe { fitsio::sys::fffree(ptr as *mut _, &mut status) };
     s
 }
@@ -55,7 +65,10 @@ fn local(meta: &CubeMeta) -> LocalMapImages<'_> {
         meta,
         nx: NX,
         ny: NY,
-        vel_ivar: vel.iter().map(|v| if v.is_finite() { 0.01 } else { 0.0 }).collect(),
+        vel_ivar: vel
+            .iter()
+            .map(|v| if v.is_finite() { 0.01 } else { 0.0 })
+            .collect(),
         vel_kms: vel,
         vel_mask: mask,
         snr: (0..n).map(|i| i as f64 * 2.5).collect(),
@@ -78,9 +91,15 @@ fn local_maps_layout() {
     write_local_maps(&p, &m).unwrap();
     let mut f = FitsFile::open(&p).unwrap();
     let ph = f.primary_hdu().unwrap();
-    assert_eq!(ph.read_key::<String>(&mut f, "VELMAPV").unwrap(), env!("CARGO_PKG_VERSION"));
+    assert_eq!(
+        ph.read_key::<String>(&mut f, "VELMAPV").unwrap(),
+        env!("CARGO_PKG_VERSION")
+    );
     assert_eq!(ph.read_key::<String>(&mut f, "VMPROD").unwrap(), "MAPS");
-    assert_eq!(ph.read_key::<String>(&mut f, "OBJECT").unwrap(), "7991-12701");
+    assert_eq!(
+        ph.read_key::<String>(&mut f, "OBJECT").unwrap(),
+        "7991-12701"
+    );
     assert_eq!(ph.read_key::<i64>(&mut f, "REFX").unwrap(), 1);
     assert_eq!(ph.read_key::<f64>(&mut f, "REFCZ").unwrap(), 8291.8);
     let cfg: serde_json::Value = serde_json::from_str(&long_key(&mut f, "VMCONFIG")).unwrap();
@@ -93,10 +112,16 @@ fn local_maps_layout() {
     assert_eq!(vel[7], 20.0); // (x=3, y=1) -> data[1, 3]
     assert_eq!(h.read_key::<String>(&mut f, "BUNIT").unwrap(), "km/s");
     assert_eq!(h.read_key::<String>(&mut f, "ERRDATA").unwrap(), "VEL_IVAR");
-    assert_eq!(h.read_key::<String>(&mut f, "QUALDATA").unwrap(), "VEL_MASK");
+    assert_eq!(
+        h.read_key::<String>(&mut f, "QUALDATA").unwrap(),
+        "VEL_MASK"
+    );
     assert_eq!(h.read_key::<String>(&mut f, "HDUCLAS2").unwrap(), "DATA");
     assert_eq!(h.read_key::<String>(&mut f, "CTYPE1").unwrap(), "RA---TAN");
-    assert_eq!(h.read_key::<f64>(&mut f, "CD1_1").unwrap(), -0.000138888888888889);
+    assert_eq!(
+        h.read_key::<f64>(&mut f, "CD1_1").unwrap(),
+        -0.000138888888888889
+    );
     assert_eq!(h.read_key::<i64>(&mut f, "WCSAXES").unwrap(), 2);
     assert!(h.read_key::<f64>(&mut f, "CD3_3").is_err());
     assert_eq!(h.read_key::<i64>(&mut f, "NAXIS1").unwrap(), NX as i64);
@@ -105,7 +130,10 @@ fn local_maps_layout() {
     let h = f.hdu("VEL_IVAR").unwrap();
     assert_eq!(h.read_key::<String>(&mut f, "HDUCLAS3").unwrap(), "INVMSE");
     assert_eq!(h.read_key::<String>(&mut f, "SCIDATA").unwrap(), "VEL");
-    assert_eq!(h.read_key::<String>(&mut f, "BUNIT").unwrap(), "(km/s)^{-2}");
+    assert_eq!(
+        h.read_key::<String>(&mut f, "BUNIT").unwrap(),
+        "(km/s)^{-2}"
+    );
     let h = f.hdu("VEL_MASK").unwrap();
     assert_eq!(h.read_key::<String>(&mut f, "HDUCLAS2").unwrap(), "QUALITY");
     assert_eq!(h.read_key::<String>(&mut f, "BIT2").unwrap(), "NOTFIT");
@@ -144,10 +172,16 @@ fn local_maps_refuse_inconsistent_input() {
     assert!(e.contains("SNR") && e.contains("11"), "{e}");
     let mut m = local(&meta);
     m.config_json = "{not json".into();
-    assert!(write_local_maps(&p, &m).unwrap_err().to_string().contains("JSON"));
+    assert!(write_local_maps(&p, &m)
+        .unwrap_err()
+        .to_string()
+        .contains("JSON"));
     let mut m = local(&meta);
     m.ref_xy = (4, 0);
-    assert!(write_local_maps(&p, &m).unwrap_err().to_string().contains("outside"));
+    assert!(write_local_maps(&p, &m)
+        .unwrap_err()
+        .to_string()
+        .contains("outside"));
     assert!(!p.exists());
 }
 
@@ -156,7 +190,9 @@ fn posterior_and_draws() {
     let dir = tempfile::tempdir().unwrap();
     let meta = meta();
     let n = NX * NY;
-    let mean: Vec<f64> = (0..n).map(|i| if i == 0 { f64::NAN } else { i as f64 }).collect();
+    let mean: Vec<f64> = (0..n)
+        .map(|i| if i == 0 { f64::NAN } else { i as f64 })
+        .collect();
     let shifted = |d: f64| mean.iter().map(|m| m + d).collect::<Vec<_>>();
     let mut mask = vec![0; n];
     mask[0] = NOTSELECTED;
@@ -164,7 +200,10 @@ fn posterior_and_draws() {
         meta: &meta,
         nx: NX,
         ny: NY,
-        vel_sd: mean.iter().map(|m| if m.is_finite() { 2.0 } else { f64::NAN }).collect(),
+        vel_sd: mean
+            .iter()
+            .map(|m| if m.is_finite() { 2.0 } else { f64::NAN })
+            .collect(),
         vel_q025: shifted(-3.92),
         vel_q160: shifted(-2.0),
         vel_q500: shifted(0.0),
@@ -199,8 +238,8 @@ fn posterior_and_draws() {
     write_posterior(&p, &post).unwrap();
     let mut f = FitsFile::open(&p).unwrap();
     for name in [
-        "VEL_MEAN", "VEL_IVAR", "VEL_MASK", "VEL_SD", "VEL_Q025", "VEL_Q160", "VEL_Q500", "VEL_Q840", "VEL_Q975",
-        "RHAT", "ESS_BULK", "ESS_TAIL", "HYPER",
+        "VEL_MEAN", "VEL_IVAR", "VEL_MASK", "VEL_SD", "VEL_Q025", "VEL_Q160", "VEL_Q500",
+        "VEL_Q840", "VEL_Q975", "RHAT", "ESS_BULK", "ESS_TAIL", "HYPER",
     ] {
         assert!(f.hdu(name).is_ok(), "{name} missing");
     }
@@ -213,7 +252,10 @@ fn posterior_and_draws() {
     let h = f.hdu("VEL_Q975").unwrap();
     assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap()[3], 3.0 + 3.92);
     let h = f.hdu("HYPER").unwrap();
-    assert_eq!(h.read_col::<String>(&mut f, "NAME").unwrap(), vec!["tau_kms"]);
+    assert_eq!(
+        h.read_col::<String>(&mut f, "NAME").unwrap(),
+        vec!["tau_kms"]
+    );
     assert_eq!(h.read_col::<f64>(&mut f, "Q975").unwrap(), vec![5.5]);
     let ph = f.primary_hdu().unwrap();
     assert_eq!(ph.read_key::<String>(&mut f, "MODEL").unwrap(), "robust");
@@ -242,7 +284,10 @@ fn posterior_and_draws() {
         hyper_names: vec!["tau_kms".into(), "log_s".into()],
         hyper_units: vec!["km/s".into(), "".into()],
         hyper,
-        sample_stats: vec![("diverging".into(), vec![0.0; nc * ndr]), ("tree_depth".into(), vec![3.0; nc * ndr])],
+        sample_stats: vec![
+            ("diverging".into(), vec![0.0; nc * ndr]),
+            ("tree_depth".into(), vec![3.0; nc * ndr]),
+        ],
         thin: 1,
         ref_xy: (1, 1),
         model: "robust".into(),
@@ -264,7 +309,10 @@ fn posterior_and_draws() {
     let hv: Vec<f64> = h.read_image(&mut f).unwrap();
     assert_eq!(hv[2 * (ndr + 1)], 1.5); // chain 1, draw 1, parameter 0
     let h = f.hdu("SAMPLE_STATS").unwrap();
-    assert_eq!(h.read_col::<i64>(&mut f, "CHAIN").unwrap(), vec![0, 0, 0, 1, 1, 1]);
+    assert_eq!(
+        h.read_col::<i64>(&mut f, "CHAIN").unwrap(),
+        vec![0, 0, 0, 1, 1, 1]
+    );
     if let Some(d) = std::env::var_os("VELMAP_KEEP_FITS") {
         std::fs::copy(&q, std::path::Path::new(&d).join("draws_sample.fits")).unwrap();
         std::fs::copy(&p, std::path::Path::new(&d).join("posterior_sample.fits")).unwrap();
@@ -272,19 +320,35 @@ fn posterior_and_draws() {
 
     // No hyperparameters and no sampler statistics: those HDUs are simply absent, and
     // the posterior's HYPER table has no row.
-    let bare = Draws { hyper_names: vec![], hyper_units: vec![], hyper: vec![], sample_stats: vec![], ..draws.clone() };
+    let bare = Draws {
+        hyper_names: vec![],
+        hyper_units: vec![],
+        hyper: vec![],
+        sample_stats: vec![],
+        ..draws.clone()
+    };
     let r = dir.path().join("bare.fits");
     write_draws(&r, &bare).unwrap();
     let mut f = FitsFile::open(&r).unwrap();
     assert_eq!(f.num_hdus().unwrap(), 3);
     assert!(f.hdu("HYPER_DRAWS").is_err());
     let r = dir.path().join("bare_post.fits");
-    write_posterior(&r, &PosteriorImages { hyper: vec![], ..post.clone() }).unwrap();
+    write_posterior(
+        &r,
+        &PosteriorImages {
+            hyper: vec![],
+            ..post.clone()
+        },
+    )
+    .unwrap();
     let mut f = FitsFile::open(&r).unwrap();
     let h = f.hdu("HYPER").unwrap();
     assert!(h.read_col::<f64>(&mut f, "MEAN").unwrap().is_empty());
 
     let mut bad = draws.clone();
     bad.vel_kms.pop();
-    assert!(write_draws(&dir.path().join("x.fits"), &bad).unwrap_err().to_string().contains("chains x draws x nodes"));
+    assert!(write_draws(&dir.path().join("x.fits"), &bad)
+        .unwrap_err()
+        .to_string()
+        .contains("chains x draws x nodes"));
 }

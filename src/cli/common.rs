@@ -50,16 +50,25 @@ impl MethodArgs {
     }
     /// The estimator settings.
     pub fn pair(&self) -> PairConfig {
-        PairConfig { crit_scale: self.crit_scale, range_kms: self.search_kms, ..PairConfig::default() }
+        PairConfig {
+            crit_scale: self.crit_scale,
+            range_kms: self.search_kms,
+            ..PairConfig::default()
+        }
     }
     /// Check values that clap cannot.
     pub fn validate(&self) -> velmap::Result<()> {
         if !(self.crit_scale.is_finite() && self.crit_scale > 0.0) {
-            return Err(velmap::Error::config(format!("--crit-scale must be positive, got {}", self.crit_scale)));
+            return Err(velmap::Error::config(format!(
+                "--crit-scale must be positive, got {}",
+                self.crit_scale
+            )));
         }
         if let Some(z) = self.z {
             if !(z.is_finite() && z > -0.01 && z < 10.0) {
-                return Err(velmap::Error::config(format!("--z must be in (-0.01, 10), got {z}")));
+                return Err(velmap::Error::config(format!(
+                    "--z must be in (-0.01, 10), got {z}"
+                )));
             }
         }
         self.smooth().validate()?;
@@ -76,9 +85,11 @@ impl Bar {
     pub fn new() -> Self {
         let bar = indicatif::ProgressBar::new(0);
         bar.set_style(
-            indicatif::ProgressStyle::with_template("{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}")
-                .expect("valid template")
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template(
+                "{msg:>10} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
         );
         Self { bar }
     }

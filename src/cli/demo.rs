@@ -48,7 +48,9 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
     let mut mcfg = velmap::mock::load_mock("paper-2d")?;
     if let Some(s) = args.snr0 {
         if !(s.is_finite() && s > 0.0) {
-            return Err(velmap::Error::config(format!("--snr0 must be a positive number, got {s}")));
+            return Err(velmap::Error::config(format!(
+                "--snr0 must be a positive number, got {s}"
+            )));
         }
         mcfg.snr.snr0 = s;
     }
@@ -71,11 +73,22 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
     let t1 = std::time::Instant::now();
     let graph = velmap::technique::graph::build_graph(&mock.cube, &map, &sets, &bar)?;
     let t_graph = t1.elapsed().as_secs_f64();
-    let progress = nuts_progress(&bar, fit_cfg.nuts.chains, fit_cfg.nuts.tune + fit_cfg.nuts.draws);
+    let progress = nuts_progress(
+        &bar,
+        fit_cfg.nuts.chains,
+        fit_cfg.nuts.tune + fit_cfg.nuts.draws,
+    );
     let fit = velmap::global::fit(&graph, &spec, None, &fit_cfg, Some(&progress))?;
     velmap::progress::Progress::finish_stage(&bar);
     let config_json = serde_json::json!({ "mock": mcfg, "mock_seed": args.mock_seed, "map": map_cfg, "model": spec, "fit": fit_cfg, "edges": sets }).to_string();
-    let geo = FitGeometry { meta: &mock.cube.meta, nx: map.nx, ny: map.ny, pa_deg: map.pa_deg, config_json, thin: args.sampler.thin };
+    let geo = FitGeometry {
+        meta: &mock.cube.meta,
+        nx: map.nx,
+        ny: map.ny,
+        pa_deg: map.pa_deg,
+        config_json,
+        thin: args.sampler.thin,
+    };
     write_fit_outputs(&graph, &fit, &geo, &mut out_fit)?;
     out_mock.commit()?;
     out_map.commit()?;
@@ -85,14 +98,43 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
     let la = local_accuracy(&map, truth);
     let pa = posterior_accuracy(&graph, &fit, truth, map.nx);
     let n_sel = map.spaxels.len();
-    println!("velmap demo: paper-2d mock (seed {}, S/N(0) {}), {} selected spaxels", args.mock_seed, mcfg.snr.snr0, n_sel);
+    println!(
+        "velmap demo: paper-2d mock (seed {}, S/N(0) {}), {} selected spaxels",
+        args.mock_seed, mcfg.snr.snr0, n_sel
+    );
     println!("{:<28} {:>10} {:>10}", "", "local map", "global fit");
-    println!("{:<28} {:>10} {:>10}", "spaxels with a velocity", la.n + 1, pa.n + 1);
-    println!("{:<28} {:>9.1}% {:>9.1}%", "fraction of selected", 100.0 * (la.n + 1) as f64 / n_sel as f64, 100.0 * (pa.n + 1) as f64 / n_sel as f64);
-    println!("{:<28} {:>10.2} {:>10.2}", "rms vs truth (km/s)", la.rms_kms, pa.rms_kms);
-    println!("{:<28} {:>10.2} {:>10.2}", "mean error (km/s)", la.bias_kms, pa.bias_kms);
-    println!("{:<28} {:>10} {:>9.1}%", "68% interval coverage", "-", 100.0 * pa.cover68.unwrap_or(f64::NAN));
-    println!("{:<28} {:>10} {:>9.1}%", "95% interval coverage", "-", 100.0 * pa.cover95.unwrap_or(f64::NAN));
+    println!(
+        "{:<28} {:>10} {:>10}",
+        "spaxels with a velocity",
+        la.n + 1,
+        pa.n + 1
+    );
+    println!(
+        "{:<28} {:>9.1}% {:>9.1}%",
+        "fraction of selected",
+        100.0 * (la.n + 1) as f64 / n_sel as f64,
+        100.0 * (pa.n + 1) as f64 / n_sel as f64
+    );
+    println!(
+        "{:<28} {:>10.2} {:>10.2}",
+        "rms vs truth (km/s)", la.rms_kms, pa.rms_kms
+    );
+    println!(
+        "{:<28} {:>10.2} {:>10.2}",
+        "mean error (km/s)", la.bias_kms, pa.bias_kms
+    );
+    println!(
+        "{:<28} {:>10} {:>9.1}%",
+        "68% interval coverage",
+        "-",
+        100.0 * pa.cover68.unwrap_or(f64::NAN)
+    );
+    println!(
+        "{:<28} {:>10} {:>9.1}%",
+        "95% interval coverage",
+        "-",
+        100.0 * pa.cover95.unwrap_or(f64::NAN)
+    );
     println!(
         "timings: simulate {:.1} s, local map {:.1} s, graph edges {:.1} s, fit {:.1} s, total {:.1} s ({} threads)",
         t_sim,

@@ -61,16 +61,26 @@ impl SamplerArgs {
         let method = match self.method.as_str() {
             "nuts" => Method::Nuts,
             "laplace" => Method::Laplace,
-            m => return Err(Error::config(format!("--method must be 'nuts' or 'laplace', got '{m}'"))),
+            m => {
+                return Err(Error::config(format!(
+                    "--method must be 'nuts' or 'laplace', got '{m}'"
+                )))
+            }
         };
         if self.chains == 0 || self.draws == 0 {
             return Err(Error::config("--chains and --draws must be at least 1"));
         }
         if !(self.target_accept > 0.0 && self.target_accept < 1.0) {
-            return Err(Error::config(format!("--target-accept must be in (0, 1), got {}", self.target_accept)));
+            return Err(Error::config(format!(
+                "--target-accept must be in (0, 1), got {}",
+                self.target_accept
+            )));
         }
         if self.max_depth == 0 || self.max_depth > 20 {
-            return Err(Error::config(format!("--max-depth must be 1..20, got {}", self.max_depth)));
+            return Err(Error::config(format!(
+                "--max-depth must be 1..20, got {}",
+                self.max_depth
+            )));
         }
         let nuts = NutsConfig {
             chains: self.chains,
@@ -81,7 +91,11 @@ impl SamplerArgs {
             max_depth: self.max_depth,
             ..NutsConfig::default()
         };
-        let cfg = FitConfig { method, nuts, ..FitConfig::default() };
+        let cfg = FitConfig {
+            method,
+            nuts,
+            ..FitConfig::default()
+        };
         let sets = EdgeSetConfig {
             spaxel_neighbour: self.neighbour_k > 0,
             neighbour_k: self.neighbour_k.max(1),
@@ -115,7 +129,11 @@ pub struct FitArgs {
 }
 
 /// The nuts progress bar: one bar over all chains' iterations.
-pub fn nuts_progress(bar: &Bar, chains: usize, per_chain: u64) -> impl Fn(velmap::global::nuts::ProgressUpdate) + Sync + '_ {
+pub fn nuts_progress(
+    bar: &Bar,
+    chains: usize,
+    per_chain: u64,
+) -> impl Fn(velmap::global::nuts::ProgressUpdate) + Sync + '_ {
     use velmap::progress::Progress;
     bar.stage("sampling", chains as u64 * per_chain);
     let done = std::sync::Mutex::new(vec![0u64; chains]);
@@ -162,7 +180,14 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     let fit = velmap::global::fit(&graph, &spec, None, &cfg, Some(&progress))?;
     velmap::progress::Progress::finish_stage(&bar);
     let config_json = serde_json::json!({ "model": spec, "fit": cfg, "edges": sets }).to_string();
-    let geo = FitGeometry { meta: &meta, nx, ny, pa_deg: pa, config_json, thin: args.sampler.thin };
+    let geo = FitGeometry {
+        meta: &meta,
+        nx,
+        ny,
+        pa_deg: pa,
+        config_json,
+        thin: args.sampler.thin,
+    };
     let mut out = out;
     write_fit_outputs(&graph, &fit, &geo, &mut out)?;
     let files = out.commit()?;
@@ -174,7 +199,11 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
 }
 
 /// The graph to fit, with the header facts, grid size and PA of its source.
-fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result<(Graph, CubeMeta, usize, usize, Option<f64>)> {
+fn load_graph(
+    args: &FitArgs,
+    sets: &EdgeSetConfig,
+    bar: &Bar,
+) -> velmap::Result<(Graph, CubeMeta, usize, usize, Option<f64>)> {
     let input = &args.input;
     if input.is_dir() {
         let pairs = input.join("pairs.csv");
@@ -188,9 +217,28 @@ fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result
     }
     if input.extension().is_some_and(|e| e == "csv") {
         let graph = Graph::read_csv(input)?;
-        let nx = graph.nodes.iter().map(|n| n.x as usize + 1).max().unwrap_or(1);
-        let ny = graph.nodes.iter().map(|n| n.y as usize + 1).max().unwrap_or(1);
-        return Ok((graph, CubeMeta { path: input.display().to_string(), ..CubeMeta::default() }, nx, ny, None));
+        let nx = graph
+            .nodes
+            .iter()
+            .map(|n| n.x as usize + 1)
+            .max()
+            .unwrap_or(1);
+        let ny = graph
+            .nodes
+            .iter()
+            .map(|n| n.y as usize + 1)
+            .max()
+            .unwrap_or(1);
+        return Ok((
+            graph,
+            CubeMeta {
+                path: input.display().to_string(),
+                ..CubeMeta::default()
+            },
+            nx,
+            ny,
+            None,
+        ));
     }
     let cube = velmap::cube::read(input)?;
     let map_cfg = MapConfig {
@@ -200,7 +248,10 @@ fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result
         redshift: args.method.z,
         line_mask: !args.method.no_line_mask,
         reference: args.reference,
-        anchors: AnchorConfig { pa_deg: args.pa, ..AnchorConfig::default() },
+        anchors: AnchorConfig {
+            pa_deg: args.pa,
+            ..AnchorConfig::default()
+        },
         ..MapConfig::default()
     };
     let map = velmap::technique::run_map(&cube, &map_cfg, bar)?;
@@ -210,12 +261,16 @@ fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result
 
 /// Grid size, header facts and PA from a map directory's `summary.json`.
 fn read_map_summary(path: &Path) -> velmap::Result<(CubeMeta, usize, usize, Option<f64>)> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| Error::input(path, format!("is not valid JSON: {e}")))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| Error::input(path, format!("is not valid JSON: {e}")))?;
     let get = |k: &str| v.get(k).and_then(|x| x.as_u64()).map(|x| x as usize);
     let (Some(nx), Some(ny)) = (get("nx"), get("ny")) else {
-        return Err(Error::input(path, "has no nx and ny: is it a velmap map summary?"));
+        return Err(Error::input(
+            path,
+            "has no nx and ny: is it a velmap map summary?",
+        ));
     };
     let meta: CubeMeta = v
         .get("input")

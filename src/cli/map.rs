@@ -43,8 +43,12 @@ pub fn parse_xy(s: &str) -> Result<(usize, usize), String> {
     let v: Vec<&str> = s.split(',').collect();
     match v.as_slice() {
         [x, y] => Ok((
-            x.trim().parse().map_err(|_| format!("'{s}' is not X,Y with whole numbers"))?,
-            y.trim().parse().map_err(|_| format!("'{s}' is not X,Y with whole numbers"))?,
+            x.trim()
+                .parse()
+                .map_err(|_| format!("'{s}' is not X,Y with whole numbers"))?,
+            y.trim()
+                .parse()
+                .map_err(|_| format!("'{s}' is not X,Y with whole numbers"))?,
         )),
         _ => Err(format!("'{s}' is not X,Y")),
     }
@@ -53,8 +57,12 @@ pub fn parse_xy(s: &str) -> Result<(usize, usize), String> {
 fn parse_radii(s: &str) -> Result<[f64; 4], String> {
     let v: Result<Vec<f64>, _> = s.split(',').map(|t| t.trim().parse::<f64>()).collect();
     match v {
-        Ok(v) if v.len() == 4 && v.iter().all(|r| r.is_finite() && *r >= 1.0) => Ok([v[0], v[1], v[2], v[3]]),
-        _ => Err(format!("'{s}' is not four radii MAJOR,MINOR,DIAG+,DIAG- of at least 1 spaxel")),
+        Ok(v) if v.len() == 4 && v.iter().all(|r| r.is_finite() && *r >= 1.0) => {
+            Ok([v[0], v[1], v[2], v[3]])
+        }
+        _ => Err(format!(
+            "'{s}' is not four radii MAJOR,MINOR,DIAG+,DIAG- of at least 1 spaxel"
+        )),
     }
 }
 
@@ -69,7 +77,11 @@ impl MapArgs {
             redshift: self.method.z,
             line_mask: !self.method.no_line_mask,
             reference: self.reference,
-            anchors: AnchorConfig { pa_deg: self.pa, radii: self.anchor_radii, ..AnchorConfig::default() },
+            anchors: AnchorConfig {
+                pa_deg: self.pa,
+                radii: self.anchor_radii,
+                ..AnchorConfig::default()
+            },
             ..MapConfig::default()
         };
         if let Some(f) = self.min_good_fraction {

@@ -14,8 +14,8 @@
 //! function. The primitives (font, colour maps, PNG encoding) are in [`super::plot`].
 
 use super::plot::{
-    category_colour, data_range, de, diverging, draw_map, key_width, legend_corner, map_layout, quantile, save_png,
-    sequential, text, tick_format, Area, MapKey, FONT,
+    category_colour, data_range, de, diverging, draw_map, key_width, legend_corner, map_layout,
+    quantile, save_png, sequential, text, tick_format, Area, MapKey, FONT,
 };
 use crate::error::{Error, Result};
 use plotters::element::DashedPathElement;
@@ -57,7 +57,12 @@ pub struct Series {
 impl Series {
     /// A solid line.
     pub fn line(label: impl Into<String>, x: Vec<f64>, y: Vec<f64>) -> Self {
-        Self { label: label.into(), x, y, ..Default::default() }
+        Self {
+            label: label.into(),
+            x,
+            y,
+            ..Default::default()
+        }
     }
     /// Draw dashed.
     pub fn dashed(mut self) -> Self {
@@ -80,7 +85,11 @@ impl Series {
         self
     }
     /// Add 68% and 95% bands (`(lower, upper)` each).
-    pub fn with_bands(mut self, band68: (Vec<f64>, Vec<f64>), band95: Option<(Vec<f64>, Vec<f64>)>) -> Self {
+    pub fn with_bands(
+        mut self,
+        band68: (Vec<f64>, Vec<f64>),
+        band95: Option<(Vec<f64>, Vec<f64>)>,
+    ) -> Self {
         self.band68 = Some(band68);
         self.band95 = band95;
         self
@@ -92,7 +101,12 @@ impl Series {
     }
     fn check(&self) -> std::result::Result<(), String> {
         let n = self.x.len();
-        let bad = |what: &str, m: usize| format!("series '{}': {what} has {m} values for {n} x values", self.label);
+        let bad = |what: &str, m: usize| {
+            format!(
+                "series '{}': {what} has {m} values for {n} x values",
+                self.label
+            )
+        };
         if self.y.len() != n {
             return Err(bad("y", self.y.len()));
         }
@@ -138,7 +152,10 @@ fn check_map(path: &Path, nx: usize, ny: usize, n: usize) -> Result<()> {
         return Err(Error::output(path, "a map needs at least one spaxel"));
     }
     if n != nx * ny {
-        return Err(Error::output(path, format!("the map has {n} values, not nx * ny = {nx} x {ny}")));
+        return Err(Error::output(
+            path,
+            format!("the map has {n} values, not nx * ny = {nx} x {ny}"),
+        ));
     }
     Ok(())
 }
@@ -172,15 +189,24 @@ pub fn velocity_map(
 ) -> Result<()> {
     check_map(path, nx, ny, values.len())?;
     let abs: Vec<f64> = values.iter().map(|v| v.abs()).collect();
-    let lim = limit.filter(|l| l.is_finite() && *l > 0.0).unwrap_or_else(|| nice_ceil(quantile(&abs, 0.98)));
+    let lim = limit
+        .filter(|l| l.is_finite() && *l > 0.0)
+        .unwrap_or_else(|| nice_ceil(quantile(&abs, 0.98)));
     let cmap = |t: f64| diverging(2.0 * t - 1.0);
-    let key = MapKey::Bar { lo: -lim, hi: lim, unit, cmap: &cmap };
+    let key = MapKey::Bar {
+        lo: -lim,
+        hi: lim,
+        unit,
+        cmap: &cmap,
+    };
     let (_, size) = map_layout(nx, ny, key_width(&key));
     let colour = |i: usize| {
         let v = values[i];
         v.is_finite().then(|| diverging(v / lim))
     };
-    save_png(path, size, |root| draw_map(root, nx, ny, &colour, title, &key))
+    save_png(path, size, |root| {
+        draw_map(root, nx, ny, &colour, title, &key)
+    })
 }
 
 /// A map of a non-negative quantity (e.g. the posterior sd) with a sequential colour map
@@ -195,14 +221,23 @@ pub fn sd_map(
     max: Option<f64>,
 ) -> Result<()> {
     check_map(path, nx, ny, values.len())?;
-    let hi = max.filter(|m| m.is_finite() && *m > 0.0).unwrap_or_else(|| nice_ceil(quantile(values, 0.98)));
-    let key = MapKey::Bar { lo: 0.0, hi, unit, cmap: &sequential };
+    let hi = max
+        .filter(|m| m.is_finite() && *m > 0.0)
+        .unwrap_or_else(|| nice_ceil(quantile(values, 0.98)));
+    let key = MapKey::Bar {
+        lo: 0.0,
+        hi,
+        unit,
+        cmap: &sequential,
+    };
     let (_, size) = map_layout(nx, ny, key_width(&key));
     let colour = |i: usize| {
         let v = values[i];
         v.is_finite().then(|| sequential(v / hi))
     };
-    save_png(path, size, |root| draw_map(root, nx, ny, &colour, title, &key))
+    save_png(path, size, |root| {
+        draw_map(root, nx, ny, &colour, title, &key)
+    })
 }
 
 /// The paper's c-scan classes (Fig. cv) of a c_min map: 0 for c < 0.75, 1 for
@@ -220,8 +255,16 @@ pub fn cscan_classes(cmin: &[f64]) -> (Vec<i32>, Vec<String>, Vec<(u8, u8, u8)>)
             _ => 3,
         })
         .collect();
-    let labels = ["c < 0.75", "0.75 ≤ c < 1.25", "1.25 ≤ c < 2", "c ≥ 2"].iter().map(|s| s.to_string()).collect();
-    let colours = vec![(26, 152, 80), (166, 217, 106), (253, 174, 97), (215, 48, 39)];
+    let labels = ["c < 0.75", "0.75 ≤ c < 1.25", "1.25 ≤ c < 2", "c ≥ 2"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let colours = vec![
+        (26, 152, 80),
+        (166, 217, 106),
+        (253, 174, 97),
+        (215, 48, 39),
+    ];
     (class, labels, colours)
 }
 
@@ -240,15 +283,28 @@ pub fn category_map(
 ) -> Result<()> {
     check_map(path, nx, ny, class.len())?;
     if let Some(c) = class.iter().find(|&&c| c >= labels.len() as i32) {
-        return Err(Error::output(path, format!("category {c} has no label ({} labels)", labels.len())));
+        return Err(Error::output(
+            path,
+            format!("category {c} has no label ({} labels)", labels.len()),
+        ));
     }
     let palette: Vec<RGBColor> = (0..labels.len())
-        .map(|k| colours.get(k).map(|&(r, g, b)| RGBColor(r, g, b)).unwrap_or_else(|| category_colour(k)))
+        .map(|k| {
+            colours
+                .get(k)
+                .map(|&(r, g, b)| RGBColor(r, g, b))
+                .unwrap_or_else(|| category_colour(k))
+        })
         .collect();
-    let key = MapKey::Legend { labels, colours: &palette };
+    let key = MapKey::Legend {
+        labels,
+        colours: &palette,
+    };
     let (_, size) = map_layout(nx, ny, key_width(&key));
     let colour = |i: usize| usize::try_from(class[i]).ok().map(|k| palette[k]);
-    save_png(path, size, |root| draw_map(root, nx, ny, &colour, title, &key))
+    save_png(path, size, |root| {
+        draw_map(root, nx, ny, &colour, title, &key)
+    })
 }
 
 /// Histogram bin edges from `lo` to `hi` (at least one bin) of width `width`.
@@ -282,13 +338,23 @@ pub fn stacked_histogram(
     y_label: &str,
 ) -> Result<()> {
     if values.len() != group.len() {
-        return Err(Error::output(path, format!("{} values but {} group indices", values.len(), group.len())));
+        return Err(Error::output(
+            path,
+            format!("{} values but {} group indices", values.len(), group.len()),
+        ));
     }
     if !(bin_width.is_finite() && bin_width > 0.0) || group_labels.is_empty() {
-        return Err(Error::output(path, "a stacked histogram needs a positive bin width and at least one group"));
+        return Err(Error::output(
+            path,
+            "a stacked histogram needs a positive bin width and at least one group",
+        ));
     }
     let (lo, hi) = range.unwrap_or_else(|| {
-        let m = values.iter().copied().filter(|v| v.is_finite()).fold(0.0f64, f64::max);
+        let m = values
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, f64::max);
         (0.0, (m / bin_width).floor() * bin_width + bin_width)
     });
     let e = edges(lo, hi, bin_width);
@@ -300,8 +366,13 @@ pub fn stacked_histogram(
         }
     }
     // Headroom above the tallest bar for the legend.
-    let ymax =
-        counts.iter().map(|c| c.iter().sum::<usize>()).max().unwrap_or(0).max(1) as f64 * (1.12 + 0.05 * ng as f64);
+    let ymax = counts
+        .iter()
+        .map(|c| c.iter().sum::<usize>())
+        .max()
+        .unwrap_or(0)
+        .max(1) as f64
+        * (1.12 + 0.05 * ng as f64);
     save_png(path, (820, 560), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, text(20.0))
@@ -329,7 +400,10 @@ pub fn stacked_histogram(
                 .filter(|(_, cnt)| cnt[g] > 0)
                 .map(|(b, cnt)| {
                     let below: usize = cnt[..g].iter().sum();
-                    Rectangle::new([(e[b], below as f64), (e[b + 1], (below + cnt[g]) as f64)], c.filled())
+                    Rectangle::new(
+                        [(e[b], below as f64), (e[b + 1], (below + cnt[g]) as f64)],
+                        c.filled(),
+                    )
                 })
                 .collect();
             chart
@@ -340,12 +414,18 @@ pub fn stacked_histogram(
         }
         // Bar outlines.
         chart
-            .draw_series(counts.iter().enumerate().filter(|(_, c)| c.iter().sum::<usize>() > 0).map(|(b, c)| {
-                Rectangle::new(
-                    [(e[b], 0.0), (e[b + 1], c.iter().sum::<usize>() as f64)],
-                    BLACK.mix(0.6).stroke_width(1),
-                )
-            }))
+            .draw_series(
+                counts
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, c)| c.iter().sum::<usize>() > 0)
+                    .map(|(b, c)| {
+                        Rectangle::new(
+                            [(e[b], 0.0), (e[b + 1], c.iter().sum::<usize>() as f64)],
+                            BLACK.mix(0.6).stroke_width(1),
+                        )
+                    }),
+            )
             .map_err(de)?;
         legend(&mut chart)
     })
@@ -372,7 +452,12 @@ fn legend<'a, DB: DrawingBackend + 'a>(
 /// threshold T: `cumulative` = fraction of spaxels with S/N ≥ T that are fit;
 /// `differential` = fraction of spaxels with T ≤ S/N < T + `width` that are fit. NaN where
 /// no spaxel qualifies. Non-finite S/N values are ignored.
-pub fn pass_fractions(snr: &[f64], fit: &[bool], thresholds: &[f64], width: f64) -> (Vec<f64>, Vec<f64>) {
+pub fn pass_fractions(
+    snr: &[f64],
+    fit: &[bool],
+    thresholds: &[f64],
+    width: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let frac = |keep: &dyn Fn(f64) -> bool| {
         let (mut n, mut k) = (0usize, 0usize);
         for (&s, &f) in snr.iter().zip(fit) {
@@ -388,25 +473,49 @@ pub fn pass_fractions(snr: &[f64], fit: &[bool], thresholds: &[f64], width: f64)
         }
     };
     let cum = thresholds.iter().map(|&t| frac(&|s| s >= t)).collect();
-    let diff = thresholds.iter().map(|&t| frac(&|s| s >= t && s < t + width)).collect();
+    let diff = thresholds
+        .iter()
+        .map(|&t| frac(&|s| s >= t && s < t + width))
+        .collect();
     (cum, diff)
 }
 
 /// Several labelled curves of pass fraction against S/N threshold (Fig. dfxb): typically
 /// a solid cumulative and a dashed differential curve per method. The y axis runs from 0
 /// to 1.05. Size 820 × 560.
-pub fn pass_fraction_curves(path: &Path, curves: &[Series], title: &str, x_label: &str) -> Result<()> {
+pub fn pass_fraction_curves(
+    path: &Path,
+    curves: &[Series],
+    title: &str,
+    x_label: &str,
+) -> Result<()> {
     check_series(path, curves)?;
     let (x0, x1) = data_range(curves.iter().map(|s| s.x.as_slice()));
     save_png(path, (820, 560), |root| {
-        draw_xy(root, curves, title, x_label, "fraction fit", (x0, x1), (0.0, 1.05), None, true)
+        draw_xy(
+            root,
+            curves,
+            title,
+            x_label,
+            "fraction fit",
+            (x0, x1),
+            (0.0, 1.05),
+            None,
+            true,
+        )
     })
 }
 
 /// Side-by-side panels of curves sharing one y range (Fig. rcs: rotation-curve slices
 /// along the major axis and both diagonals, with 68%/95% bands and error bars as each
 /// [`Series`] has them). The legend is drawn in the first panel. Size (460·panels + 40) × 520.
-pub fn curves_with_bands(path: &Path, panels: &[Panel], title: &str, x_label: &str, y_label: &str) -> Result<()> {
+pub fn curves_with_bands(
+    path: &Path,
+    panels: &[Panel],
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+) -> Result<()> {
     if panels.is_empty() {
         return Err(Error::output(path, "no panel to draw"));
     }
@@ -423,7 +532,17 @@ pub fn curves_with_bands(path: &Path, panels: &[Panel], title: &str, x_label: &s
         let root = root.titled(title, text(22.0)).map_err(de)?;
         let areas = root.split_evenly((1, panels.len()));
         for (k, (a, p)) in areas.iter().zip(panels).enumerate() {
-            draw_xy(a, &p.series, &p.title, x_label, y_label, xr, yr, Some(0.0), k == 0)?;
+            draw_xy(
+                a,
+                &p.series,
+                &p.title,
+                x_label,
+                y_label,
+                xr,
+                yr,
+                Some(0.0),
+                k == 0,
+            )?;
         }
         Ok(())
     })
@@ -447,7 +566,11 @@ pub fn error_bar_plot(
         ys.push(vec![r]);
     }
     let yr = data_range(ys.iter().map(|v| v.as_slice()));
-    save_png(path, (820, 560), |root| draw_xy(root, series, title, x_label, y_label, xr, yr, reference, true))
+    save_png(path, (820, 560), |root| {
+        draw_xy(
+            root, series, title, x_label, y_label, xr, yr, reference, true,
+        )
+    })
 }
 
 fn check_series(path: &Path, s: &[Series]) -> Result<()> {
@@ -486,15 +609,18 @@ fn draw_band(
     alpha: f64,
 ) -> std::result::Result<(), String> {
     let mut seg: Vec<(f64, f64, f64)> = Vec::new();
-    let flush = |seg: &mut Vec<(f64, f64, f64)>, chart: &mut Chart2| -> std::result::Result<(), String> {
-        if seg.len() >= 2 {
-            let mut pts: Vec<(f64, f64)> = seg.iter().map(|p| (p.0, p.1)).collect();
-            pts.extend(seg.iter().rev().map(|p| (p.0, p.2)));
-            chart.draw_series(std::iter::once(Polygon::new(pts, c.mix(alpha).filled()))).map_err(de)?;
-        }
-        seg.clear();
-        Ok(())
-    };
+    let flush =
+        |seg: &mut Vec<(f64, f64, f64)>, chart: &mut Chart2| -> std::result::Result<(), String> {
+            if seg.len() >= 2 {
+                let mut pts: Vec<(f64, f64)> = seg.iter().map(|p| (p.0, p.1)).collect();
+                pts.extend(seg.iter().rev().map(|p| (p.0, p.2)));
+                chart
+                    .draw_series(std::iter::once(Polygon::new(pts, c.mix(alpha).filled())))
+                    .map_err(de)?;
+            }
+            seg.clear();
+            Ok(())
+        };
     for i in 0..x.len() {
         if x[i].is_finite() && lo[i].is_finite() && hi[i].is_finite() {
             seg.push((x[i], lo[i], hi[i]));
@@ -539,7 +665,12 @@ fn draw_xy(
     if let Some(h) = hline {
         if h > y0 && h < y1 {
             chart
-                .draw_series(DashedLineSeries::new(vec![(x0, h), (x1, h)], 6, 4, BLACK.mix(0.5).stroke_width(1)))
+                .draw_series(DashedLineSeries::new(
+                    vec![(x0, h), (x1, h)],
+                    6,
+                    4,
+                    BLACK.mix(0.5).stroke_width(1),
+                ))
                 .map_err(de)?;
         }
     }
@@ -562,29 +693,43 @@ fn draw_xy(
                     .zip(&s.y)
                     .zip(e)
                     .filter(|((x, y), e)| x.is_finite() && y.is_finite() && e.is_finite())
-                    .map(|((&x, &y), &e)| PathElement::new(vec![(x, y - e), (x, y + e)], c.stroke_width(1)))
+                    .map(|((&x, &y), &e)| {
+                        PathElement::new(vec![(x, y - e), (x, y + e)], c.stroke_width(1))
+                    })
                     .collect();
             chart.draw_series(bars).map_err(de)?;
         }
-        let line = matches!(s.style, LineStyle::Solid | LineStyle::LinePoints | LineStyle::Dashed);
-        let marks = matches!(s.style, LineStyle::Points | LineStyle::LinePoints) || s.yerr.is_some();
+        let line = matches!(
+            s.style,
+            LineStyle::Solid | LineStyle::LinePoints | LineStyle::Dashed
+        );
+        let marks =
+            matches!(s.style, LineStyle::Points | LineStyle::LinePoints) || s.yerr.is_some();
         let rs = runs(&s.x, &s.y);
         if line {
             for r in &rs {
                 if s.style == LineStyle::Dashed {
-                    chart.draw_series(DashedLineSeries::new(r.clone(), 8, 5, style)).map_err(de)?;
+                    chart
+                        .draw_series(DashedLineSeries::new(r.clone(), 8, 5, style))
+                        .map_err(de)?;
                 } else {
-                    chart.draw_series(LineSeries::new(r.clone(), style)).map_err(de)?;
+                    chart
+                        .draw_series(LineSeries::new(r.clone(), style))
+                        .map_err(de)?;
                 }
             }
         }
         if marks {
             let pts: Vec<(f64, f64)> = rs.iter().flatten().copied().collect();
-            chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 4, c.filled()))).map_err(de)?;
+            chart
+                .draw_series(pts.into_iter().map(|p| Circle::new(p, 4, c.filled())))
+                .map_err(de)?;
         }
         if !s.label.is_empty() {
             // An invisible series carries the legend entry in the series' style.
-            let anno = chart.draw_series(std::iter::empty::<Circle<(f64, f64), i32>>()).map_err(de)?;
+            let anno = chart
+                .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+                .map_err(de)?;
             let dashed = s.style == LineStyle::Dashed;
             anno.label(s.label.clone()).legend(move |(x, y)| {
                 if dashed {
@@ -607,7 +752,12 @@ fn draw_xy(
                 pts.extend(s.x.iter().copied().zip(hi.iter().copied()));
             }
             if let Some(e) = &s.yerr {
-                pts.extend(s.x.iter().zip(&s.y).zip(e).flat_map(|((&x, &y), &e)| [(x, y - e), (x, y + e)]));
+                pts.extend(
+                    s.x.iter()
+                        .zip(&s.y)
+                        .zip(e)
+                        .flat_map(|((&x, &y), &e)| [(x, y - e), (x, y + e)]),
+                );
             }
         }
         let (pw, ph) = chart.plotting_area().dim_in_pixel();
@@ -639,7 +789,10 @@ pub fn histogram(
 ) -> Result<()> {
     let (lo, hi) = range.unwrap_or((-5.0, 5.0));
     if bins == 0 || !(hi > lo) {
-        return Err(Error::output(path, "a histogram needs at least one bin and a non-empty range"));
+        return Err(Error::output(
+            path,
+            "a histogram needs at least one bin and a non-empty range",
+        ));
     }
     let width = (hi - lo) / bins as f64;
     let mut counts = vec![0usize; bins];
@@ -653,8 +806,15 @@ pub fn histogram(
         }
     }
     let phi = |x: f64| (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
-    let peak = if normal_overlay { n as f64 * width * phi(0.0) } else { 0.0 };
-    let ymax = (counts.iter().copied().max().unwrap_or(0) as f64).max(peak).max(1.0) * 1.25;
+    let peak = if normal_overlay {
+        n as f64 * width * phi(0.0)
+    } else {
+        0.0
+    };
+    let ymax = (counts.iter().copied().max().unwrap_or(0) as f64)
+        .max(peak)
+        .max(1.0)
+        * 1.25;
     save_png(path, (820, 560), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, text(20.0))
@@ -676,13 +836,21 @@ pub fn histogram(
             .map_err(de)?;
         let c = category_colour(0);
         chart
-            .draw_series(counts.iter().enumerate().filter(|(_, &k)| k > 0).map(|(b, &k)| {
-                let x = lo + b as f64 * width;
-                Rectangle::new([(x, 0.0), (x + width, k as f64)], c.mix(0.7).filled())
-            }))
+            .draw_series(
+                counts
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &k)| k > 0)
+                    .map(|(b, &k)| {
+                        let x = lo + b as f64 * width;
+                        Rectangle::new([(x, 0.0), (x + width, k as f64)], c.mix(0.7).filled())
+                    }),
+            )
             .map_err(de)?
             .label(format!("{n} values ({outside} outside the axis)"))
-            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 14, y + 6)], c.mix(0.7).filled()));
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 6), (x + 14, y + 6)], c.mix(0.7).filled())
+            });
         if normal_overlay {
             let m = 400;
             let pts: Vec<(f64, f64)> = (0..=m)
@@ -696,7 +864,9 @@ pub fn histogram(
                 .draw_series(LineSeries::new(pts, red.stroke_width(2)))
                 .map_err(de)?
                 .label("unit normal")
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], red.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 22, y)], red.stroke_width(2))
+                });
         }
         legend(&mut chart)
     })
@@ -707,14 +877,25 @@ pub fn histogram(
 /// (`n_bins` bins) is drawn as a step line; for well-mixed chains every histogram is
 /// flat at the dashed line (draws per chain / n_bins). Panels in rows of up to three,
 /// 420 × 320 pixels each.
-pub fn rank_plot(path: &Path, params: &[(String, Vec<Vec<f64>>)], n_bins: usize, title: &str) -> Result<()> {
+pub fn rank_plot(
+    path: &Path,
+    params: &[(String, Vec<Vec<f64>>)],
+    n_bins: usize,
+    title: &str,
+) -> Result<()> {
     if params.is_empty() || n_bins == 0 {
-        return Err(Error::output(path, "a rank plot needs at least one parameter and one bin"));
+        return Err(Error::output(
+            path,
+            "a rank plot needs at least one parameter and one bin",
+        ));
     }
     let mut hists = Vec::new();
     for (name, chains) in params {
         if chains.is_empty() || chains.iter().any(|c| c.is_empty()) {
-            return Err(Error::output(path, format!("parameter '{name}' has a chain without draws")));
+            return Err(Error::output(
+                path,
+                format!("parameter '{name}' has a chain without draws"),
+            ));
         }
         hists.push(rank_histograms(chains, n_bins));
     }
@@ -724,8 +905,11 @@ pub fn rank_plot(path: &Path, params: &[(String, Vec<Vec<f64>>)], n_bins: usize,
     save_png(path, (w, h), |root| {
         let root = root.titled(title, text(20.0)).map_err(de)?;
         let areas = root.split_evenly((nrow, ncol));
-        for (k, ((a, (name, chains)), (hist, expected))) in areas.iter().zip(params).zip(&hists).enumerate() {
-            let ymax = hist.iter().flatten().copied().fold(*expected, f64::max) * if k == 0 { 1.6 } else { 1.2 };
+        for (k, ((a, (name, chains)), (hist, expected))) in
+            areas.iter().zip(params).zip(&hists).enumerate()
+        {
+            let ymax = hist.iter().flatten().copied().fold(*expected, f64::max)
+                * if k == 0 { 1.6 } else { 1.2 };
             let mut chart = ChartBuilder::on(a)
                 .caption(name, text(16.0))
                 .margin(10)
@@ -763,7 +947,9 @@ pub fn rank_plot(path: &Path, params: &[(String, Vec<Vec<f64>>)], n_bins: usize,
                     .draw_series(LineSeries::new(pts, c.stroke_width(2)))
                     .map_err(de)?
                     .label(format!("chain {k}"))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
             }
             if chains.len() > 1 && k == 0 {
                 chart
@@ -864,7 +1050,10 @@ mod tests {
         // a receding spaxel (x = 30, right side) is red-ish, an approaching one blue-ish
         let cell = map_layout(nx, ny, 120).0;
         let px = |x: usize, y: usize| {
-            let (xp, yp) = (70 + x as u32 * cell + cell / 2, 50 + (ny - 1 - y) as u32 * cell + cell / 2);
+            let (xp, yp) = (
+                70 + x as u32 * cell + cell / 2,
+                50 + (ny - 1 - y) as u32 * cell + cell / 2,
+            );
             let i = ((yp * w + xp) * 3) as usize;
             (buf[i], buf[i + 1], buf[i + 2])
         };
@@ -885,21 +1074,45 @@ mod tests {
         let (nx, ny) = (20, 30);
         let v = disc(nx, ny);
         // NaN outside the disc, 0..12 km/s inside
-        let sd: Vec<f64> =
-            v.iter().enumerate().map(|(i, v)| if v.is_nan() { f64::NAN } else { (i % 13) as f64 }).collect();
+        let sd: Vec<f64> = v
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                if v.is_nan() {
+                    f64::NAN
+                } else {
+                    (i % 13) as f64
+                }
+            })
+            .collect();
         let p = dir.path().join("sd.png");
         sd_map(&p, nx, ny, &sd, "posterior sd", "km/s", None).unwrap();
         let (w, h, buf) = read_png(&p);
         assert_eq!((w, h), map_layout(nx, ny, 120).1);
         assert!(ink(&buf).0 > 0.2);
 
-        let cmin: Vec<f64> = v.iter().map(|v| if v.is_nan() { f64::NAN } else { 0.5 + v.abs() / 80.0 }).collect();
+        let cmin: Vec<f64> = v
+            .iter()
+            .map(|v| {
+                if v.is_nan() {
+                    f64::NAN
+                } else {
+                    0.5 + v.abs() / 80.0
+                }
+            })
+            .collect();
         let (class, labels, colours) = cscan_classes(&cmin);
-        assert_eq!(class.iter().filter(|&&c| c == 3).count(), cmin.iter().filter(|&&c| c >= 2.0).count());
+        assert_eq!(
+            class.iter().filter(|&&c| c == 3).count(),
+            cmin.iter().filter(|&&c| c >= 2.0).count()
+        );
         let p = dir.path().join("cscan.png");
         category_map(&p, nx, ny, &class, &labels, &colours, "c-scan").unwrap();
         let (w, h, buf) = read_png(&p);
-        let kw = key_width(&MapKey::Legend { labels: &labels, colours: &[] });
+        let kw = key_width(&MapKey::Legend {
+            labels: &labels,
+            colours: &[],
+        });
         assert_eq!((w, h), map_layout(nx, ny, kw).1);
         let (frac, ncol) = ink(&buf);
         assert!(frac > 0.2 && ncol > 5);
@@ -923,7 +1136,18 @@ mod tests {
         let passed: Vec<usize> = snr.iter().map(|s| ((s / 4.0) as usize).min(4)).collect();
         let labels: Vec<String> = (0..5).map(|k| format!("{k} bins")).collect();
         let p = dir.path().join("gaps.png");
-        stacked_histogram(&p, &snr, &passed, &labels, 1.0, None, "bins passed vs S/N", "S/N", "spaxels").unwrap();
+        stacked_histogram(
+            &p,
+            &snr,
+            &passed,
+            &labels,
+            1.0,
+            None,
+            "bins passed vs S/N",
+            "S/N",
+            "spaxels",
+        )
+        .unwrap();
         let (w, h, buf) = read_png(&p);
         assert_eq!((w, h), (820, 560));
         let (frac, ncol) = ink(&buf);
@@ -953,8 +1177,15 @@ mod tests {
         let diff: Vec<f64> = t.iter().map(|x| 1.0 - (-x / 3.0).exp()).collect();
         let curves = vec![
             Series::line("anchors, cumulative", t.clone(), cum.clone()).colour(0),
-            Series::line("anchors, differential", t.clone(), diff.clone()).dashed().colour(0),
-            Series::line("centre, cumulative", t.clone(), cum.iter().map(|c| c * 0.9).collect()).colour(1),
+            Series::line("anchors, differential", t.clone(), diff.clone())
+                .dashed()
+                .colour(0),
+            Series::line(
+                "centre, cumulative",
+                t.clone(),
+                cum.iter().map(|c| c * 0.9).collect(),
+            )
+            .colour(1),
         ];
         let p = dir.path().join("dfxb.png");
         pass_fraction_curves(&p, &curves, "pass fractions", "S/N threshold T").unwrap();
@@ -973,14 +1204,23 @@ mod tests {
             series: vec![
                 Series::line("posterior mean", r.clone(), v.clone())
                     .with_bands((mk(-10.0), mk(10.0)), Some((mk(-20.0), mk(20.0)))),
-                Series::line("local map", r.clone(), mk(3.0)).points().with_errors(vec![8.0; r.len()]).colour(1),
-                Series::line("truth", r.clone(), v.clone()).dashed().colour(7),
+                Series::line("local map", r.clone(), mk(3.0))
+                    .points()
+                    .with_errors(vec![8.0; r.len()])
+                    .colour(1),
+                Series::line("truth", r.clone(), v.clone())
+                    .dashed()
+                    .colour(7),
             ],
         };
         let p = dir.path().join("rcs.png");
         curves_with_bands(
             &p,
-            &[panel("major axis"), panel("diagonal 1"), panel("diagonal 2")],
+            &[
+                panel("major axis"),
+                panel("diagonal 1"),
+                panel("diagonal 2"),
+            ],
             "slices",
             "r (spaxel)",
             "v (km/s)",
@@ -994,12 +1234,20 @@ mod tests {
         }
 
         let s = vec![
-            Series::line("iterative", vec![4.0, 7.0, 12.0, 20.0], vec![0.004, -0.002, 0.001, 0.0])
-                .line_points()
-                .with_errors(vec![0.003, 0.002, 0.001, 0.001]),
-            Series::line("spline", vec![4.0, 7.0, 12.0, 20.0], vec![-0.03, -0.015, -0.008, -0.003])
-                .line_points()
-                .with_errors(vec![0.004, 0.002, 0.001, 0.001]),
+            Series::line(
+                "iterative",
+                vec![4.0, 7.0, 12.0, 20.0],
+                vec![0.004, -0.002, 0.001, 0.0],
+            )
+            .line_points()
+            .with_errors(vec![0.003, 0.002, 0.001, 0.001]),
+            Series::line(
+                "spline",
+                vec![4.0, 7.0, 12.0, 20.0],
+                vec![-0.03, -0.015, -0.008, -0.003],
+            )
+            .line_points()
+            .with_errors(vec![0.004, 0.002, 0.001, 0.001]),
         ];
         let p = dir.path().join("bias.png");
         error_bar_plot(&p, &s, "bias vs S/N", "median S/N", "κ", Some(0.0)).unwrap();
@@ -1018,12 +1266,25 @@ mod tests {
         // deterministic pseudo-normal values (sum of uniforms)
         let mut state = 12345u64;
         let mut u = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
-        let z: Vec<f64> = (0..3000).map(|_| (0..12).map(|_| u()).sum::<f64>() - 6.0).collect();
+        let z: Vec<f64> = (0..3000)
+            .map(|_| (0..12).map(|_| u()).sum::<f64>() - 6.0)
+            .collect();
         let p = dir.path().join("resid.png");
-        histogram(&p, &z, 50, None, "edge residuals", "standardised residual", true).unwrap();
+        histogram(
+            &p,
+            &z,
+            50,
+            None,
+            "edge residuals",
+            "standardised residual",
+            true,
+        )
+        .unwrap();
         let (w, h, buf) = read_png(&p);
         assert_eq!((w, h), (820, 560));
         assert!(ink(&buf).0 > 0.05);
@@ -1043,8 +1304,11 @@ mod tests {
         let (hs, _) = rank_histograms(&shifted, 20);
         assert_eq!(hs[3][19], 80.0);
         assert_eq!(hs[3][0], 0.0);
-        let params =
-            vec![("v[12]".to_string(), chains.clone()), ("tau_kms".to_string(), shifted), ("s".to_string(), chains)];
+        let params = vec![
+            ("v[12]".to_string(), chains.clone()),
+            ("tau_kms".to_string(), shifted),
+            ("s".to_string(), chains),
+        ];
         let p = dir.path().join("rank.png");
         rank_plot(&p, &params, 20, "rank plots").unwrap();
         let (w, h, buf) = read_png(&p);
@@ -1065,13 +1329,53 @@ mod tests {
         velocity_map(&p, 1, 1, &[0.0], "one spaxel", "km/s", None).unwrap();
         let (class, labels, colours) = cscan_classes(&nan);
         category_map(&p, 4, 3, &class, &labels, &colours, "empty").unwrap();
-        stacked_histogram(&p, &[], &[], &["0".to_string()], 1.0, None, "empty", "S/N", "spaxels").unwrap();
-        pass_fraction_curves(&p, &[Series::line("none", vec![1.0, 2.0], vec![f64::NAN; 2])], "t", "T").unwrap();
-        curves_with_bands(&p, &[Panel { title: "empty".into(), series: vec![] }], "t", "r", "v").unwrap();
-        error_bar_plot(&p, &[Series::line("one", vec![3.0], vec![0.5]).with_errors(vec![0.1])], "t", "x", "y", None)
-            .unwrap();
+        stacked_histogram(
+            &p,
+            &[],
+            &[],
+            &["0".to_string()],
+            1.0,
+            None,
+            "empty",
+            "S/N",
+            "spaxels",
+        )
+        .unwrap();
+        pass_fraction_curves(
+            &p,
+            &[Series::line("none", vec![1.0, 2.0], vec![f64::NAN; 2])],
+            "t",
+            "T",
+        )
+        .unwrap();
+        curves_with_bands(
+            &p,
+            &[Panel {
+                title: "empty".into(),
+                series: vec![],
+            }],
+            "t",
+            "r",
+            "v",
+        )
+        .unwrap();
+        error_bar_plot(
+            &p,
+            &[Series::line("one", vec![3.0], vec![0.5]).with_errors(vec![0.1])],
+            "t",
+            "x",
+            "y",
+            None,
+        )
+        .unwrap();
         histogram(&p, &[], 10, None, "t", "z", true).unwrap();
-        rank_plot(&p, &[("a".into(), vec![vec![1.0; 5], vec![1.0; 5]])], 4, "ties").unwrap();
+        rank_plot(
+            &p,
+            &[("a".into(), vec![vec![1.0; 5], vec![1.0; 5]])],
+            4,
+            "ties",
+        )
+        .unwrap();
         assert!(velocity_map(&p, 0, 3, &[], "t", "u", None).is_err());
         assert!(rank_plot(&p, &[("a".into(), vec![vec![]])], 4, "t").is_err());
     }

@@ -33,7 +33,12 @@ impl OutputSet {
             return Err(Error::output(&dir, "exists and is not a directory"));
         }
         std::fs::create_dir_all(&dir).map_err(|e| Error::output(&dir, e.to_string()))?;
-        Ok(Self { dir, force, pending: Vec::new(), committed: false })
+        Ok(Self {
+            dir,
+            force,
+            pending: Vec::new(),
+            committed: false,
+        })
     }
 
     /// The output directory.
@@ -46,12 +51,18 @@ impl OutputSet {
     pub fn reserve(&mut self, name: &str) -> Result<PathBuf> {
         let fin = self.dir.join(name);
         if fin.exists() && !self.force {
-            return Err(Error::output(&fin, "already exists (use --force to overwrite)"));
+            return Err(Error::output(
+                &fin,
+                "already exists (use --force to overwrite)",
+            ));
         }
         if let Some(parent) = fin.parent() {
             std::fs::create_dir_all(parent).map_err(|e| Error::output(parent, e.to_string()))?;
         }
-        let fname = fin.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let fname = fin
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let tmp = fin.with_file_name(format!(".{fname}.tmp-{}", std::process::id()));
         let _ = std::fs::remove_file(&tmp);
         self.pending.push((tmp.clone(), fin));
@@ -67,7 +78,10 @@ impl OutputSet {
         for n in names {
             let p = self.dir.join(n);
             if p.exists() {
-                return Err(Error::output(&p, "already exists (use --force to overwrite)"));
+                return Err(Error::output(
+                    &p,
+                    "already exists (use --force to overwrite)",
+                ));
             }
         }
         Ok(())
@@ -116,13 +130,19 @@ mod tests {
         let t = o.reserve("a.txt").unwrap();
         std::fs::write(&t, "x").unwrap();
         o.commit().unwrap();
-        assert_eq!(std::fs::read_to_string(d.path().join("a.txt")).unwrap(), "x");
+        assert_eq!(
+            std::fs::read_to_string(d.path().join("a.txt")).unwrap(),
+            "x"
+        );
         let mut o = OutputSet::new(d.path(), false).unwrap();
         assert!(o.reserve("a.txt").is_err());
         let mut o = OutputSet::new(d.path(), true).unwrap();
         let t = o.reserve("a.txt").unwrap();
         std::fs::write(&t, "y").unwrap();
         o.commit().unwrap();
-        assert_eq!(std::fs::read_to_string(d.path().join("a.txt")).unwrap(), "y");
+        assert_eq!(
+            std::fs::read_to_string(d.path().join("a.txt")).unwrap(),
+            "y"
+        );
     }
 }

@@ -54,7 +54,11 @@ pub struct Card {
 impl Card {
     /// A card with any value.
     pub fn new(key: impl Into<String>, value: HeaderValue, comment: impl Into<String>) -> Self {
-        Self { key: key.into(), value, comment: comment.into() }
+        Self {
+            key: key.into(),
+            value,
+            comment: comment.into(),
+        }
     }
     /// A floating-point card.
     pub fn float(key: impl Into<String>, value: f64, comment: impl Into<String>) -> Self {
@@ -65,7 +69,11 @@ impl Card {
         Self::new(key, HeaderValue::Int(value), comment)
     }
     /// A string card (long strings use `CONTINUE` cards).
-    pub fn str(key: impl Into<String>, value: impl Into<String>, comment: impl Into<String>) -> Self {
+    pub fn str(
+        key: impl Into<String>,
+        value: impl Into<String>,
+        comment: impl Into<String>,
+    ) -> Self {
         Self::new(key, HeaderValue::Str(value.into()), comment)
     }
     /// A `COMMENT` card.
@@ -74,7 +82,10 @@ impl Card {
     }
     /// Cards from `(key, value)` pairs without comments, e.g. [`crate::cube::CubeMeta::spatial_wcs`].
     pub fn from_pairs(pairs: &[(String, HeaderValue)]) -> Vec<Card> {
-        pairs.iter().map(|(k, v)| Card::new(k.clone(), v.clone(), "")).collect()
+        pairs
+            .iter()
+            .map(|(k, v)| Card::new(k.clone(), v.clone(), ""))
+            .collect()
     }
 }
 
@@ -120,7 +131,12 @@ pub struct ImageHdu {
 impl ImageHdu {
     /// An image HDU with no extra cards.
     pub fn new(name: impl Into<String>, shape: Vec<usize>, data: ImageData) -> Self {
-        Self { name: name.into(), shape, data, cards: Vec::new() }
+        Self {
+            name: name.into(),
+            shape,
+            data,
+            cards: Vec::new(),
+        }
     }
     /// Append cards (builder style).
     pub fn with_cards(mut self, cards: impl IntoIterator<Item = Card>) -> Self {
@@ -169,7 +185,11 @@ pub struct TableColumn {
 impl TableColumn {
     /// A column with an optional unit.
     pub fn new(name: impl Into<String>, unit: Option<&str>, data: ColumnData) -> Self {
-        Self { name: name.into(), unit: unit.map(str::to_string), data }
+        Self {
+            name: name.into(),
+            unit: unit.map(str::to_string),
+            data,
+        }
     }
 }
 
@@ -187,7 +207,11 @@ pub struct TableHdu {
 impl TableHdu {
     /// A table with no extra cards.
     pub fn new(name: impl Into<String>, columns: Vec<TableColumn>) -> Self {
-        Self { name: name.into(), columns, cards: Vec::new() }
+        Self {
+            name: name.into(),
+            columns,
+            cards: Vec::new(),
+        }
     }
     /// Number of rows (0 for a table without columns).
     pub fn nrows(&self) -> usize {
@@ -238,8 +262,15 @@ pub fn write_images(path: &Path, primary: &[Card], hdus: &[ImageHdu]) -> Result<
 pub fn write_fits(path: &Path, primary: &[Card], hdus: &[Hdu]) -> Result<()> {
     let err = |msg: String| Error::output(path, msg);
     validate(primary, hdus).map_err(err)?;
-    let s = path.to_str().ok_or_else(|| err("the file name is not valid UTF-8".into()))?;
-    if s.contains('[') || s.contains('(') || s.starts_with('!') || s.ends_with(".gz") || s.ends_with(".Z") {
+    let s = path
+        .to_str()
+        .ok_or_else(|| err("the file name is not valid UTF-8".into()))?;
+    if s.contains('[')
+        || s.contains('(')
+        || s.starts_with('!')
+        || s.ends_with(".gz")
+        || s.ends_with(".Z")
+    {
         return Err(err(
             "cfitsio would interpret this file name ('[', '(', leading '!', or a .gz/.Z suffix); choose another".into(),
         ));
@@ -247,7 +278,9 @@ pub fn write_fits(path: &Path, primary: &[Card], hdus: &[Hdu]) -> Result<()> {
     if path.exists() {
         std::fs::remove_file(path).map_err(|e| err(e.to_string()))?;
     }
-    let mut f = FitsFile::create(path).open().map_err(|e| err(e.to_string()))?;
+    let mut f = FitsFile::create(path)
+        .open()
+        .map_err(|e| err(e.to_string()))?;
     write_cards(&mut f, primary).map_err(err)?;
     for h in hdus {
         match h {
@@ -277,14 +310,17 @@ fn status_result(status: c_int) -> std::result::Result<(), String> {
     unsafe {
         fitsio::sys::ffgerr(status, buf.as_mut_ptr());
     }
-    let msg = unsafe { std::ffi::CStr::from_ptr(buf.as_ptr()) }.to_string_lossy().into_owned();
+    let msg = unsafe { std::ffi::CStr::from_ptr(buf.as_ptr()) }
+        .to_string_lossy()
+        .into_owned();
     Err(format!("cfitsio error {status}: {msg}"))
 }
 
 fn valid_key(k: &str) -> bool {
     !k.is_empty()
         && k.len() <= 8
-        && k.bytes().all(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || b == b'_' || b == b'-')
+        && k.bytes()
+            .all(|b| b.is_ascii_uppercase() || b.is_ascii_digit() || b == b'_' || b == b'-')
 }
 
 fn printable(s: &str) -> bool {
@@ -292,26 +328,43 @@ fn printable(s: &str) -> bool {
 }
 
 const RESERVED: &[&str] = &[
-    "SIMPLE", "BITPIX", "NAXIS", "NAXIS1", "NAXIS2", "NAXIS3", "EXTEND", "XTENSION", "PCOUNT", "GCOUNT", "TFIELDS",
-    "END", "CONTINUE",
+    "SIMPLE", "BITPIX", "NAXIS", "NAXIS1", "NAXIS2", "NAXIS3", "EXTEND", "XTENSION", "PCOUNT",
+    "GCOUNT", "TFIELDS", "END", "CONTINUE",
 ];
 
 fn validate_cards(cards: &[Card], what: &str) -> std::result::Result<(), String> {
     for c in cards {
         if !valid_key(&c.key) {
-            return Err(format!("{what}: header key '{}' is not 1-8 characters of A-Z, 0-9, _ or -", c.key));
+            return Err(format!(
+                "{what}: header key '{}' is not 1-8 characters of A-Z, 0-9, _ or -",
+                c.key
+            ));
         }
-        if RESERVED.contains(&c.key.as_str()) || c.key.starts_with("TTYPE") || c.key.starts_with("TFORM") {
-            return Err(format!("{what}: header key '{}' is set by the writer itself", c.key));
+        if RESERVED.contains(&c.key.as_str())
+            || c.key.starts_with("TTYPE")
+            || c.key.starts_with("TFORM")
+        {
+            return Err(format!(
+                "{what}: header key '{}' is set by the writer itself",
+                c.key
+            ));
         }
         if !printable(&c.comment) {
-            return Err(format!("{what}: the comment of '{}' is not printable ASCII", c.key));
+            return Err(format!(
+                "{what}: the comment of '{}' is not printable ASCII",
+                c.key
+            ));
         }
         match &c.value {
             HeaderValue::Str(s) if !printable(s) => {
-                return Err(format!("{what}: the value of '{}' is not printable ASCII", c.key))
+                return Err(format!(
+                    "{what}: the value of '{}' is not printable ASCII",
+                    c.key
+                ))
             }
-            HeaderValue::Float(_) | HeaderValue::Int(_) if c.key == "COMMENT" || c.key == "HISTORY" => {
+            HeaderValue::Float(_) | HeaderValue::Int(_)
+                if c.key == "COMMENT" || c.key == "HISTORY" =>
+            {
                 return Err(format!("{what}: a {} card needs a string value", c.key))
             }
             _ => {}
@@ -326,7 +379,9 @@ fn validate(primary: &[Card], hdus: &[Hdu]) -> std::result::Result<(), String> {
     for h in hdus {
         let name = h.name();
         if name.is_empty() || name.len() > 68 || !printable(name) {
-            return Err(format!("extension name '{name}' must be 1-68 printable ASCII characters"));
+            return Err(format!(
+                "extension name '{name}' must be 1-68 printable ASCII characters"
+            ));
         }
         if names.contains(&name) {
             return Err(format!("two extensions are named '{name}'"));
@@ -336,7 +391,10 @@ fn validate(primary: &[Card], hdus: &[Hdu]) -> std::result::Result<(), String> {
             Hdu::Image(im) => {
                 validate_cards(&im.cards, name)?;
                 if im.shape.is_empty() || im.shape.len() > 3 {
-                    return Err(format!("{name}: an image needs 1 to 3 axes, not {}", im.shape.len()));
+                    return Err(format!(
+                        "{name}: an image needs 1 to 3 axes, not {}",
+                        im.shape.len()
+                    ));
                 }
                 let n: usize = im.shape.iter().product();
                 if n != im.data.len() {
@@ -357,7 +415,12 @@ fn validate(primary: &[Card], hdus: &[Hdu]) -> std::result::Result<(), String> {
                             c.name
                         ));
                     }
-                    if t.columns.iter().filter(|d| d.name.eq_ignore_ascii_case(&c.name)).count() > 1 {
+                    if t.columns
+                        .iter()
+                        .filter(|d| d.name.eq_ignore_ascii_case(&c.name))
+                        .count()
+                        > 1
+                    {
                         return Err(format!("{name}: two columns are named '{}'", c.name));
                     }
                     if c.data.len() != nrows {
@@ -369,12 +432,18 @@ fn validate(primary: &[Card], hdus: &[Hdu]) -> std::result::Result<(), String> {
                     }
                     if let Some(u) = &c.unit {
                         if !printable(u) {
-                            return Err(format!("{name}: the unit of column '{}' is not printable ASCII", c.name));
+                            return Err(format!(
+                                "{name}: the unit of column '{}' is not printable ASCII",
+                                c.name
+                            ));
                         }
                     }
                     if let ColumnData::Str(v) = &c.data {
                         if let Some(s) = v.iter().find(|s| !printable(s)) {
-                            return Err(format!("{name}: column '{}' holds a non-printable string {s:?}", c.name));
+                            return Err(format!(
+                                "{name}: column '{}' holds a non-printable string {s:?}",
+                                c.name
+                            ));
                         }
                     }
                 }
@@ -419,16 +488,35 @@ fn write_cards(f: &mut FitsFile, cards: &[Card]) -> std::result::Result<(), Stri
                         fitsio::sys::ffplsw(fp, &mut status);
                         warned_long = true;
                     }
-                    fitsio::sys::ffukls(fp, key.as_ptr(), cstr(s)?.as_ptr(), comm.as_ptr(), &mut status);
+                    fitsio::sys::ffukls(
+                        fp,
+                        key.as_ptr(),
+                        cstr(s)?.as_ptr(),
+                        comm.as_ptr(),
+                        &mut status,
+                    );
                 }
                 HeaderValue::Str(s) => {
-                    fitsio::sys::ffukys(fp, key.as_ptr(), cstr(s)?.as_ptr(), comm.as_ptr(), &mut status);
+                    fitsio::sys::ffukys(
+                        fp,
+                        key.as_ptr(),
+                        cstr(s)?.as_ptr(),
+                        comm.as_ptr(),
+                        &mut status,
+                    );
                 }
                 HeaderValue::Int(i) => {
                     fitsio::sys::ffukyj(fp, key.as_ptr(), *i, comm.as_ptr(), &mut status);
                 }
                 HeaderValue::Float(v) if v.is_finite() => {
-                    fitsio::sys::ffukyd(fp, key.as_ptr(), *v, -float_digits(*v), comm.as_ptr(), &mut status);
+                    fitsio::sys::ffukyd(
+                        fp,
+                        key.as_ptr(),
+                        *v,
+                        -float_digits(*v),
+                        comm.as_ptr(),
+                        &mut status,
+                    );
                 }
                 HeaderValue::Float(_) => {
                     fitsio::sys::ffukyu(fp, key.as_ptr(), comm.as_ptr(), &mut status);
@@ -447,7 +535,10 @@ fn write_image_hdu(f: &mut FitsFile, im: &ImageHdu) -> std::result::Result<(), S
         ImageData::F64(_) => ImageType::Double,
         ImageData::I32(_) => ImageType::Long,
     };
-    let desc = ImageDescription { data_type, dimensions: &im.shape };
+    let desc = ImageDescription {
+        data_type,
+        dimensions: &im.shape,
+    };
     let hdu = f.create_image(im.name.clone(), &desc).map_err(ctx)?;
     write_cards(f, &im.cards).map_err(|e| format!("{}: {e}", im.name))?;
     if !im.data.is_empty() {
@@ -475,7 +566,10 @@ fn write_table_hdu(f: &mut FitsFile, t: &TableHdu) -> std::result::Result<(), St
                     ColumnDataDescription::new(ColumnDataType::String, w, 1)
                 }
             };
-            ConcreteColumnDescription { name: c.name.clone(), data_type }
+            ConcreteColumnDescription {
+                name: c.name.clone(),
+                data_type,
+            }
         })
         .collect();
     let hdu = f.create_table(t.name.clone(), &descs).map_err(ctx)?;

@@ -5,7 +5,9 @@ use crate::consts::C_KMS;
 use crate::cube::select::RejectReason;
 use crate::cube::CubeMeta;
 use crate::output::images::Card;
-use crate::output::maps::{write_local_maps, LocalMapImages, DISCONNECTED, NEARBOUND, NOCOV, NOTFIT, NOTSELECTED};
+use crate::output::maps::{
+    write_local_maps, LocalMapImages, DISCONNECTED, NEARBOUND, NOCOV, NOTFIT, NOTSELECTED,
+};
 use crate::output::summary::{map_summary, to_json};
 use crate::output::OutputSet;
 use crate::technique::LocalMap;
@@ -13,7 +15,6 @@ use crate::Result;
 
 /// The files a local map run writes, relative to its output directory.
 pub const LOCAL_OUTPUTS: &[&str] = &["maps.fits", "pairs.csv", "summary.json"];
-
 
 /// The map images of `map` on its spatial grid.
 pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImages<'a>> {
@@ -26,18 +27,30 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
     let mut cmin = vec![f64::NAN; n];
     let mut patch = vec![-1; n];
     for r in &map.selection.rejections {
-        mask[r.index] = if r.reason == RejectReason::NoGoodPixels { NOCOV } else { NOTSELECTED };
+        mask[r.index] = if r.reason == RejectReason::NoGoodPixels {
+            NOCOV
+        } else {
+            NOTSELECTED
+        };
         snr[r.index] = r.snr.unwrap_or(f64::NAN);
     }
     for s in &map.spaxels {
         let i = s.index;
         snr[i] = s.snr;
         nbp[i] = s.n_bins_pass as i32;
-        cmin[i] = if s.c_min.is_finite() { s.c_min } else { f64::NAN };
+        cmin[i] = if s.c_min.is_finite() {
+            s.c_min
+        } else {
+            f64::NAN
+        };
         patch[i] = s.patch as i32;
         if s.fit {
             vel[i] = s.v_kms;
-            ivar[i] = if s.sigma_kms > 0.0 { 1.0 / (s.sigma_kms * s.sigma_kms) } else { 0.0 };
+            ivar[i] = if s.sigma_kms > 0.0 {
+                1.0 / (s.sigma_kms * s.sigma_kms)
+            } else {
+                0.0
+            };
             mask[i] = 0;
         } else {
             let mut m = NOTFIT;
@@ -68,8 +81,16 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
         ref_cz_kms: map.redshift.map(|z| z * C_KMS),
         config_json,
         extra_primary: vec![
-            Card::str("TECHNIQ", map.config.technique.to_string(), "velmap technique"),
-            Card::str("SMOOTH", map.config.smooth.kind.to_string(), "velmap smoother"),
+            Card::str(
+                "TECHNIQ",
+                map.config.technique.to_string(),
+                "velmap technique",
+            ),
+            Card::str(
+                "SMOOTH",
+                map.config.smooth.kind.to_string(),
+                "velmap smoother",
+            ),
             Card::float("CRITSCAL", map.config.pair.crit_scale, "criterion scale c"),
         ],
     })
@@ -81,15 +102,23 @@ pub fn write_local_outputs(map: &LocalMap, meta: &CubeMeta, out: &mut OutputSet)
     let images = map_images(map, meta)?;
     write_local_maps(&out.reserve("maps.fits")?, &images)?;
     let p = out.reserve("pairs.csv")?;
-    std::fs::write(&p, crate::output::pairs::pairs_csv(map)).map_err(|e| crate::Error::output(&p, e.to_string()))?;
+    std::fs::write(&p, crate::output::pairs::pairs_csv(map))
+        .map_err(|e| crate::Error::output(&p, e.to_string()))?;
     let p = out.reserve("summary.json")?;
-    std::fs::write(&p, to_json(&map_summary(map, meta))?).map_err(|e| crate::Error::output(&p, e.to_string()))?;
+    std::fs::write(&p, to_json(&map_summary(map, meta))?)
+        .map_err(|e| crate::Error::output(&p, e.to_string()))?;
     write_local_figures(map, out)
 }
 
 /// The figures of a local map, by file name.
-pub const LOCAL_FIGURES: &[&str] =
-    &["velocity_map.png", "cscan_map.png", "patches.png", "bins_pass_vs_snr.png", "pass_fraction.png", "rotation_curves.png"];
+pub const LOCAL_FIGURES: &[&str] = &[
+    "velocity_map.png",
+    "cscan_map.png",
+    "patches.png",
+    "bins_pass_vs_snr.png",
+    "pass_fraction.png",
+    "rotation_curves.png",
+];
 
 /// Per-spaxel values of `map` scattered onto its `nx * ny` grid (NaN elsewhere).
 pub fn on_grid(map: &LocalMap, value: impl Fn(&crate::technique::SpaxelResult) -> f64) -> Vec<f64> {
@@ -105,7 +134,13 @@ pub fn on_grid(map: &LocalMap, value: impl Fn(&crate::technique::SpaxelResult) -
 pub fn rotation_slices(map: &LocalMap) -> Vec<(String, Vec<(f64, usize)>)> {
     let pa = map.pa_deg.or(map.moments.map(|m| m.pa_deg)).unwrap_or(0.0);
     let positions: Vec<(usize, usize)> = map.spaxels.iter().map(|s| (s.x, s.y)).collect();
-    crate::technique::anchors::major_and_diagonal_slices(&positions, map.reference, pa, map.nx, map.ny)
+    crate::technique::anchors::major_and_diagonal_slices(
+        &positions,
+        map.reference,
+        pa,
+        map.nx,
+        map.ny,
+    )
 }
 
 /// Draw the paper's figures for `map` into `out`: the velocity map, the c-scan map
@@ -116,18 +151,50 @@ pub fn write_local_figures(map: &LocalMap, out: &mut OutputSet) -> Result<()> {
     let (nx, ny) = (map.nx, map.ny);
     let label = format!("{} + {}", map.config.smooth.kind, map.config.technique);
     let vel = on_grid(map, |s| if s.fit { s.v_kms } else { f64::NAN });
-    fig::velocity_map(&out.reserve("velocity_map.png")?, nx, ny, &vel, &format!("velocity ({label})"), "km/s", None)?;
+    fig::velocity_map(
+        &out.reserve("velocity_map.png")?,
+        nx,
+        ny,
+        &vel,
+        &format!("velocity ({label})"),
+        "km/s",
+        None,
+    )?;
 
     let cmin = on_grid(map, |s| s.c_min);
     let (class, labels, colours) = fig::cscan_classes(&cmin);
-    fig::category_map(&out.reserve("cscan_map.png")?, nx, ny, &class, &labels, &colours, &format!("c-scan: smallest c with ≥ 2 bins passing ({label})"))?;
+    fig::category_map(
+        &out.reserve("cscan_map.png")?,
+        nx,
+        ny,
+        &class,
+        &labels,
+        &colours,
+        &format!("c-scan: smallest c with ≥ 2 bins passing ({label})"),
+    )?;
 
-    let patch: Vec<i32> = on_grid(map, |s| s.patch as f64).iter().map(|p| if p.is_finite() { *p as i32 } else { -1 }).collect();
+    let patch: Vec<i32> = on_grid(map, |s| s.patch as f64)
+        .iter()
+        .map(|p| if p.is_finite() { *p as i32 } else { -1 })
+        .collect();
     let names: Vec<String> = map.anchors.iter().map(|a| a.name.clone()).collect();
-    fig::category_map(&out.reserve("patches.png")?, nx, ny, &patch, &names, &[], "anchor patches")?;
+    fig::category_map(
+        &out.reserve("patches.png")?,
+        nx,
+        ny,
+        &patch,
+        &names,
+        &[],
+        "anchor patches",
+    )?;
 
-    let others: Vec<&crate::technique::SpaxelResult> =
-        map.spaxels.iter().enumerate().filter(|(i, _)| *i != map.reference).map(|(_, s)| s).collect();
+    let others: Vec<&crate::technique::SpaxelResult> = map
+        .spaxels
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != map.reference)
+        .map(|(_, s)| s)
+        .collect();
     let nb = map.config.pair.n_bins;
     let snr: Vec<f64> = others.iter().map(|s| s.snr).collect();
     let group: Vec<usize> = others.iter().map(|s| s.n_bins_pass.min(nb)).collect();
@@ -139,7 +206,10 @@ pub fn write_local_figures(map: &LocalMap, out: &mut OutputSet) -> Result<()> {
         &glabels,
         1.0,
         None,
-        &format!("bins passing the criterion (c = {}) vs S/N ({label})", map.config.pair.crit_scale),
+        &format!(
+            "bins passing the criterion (c = {}) vs S/N ({label})",
+            map.config.pair.crit_scale
+        ),
         "S/N (DER_SNR)",
         "spaxels",
     )?;
@@ -152,7 +222,9 @@ pub fn write_local_figures(map: &LocalMap, out: &mut OutputSet) -> Result<()> {
         &out.reserve("pass_fraction.png")?,
         &[
             fig::Series::line(format!("S/N ≥ T ({label})"), t.clone(), cum).colour(0),
-            fig::Series::line(format!("T ≤ S/N < T+1 ({label})"), t, diff).dashed().colour(1),
+            fig::Series::line(format!("T ≤ S/N < T+1 ({label})"), t, diff)
+                .dashed()
+                .colour(1),
         ],
         "fraction of spaxels fit (≥ 2 bins pass)",
         "S/N threshold T",
@@ -161,13 +233,26 @@ pub fn write_local_figures(map: &LocalMap, out: &mut OutputSet) -> Result<()> {
     let panels: Vec<fig::Panel> = rotation_slices(map)
         .into_iter()
         .map(|(title, nodes)| {
-            let fit: Vec<&(f64, usize)> = nodes.iter().filter(|(_, n)| map.spaxels[*n].fit).collect();
+            let fit: Vec<&(f64, usize)> =
+                nodes.iter().filter(|(_, n)| map.spaxels[*n].fit).collect();
             let x = fit.iter().map(|(r, _)| *r).collect();
             let y = fit.iter().map(|(_, n)| map.spaxels[*n].v_kms).collect();
             let e = fit.iter().map(|(_, n)| map.spaxels[*n].sigma_kms).collect();
-            fig::Panel { title, series: vec![fig::Series::line(label.clone(), x, y).with_errors(e).points().colour(0)] }
+            fig::Panel {
+                title,
+                series: vec![fig::Series::line(label.clone(), x, y)
+                    .with_errors(e)
+                    .points()
+                    .colour(0)],
+            }
         })
         .collect();
-    fig::curves_with_bands(&out.reserve("rotation_curves.png")?, &panels, "rotation-curve slices", "radius (spaxels)", "velocity (km/s)")?;
+    fig::curves_with_bands(
+        &out.reserve("rotation_curves.png")?,
+        &panels,
+        "rotation-curve slices",
+        "radius (spaxels)",
+        "velocity (km/s)",
+    )?;
     Ok(())
 }

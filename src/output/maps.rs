@@ -25,7 +25,9 @@
 
 use crate::cube::CubeMeta;
 use crate::error::{Error, Result};
-use crate::output::images::{write_fits, Card, ColumnData, Hdu, ImageData, ImageHdu, TableColumn, TableHdu};
+use crate::output::images::{
+    write_fits, Card, ColumnData, Hdu, ImageData, ImageHdu, TableColumn, TableHdu,
+};
 use std::path::Path;
 
 /// One bit of a mask image.
@@ -57,18 +59,50 @@ pub const DONOTUSE: i32 = 1 << 30;
 
 /// The bits of every `*_MASK` image velmap writes.
 pub const VEL_MASK_BITS: &[MaskBit] = &[
-    MaskBit { bit: 0, name: "NOCOV", description: "no spectrum: outside the footprint or all pixels flagged" },
-    MaskBit { bit: 1, name: "NOTSELECTED", description: "not selected (low S/N or too few good pixels)" },
-    MaskBit { bit: 2, name: "NOTFIT", description: "pair estimate not fit (fewer than two bins passed)" },
-    MaskBit { bit: 3, name: "NEARBOUND", description: "correlation peak at the edge of the search range" },
-    MaskBit { bit: 4, name: "DISCONNECTED", description: "not linked to the reference spaxel" },
-    MaskBit { bit: 5, name: "UNCONVERGED", description: "posterior: R-hat > 1.01 or ESS < 400" },
-    MaskBit { bit: 30, name: "DONOTUSE", description: "do not use (set with any other bit)" },
+    MaskBit {
+        bit: 0,
+        name: "NOCOV",
+        description: "no spectrum: outside the footprint or all pixels flagged",
+    },
+    MaskBit {
+        bit: 1,
+        name: "NOTSELECTED",
+        description: "not selected (low S/N or too few good pixels)",
+    },
+    MaskBit {
+        bit: 2,
+        name: "NOTFIT",
+        description: "pair estimate not fit (fewer than two bins passed)",
+    },
+    MaskBit {
+        bit: 3,
+        name: "NEARBOUND",
+        description: "correlation peak at the edge of the search range",
+    },
+    MaskBit {
+        bit: 4,
+        name: "DISCONNECTED",
+        description: "not linked to the reference spaxel",
+    },
+    MaskBit {
+        bit: 5,
+        name: "UNCONVERGED",
+        description: "posterior: R-hat > 1.01 or ESS < 400",
+    },
+    MaskBit {
+        bit: 30,
+        name: "DONOTUSE",
+        description: "do not use (set with any other bit)",
+    },
 ];
 
 /// The names of the bits set in `mask`, in bit order (e.g. for a summary or a legend).
 pub fn mask_names(mask: i32) -> Vec<&'static str> {
-    VEL_MASK_BITS.iter().filter(|b| mask & (1 << b.bit) != 0).map(|b| b.name).collect()
+    VEL_MASK_BITS
+        .iter()
+        .filter(|b| mask & (1 << b.bit) != 0)
+        .map(|b| b.name)
+        .collect()
 }
 
 /// The local map of one run, ready to write as `maps.fits` with [`write_local_maps`].
@@ -234,16 +268,27 @@ pub fn ascii_json(json: &str) -> Result<String> {
 }
 
 fn ascii_lossy(s: &str) -> String {
-    s.chars().map(|c| if (' '..='~').contains(&c) { c } else { '?' }).collect()
+    s.chars()
+        .map(|c| if (' '..='~').contains(&c) { c } else { '?' })
+        .collect()
 }
 
-fn primary_cards(meta: &CubeMeta, product: &str, ref_xy: (usize, usize), config_json: &str) -> Result<Vec<Card>> {
+fn primary_cards(
+    meta: &CubeMeta,
+    product: &str,
+    ref_xy: (usize, usize),
+    config_json: &str,
+) -> Result<Vec<Card>> {
     let mut c = vec![
         Card::str("VELMAPV", env!("CARGO_PKG_VERSION"), "velmap version"),
         Card::str("VMPROD", product, "velmap product"),
     ];
     if let Some(o) = &meta.object {
-        c.push(Card::str("OBJECT", ascii_lossy(o), "object (MaNGA PLATEIFU)"));
+        c.push(Card::str(
+            "OBJECT",
+            ascii_lossy(o),
+            "object (MaNGA PLATEIFU)",
+        ));
     }
     if let Some(ra) = meta.ra_deg {
         c.push(Card::float("OBJRA", ra, "target right ascension [deg]"));
@@ -257,16 +302,34 @@ fn primary_cards(meta: &CubeMeta, product: &str, ref_xy: (usize, usize), config_
     if let Some(z) = meta.redshift {
         c.push(Card::float("INZ", z, "redshift given by the input file"));
     }
-    c.push(Card::int("REFX", ref_xy.0 as i64, "reference spaxel x (0-based, NAXIS1)"));
-    c.push(Card::int("REFY", ref_xy.1 as i64, "reference spaxel y (0-based, NAXIS2)"));
-    c.push(Card::str("VELREF", "REFERENCE", "velocities relative to the reference spaxel"));
-    c.push(Card::str("VMCONFIG", ascii_json(config_json)?, "run configuration (JSON)"));
+    c.push(Card::int(
+        "REFX",
+        ref_xy.0 as i64,
+        "reference spaxel x (0-based, NAXIS1)",
+    ));
+    c.push(Card::int(
+        "REFY",
+        ref_xy.1 as i64,
+        "reference spaxel y (0-based, NAXIS2)",
+    ));
+    c.push(Card::str(
+        "VELREF",
+        "REFERENCE",
+        "velocities relative to the reference spaxel",
+    ));
+    c.push(Card::str(
+        "VMCONFIG",
+        ascii_json(config_json)?,
+        "run configuration (JSON)",
+    ));
     Ok(c)
 }
 
 fn check_len(what: &str, got: usize, want: usize) -> Result<()> {
     if got != want {
-        return Err(Error::data(format!("{what} has {got} values but the map has {want} spaxels")));
+        return Err(Error::data(format!(
+            "{what} has {got} values but the map has {want} spaxels"
+        )));
     }
     Ok(())
 }
@@ -291,17 +354,32 @@ fn finalise_mask(mask: &[i32], vel: &[f64], nx: usize) -> Result<Vec<i32>> {
 }
 
 fn image_cards(unit: &str, class2: &str, wcs: &[Card]) -> Vec<Card> {
-    let mut c =
-        vec![Card::str("BUNIT", unit, "unit"), Card::str("HDUCLAS1", "IMAGE", ""), Card::str("HDUCLAS2", class2, "")];
+    let mut c = vec![
+        Card::str("BUNIT", unit, "unit"),
+        Card::str("HDUCLAS1", "IMAGE", ""),
+        Card::str("HDUCLAS2", class2, ""),
+    ];
     c.extend(wcs.iter().cloned());
     c
 }
 
 /// A single (non-triplet) map image.
-fn single(name: &str, unit: &str, shape: &[usize], data: ImageData, wcs: &[Card], desc: &str) -> Hdu {
+fn single(
+    name: &str,
+    unit: &str,
+    shape: &[usize],
+    data: ImageData,
+    wcs: &[Card],
+    desc: &str,
+) -> Hdu {
     let mut cards = image_cards(unit, "DATA", wcs);
     cards.insert(0, Card::comment(desc));
-    Hdu::Image(ImageHdu { name: name.into(), shape: shape.to_vec(), data, cards })
+    Hdu::Image(ImageHdu {
+        name: name.into(),
+        shape: shape.to_vec(),
+        data,
+        cards,
+    })
 }
 
 /// The values of a DAP triplet: data, inverse variance, finalised mask.
@@ -317,7 +395,14 @@ struct Triplet<'a> {
 
 /// The DAP triplet HDUs.
 fn triplet(t: Triplet, shape: &[usize], wcs: &[Card]) -> Vec<Hdu> {
-    let Triplet { names: [name, ivn, mkn], unit, desc, vals, ivar, mask } = t;
+    let Triplet {
+        names: [name, ivn, mkn],
+        unit,
+        desc,
+        vals,
+        ivar,
+        mask,
+    } = t;
     let (ivn, mkn) = (ivn.to_string(), mkn.to_string());
     let mut vc = image_cards(unit, "DATA", wcs);
     vc.insert(0, Card::comment(desc));
@@ -341,8 +426,18 @@ fn triplet(t: Triplet, shape: &[usize], wcs: &[Card]) -> Vec<Hdu> {
             data: ImageData::F64(vals.to_vec()),
             cards: vc,
         }),
-        Hdu::Image(ImageHdu { name: ivn, shape: shape.to_vec(), data: ImageData::F64(ivar.to_vec()), cards: ic }),
-        Hdu::Image(ImageHdu { name: mkn, shape: shape.to_vec(), data: ImageData::I32(mask), cards: mc }),
+        Hdu::Image(ImageHdu {
+            name: ivn,
+            shape: shape.to_vec(),
+            data: ImageData::F64(ivar.to_vec()),
+            cards: ic,
+        }),
+        Hdu::Image(ImageHdu {
+            name: mkn,
+            shape: shape.to_vec(),
+            data: ImageData::I32(mask),
+            cards: mc,
+        }),
     ]
 }
 
@@ -361,14 +456,21 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     check_len("CMIN", m.cmin.len(), n)?;
     check_len("PATCH", m.patch.len(), n)?;
     if m.ref_xy.0 >= m.nx || m.ref_xy.1 >= m.ny {
-        return Err(Error::data(format!("reference spaxel {:?} is outside the {}x{} map", m.ref_xy, m.nx, m.ny)));
+        return Err(Error::data(format!(
+            "reference spaxel {:?} is outside the {}x{} map",
+            m.ref_xy, m.nx, m.ny
+        )));
     }
     let shape = [m.ny, m.nx];
     let wcs = spatial_wcs_cards(m.meta);
     let mask = finalise_mask(&m.vel_mask, &m.vel_kms, m.nx)?;
     let mut primary = primary_cards(m.meta, "MAPS", m.ref_xy, &m.config_json)?;
     if let Some(cz) = m.ref_cz_kms {
-        primary.push(Card::float("REFCZ", cz, "c z of the reference spaxel [km/s]"));
+        primary.push(Card::float(
+            "REFCZ",
+            cz,
+            "c z of the reference spaxel [km/s]",
+        ));
     }
     primary.extend(m.extra_primary.iter().cloned());
     let mut hdus = triplet(
@@ -383,7 +485,14 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
         &shape,
         &wcs,
     );
-    hdus.push(single("SNR", "", &shape, ImageData::F64(m.snr.clone()), &wcs, "DER_SNR of the spectrum, per pixel"));
+    hdus.push(single(
+        "SNR",
+        "",
+        &shape,
+        ImageData::F64(m.snr.clone()),
+        &wcs,
+        "DER_SNR of the spectrum, per pixel",
+    ));
     hdus.push(single(
         "NBINS_PASS",
         "",
@@ -436,16 +545,33 @@ pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
     }
     check_len("VEL_MASK", p.vel_mask.len(), n)?;
     if p.ref_xy.0 >= p.nx || p.ref_xy.1 >= p.ny {
-        return Err(Error::data(format!("reference spaxel {:?} is outside the {}x{} map", p.ref_xy, p.nx, p.ny)));
+        return Err(Error::data(format!(
+            "reference spaxel {:?} is outside the {}x{} map",
+            p.ref_xy, p.nx, p.ny
+        )));
     }
     let shape = [p.ny, p.nx];
     let wcs = spatial_wcs_cards(p.meta);
     let mask = finalise_mask(&p.vel_mask, &p.vel_mean, p.nx)?;
     let mut primary = primary_cards(p.meta, "POSTERIOR", p.ref_xy, &p.config_json)?;
     primary.push(Card::str("MODEL", ascii_lossy(&p.model), "global model"));
-    primary.push(Card::str("METHOD", ascii_lossy(&p.method), "nuts or laplace"));
+    primary.push(Card::str(
+        "METHOD",
+        ascii_lossy(&p.method),
+        "nuts or laplace",
+    ));
     primary.extend(p.extra_primary.iter().cloned());
-    let ivar: Vec<f64> = p.vel_sd.iter().map(|&s| if s.is_finite() && s > 0.0 { 1.0 / (s * s) } else { 0.0 }).collect();
+    let ivar: Vec<f64> = p
+        .vel_sd
+        .iter()
+        .map(|&s| {
+            if s.is_finite() && s > 0.0 {
+                1.0 / (s * s)
+            } else {
+                0.0
+            }
+        })
+        .collect();
     let mut hdus = triplet(
         Triplet {
             names: ["VEL_MEAN", "VEL_IVAR", "VEL_MASK"],
@@ -470,14 +596,29 @@ pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
         ("ESS_TAIL", "", "tail effective sample size"),
     ];
     for ((name, v), (_, unit, desc)) in fields.iter().skip(1).zip(descs) {
-        hdus.push(single(name, unit, &shape, ImageData::F64((*v).clone()), &wcs, desc));
+        hdus.push(single(
+            name,
+            unit,
+            &shape,
+            ImageData::F64((*v).clone()),
+            &wcs,
+            desc,
+        ));
     }
     let col = |f: fn(&HyperSummary) -> f64| ColumnData::F64(p.hyper.iter().map(f).collect());
     let table = TableHdu {
         name: "HYPER".into(),
         columns: vec![
-            TableColumn::new("NAME", None, ColumnData::Str(p.hyper.iter().map(|h| ascii_lossy(&h.name)).collect())),
-            TableColumn::new("UNIT", None, ColumnData::Str(p.hyper.iter().map(|h| ascii_lossy(&h.unit)).collect())),
+            TableColumn::new(
+                "NAME",
+                None,
+                ColumnData::Str(p.hyper.iter().map(|h| ascii_lossy(&h.name)).collect()),
+            ),
+            TableColumn::new(
+                "UNIT",
+                None,
+                ColumnData::Str(p.hyper.iter().map(|h| ascii_lossy(&h.unit)).collect()),
+            ),
             TableColumn::new("MEAN", None, col(|h| h.mean)),
             TableColumn::new("SD", None, col(|h| h.sd)),
             TableColumn::new("Q025", None, col(|h| h.q025)),
@@ -489,7 +630,9 @@ pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
             TableColumn::new("ESS_BULK", None, col(|h| h.ess_bulk)),
             TableColumn::new("ESS_TAIL", None, col(|h| h.ess_tail)),
         ],
-        cards: vec![Card::comment("posterior summaries of the model's hyperparameters; units in UNIT")],
+        cards: vec![Card::comment(
+            "posterior summaries of the model's hyperparameters; units in UNIT",
+        )],
     };
     hdus.push(Hdu::Table(table));
     write_fits(path, &primary, &hdus)
@@ -524,13 +667,20 @@ pub fn write_draws(path: &Path, d: &Draws) -> Result<()> {
     }
     for (name, v) in &d.sample_stats {
         if v.len() != nd {
-            return Err(Error::data(format!("sample statistic '{name}' has {} values, not {nd}", v.len())));
+            return Err(Error::data(format!(
+                "sample statistic '{name}' has {} values, not {nd}",
+                v.len()
+            )));
         }
     }
     let mut primary = primary_cards(d.meta, "DRAWS", d.ref_xy, &d.config_json)?;
     primary.push(Card::str("MODEL", ascii_lossy(&d.model), "global model"));
     primary.push(Card::int("NCHAINS", d.n_chains as i64, "chains"));
-    primary.push(Card::int("NDRAWS", d.n_draws as i64, "draws per chain (after thinning)"));
+    primary.push(Card::int(
+        "NDRAWS",
+        d.n_draws as i64,
+        "draws per chain (after thinning)",
+    ));
     primary.push(Card::int("NNODES", nn as i64, "nodes (spaxels) in DRAWS"));
     primary.push(Card::int("THIN", d.thin as i64, "every THIN-th draw kept"));
     primary.extend(d.extra_primary.iter().cloned());
@@ -549,10 +699,20 @@ pub fn write_draws(path: &Path, d: &Draws) -> Result<()> {
         name: "NODES".into(),
         columns: vec![
             TableColumn::new("NODE", None, ColumnData::I64((0..nn as i64).collect())),
-            TableColumn::new("X", Some("spaxel"), ColumnData::I64(d.node_xy.iter().map(|p| p.0 as i64).collect())),
-            TableColumn::new("Y", Some("spaxel"), ColumnData::I64(d.node_xy.iter().map(|p| p.1 as i64).collect())),
+            TableColumn::new(
+                "X",
+                Some("spaxel"),
+                ColumnData::I64(d.node_xy.iter().map(|p| p.0 as i64).collect()),
+            ),
+            TableColumn::new(
+                "Y",
+                Some("spaxel"),
+                ColumnData::I64(d.node_xy.iter().map(|p| p.1 as i64).collect()),
+            ),
         ],
-        cards: vec![Card::comment("node k is DRAWS[:, :, k]; (X, Y) zero-based, numpy map[Y, X]")],
+        cards: vec![Card::comment(
+            "node k is DRAWS[:, :, k]; (X, Y) zero-based, numpy map[Y, X]",
+        )],
     }));
     if nh > 0 {
         hdus.push(Hdu::Image(ImageHdu {
@@ -569,24 +729,46 @@ pub fn write_draws(path: &Path, d: &Draws) -> Result<()> {
             name: "HYPER_NAMES".into(),
             columns: vec![
                 TableColumn::new("INDEX", None, ColumnData::I64((0..nh as i64).collect())),
-                TableColumn::new("NAME", None, ColumnData::Str(d.hyper_names.iter().map(|s| ascii_lossy(s)).collect())),
-                TableColumn::new("UNIT", None, ColumnData::Str(d.hyper_units.iter().map(|s| ascii_lossy(s)).collect())),
+                TableColumn::new(
+                    "NAME",
+                    None,
+                    ColumnData::Str(d.hyper_names.iter().map(|s| ascii_lossy(s)).collect()),
+                ),
+                TableColumn::new(
+                    "UNIT",
+                    None,
+                    ColumnData::Str(d.hyper_units.iter().map(|s| ascii_lossy(s)).collect()),
+                ),
             ],
             cards: vec![],
         }));
     }
     if !d.sample_stats.is_empty() {
         let mut cols = vec![
-            TableColumn::new("CHAIN", None, ColumnData::I64((0..nd).map(|i| (i / d.n_draws) as i64).collect())),
-            TableColumn::new("DRAW", None, ColumnData::I64((0..nd).map(|i| (i % d.n_draws) as i64).collect())),
+            TableColumn::new(
+                "CHAIN",
+                None,
+                ColumnData::I64((0..nd).map(|i| (i / d.n_draws) as i64).collect()),
+            ),
+            TableColumn::new(
+                "DRAW",
+                None,
+                ColumnData::I64((0..nd).map(|i| (i % d.n_draws) as i64).collect()),
+            ),
         ];
         for (name, v) in &d.sample_stats {
-            cols.push(TableColumn::new(ascii_lossy(name), None, ColumnData::F64(v.clone())));
+            cols.push(TableColumn::new(
+                ascii_lossy(name),
+                None,
+                ColumnData::F64(v.clone()),
+            ));
         }
         hdus.push(Hdu::Table(TableHdu {
             name: "SAMPLE_STATS".into(),
             columns: cols,
-            cards: vec![Card::comment("one row per draw, chain-major: row = chain * NDRAWS + draw")],
+            cards: vec![Card::comment(
+                "one row per draw, chain-major: row = chain * NDRAWS + draw",
+            )],
         }));
     }
     write_fits(path, &primary, &hdus)

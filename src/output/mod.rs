@@ -5,8 +5,8 @@ pub mod images;
 pub mod local;
 pub mod maps;
 pub mod pairs;
-pub mod posterior;
 pub mod plot;
+pub mod posterior;
 pub mod summary;
 
 pub use files::OutputSet;

@@ -28,7 +28,8 @@ fn opt(v: Option<f64>) -> String {
 /// The CSV text of every pair of `map`.
 pub fn pairs_csv(map: &LocalMap) -> String {
     let nb = map.config.pair.n_bins;
-    let mut s = String::from("a_x,a_y,b_x,b_y,kind,a_snr,b_snr,dv_kms,sigma_kms,n_bins_pass,fit,c_min");
+    let mut s =
+        String::from("a_x,a_y,b_x,b_y,kind,a_snr,b_snr,dv_kms,sigma_kms,n_bins_pass,fit,c_min");
     for j in 0..nb {
         write!(
             s,

@@ -47,16 +47,21 @@ pub fn save_png(
     let mut buf = vec![255u8; w as usize * h as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| Error::output(path, e.to_string()))?;
+        root.fill(&WHITE)
+            .map_err(|e| Error::output(path, e.to_string()))?;
         draw(&root).map_err(|e| Error::output(path, format!("drawing failed: {e}")))?;
-        root.present().map_err(|e| Error::output(path, e.to_string()))?;
+        root.present()
+            .map_err(|e| Error::output(path, e.to_string()))?;
     }
     let file = std::fs::File::create(path).map_err(|e| Error::output(path, e.to_string()))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    let mut wr = enc.write_header().map_err(|e| Error::output(path, e.to_string()))?;
-    wr.write_image_data(&buf).map_err(|e| Error::output(path, e.to_string()))?;
+    let mut wr = enc
+        .write_header()
+        .map_err(|e| Error::output(path, e.to_string()))?;
+    wr.write_image_data(&buf)
+        .map_err(|e| Error::output(path, e.to_string()))?;
     wr.finish().map_err(|e| Error::output(path, e.to_string()))
 }
 
@@ -71,7 +76,11 @@ pub fn text(size: f64) -> TextStyle<'static> {
 }
 
 fn lerp_colour(stops: &[(u8, u8, u8)], t: f64) -> RGBColor {
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.5 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.5
+    };
     let s = t * (stops.len() - 1) as f64;
     let i = (s.floor() as usize).min(stops.len() - 2);
     let f = s - i as f64;
@@ -176,8 +185,11 @@ pub fn data_range<'a>(sets: impl IntoIterator<Item = &'a [f64]>) -> (f64, f64) {
 /// a tenth of the range needs (none for steps >= 1), and no "-0".
 pub fn tick_format(lo: f64, hi: f64) -> impl Fn(&f64) -> String {
     let step = ((hi - lo) / 10.0).abs();
-    let dec =
-        if !(step.is_finite() && step > 0.0) || step >= 1.0 { 0 } else { ((-step.log10()).ceil() as usize).min(6) };
+    let dec = if !(step.is_finite() && step > 0.0) || step >= 1.0 {
+        0
+    } else {
+        ((-step.log10()).ceil() as usize).min(6)
+    };
     move |v: &f64| {
         let s = format!("{:.*}", dec, v);
         if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') {
@@ -208,7 +220,10 @@ pub fn legend_corner(
     ];
     let mut best = (usize::MAX, SeriesLabelPosition::UpperRight);
     for (pos, a, b, c, d) in corners {
-        let n = points.iter().filter(|p| p.0 >= a && p.0 <= b && p.1 >= c && p.1 <= d).count();
+        let n = points
+            .iter()
+            .filter(|p| p.0 >= a && p.0 <= b && p.1 >= c && p.1 <= d)
+            .count();
         if n < best.0 {
             best = (n, pos);
         }
@@ -220,9 +235,17 @@ pub fn legend_corner(
 pub enum MapKey<'a> {
     /// A continuous colour bar from `lo` to `hi` labelled `unit`; `cmap` maps
     /// `(v - lo) / (hi - lo)` in [0, 1] to a colour.
-    Bar { lo: f64, hi: f64, unit: &'a str, cmap: &'a dyn Fn(f64) -> RGBColor },
+    Bar {
+        lo: f64,
+        hi: f64,
+        unit: &'a str,
+        cmap: &'a dyn Fn(f64) -> RGBColor,
+    },
     /// A legend of coloured squares with these labels (category `i` has colour `colours[i]`).
-    Legend { labels: &'a [String], colours: &'a [RGBColor] },
+    Legend {
+        labels: &'a [String],
+        colours: &'a [RGBColor],
+    },
 }
 
 /// Pixel size of one spaxel and the figure size for an `nx × ny` map with a key.
@@ -301,7 +324,11 @@ fn draw_colour_bar(
     unit: &str,
     cmap: &dyn Fn(f64) -> RGBColor,
 ) -> std::result::Result<(), String> {
-    let (lo, hi) = if hi > lo { (lo, hi) } else { (lo - 0.5, lo + 0.5) };
+    let (lo, hi) = if hi > lo {
+        (lo, hi)
+    } else {
+        (lo - 0.5, lo + 0.5)
+    };
     let mut chart = ChartBuilder::on(area)
         .margin_top(50)
         .margin_bottom(55)
@@ -315,10 +342,18 @@ fn draw_colour_bar(
     chart
         .draw_series((0..n).map(|k| {
             let v0 = lo + k as f64 * step;
-            Rectangle::new([(0.0, v0), (1.0, v0 + step)], cmap((k as f64 + 0.5) / n as f64).filled())
+            Rectangle::new(
+                [(0.0, v0), (1.0, v0 + step)],
+                cmap((k as f64 + 0.5) / n as f64).filled(),
+            )
         }))
         .map_err(de)?;
-    chart.draw_series(std::iter::once(Rectangle::new([(0.0, lo), (1.0, hi)], BLACK.stroke_width(1)))).map_err(de)?;
+    chart
+        .draw_series(std::iter::once(Rectangle::new(
+            [(0.0, lo), (1.0, hi)],
+            BLACK.stroke_width(1),
+        )))
+        .map_err(de)?;
     chart
         .configure_mesh()
         .disable_mesh()
@@ -333,13 +368,23 @@ fn draw_colour_bar(
     Ok(())
 }
 
-fn draw_square_legend(area: &Area, labels: &[String], colours: &[RGBColor]) -> std::result::Result<(), String> {
+fn draw_square_legend(
+    area: &Area,
+    labels: &[String],
+    colours: &[RGBColor],
+) -> std::result::Result<(), String> {
     let style = text(14.0).pos(Pos::new(HPos::Left, VPos::Center));
     for (i, (l, c)) in labels.iter().zip(colours).enumerate() {
         let y = 70 + 26 * i as i32;
-        area.draw(&Rectangle::new([(8, y - 8), (24, y + 8)], c.filled())).map_err(de)?;
-        area.draw(&Rectangle::new([(8, y - 8), (24, y + 8)], BLACK.stroke_width(1))).map_err(de)?;
-        area.draw(&Text::new(l.clone(), (32, y), style.clone())).map_err(de)?;
+        area.draw(&Rectangle::new([(8, y - 8), (24, y + 8)], c.filled()))
+            .map_err(de)?;
+        area.draw(&Rectangle::new(
+            [(8, y - 8), (24, y + 8)],
+            BLACK.stroke_width(1),
+        ))
+        .map_err(de)?;
+        area.draw(&Text::new(l.clone(), (32, y), style.clone()))
+            .map_err(de)?;
     }
     Ok(())
 }
@@ -365,7 +410,10 @@ mod tests {
         let f = tick_format(0.0, 1.05);
         assert_eq!((f(&0.2), f(&1.0)), ("0.2".to_string(), "1.0".to_string()));
         let f = tick_format(-0.03, 0.01);
-        assert_eq!((f(&-0.0001), f(&-0.02)), ("0.000".to_string(), "-0.020".to_string()));
+        assert_eq!(
+            (f(&-0.0001), f(&-0.02)),
+            ("0.000".to_string(), "-0.020".to_string())
+        );
     }
 
     #[test]
@@ -373,7 +421,10 @@ mod tests {
         let pts: Vec<(f64, f64)> = (0..100).map(|i| (i as f64, i as f64)).collect();
         let pos = legend_corner(&pts, (0.0, 100.0), (0.0, 100.0), 3, (700.0, 450.0));
         // a rising diagonal leaves the upper-left and lower-right corners free
-        assert!(matches!(pos, SeriesLabelPosition::UpperLeft | SeriesLabelPosition::LowerRight));
+        assert!(matches!(
+            pos,
+            SeriesLabelPosition::UpperLeft | SeriesLabelPosition::LowerRight
+        ));
     }
 
     #[test]
@@ -393,7 +444,8 @@ mod tests {
         let mut buf = vec![255u8; 200 * 60 * 3];
         {
             let root = BitMapBackend::with_buffer(&mut buf, (200, 60)).into_drawing_area();
-            root.draw(&Text::new("km/s 0123", (10, 20), text(24.0))).unwrap();
+            root.draw(&Text::new("km/s 0123", (10, 20), text(24.0)))
+                .unwrap();
             root.present().unwrap();
         }
         let dark = buf.chunks(3).filter(|p| p[0] < 128).count();

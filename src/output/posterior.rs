@@ -5,7 +5,10 @@ use crate::cube::CubeMeta;
 use crate::global::graph::Graph;
 use crate::global::FitResult;
 use crate::output::figures as fig;
-use crate::output::maps::{write_draws, write_posterior, Draws, HyperSummary, PosteriorImages, DISCONNECTED, NOCOV, UNCONVERGED};
+use crate::output::maps::{
+    write_draws, write_posterior, Draws, HyperSummary, PosteriorImages, DISCONNECTED, NOCOV,
+    UNCONVERGED,
+};
 use crate::output::summary::to_json;
 use crate::output::OutputSet;
 use crate::{Error, Result};
@@ -47,7 +50,12 @@ fn units(name: &str) -> String {
 }
 
 /// Write all fit outputs into `out` (under temporary names until `out` is committed).
-pub fn write_fit_outputs(graph: &Graph, fit: &FitResult, geo: &FitGeometry, out: &mut OutputSet) -> Result<()> {
+pub fn write_fit_outputs(
+    graph: &Graph,
+    fit: &FitResult,
+    geo: &FitGeometry,
+    out: &mut OutputSet,
+) -> Result<()> {
     let (nx, ny) = (geo.nx, geo.ny);
     let grid = |v: &[f64]| graph.node_grid(v, nx, ny);
     let ns = &fit.nodes;
@@ -86,7 +94,11 @@ pub fn write_fit_outputs(graph: &Graph, fit: &FitResult, geo: &FitGeometry, out:
             ess_tail: h.ess_tail,
         })
         .collect();
-    let method = if s.sampler.is_some() { "nuts" } else { "laplace" };
+    let method = if s.sampler.is_some() {
+        "nuts"
+    } else {
+        "laplace"
+    };
     let images = PosteriorImages {
         meta: geo.meta,
         nx,
@@ -130,7 +142,11 @@ pub fn write_fit_outputs(graph: &Graph, fit: &FitResult, geo: &FitGeometry, out:
         meta: geo.meta,
         n_chains: d.n_chains,
         n_draws: kept.len(),
-        node_xy: d.nodes.iter().map(|&k| (graph.nodes[k].x as usize, graph.nodes[k].y as usize)).collect(),
+        node_xy: d
+            .nodes
+            .iter()
+            .map(|&k| (graph.nodes[k].x as usize, graph.nodes[k].y as usize))
+            .collect(),
         vel_kms: vel,
         hyper_names: d.hyper_names.clone(),
         hyper_units: d.hyper_names.iter().map(|n| units(n)).collect(),
@@ -152,16 +168,47 @@ pub fn write_fit_outputs(graph: &Graph, fit: &FitResult, geo: &FitGeometry, out:
 /// The posterior figures: mean and sd maps, rotation-curve slices with 68% and 95%
 /// bands, the standardised edge-residual histogram, and rank plots of the worst-mixing
 /// velocities.
-fn write_fit_figures(graph: &Graph, fit: &FitResult, geo: &FitGeometry, out: &mut OutputSet) -> Result<()> {
+fn write_fit_figures(
+    graph: &Graph,
+    fit: &FitResult,
+    geo: &FitGeometry,
+    out: &mut OutputSet,
+) -> Result<()> {
     let (nx, ny) = (geo.nx, geo.ny);
     let ns = &fit.nodes;
     let model = &fit.summary.model.name;
-    fig::velocity_map(&out.reserve("posterior_mean.png")?, nx, ny, &graph.node_grid(&ns.mean, nx, ny), &format!("posterior mean velocity ({model})"), "km/s", None)?;
-    fig::sd_map(&out.reserve("posterior_sd.png")?, nx, ny, &graph.node_grid(&ns.sd, nx, ny), &format!("posterior sd ({model})"), "km/s", None)?;
+    fig::velocity_map(
+        &out.reserve("posterior_mean.png")?,
+        nx,
+        ny,
+        &graph.node_grid(&ns.mean, nx, ny),
+        &format!("posterior mean velocity ({model})"),
+        "km/s",
+        None,
+    )?;
+    fig::sd_map(
+        &out.reserve("posterior_sd.png")?,
+        nx,
+        ny,
+        &graph.node_grid(&ns.sd, nx, ny),
+        &format!("posterior sd ({model})"),
+        "km/s",
+        None,
+    )?;
 
     // Rotation-curve slices through the reference.
-    let positions: Vec<(usize, usize)> = graph.nodes.iter().map(|n| (n.x as usize, n.y as usize)).collect();
-    let slices = crate::technique::anchors::major_and_diagonal_slices(&positions, graph.reference, geo.pa_deg.unwrap_or(0.0), nx, ny);
+    let positions: Vec<(usize, usize)> = graph
+        .nodes
+        .iter()
+        .map(|n| (n.x as usize, n.y as usize))
+        .collect();
+    let slices = crate::technique::anchors::major_and_diagonal_slices(
+        &positions,
+        graph.reference,
+        geo.pa_deg.unwrap_or(0.0),
+        nx,
+        ny,
+    );
     let panels: Vec<fig::Panel> = slices
         .into_iter()
         .map(|(title, nodes)| {
@@ -169,21 +216,43 @@ fn write_fit_figures(graph: &Graph, fit: &FitResult, geo: &FitGeometry, out: &mu
             let col = |v: &[f64]| keep.iter().map(|(_, k)| v[*k]).collect::<Vec<f64>>();
             let x: Vec<f64> = keep.iter().map(|(r, _)| *r).collect();
             let series = fig::Series::line(format!("posterior mean ({model})"), x, col(&ns.mean))
-                .with_bands((col(&ns.q160), col(&ns.q840)), Some((col(&ns.q025), col(&ns.q975))))
+                .with_bands(
+                    (col(&ns.q160), col(&ns.q840)),
+                    Some((col(&ns.q025), col(&ns.q975))),
+                )
                 .line_points()
                 .colour(0);
-            fig::Panel { title, series: vec![series] }
+            fig::Panel {
+                title,
+                series: vec![series],
+            }
         })
         .collect();
-    fig::curves_with_bands(&out.reserve("posterior_rotation_curves.png")?, &panels, "rotation-curve slices, 68% and 95% credible bands", "radius (spaxels)", "velocity (km/s)")?;
+    fig::curves_with_bands(
+        &out.reserve("posterior_rotation_curves.png")?,
+        &panels,
+        "rotation-curve slices, 68% and 95% credible bands",
+        "radius (spaxels)",
+        "velocity (km/s)",
+    )?;
 
     let z: Vec<f64> = fit.summary.ppc.residuals.iter().map(|r| r.1).collect();
-    fig::histogram(&out.reserve("edge_residuals.png")?, &z, 50, None, "standardised edge residuals", "z = (dv − (v_b − v_a)) / σ_edge", true)?;
+    fig::histogram(
+        &out.reserve("edge_residuals.png")?,
+        &z,
+        50,
+        None,
+        "standardised edge residuals",
+        "z = (dv − (v_b − v_a)) / σ_edge",
+        true,
+    )?;
 
     // Rank plots of the (up to) six velocities with the largest R-hat.
     let d = &fit.draws;
     let nn = d.nodes.len();
-    let mut order: Vec<usize> = (0..nn).filter(|&j| ns.rhat[d.nodes[j]].is_finite()).collect();
+    let mut order: Vec<usize> = (0..nn)
+        .filter(|&j| ns.rhat[d.nodes[j]].is_finite())
+        .collect();
     order.sort_by(|&a, &b| ns.rhat[d.nodes[b]].total_cmp(&ns.rhat[d.nodes[a]]));
     let params: Vec<(String, Vec<Vec<f64>>)> = order
         .iter()
@@ -191,16 +260,39 @@ fn write_fit_figures(graph: &Graph, fit: &FitResult, geo: &FitGeometry, out: &mu
         .map(|&j| {
             let k = d.nodes[j];
             let chains = (0..d.n_chains)
-                .map(|c| (0..d.n_draws).map(|t| d.velocities[(c * d.n_draws + t) * nn + j]).collect())
+                .map(|c| {
+                    (0..d.n_draws)
+                        .map(|t| d.velocities[(c * d.n_draws + t) * nn + j])
+                        .collect()
+                })
                 .collect();
-            (format!("v({}, {}) R-hat {:.3}", graph.nodes[k].x, graph.nodes[k].y, ns.rhat[k]), chains)
+            (
+                format!(
+                    "v({}, {}) R-hat {:.3}",
+                    graph.nodes[k].x, graph.nodes[k].y, ns.rhat[k]
+                ),
+                chains,
+            )
         })
         .collect();
     let rank_path = out.reserve("rank_plot.png")?;
     if params.is_empty() || d.n_chains < 2 {
         // Laplace draws or a single chain: no between-chain ranks; say so in the figure.
-        fig::histogram(&rank_path, &[], 1, Some((0.0, 1.0)), "rank plot: needs NUTS with at least two chains", "rank", false)
+        fig::histogram(
+            &rank_path,
+            &[],
+            1,
+            Some((0.0, 1.0)),
+            "rank plot: needs NUTS with at least two chains",
+            "rank",
+            false,
+        )
     } else {
-        fig::rank_plot(&rank_path, &params, 20, "rank plots of the worst-mixing velocities")
+        fig::rank_plot(
+            &rank_path,
+            &params,
+            20,
+            "rank plots of the worst-mixing velocities",
+        )
     }
 }

@@ -149,5 +149,6 @@ pub fn map_summary<'a>(map: &'a LocalMap, meta: &'a CubeMeta) -> MapSummary<'a> 
 
 /// Serialise to pretty JSON, with non-finite numbers as `null` (JSON has no NaN).
 pub fn to_json<T: serde::Serialize>(value: &T) -> crate::Result<String> {
-    serde_json::to_string_pretty(value).map_err(|e| crate::Error::data(format!("cannot serialise summary: {e}")))
+    serde_json::to_string_pretty(value)
+        .map_err(|e| crate::Error::data(format!("cannot serialise summary: {e}")))
 }

@@ -33,7 +33,15 @@ pub struct AnchorConfig {
 
 impl Default for AnchorConfig {
     fn default() -> Self {
-        Self { pa_deg: None, radii: None, max_radius_frac: 0.5, snr_frac: 0.5, min_snr: 5.0, max_sigma_kms: 10.0, min_radius: 2.0 }
+        Self {
+            pa_deg: None,
+            radii: None,
+            max_radius_frac: 0.5,
+            snr_frac: 0.5,
+            min_snr: 5.0,
+            max_sigma_kms: 10.0,
+            min_radius: 2.0,
+        }
     }
 }
 
@@ -125,7 +133,13 @@ mod tests {
 
     #[test]
     fn ray_along_north_visits_each_spaxel_once_in_order() {
-        let lookup = |x: usize, y: usize| if x < 10 && y < 10 { Some(y * 10 + x) } else { None };
+        let lookup = |x: usize, y: usize| {
+            if x < 10 && y < 10 {
+                Some(y * 10 + x)
+            } else {
+                None
+            }
+        };
         let c = ray_candidates(5, 2, pa_direction(0.0), 10, 10, &lookup);
         let ys: Vec<usize> = c.iter().map(|&(_, n)| n / 10).collect();
         assert_eq!(ys, vec![3, 4, 5, 6, 7, 8, 9]);
@@ -135,7 +149,13 @@ mod tests {
 
     #[test]
     fn patches_go_to_the_nearest_anchor() {
-        let a = |name: &str, x, y| Anchor { name: name.into(), node: 0, x, y, radius: 0.0 };
+        let a = |name: &str, x, y| Anchor {
+            name: name.into(),
+            node: 0,
+            x,
+            y,
+            radius: 0.0,
+        };
         let anchors = vec![a("centre", 10, 10), a("major+", 10, 20), a("major-", 10, 0)];
         let p = assign_patches(&[(10, 10), (10, 14), (10, 16), (11, 3), (10, 15)], &anchors);
         assert_eq!(p, vec![0, 0, 1, 2, 0]);
@@ -158,7 +178,14 @@ pub fn slice(
     lookup: &dyn Fn(usize, usize) -> Option<usize>,
 ) -> Vec<(f64, usize)> {
     let plus = ray_candidates(x0, y0, ray_direction(pa_deg, offset_deg), nx, ny, lookup);
-    let minus = ray_candidates(x0, y0, ray_direction(pa_deg, offset_deg + 180.0), nx, ny, lookup);
+    let minus = ray_candidates(
+        x0,
+        y0,
+        ray_direction(pa_deg, offset_deg + 180.0),
+        nx,
+        ny,
+        lookup,
+    );
     let mut out: Vec<(f64, usize)> = minus.into_iter().rev().map(|(r, n)| (-r, n)).collect();
     out.push((0.0, centre_node));
     out.extend(plus);
@@ -186,11 +213,15 @@ pub fn major_and_diagonal_slices(
         (n != usize::MAX).then_some(n)
     };
     let (x0, y0) = positions[reference];
-    [("major axis", 0.0), ("diagonal +45°", 45.0), ("diagonal −45°", -45.0)]
-        .iter()
-        .map(|&(name, off)| {
-            let s = slice(x0, y0, reference, pa_deg, off, nx, ny, &lookup);
-            (format!("{name} (PA {pa_deg:.0}°{off:+.0}°)"), s)
-        })
-        .collect()
+    [
+        ("major axis", 0.0),
+        ("diagonal +45°", 45.0),
+        ("diagonal −45°", -45.0),
+    ]
+    .iter()
+    .map(|&(name, off)| {
+        let s = slice(x0, y0, reference, pa_deg, off, nx, ny, &lookup);
+        (format!("{name} (PA {pa_deg:.0}°{off:+.0}°)"), s)
+    })
+    .collect()
 }

@@ -56,7 +56,12 @@ pub fn moments(samples: &[(f64, f64, f64)]) -> Option<Moments> {
     let axis_ratio = if l1 > 0.0 { (l2 / l1).sqrt() } else { 1.0 };
     // Direction (cos θ, sin θ) = (−sin PA, cos PA)  ⇒  PA = θ − 90°.
     let pa = (theta.to_degrees() - 90.0).rem_euclid(180.0);
-    Some(Moments { x0, y0, pa_deg: pa, axis_ratio })
+    Some(Moments {
+        x0,
+        y0,
+        pa_deg: pa,
+        axis_ratio,
+    })
 }
 
 #[cfg(test)]
@@ -75,11 +80,20 @@ mod tests {
                 for x in 0..74 {
                     let (dx, dy) = (x as f64 - 36.0, y as f64 - 37.0);
                     let (p, q) = (dx * ux + dy * uy, dx * vx + dy * vy);
-                    s.push((x as f64, y as f64, (-0.5 * (p * p / (a * a) + q * q / (b * b))).exp()));
+                    s.push((
+                        x as f64,
+                        y as f64,
+                        (-0.5 * (p * p / (a * a) + q * q / (b * b))).exp(),
+                    ));
                 }
             }
             let m = moments(&s).unwrap();
-            assert!((m.x0 - 36.0).abs() < 1e-3 && (m.y0 - 37.0).abs() < 1e-3, "centre {} {}", m.x0, m.y0);
+            assert!(
+                (m.x0 - 36.0).abs() < 1e-3 && (m.y0 - 37.0).abs() < 1e-3,
+                "centre {} {}",
+                m.x0,
+                m.y0
+            );
             let d = (m.pa_deg - pa).rem_euclid(180.0);
             assert!(d.min(180.0 - d) < 0.01, "pa {pa}: got {}", m.pa_deg);
             assert!((m.axis_ratio - 0.5).abs() < 1e-3, "q = {}", m.axis_ratio);

@@ -40,13 +40,23 @@ fn edge_of(a: usize, b: usize, kind: EdgeKind, e: &PairEstimate) -> Edge {
 pub fn graph_nodes(map: &LocalMap) -> Vec<Node> {
     map.spaxels
         .iter()
-        .map(|s| Node { x: s.x as f64, y: s.y as f64, snr: s.snr, patch: Some(s.patch) })
+        .map(|s| Node {
+            x: s.x as f64,
+            y: s.y as f64,
+            snr: s.snr,
+            patch: Some(s.patch),
+        })
         .collect()
 }
 
 /// Estimate every edge of the sets `sets` on the nodes and anchors of `map` (computed
 /// from `cube`), reusing the map's own estimates.
-pub fn build_graph(cube: &Cube, map: &LocalMap, sets: &EdgeSetConfig, progress: &dyn Progress) -> Result<Graph> {
+pub fn build_graph(
+    cube: &Cube,
+    map: &LocalMap,
+    sets: &EdgeSetConfig,
+    progress: &dyn Progress,
+) -> Result<Graph> {
     let nodes = graph_nodes(map);
     let positions: Vec<(f64, f64)> = nodes.iter().map(|n| (n.x, n.y)).collect();
     let anchors: Vec<usize> = map.anchors.iter().map(|a| a.node).collect();
@@ -76,13 +86,21 @@ pub fn build_graph(cube: &Cube, map: &LocalMap, sets: &EdgeSetConfig, progress: 
     let prepared: Vec<(usize, Option<Prepared>)> = need
         .par_iter()
         .map(|&n| {
-            let p = prepare(&cube.spectrum(map.spaxels[n].index), &map.config.smooth, &map.mask).ok();
+            let p = prepare(
+                &cube.spectrum(map.spaxels[n].index),
+                &map.config.smooth,
+                &map.mask,
+            )
+            .ok();
             progress.inc(1);
             (n, p)
         })
         .collect();
     progress.finish_stage();
-    let prepared: HashMap<usize, Prepared> = prepared.into_iter().filter_map(|(n, p)| p.map(|p| (n, p))).collect();
+    let prepared: HashMap<usize, Prepared> = prepared
+        .into_iter()
+        .filter_map(|(n, p)| p.map(|p| (n, p)))
+        .collect();
 
     progress.stage("edges", missing.len() as u64);
     let new: Vec<(usize, Edge)> = missing
@@ -115,5 +133,9 @@ pub fn build_graph(cube: &Cube, map: &LocalMap, sets: &EdgeSetConfig, progress: 
             edge_of(b, a, kind, e)
         })
         .collect();
-    Ok(Graph { nodes, edges, reference: map.reference })
+    Ok(Graph {
+        nodes,
+        edges,
+        reference: map.reference,
+    })
 }

@@ -220,7 +220,10 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     } else if let Some(z) = cube.meta.redshift {
         (Some(z), RedshiftSource::Header)
     } else {
-        (Some(measure_redshift(&ref_spec, cfg)?), RedshiftSource::Measured)
+        (
+            Some(measure_redshift(&ref_spec, cfg)?),
+            RedshiftSource::Measured,
+        )
     };
     let mask = match (cfg.line_mask, redshift) {
         (true, Some(z)) => LineMask::with_config(z, &cfg.mask),
@@ -229,10 +232,17 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     let redshift_s = t1.elapsed().as_secs_f64();
 
     let prep = |node: usize| -> Result<Prepared> {
-        prepare(&cube.spectrum(selection.spaxels[node].index), &cfg.smooth, &mask)
+        prepare(
+            &cube.spectrum(selection.spaxels[node].index),
+            &cfg.smooth,
+            &mask,
+        )
     };
     let ref_prep = prep(reference).map_err(|e| {
-        Error::data(format!("the reference spaxel {:?} cannot be used: {e}", positions[reference]))
+        Error::data(format!(
+            "the reference spaxel {:?} cannot be used: {e}",
+            positions[reference]
+        ))
     })?;
 
     let mut warnings = Vec::new();
@@ -282,8 +292,11 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     // Patches and the spaxel pairs.
     let t3 = Instant::now();
     let patch = assign_patches(&positions, &anchors);
-    let anchor_of_node: std::collections::HashMap<usize, usize> =
-        anchors.iter().enumerate().map(|(k, a)| (a.node, k)).collect();
+    let anchor_of_node: std::collections::HashMap<usize, usize> = anchors
+        .iter()
+        .enumerate()
+        .map(|(k, a)| (a.node, k))
+        .collect();
     // The reference→anchor estimate of each anchor k ≥ 1 (index into `pairs`).
     let anchor_pair: Vec<Option<usize>> = anchors
         .iter()
@@ -292,12 +305,15 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             if k == 0 {
                 None
             } else {
-                pairs.iter().position(|p| p.kind == PairKind::RefAnchor && p.b == a.node)
+                pairs
+                    .iter()
+                    .position(|p| p.kind == PairKind::RefAnchor && p.b == a.node)
             }
         })
         .collect();
-    let todo: Vec<usize> =
-        (0..positions.len()).filter(|n| !anchor_of_node.contains_key(n)).collect();
+    let todo: Vec<usize> = (0..positions.len())
+        .filter(|n| !anchor_of_node.contains_key(n))
+        .collect();
     progress.stage("pairs", todo.len() as u64);
     let estimates: Vec<(usize, PairKind, PairEstimate)> = todo
         .par_iter()
@@ -306,7 +322,11 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             let (a_prep, a_node, kind) = if k == 0 {
                 (&ref_prep, reference, PairKind::RefSpaxel)
             } else {
-                (&anchor_preps[k - 1], anchors[k].node, PairKind::AnchorSpaxel)
+                (
+                    &anchor_preps[k - 1],
+                    anchors[k].node,
+                    PairKind::AnchorSpaxel,
+                )
             };
             let est = match prep(node) {
                 Ok(p) => estimate_pair(a_prep, &p, &cfg.pair),
@@ -363,7 +383,12 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             _ => (true, (0.0, 0.0)),
         };
         set_from_estimate(&mut spaxels[node], &est, base.1, base.0);
-        pairs.push(PairRecord { a: a_node, b: node, kind, estimate: est });
+        pairs.push(PairRecord {
+            a: a_node,
+            b: node,
+            kind,
+            estimate: est,
+        });
     }
     let timings = MapTimings {
         select_s,
@@ -432,7 +457,11 @@ fn measure_redshift(ref_spec: &crate::Spectrum, cfg: &MapConfig) -> Result<f64> 
         ivar: vec![1.0; t.flux.len()],
         good: t.good.clone(),
     };
-    let rcfg = RedshiftConfig { smooth: cfg.smooth.clone(), mask: cfg.mask.clone(), ..Default::default() };
+    let rcfg = RedshiftConfig {
+        smooth: cfg.smooth.clone(),
+        mask: cfg.mask.clone(),
+        ..Default::default()
+    };
     let r = measure_cz(ref_spec, &tpl, &rcfg);
     if r.status != "ok" {
         return Err(Error::data(format!(

@@ -18,7 +18,9 @@ pub fn choose_reference(
     search_radius: f64,
 ) -> Result<usize> {
     if positions.is_empty() {
-        return Err(Error::data("no spaxel was selected, so there is no reference spaxel"));
+        return Err(Error::data(
+            "no spaxel was selected, so there is no reference spaxel",
+        ));
     }
     if let Some((gx, gy)) = given {
         return positions.iter().position(|&p| p == (gx, gy)).ok_or_else(|| {
@@ -31,7 +33,9 @@ pub fn choose_reference(
     let cx = positions.iter().map(|p| p.0 as f64).sum::<f64>() / n;
     let cy = positions.iter().map(|p| p.1 as f64).sum::<f64>() / n;
     let dist = |i: usize| (positions[i].0 as f64 - cx).hypot(positions[i].1 as f64 - cy);
-    let near: Vec<usize> = (0..positions.len()).filter(|&i| dist(i) <= search_radius).collect();
+    let near: Vec<usize> = (0..positions.len())
+        .filter(|&i| dist(i) <= search_radius)
+        .collect();
     let best = if near.is_empty() {
         (0..positions.len()).min_by(|&a, &b| dist(a).total_cmp(&dist(b)))
     } else {
@@ -62,7 +66,13 @@ mod tests {
         for y in 0..21 {
             for x in 0..21 {
                 pos.push((x, y));
-                snr.push(if (x, y) == (0, 0) { 1000.0 } else if (x, y) == (11, 9) { 50.0 } else { 10.0 });
+                snr.push(if (x, y) == (0, 0) {
+                    1000.0
+                } else if (x, y) == (11, 9) {
+                    50.0
+                } else {
+                    10.0
+                });
             }
         }
         let r = choose_reference(&pos, &snr, None, 5.0).unwrap();

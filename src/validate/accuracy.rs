@@ -49,7 +49,12 @@ pub fn local_accuracy(map: &LocalMap, truth_kms: &[f64]) -> Accuracy {
 }
 
 /// Accuracy and interval coverage of a posterior on `graph` (nodes on an `nx`-wide grid).
-pub fn posterior_accuracy(graph: &Graph, fit: &FitResult, truth_kms: &[f64], nx: usize) -> Accuracy {
+pub fn posterior_accuracy(
+    graph: &Graph,
+    fit: &FitResult,
+    truth_kms: &[f64],
+    nx: usize,
+) -> Accuracy {
     let ns = &fit.nodes;
     let (mut e, mut c68, mut c95) = (Vec::new(), 0usize, 0usize);
     for (k, n) in graph.nodes.iter().enumerate() {
