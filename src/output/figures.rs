@@ -3,7 +3,7 @@
 //! They redraw the paper's figures from a run's products: the velocity map
 //! ([`velocity_map`]), the c-scan map (Fig. cv, [`category_map`] with [`cscan_classes`]),
 //! bins passed vs S/N (Fig. gapsv2, [`stacked_histogram`]), cumulative and differential
-//! pass fractions (Fig. dfxb, [`pass_fraction_curves`] with [`pass_fractions`]), rotation
+//! pass fractions (Fig. dfxb, [`pass_fraction_curves`], fed by `output::summary::pass_stats`), rotation
 //! curve slices (Fig. rcs, [`curves_with_bands`]), bias and rms vs S/N (Figs. rcbias,
 //! rcstdev, [`error_bar_plot`]); and for the global fit the posterior sd map ([`sd_map`]),
 //! the edge-residual histogram ([`histogram`]) and rank plots ([`rank_plot`]).
@@ -446,38 +446,6 @@ fn legend<'a, DB: DrawingBackend + 'a>(
         .label_font(text(14.0))
         .draw()
         .map_err(de)
-}
-
-/// Cumulative and differential pass fractions vs S/N threshold (Fig. dfxb). For each
-/// threshold T: `cumulative` = fraction of spaxels with S/N ≥ T that are fit;
-/// `differential` = fraction of spaxels with T ≤ S/N < T + `width` that are fit. NaN where
-/// no spaxel qualifies. Non-finite S/N values are ignored.
-pub fn pass_fractions(
-    snr: &[f64],
-    fit: &[bool],
-    thresholds: &[f64],
-    width: f64,
-) -> (Vec<f64>, Vec<f64>) {
-    let frac = |keep: &dyn Fn(f64) -> bool| {
-        let (mut n, mut k) = (0usize, 0usize);
-        for (&s, &f) in snr.iter().zip(fit) {
-            if s.is_finite() && keep(s) {
-                n += 1;
-                k += f as usize;
-            }
-        }
-        if n == 0 {
-            f64::NAN
-        } else {
-            k as f64 / n as f64
-        }
-    };
-    let cum = thresholds.iter().map(|&t| frac(&|s| s >= t)).collect();
-    let diff = thresholds
-        .iter()
-        .map(|&t| frac(&|s| s >= t && s < t + width))
-        .collect();
-    (cum, diff)
 }
 
 /// Several labelled curves of pass fraction against S/N threshold (Fig. dfxb): typically
@@ -1155,18 +1123,6 @@ mod tests {
         if let Some(d) = std::env::var_os("VELMAP_KEEP_PNG") {
             std::fs::copy(&p, Path::new(&d).join("gaps.png")).unwrap();
         }
-    }
-
-    #[test]
-    fn pass_fractions_by_hand() {
-        let snr = [1.0, 2.0, 2.5, 3.0, f64::NAN, 5.0];
-        let fit = [false, false, true, true, true, true];
-        let (cum, diff) = pass_fractions(&snr, &fit, &[0.0, 1.0, 2.0, 3.0, 4.0, 6.0], 1.0);
-        assert_eq!(&cum[..5], &[0.6, 0.6, 0.75, 1.0, 1.0]);
-        assert!(cum[5].is_nan());
-        assert!(diff[0].is_nan()); // nothing in [0, 1)
-        assert_eq!(&diff[1..4], &[0.0, 0.5, 1.0]);
-        assert!(diff[4].is_nan());
     }
 
     #[test]
