@@ -12,10 +12,10 @@
 //!
 //! and say why in the commit message.
 
+mod common;
+
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use velmap::mock::config::Layout;
-use velmap::mock::{load_mock, simulate};
 use velmap::progress::NoProgress;
 use velmap::smooth::{SmoothConfig, SmoothingKind};
 use velmap::spectrum::lines::LineMask;
@@ -70,23 +70,9 @@ fn check_or_bless(name: &str, rows: &[(String, f64)]) {
     );
 }
 
-/// The small hexagon of tests/map_pipeline.rs (radius 9, ~210 spaxels), seed 7, S/N(0) 25.
+/// The small hexagon of the pipeline tests, seed 7, S/N(0) 25.
 fn small_hexagon() -> velmap::mock::Mock {
-    let mut cfg = load_mock("paper-2d").unwrap();
-    cfg.layout = Layout::Hexagon {
-        nx: 21,
-        ny: 21,
-        centre_x: 10,
-        centre_y: 10,
-        hex_radius_spaxels: 9.0,
-        hex_orient_deg: 0.0,
-    };
-    cfg.defects.dead_fibres.clear();
-    cfg.snr.snr0 = 25.0;
-    cfg.snr.rc_spaxels = 8.0;
-    cfg.flux.scale_length_spaxels = 8.0;
-    cfg.population.outer_template = String::new();
-    simulate(&cfg, 7, None).unwrap()
+    common::mocks::small_hexagon(25.0, 7)
 }
 
 fn map_rows(kind: SmoothingKind) -> Vec<(String, f64)> {

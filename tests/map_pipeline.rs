@@ -1,31 +1,11 @@
 //! The local stage end to end on small mocks with known truth: centre and anchor
 //! techniques, reference choice, anchor placement and patches, vector addition, outputs.
 
-use velmap::mock::config::Layout;
-use velmap::mock::{load_mock, simulate};
+mod common;
+
+use common::mocks::small_hexagon;
 use velmap::progress::NoProgress;
 use velmap::technique::{run_map, MapConfig, Technique};
-
-/// A small hexagon (radius 9 spaxels, ~210 spaxels) with the paper-2d disc and S/N profile.
-fn small_hexagon(snr0: f64, seed: u64) -> velmap::mock::Mock {
-    let mut cfg = load_mock("paper-2d").unwrap();
-    cfg.layout = Layout::Hexagon {
-        nx: 21,
-        ny: 21,
-        centre_x: 10,
-        centre_y: 10,
-        hex_radius_spaxels: 9.0,
-        hex_orient_deg: 0.0,
-    };
-    cfg.defects.dead_fibres.clear();
-    cfg.snr.snr0 = snr0;
-    // A compact S/N and light profile, so that the small footprint spans S/N 25 .. ~4.
-    cfg.snr.rc_spaxels = 8.0;
-    cfg.flux.scale_length_spaxels = 8.0;
-    // One population: this checks the machinery, not template mismatch.
-    cfg.population.outer_template = String::new();
-    simulate(&cfg, seed, None).unwrap()
-}
 
 /// Errors against the truth of the fit spaxels with S/N ≥ `snr_min`.
 fn errors(map: &velmap::technique::LocalMap, truth: &[f64], snr_min: f64) -> Vec<f64> {

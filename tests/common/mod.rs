@@ -3,6 +3,8 @@
 use std::path::Path;
 use velmap::cube::fits::{Bitpix, Card, FitsWriter, Value};
 
+pub mod mocks;
+
 pub enum Data {
     None,
     F32(Vec<f32>),

@@ -1,0 +1,24 @@
+//! Small mocks shared by the pipeline tests.
+use velmap::mock::config::Layout;
+use velmap::mock::{load_mock, simulate, Mock};
+
+/// A small hexagon (radius 9 spaxels, ~210 spaxels on a 21 × 21 grid) with the paper-2d disc,
+/// a compact S/N and light profile (scale 8 spaxels, so the footprint spans S/N(0) down to
+/// about S/N(0)/6) and one population (this checks the machinery, not template mismatch).
+pub fn small_hexagon(snr0: f64, seed: u64) -> Mock {
+    let mut cfg = load_mock("paper-2d").unwrap();
+    cfg.layout = Layout::Hexagon {
+        nx: 21,
+        ny: 21,
+        centre_x: 10,
+        centre_y: 10,
+        hex_radius_spaxels: 9.0,
+        hex_orient_deg: 0.0,
+    };
+    cfg.defects.dead_fibres.clear();
+    cfg.snr.snr0 = snr0;
+    cfg.snr.rc_spaxels = 8.0;
+    cfg.flux.scale_length_spaxels = 8.0;
+    cfg.population.outer_template = String::new();
+    simulate(&cfg, seed, None).unwrap()
+}
