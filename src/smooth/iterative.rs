@@ -214,12 +214,7 @@ impl Smoother for IterativeSmoother {
 
     fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
         if !(self.grid.uniform && (du - 1.0).abs() < 1e-9) {
-            for (k, o) in out.iter_mut().enumerate() {
-                let u = u_start + k as f64 * du;
-                *o = self.eval_u(u).unwrap_or(f64::NAN);
-                cov[k] = if o.is_nan() { 0.0 } else { self.coverage_u(u) };
-            }
-            return;
+            return super::eval_pointwise(self, u_start, du, out, cov);
         }
         // Target points u_start + k all share the fraction f: one set of kernel taps.
         let n = self.grid.len() as i64;

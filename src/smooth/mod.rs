@@ -227,11 +227,7 @@ pub trait Smoother: Send + Sync + std::fmt::Debug {
     /// length). Implementations make this fast when `du` = 1 (a target on the same log grid
     /// step), the case of every pair on one cube.
     fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
-        for (k, o) in out.iter_mut().enumerate() {
-            let u = u_start + k as f64 * du;
-            *o = self.eval_u(u).unwrap_or(f64::NAN);
-            cov[k] = if o.is_nan() { 0.0 } else { self.coverage_u(u) };
-        }
+        eval_pointwise(self, u_start, du, out, cov);
     }
 
     /// The model at the pixels of the grid itself (NaN where not usable).
@@ -422,6 +418,22 @@ impl Smoother for SmoothModel {
             SmoothModel::Iterative(s) => s.eval_u_uniform(u_start, du, out, cov),
             SmoothModel::Spline(s) => s.eval_u_uniform(u_start, du, out, cov),
         }
+    }
+}
+
+/// [`Smoother::eval_u_uniform`] point by point: the general case, and the fallback of the
+/// smoothers' fast uniform-grid versions when the grid or the step is not uniform.
+pub(crate) fn eval_pointwise<S: Smoother + ?Sized>(
+    s: &S,
+    u_start: f64,
+    du: f64,
+    out: &mut [f64],
+    cov: &mut [f64],
+) {
+    for (k, o) in out.iter_mut().enumerate() {
+        let u = u_start + k as f64 * du;
+        *o = s.eval_u(u).unwrap_or(f64::NAN);
+        cov[k] = if o.is_nan() { 0.0 } else { s.coverage_u(u) };
     }
 }
 
