@@ -24,6 +24,44 @@
 use super::{check_inputs, LogGrid, SmoothConfig, Smoother};
 use crate::Result;
 
+super::simd::multiversion! {
+    /// `out[k] = Σ_t taps[t] · x[k + t]` for every k of `out`, tap by tap over contiguous
+    /// slices (each point's sum in tap order).
+    fn tap_sums(taps: &[f64], x: &[f64], out: &mut [f64]) = tap_sums_body;
+}
+
+#[inline(always)]
+fn tap_sums_body(taps: &[f64], x: &[f64], out: &mut [f64]) {
+    let m = out.len();
+    out.fill(0.0);
+    for (t, &kt) in taps.iter().enumerate() {
+        let x = &x[t..t + m];
+        for k in 0..m {
+            out[k] += kt * x[k];
+        }
+    }
+}
+
+super::simd::multiversion! {
+    /// [`tap_sums`] of two inputs at once: `num` from `a`, `den` from `w`.
+    fn tap_sums2(taps: &[f64], a: &[f64], w: &[f64], num: &mut [f64], den: &mut [f64]) = tap_sums2_body;
+}
+
+#[inline(always)]
+fn tap_sums2_body(taps: &[f64], a: &[f64], w: &[f64], num: &mut [f64], den: &mut [f64]) {
+    let m = num.len();
+    let den = &mut den[..m];
+    num.fill(0.0);
+    den.fill(0.0);
+    for (t, &kt) in taps.iter().enumerate() {
+        let (a, w) = (&a[t..t + m], &w[t..t + m]);
+        for k in 0..m {
+            num[k] += kt * a[k];
+            den[k] += kt * w[k];
+        }
+    }
+}
+
 /// The iterative smoother's result: the accumulated residuals and the kernel.
 #[derive(Debug, Clone)]
 pub struct IterativeSmoother {
@@ -109,19 +147,7 @@ impl IterativeSmoother {
         let n = self.grid.len();
         let mut den = vec![0.0; n];
         if self.grid.uniform {
-            let taps = self.integer_taps();
-            let m = taps.len() / 2;
-            for (i, d) in den.iter_mut().enumerate() {
-                if !self.grid.usable[i] {
-                    continue;
-                }
-                let base = self.pad + i - m;
-                let mut acc = 0.0;
-                for (t, &k) in taps.iter().enumerate() {
-                    acc += k * self.w_pad[base + t];
-                }
-                *d = acc;
-            }
+            self.integer_smooth(&self.w_pad, &mut den);
         } else {
             for (i, d) in den.iter_mut().enumerate() {
                 if self.grid.usable[i] {
@@ -136,18 +162,11 @@ impl IterativeSmoother {
     fn pixel_smooth(&self, den: &[f64], out: &mut [f64]) {
         let n = self.grid.len();
         if self.grid.uniform {
-            let taps = self.integer_taps();
-            let m = taps.len() / 2;
+            self.integer_smooth(&self.a_pad, out);
             for i in 0..n {
-                if !self.grid.usable[i] {
-                    continue;
+                if self.grid.usable[i] {
+                    out[i] /= den[i];
                 }
-                let base = self.pad + i - m;
-                let mut acc = 0.0;
-                for (t, &k) in taps.iter().enumerate() {
-                    acc += k * self.a_pad[base + t];
-                }
-                out[i] = acc / den[i];
             }
         } else {
             for i in 0..n {
@@ -162,6 +181,16 @@ impl IterativeSmoother {
     fn integer_taps(&self) -> Vec<f64> {
         let m = self.cut.floor() as i64;
         (-m..=m).map(|d| self.kern(d as f64)).collect()
+    }
+
+    /// out_i = Σ_d K(d) x_{i+d} over the integer offsets (uniform grid), for a padded `x`
+    /// (`a_pad` or `w_pad`), at every pixel; tap by tap over contiguous slices, each pixel's
+    /// sum in tap order.
+    fn integer_smooth(&self, x_pad: &[f64], out: &mut [f64]) {
+        let n = self.grid.len();
+        let taps = self.integer_taps();
+        let base = self.pad - taps.len() / 2;
+        tap_sums(&taps, &x_pad[base..], &mut out[..n]);
     }
 
     /// (Σ K a, Σ K w) at coordinate `u`, scanning outwards from pixel `k` (general grid).
@@ -224,40 +253,41 @@ impl Smoother for IterativeSmoother {
         let m_lo = (f - self.cut).ceil() as i64;
         let m_hi = (f + self.cut).floor() as i64;
         let taps: Vec<f64> = (m_lo..=m_hi).map(|m| self.kern(f - m as f64)).collect();
+        // Points with a data pixel p = k0 + k in 0..n: k in k_lo..k_hi; the others have no
+        // coverage.
+        let len = out.len() as i64;
+        let k_lo = (-k0).clamp(0, len) as usize;
+        let k_hi = (n - k0).clamp(k_lo as i64, len) as usize;
+        out[..k_lo].fill(f64::NAN);
+        cov[..k_lo].fill(0.0);
+        out[k_hi..].fill(f64::NAN);
+        cov[k_hi..].fill(0.0);
+        if k_hi == k_lo {
+            return;
+        }
+        // Σ_t K_t a_{p+m_lo+t} into `out` and Σ_t K_t w_{p+m_lo+t} into `cov`, tap by tap
+        // over contiguous slices (each point's sum still in tap order).
+        // p + m_lo >= -pad since |m_lo| <= cut + 1 < pad.
+        let base = (self.pad as i64 + k0 + k_lo as i64 + m_lo) as usize;
+        let m = k_hi - k_lo;
+        let (num, den) = (&mut out[k_lo..k_hi], &mut cov[k_lo..k_hi]);
+        tap_sums2(&taps, &self.a_pad[base..], &self.w_pad[base..], num, den);
         let usable = &self.grid.usable;
-        for (k, o) in out.iter_mut().enumerate() {
-            let p = k0 + k as i64;
-            let c = if p >= 0 && p < n {
-                let a = if usable[p as usize] { 1.0 - f } else { 0.0 };
-                let b = if f > 0.0 && p + 1 < n && usable[p as usize + 1] {
-                    f
-                } else {
-                    0.0
-                };
-                a + b
+        for k in 0..m {
+            let p = (k0 + (k_lo + k) as i64) as usize;
+            let a = if usable[p] { 1.0 - f } else { 0.0 };
+            let b = if f > 0.0 && p + 1 < n as usize && usable[p + 1] {
+                f
             } else {
                 0.0
             };
-            if c <= 0.0 {
-                *o = f64::NAN;
-                cov[k] = 0.0;
-                continue;
-            }
-            // p + m_lo >= -pad since |m_lo| <= cut + 1 < pad.
-            let base = (self.pad as i64 + p + m_lo) as usize;
-            let a = &self.a_pad[base..base + taps.len()];
-            let w = &self.w_pad[base..base + taps.len()];
-            let (mut num, mut den) = (0.0, 0.0);
-            for t in 0..taps.len() {
-                num += taps[t] * a[t];
-                den += taps[t] * w[t];
-            }
-            if den > 0.0 {
-                *o = num / den;
-                cov[k] = c;
+            let c = a + b;
+            if c > 0.0 && den[k] > 0.0 {
+                num[k] /= den[k];
+                den[k] = c;
             } else {
-                *o = f64::NAN;
-                cov[k] = 0.0;
+                num[k] = f64::NAN;
+                den[k] = 0.0;
             }
         }
     }

@@ -24,6 +24,7 @@
 //! (NaN in the bulk evaluators) elsewhere.
 
 pub mod iterative;
+pub(crate) mod simd;
 pub mod spline;
 
 pub use iterative::IterativeSmoother;
@@ -228,20 +229,6 @@ pub trait Smoother: Send + Sync + std::fmt::Debug {
     /// step), the case of every pair on one cube.
     fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
         eval_pointwise(self, u_start, du, out, cov);
-    }
-
-    /// The model at the pixels of the grid itself (NaN where not usable).
-    fn eval_at_pixels(&self) -> Vec<f64> {
-        let g = self.grid();
-        (0..g.len())
-            .map(|i| {
-                if g.usable[i] {
-                    self.eval_u(g.u[i]).unwrap_or(f64::NAN)
-                } else {
-                    f64::NAN
-                }
-            })
-            .collect()
     }
 }
 

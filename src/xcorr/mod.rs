@@ -200,8 +200,15 @@ pub struct Prepared {
     pub flux_ref: f64,
     /// The smoothed model of the flux (evaluable at any wavelength).
     pub model: SmoothModel,
-    /// The model at its own pixels (NaN where not usable), for the coarse search grid.
+    /// The model at its own pixels where usable, 0 elsewhere, and one trailing 0 (n + 1
+    /// values): with [`Self::usable_px`], the coarse search grid's interpolation as a source.
     pub model_px: Vec<f64>,
+    /// 1 where usable, 0 elsewhere, and one trailing 0 (n + 1 values).
+    pub usable_px: Vec<f64>,
+    /// `weight · (flux − flux_ref)` per pixel (0 where not usable), for the sums as a target.
+    pub wb: Vec<f64>,
+    /// `weight · (flux − flux_ref)²` per pixel (0 where not usable).
+    pub wbb: Vec<f64>,
 }
 
 impl Prepared {
@@ -284,9 +291,26 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
     }
     let grid = LogGrid::new(&spec.wave_aa, &usable)?;
     let model = SmoothModel::build(grid, &flux, &weight, smooth)?;
-    let model_px = model.eval_at_pixels();
+    let mut model_px = vec![0.0; n + 1];
+    let mut cov = vec![0.0; n];
+    model.eval_u_uniform(0.0, 1.0, &mut model_px[..n], &mut cov);
+    let mut usable_px = vec![0.0; n + 1];
+    let (mut wb, mut wbb) = (vec![0.0; n], vec![0.0; n]);
+    for i in 0..n {
+        if usable[i] {
+            usable_px[i] = 1.0;
+            let b = flux[i] - flux_ref;
+            wb[i] = weight[i] * b;
+            wbb[i] = weight[i] * b * b;
+        } else {
+            model_px[i] = 0.0;
+        }
+    }
     Ok(Prepared {
         model_px,
+        usable_px,
+        wb,
+        wbb,
         wave_aa: spec.wave_aa.clone(),
         flux,
         weight,
@@ -426,6 +450,192 @@ impl Sums {
     }
 }
 
+/// Lanes of the sums' accumulators (independent partial sums, so that the loop vectorises).
+const LANES: usize = 4;
+
+/// The sums over pixels from the per-pixel coverage weight `c` (in [0, 1]) and
+/// `a = model − src.flux_ref` (any finite value where c = 0), with the target's `tw` =
+/// weight, `twb` = weight · b and `twbb` = weight · b² (b = flux − tgt.flux_ref): per pixel
+/// w = tw·c, Σw a, Σw a², Σw b = Σ c twb, Σw b² = Σ c twbb, Σw a b = Σ a c twb.
+/// Branch-free, in [`LANES`] partial sums (pixel i in lane i mod 4, the tail in lane 0, the
+/// lanes added in order); with AVX2 intrinsics where the CPU has them, the same arithmetic
+/// (no fused multiply-add), so the same bits.
+fn sums_kernel(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64]) -> Sums {
+    let len = c.len();
+    let (tw, twb, twbb, a) = (&tw[..len], &twb[..len], &twbb[..len], &a[..len]);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above); all slices have `len` values.
+            return unsafe { sums_avx2(tw, twb, twbb, c, a) };
+        }
+    }
+    sums_lanes(tw, twb, twbb, c, a)
+}
+
+/// [`sums_kernel`] with AVX2 intrinsics: one lane per pixel i mod 4, as [`sums_lanes`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sums_avx2(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64]) -> Sums {
+    use std::arch::x86_64::*;
+    const L: usize = LANES;
+    let len = c.len();
+    let nch = len / L;
+    let zero = _mm256_setzero_pd();
+    let one = _mm256_set1_pd(1.0);
+    let (mut n, mut sw, mut swa, mut swaa, mut swb, mut swbb, mut swab) =
+        (zero, zero, zero, zero, zero, zero, zero);
+    for k in 0..nch {
+        let i = k * L;
+        // SAFETY: i + 4 <= len for every slice.
+        let (cv, av, tv, tbv, tbbv) = unsafe {
+            (
+                _mm256_loadu_pd(c.as_ptr().add(i)),
+                _mm256_loadu_pd(a.as_ptr().add(i)),
+                _mm256_loadu_pd(tw.as_ptr().add(i)),
+                _mm256_loadu_pd(twb.as_ptr().add(i)),
+                _mm256_loadu_pd(twbb.as_ptr().add(i)),
+            )
+        };
+        let w = _mm256_mul_pd(tv, cv);
+        let wa = _mm256_mul_pd(w, av);
+        let cb = _mm256_mul_pd(cv, tbv);
+        n = _mm256_add_pd(n, _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(w, zero), one));
+        sw = _mm256_add_pd(sw, w);
+        swa = _mm256_add_pd(swa, wa);
+        swaa = _mm256_add_pd(swaa, _mm256_mul_pd(wa, av));
+        swb = _mm256_add_pd(swb, cb);
+        swbb = _mm256_add_pd(swbb, _mm256_mul_pd(cv, tbbv));
+        swab = _mm256_add_pd(swab, _mm256_mul_pd(cb, av));
+    }
+    let arr = |v: __m256d| {
+        let mut o = [0.0f64; L];
+        // SAFETY: `o` holds 4 f64.
+        unsafe { _mm256_storeu_pd(o.as_mut_ptr(), v) };
+        o
+    };
+    let mut acc = [
+        arr(n),
+        arr(sw),
+        arr(swa),
+        arr(swaa),
+        arr(swb),
+        arr(swbb),
+        arr(swab),
+    ];
+    for i in nch * L..len {
+        sums_add(&mut acc, c[i], a[i], tw[i], twb[i], twbb[i]);
+    }
+    sums_total(&acc)
+}
+
+/// Add one pixel to lane 0 of the accumulators (n, w, wa, waa, wb, wbb, wab).
+#[inline(always)]
+fn sums_add(acc: &mut [[f64; LANES]; 7], c: f64, a: f64, tw: f64, twb: f64, twbb: f64) {
+    let w = tw * c;
+    let wa = w * a;
+    let cb = c * twb;
+    acc[0][0] += if w > 0.0 { 1.0 } else { 0.0 };
+    acc[1][0] += w;
+    acc[2][0] += wa;
+    acc[3][0] += wa * a;
+    acc[4][0] += cb;
+    acc[5][0] += c * twbb;
+    acc[6][0] += cb * a;
+}
+
+/// The lanes added in order.
+#[inline(always)]
+fn sums_total(acc: &[[f64; LANES]; 7]) -> Sums {
+    let t = |k: usize| {
+        let mut s = 0.0;
+        for v in acc[k] {
+            s += v;
+        }
+        s
+    };
+    Sums {
+        n: t(0) as usize,
+        w: t(1),
+        wa: t(2),
+        waa: t(3),
+        wb: t(4),
+        wbb: t(5),
+        wab: t(6),
+    }
+}
+
+/// [`sums_kernel`] in portable code: one lane per pixel i mod 4, as [`sums_avx2`].
+fn sums_lanes(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64]) -> Sums {
+    let len = c.len();
+    let nch = len / LANES;
+    let mut acc = [[0.0f64; LANES]; 7];
+    for k in 0..nch {
+        for l in 0..LANES {
+            let i = k * LANES + l;
+            let w = tw[i] * c[i];
+            let wa = w * a[i];
+            let cb = c[i] * twb[i];
+            acc[0][l] += if w > 0.0 { 1.0 } else { 0.0 };
+            acc[1][l] += w;
+            acc[2][l] += wa;
+            acc[3][l] += wa * a[i];
+            acc[4][l] += cb;
+            acc[5][l] += c[i] * twbb[i];
+            acc[6][l] += cb * a[i];
+        }
+    }
+    for i in nch * LANES..len {
+        sums_add(&mut acc, c[i], a[i], tw[i], twb[i], twbb[i]);
+    }
+    sums_total(&acc)
+}
+
+crate::smooth::simd::multiversion! {
+    /// The coarse grid's interpolation at fraction `f` (see [`Direction::fill_coarse`]): the
+    /// coverage `c` and `a` = value − `ra` from the source's pixel values `m0`, `m1` and
+    /// usable flags `u0`, `u1` (1/0) on either side.
+    fn coarse_lerp(
+        f: f64,
+        ra: f64,
+        m0: &[f64],
+        m1: &[f64],
+        u0: &[f64],
+        u1: &[f64],
+        c: &mut [f64],
+        a: &mut [f64],
+    ) = coarse_lerp_body;
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn coarse_lerp_body(
+    f: f64,
+    ra: f64,
+    m0: &[f64],
+    m1: &[f64],
+    u0: &[f64],
+    u1: &[f64],
+    c: &mut [f64],
+    a: &mut [f64],
+) {
+    let g = 1.0 - f;
+    let len = c.len();
+    let (m0, m1, u0, u1, a) = (
+        &m0[..len],
+        &m1[..len],
+        &u0[..len],
+        &u1[..len],
+        &mut a[..len],
+    );
+    for k in 0..len {
+        c[k] = g * u0[k] + f * u1[k];
+        // Both usable: g m0 + f m1; only one: its value (the other m is 0).
+        let v = g * m0[k] + f * m1[k] + (1.0 - u1[k]) * f * m0[k] + (1.0 - u0[k]) * g * m1[k];
+        a[k] = v - ra;
+    }
+}
+
 /// One direction: `src` smoothed and shifted, `tgt` raw; `sign` = +1 (AB) or −1 (BA).
 struct Direction<'a> {
     src: &'a Prepared,
@@ -436,8 +646,8 @@ struct Direction<'a> {
 }
 
 impl Direction<'_> {
-    /// Fill `buf[lo..hi]` with the source model at the target pixels shifted for a trial
-    /// v_B − v_A of `dv` km/s.
+    /// Fill `buf.val`, `buf.cov` over `lo..hi` with the source model and its coverage at the
+    /// target pixels shifted for a trial v_B − v_A of `dv` km/s (exact evaluation).
     fn fill(&self, dv: f64, lo: usize, hi: usize, buf: &mut Work) {
         let q = self.sign * (dv / C_KMS).ln_1p();
         let gs = self.src.grid();
@@ -464,47 +674,50 @@ impl Direction<'_> {
         }
     }
 
-    /// Sums of bin pixel range `lo..hi` from a filled buffer.
-    #[inline]
-    fn sums(&self, lo: usize, hi: usize, buf: &Work) -> Sums {
-        let (ra, rb) = (self.src.flux_ref, self.tgt.flux_ref);
-        let (fl, wt) = (&self.tgt.flux, &self.tgt.weight);
-        let mut s = Sums::default();
-        let c = if buf.use_fix { &buf.fix } else { &buf.cov };
+    /// Set the sums' inputs `buf.c`, `buf.a` over `lo..hi` from a filled buffer, with the
+    /// coverage `buf.cov` or, with `fixed`, the refinement's fixed 0/1 weights `buf.fix`.
+    fn weights_from_fill(&self, lo: usize, hi: usize, fixed: bool, buf: &mut Work) {
+        let ra = self.src.flux_ref;
         for i in lo..hi {
-            // w > 0 only at usable target pixels; coverage 0 = no model there.
-            let w = wt[i] * c[i];
-            if w > 0.0 {
-                let a = buf.val[i] - ra;
-                let b = fl[i] - rb;
-                s.n += 1;
-                s.w += w;
-                s.wa += w * a;
-                s.wb += w * b;
-                s.waa += w * a * a;
-                s.wbb += w * b * b;
-                s.wab += w * a * b;
-            }
+            let c = if fixed { buf.fix[i] } else { buf.cov[i] };
+            buf.c[i] = c;
+            buf.a[i] = if c > 0.0 { buf.val[i] - ra } else { 0.0 };
         }
-        s
     }
 
-    /// r of bin `j` at trial dv.
-    fn r_bin(&self, j: usize, dv: f64, buf: &mut Work, min_pixels: usize) -> f64 {
+    /// Sums of bin pixel range `lo..hi` from `buf.c`, `buf.a`.
+    #[inline]
+    fn sums(&self, lo: usize, hi: usize, buf: &Work) -> Sums {
+        let t = self.tgt;
+        sums_kernel(
+            &t.weight[lo..hi],
+            &t.wb[lo..hi],
+            &t.wbb[lo..hi],
+            &buf.c[lo..hi],
+            &buf.a[lo..hi],
+        )
+    }
+
+    /// r of bin `j` at trial dv (exact model; coverage weights, or the fixed ones with `fixed`).
+    fn r_bin(&self, j: usize, dv: f64, fixed: bool, buf: &mut Work, min_pixels: usize) -> f64 {
         let (lo, hi) = self.bins[j];
         self.fill(dv, lo, hi, buf);
+        self.weights_from_fill(lo, hi, fixed, buf);
         self.sums(lo, hi, buf).r(min_pixels)
     }
 
-    /// Search every bin: returns per bin (value, at_edge).
-    /// Fill `buf[lo..hi]` for the coarse grid: the source model's values at its own pixels
-    /// (precomputed) interpolated linearly to the shifted positions, with the same coverage as
-    /// [`Self::fill`]. Only used to pick the bracket; the refinement evaluates the model exactly.
+    /// Set `buf.c`, `buf.a` over `lo..hi` for the coarse grid: the source model's values at
+    /// its own pixels (precomputed) interpolated linearly to the shifted positions, with the
+    /// same coverage as [`Self::fill`]; at the edge of a gap (one bracketing pixel usable)
+    /// the value of the usable one. Only used to pick the bracket; the refinement evaluates
+    /// the model exactly. Branch-free over contiguous slices (`model_px` and `usable_px`
+    /// are 0 where not usable).
     fn fill_coarse(&self, dv: f64, lo: usize, hi: usize, buf: &mut Work) {
         let gs = self.src.grid();
         let gt = self.tgt.grid();
         if !(gs.uniform && gt.uniform && (gt.h / gs.h - 1.0).abs() < 1e-9) {
             self.fill(dv, lo, hi, buf);
+            self.weights_from_fill(lo, hi, false, buf);
             return;
         }
         let q = self.sign * (dv / C_KMS).ln_1p();
@@ -512,27 +725,28 @@ impl Direction<'_> {
         let n = gs.len() as i64;
         let k0f = u_start.floor();
         let f = u_start - k0f;
-        let k0 = k0f as i64;
-        let m = &self.src.model_px;
-        let us = &gs.usable;
-        for (k, i) in (lo..hi).enumerate() {
-            let p = k0 + k as i64;
-            if p < 0 || p >= n {
-                buf.val[i] = f64::NAN;
-                buf.cov[i] = 0.0;
-                continue;
-            }
-            let pu = p as usize;
-            let a = us[pu];
-            let b = f > 0.0 && pu + 1 < n as usize && us[pu + 1];
-            let (v, c) = match (a, b) {
-                (true, true) => ((1.0 - f) * m[pu] + f * m[pu + 1], 1.0),
-                (true, false) => (m[pu], 1.0 - f),
-                (false, true) => (m[pu + 1], f),
-                (false, false) => (f64::NAN, 0.0),
-            };
-            buf.val[i] = v;
-            buf.cov[i] = c;
+        // Source pixel p = i + off for target pixel i; only 0 <= p < n has coverage.
+        let off = k0f as i64 - lo as i64;
+        let i0 = (lo as i64).max(-off).min(hi as i64) as usize;
+        let i1 = (hi as i64).min(n - off).max(i0 as i64) as usize;
+        buf.c[lo..i0].fill(0.0);
+        buf.a[lo..i0].fill(0.0);
+        buf.c[i1..hi].fill(0.0);
+        buf.a[i1..hi].fill(0.0);
+        if i1 > i0 {
+            let p0 = (i0 as i64 + off) as usize;
+            let len = i1 - i0;
+            let (m0, m1) = (
+                &self.src.model_px[p0..p0 + len],
+                &self.src.model_px[p0 + 1..p0 + 1 + len],
+            );
+            let (u0, u1) = (
+                &self.src.usable_px[p0..p0 + len],
+                &self.src.usable_px[p0 + 1..p0 + 1 + len],
+            );
+            let ra = self.src.flux_ref;
+            let (c, a) = (&mut buf.c[i0..i1], &mut buf.a[i0..i1]);
+            coarse_lerp(f, ra, m0, m1, u0, u1, c, a);
         }
     }
 
@@ -559,10 +773,9 @@ impl Direction<'_> {
                 buf.fix[i] = 0.0;
             }
         }
-        buf.use_fix = true;
-        let r0 = self.r_bin(j, x0, buf, cfg.min_pixels);
+        let r0 = self.r_bin(j, x0, true, buf, cfg.min_pixels);
         let mut f = |dv: f64| {
-            let r = self.r_bin(j, dv, buf, cfg.min_pixels);
+            let r = self.r_bin(j, dv, true, buf, cfg.min_pixels);
             if r.is_finite() {
                 -r
             } else {
@@ -571,7 +784,6 @@ impl Direction<'_> {
         };
         let f0 = if r0.is_finite() { -r0 } else { f64::INFINITY };
         let (x, fx) = brent_min(&mut f, a, x0, b, f0, cfg.tol_kms);
-        buf.use_fix = false;
         fx.is_finite().then_some((x, -fx))
     }
 
@@ -640,13 +852,17 @@ impl Direction<'_> {
     }
 }
 
-/// Scratch buffers of one estimate: the shifted model and its coverage per target pixel.
+/// Scratch buffers of one estimate: the shifted model and its coverage per target pixel,
+/// and the inputs of the sums.
 struct Work {
     val: Vec<f64>,
     cov: Vec<f64>,
     /// Fixed pixel weights (0 or 1) used instead of `cov` during a refinement.
     fix: Vec<f64>,
-    use_fix: bool,
+    /// Coverage weight per pixel for the sums (`cov` or `fix`).
+    c: Vec<f64>,
+    /// `model − src.flux_ref` per pixel (0 where c = 0).
+    a: Vec<f64>,
 }
 
 impl Work {
@@ -655,7 +871,8 @@ impl Work {
             val: vec![f64::NAN; n],
             cov: vec![0.0; n],
             fix: vec![0.0; n],
-            use_fix: false,
+            c: vec![0.0; n],
+            a: vec![0.0; n],
         }
     }
 }
@@ -887,7 +1104,7 @@ pub fn correlation(
         bins: vec![range_for(raw, lo_aa, hi_aa, 1.0, true)],
     };
     let mut buf = Work::new(raw.len());
-    dir.r_bin(0, dv_kms, &mut buf, min_pixels)
+    dir.r_bin(0, dv_kms, false, &mut buf, min_pixels)
 }
 
 #[cfg(test)]
