@@ -17,6 +17,10 @@
 //! | `nuts_gaussian_ess_per_s` | the `gaussian` model, same graph and sampler settings: smallest bulk ESS over velocities / sampler wall time |
 //!
 //! `cores` is the number of hardware threads, `threads` rayon's pool size.
+//!
+//! [`all_pairs`] (`velmap bench --all-pairs`) times the graph of every pair within each
+//! patch (`EdgeSetConfig::within_patch` on top of the default sets) from the iterative map,
+//! with its CPU time and the process's peak resident memory.
 
 use crate::cube::{Cube, Spectrum};
 use crate::global::{self, model::ModelSpec, FitConfig, Method};
@@ -719,4 +723,136 @@ pub fn write_muse_like(cfg: &MuseLikeConfig, seed: u64, path: &Path) -> Result<(
     pad(&mut w, nsp * nw * 2).map_err(err)?;
     w.flush().map_err(err)?;
     Ok(())
+}
+
+/// The all-pairs-within-patch graph (`velmap bench --all-pairs`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AllPairsReport {
+    /// Hardware threads and rayon's pool size.
+    pub cores: usize,
+    pub threads: usize,
+    /// The mock and its seed.
+    pub mock: String,
+    pub seed: u64,
+    /// Selected spaxels of the map.
+    pub n_selected: usize,
+    /// Wall time of the anchors map (iterative; `run_map` only), seconds.
+    pub map_s: f64,
+    /// Edges of the graph: the default sets plus every other pair within each patch.
+    pub all_pairs_edges: usize,
+    /// Edges with a fit estimate.
+    pub all_pairs_fit_edges: usize,
+    /// Wall time of `technique::graph::build_graph` with `within_patch`, seconds.
+    pub all_pairs_s: f64,
+    /// CPU time (user + system, all threads) of the process during it, seconds; NaN where
+    /// `/proc/self/stat` is not available.
+    pub all_pairs_cpu_s: f64,
+    /// Peak resident memory of the whole process (`VmHWM` of `/proc/self/status`) after it,
+    /// GB (10⁹ bytes); NaN where not available.
+    pub peak_rss_gb: f64,
+}
+
+/// CPU time (user + system) of this process so far, seconds, from `/proc/self/stat`
+/// (fields 14 and 15, in clock ticks of 1/100 s, Linux's `USER_HZ`); NaN elsewhere.
+fn process_cpu_s() -> f64 {
+    let Ok(s) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // Fields after the parenthesised command name (which may hold spaces).
+    let Some(rest) = s.rfind(')').map(|i| &s[i + 1..]) else {
+        return f64::NAN;
+    };
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // `rest` starts at field 3 (state): utime is field 14, stime 15.
+    match (
+        f.get(11).and_then(|v| v.parse::<f64>().ok()),
+        f.get(12).and_then(|v| v.parse::<f64>().ok()),
+    ) {
+        (Some(u), Some(st)) => (u + st) / 100.0,
+        _ => f64::NAN,
+    }
+}
+
+/// Peak resident memory of this process, GB, from `VmHWM` in `/proc/self/status`; NaN elsewhere.
+pub fn peak_rss_gb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|v| v.parse::<f64>().ok())
+            })
+        })
+        .map_or(f64::NAN, |kb| kb * 1024.0 / 1e9)
+}
+
+/// Progress of a long stage as lines through `log`: every 5 % of it, with the rate.
+struct LogProgress<'a> {
+    log: &'a (dyn Fn(&str) + Sync),
+    state: std::sync::Mutex<(String, u64, u64, Instant)>,
+}
+
+impl crate::progress::Progress for LogProgress<'_> {
+    fn stage(&self, name: &str, total: u64) {
+        *self.state.lock().expect("not poisoned") = (name.to_string(), total, 0, Instant::now());
+    }
+    fn inc(&self, n: u64) {
+        let mut st = self.state.lock().expect("not poisoned");
+        let step = (st.1 / 20).max(1);
+        let before = st.2 / step;
+        st.2 += n;
+        if st.2 / step > before {
+            let t = st.3.elapsed().as_secs_f64();
+            (self.log)(&format!(
+                "{}: {}/{} in {:.1} s ({:.0} per s)",
+                st.0,
+                st.2,
+                st.1,
+                t,
+                st.2 as f64 / t.max(1e-9)
+            ));
+        }
+    }
+}
+
+/// Simulate `mock` (seed `seed`), map it (anchors, iterative) and time the graph of every
+/// pair within each patch ([`AllPairsReport`]); progress through `log`.
+pub fn all_pairs(mock: &str, seed: u64, log: &(dyn Fn(&str) + Sync)) -> Result<AllPairsReport> {
+    let cfg = load_mock(mock)?;
+    let m = simulate(&cfg, seed, None)?;
+    let t0 = Instant::now();
+    let map = run_map(&m.cube, &MapConfig::default(), &NoProgress)?;
+    let map_s = t0.elapsed().as_secs_f64();
+    log(&format!(
+        "map: {} spaxels in {map_s:.2} s",
+        map.spaxels.len()
+    ));
+    let sets = global::graph::EdgeSetConfig {
+        within_patch: true,
+        ..global::graph::EdgeSetConfig::default()
+    };
+    let progress = LogProgress {
+        log,
+        state: std::sync::Mutex::new((String::new(), 0, 0, Instant::now())),
+    };
+    let (c0, t1) = (process_cpu_s(), Instant::now());
+    let g = crate::technique::graph::build_graph(&m.cube, &map, &sets, &progress)?;
+    let all_pairs_s = t1.elapsed().as_secs_f64();
+    let all_pairs_cpu_s = process_cpu_s() - c0;
+    Ok(AllPairsReport {
+        cores: std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+        threads: rayon::current_num_threads(),
+        mock: mock.to_string(),
+        seed,
+        n_selected: map.spaxels.len(),
+        map_s,
+        all_pairs_edges: g.edges.len(),
+        all_pairs_fit_edges: g.edges.iter().filter(|e| e.dv_kms.is_finite()).count(),
+        all_pairs_s,
+        all_pairs_cpu_s,
+        peak_rss_gb: peak_rss_gb(),
+    })
 }

@@ -33,6 +33,12 @@ pub struct BenchArgs {
     /// for `velmap map` under `/usr/bin/time -v`. Uses `--seed`.
     #[arg(long)]
     pub write_muse_like: Option<std::path::PathBuf>,
+    /// Instead of the stage table: map the mock (anchors, iterative), then time the graph of
+    /// every pair within each patch on top of the default edge sets (`velmap fit
+    /// --within-patch`'s edges; about 9 (N/9)² pairs, 10-20 CPU-minutes on paper-2d), with
+    /// its CPU time and the peak resident memory. Progress every 5 % on stderr.
+    #[arg(long)]
+    pub all_pairs: bool,
 }
 
 pub fn run(args: BenchArgs) -> velmap::Result<()> {
@@ -40,6 +46,23 @@ pub fn run(args: BenchArgs) -> velmap::Result<()> {
     if let Some(p) = &args.write_muse_like {
         velmap::bench::write_muse_like(&velmap::bench::MuseLikeConfig::default(), args.seed, p)?;
         println!("wrote {}", p.display());
+        return Ok(());
+    }
+    if args.all_pairs {
+        let r = velmap::bench::all_pairs(&args.mock, args.seed, &log)?;
+        if args.json {
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&r)
+                    .map_err(|e| velmap::Error::output("stdout", e.to_string()))?
+            );
+        } else {
+            println!(
+                "{} ({} selected spaxels, {} threads): {} edges ({} fit) in {:.1} s wall, {:.1} s CPU; peak RSS {:.2} GB",
+                r.mock, r.n_selected, r.threads, r.all_pairs_edges, r.all_pairs_fit_edges,
+                r.all_pairs_s, r.all_pairs_cpu_s, r.peak_rss_gb
+            );
+        }
         return Ok(());
     }
     if args.scaling {

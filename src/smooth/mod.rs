@@ -262,6 +262,7 @@ impl LogGrid {
             return Err(Error::data("usable flags and wavelengths differ in length"));
         }
         let mut steps = Vec::with_capacity(n - 1);
+        let mut ln = Vec::with_capacity(n);
         for i in 0..n {
             let w = wave_aa[i];
             if !(w.is_finite() && w > 0.0) {
@@ -269,6 +270,7 @@ impl LogGrid {
                     "wavelength {i} is {w}: wavelengths must be finite and positive"
                 )));
             }
+            ln.push(w.ln());
             if i > 0 {
                 if w <= wave_aa[i - 1] {
                     return Err(Error::data(format!(
@@ -276,28 +278,28 @@ impl LogGrid {
                         wave_aa[i - 1]
                     )));
                 }
-                steps.push(w.ln() - wave_aa[i - 1].ln());
+                steps.push(ln[i] - ln[i - 1]);
             }
         }
-        let x0 = wave_aa[0].ln();
+        let x0 = ln[0];
         // Least-squares step through all pixels (robust to rounded text wavelengths).
         let (mut sxy, mut sxx) = (0.0, 0.0);
-        for (i, &w) in wave_aa.iter().enumerate() {
+        for (i, &l) in ln.iter().enumerate() {
             let di = i as f64;
-            sxy += di * (w.ln() - x0);
+            sxy += di * (l - x0);
             sxx += di * di;
         }
         let h_ls = sxy / sxx;
-        let uniform = wave_aa
+        let uniform = ln
             .iter()
             .enumerate()
-            .all(|(i, &w)| ((w.ln() - x0) - i as f64 * h_ls).abs() < 1e-3 * h_ls);
+            .all(|(i, &l)| ((l - x0) - i as f64 * h_ls).abs() < 1e-3 * h_ls);
         let (h, u) = if uniform {
             (h_ls, (0..n).map(|i| i as f64).collect())
         } else {
             steps.sort_by(|a, b| a.partial_cmp(b).unwrap());
             let h = steps[steps.len() / 2];
-            (h, wave_aa.iter().map(|w| (w.ln() - x0) / h).collect())
+            (h, ln.iter().map(|l| (l - x0) / h).collect())
         };
         Ok(LogGrid {
             x0,

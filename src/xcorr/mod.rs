@@ -200,10 +200,15 @@ pub struct Prepared {
     pub flux_ref: f64,
     /// The smoothed model of the flux (evaluable at any wavelength).
     pub model: SmoothModel,
-    /// The model at its own pixels where usable, 0 elsewhere, and one trailing 0 (n + 1
-    /// values): with [`Self::usable_px`], the coarse search grid's interpolation as a source.
-    pub model_px: Vec<f64>,
-    /// 1 where usable, 0 elsewhere, and one trailing 0 (n + 1 values).
+    /// The coarse search grid's interpolation as a source, with m_p the model at pixel p
+    /// where usable (0 elsewhere and at p = n) and u_p = 1/0 the usable flag: between pixels
+    /// p and p + 1 at fraction f the coarse value is (1 − f) `coarse_l[p]` + f `coarse_r[p]`,
+    /// with `coarse_l[p]` = m_p + (1 − u_p) m_{p+1} and `coarse_r[p]` = m_{p+1} + (1 − u_{p+1}) m_p
+    /// (linear interpolation between two usable pixels, the usable one's value at a gap edge).
+    pub coarse_l: Vec<f64>,
+    /// See [`Self::coarse_l`].
+    pub coarse_r: Vec<f64>,
+    /// u_p: 1 where usable, 0 elsewhere, and one trailing 0 (n + 1 values).
     pub usable_px: Vec<f64>,
     /// `weight · (flux − flux_ref)` per pixel (0 where not usable), for the sums as a target.
     pub wb: Vec<f64>,
@@ -291,9 +296,9 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
     }
     let grid = LogGrid::new(&spec.wave_aa, &usable)?;
     let model = SmoothModel::build(grid, &flux, &weight, smooth)?;
-    let mut model_px = vec![0.0; n + 1];
+    let mut m = vec![0.0; n + 1];
     let mut cov = vec![0.0; n];
-    model.eval_u_uniform(0.0, 1.0, &mut model_px[..n], &mut cov);
+    model.eval_u_uniform(0.0, 1.0, &mut m[..n], &mut cov);
     let mut usable_px = vec![0.0; n + 1];
     let (mut wb, mut wbb) = (vec![0.0; n], vec![0.0; n]);
     for i in 0..n {
@@ -303,11 +308,18 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
             wb[i] = weight[i] * b;
             wbb[i] = weight[i] * b * b;
         } else {
-            model_px[i] = 0.0;
+            m[i] = 0.0;
         }
     }
+    let coarse_l = (0..n)
+        .map(|p| m[p] + (1.0 - usable_px[p]) * m[p + 1])
+        .collect();
+    let coarse_r = (0..n)
+        .map(|p| m[p + 1] + (1.0 - usable_px[p + 1]) * m[p])
+        .collect();
     Ok(Prepared {
-        model_px,
+        coarse_l,
+        coarse_r,
         usable_px,
         wb,
         wbb,
@@ -478,15 +490,11 @@ fn sums_kernel(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64]) -> S
 #[target_feature(enable = "avx2")]
 unsafe fn sums_avx2(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64]) -> Sums {
     use std::arch::x86_64::*;
-    const L: usize = LANES;
     let len = c.len();
-    let nch = len / L;
-    let zero = _mm256_setzero_pd();
-    let one = _mm256_set1_pd(1.0);
-    let (mut n, mut sw, mut swa, mut swaa, mut swb, mut swbb, mut swab) =
-        (zero, zero, zero, zero, zero, zero, zero);
+    let nch = len / LANES;
+    let mut st = AccAvx2::new();
     for k in 0..nch {
-        let i = k * L;
+        let i = k * LANES;
         // SAFETY: i + 4 <= len for every slice.
         let (cv, av, tv, tbv, tbbv) = unsafe {
             (
@@ -497,51 +505,28 @@ unsafe fn sums_avx2(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64])
                 _mm256_loadu_pd(twbb.as_ptr().add(i)),
             )
         };
-        let w = _mm256_mul_pd(tv, cv);
-        let wa = _mm256_mul_pd(w, av);
-        let cb = _mm256_mul_pd(cv, tbv);
-        n = _mm256_add_pd(n, _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(w, zero), one));
-        sw = _mm256_add_pd(sw, w);
-        swa = _mm256_add_pd(swa, wa);
-        swaa = _mm256_add_pd(swaa, _mm256_mul_pd(wa, av));
-        swb = _mm256_add_pd(swb, cb);
-        swbb = _mm256_add_pd(swbb, _mm256_mul_pd(cv, tbbv));
-        swab = _mm256_add_pd(swab, _mm256_mul_pd(cb, av));
+        st.add(cv, av, tv, tbv, tbbv);
     }
-    let arr = |v: __m256d| {
-        let mut o = [0.0f64; L];
-        // SAFETY: `o` holds 4 f64.
-        unsafe { _mm256_storeu_pd(o.as_mut_ptr(), v) };
-        o
-    };
-    let mut acc = [
-        arr(n),
-        arr(sw),
-        arr(swa),
-        arr(swaa),
-        arr(swb),
-        arr(swbb),
-        arr(swab),
-    ];
-    for i in nch * L..len {
-        sums_add(&mut acc, c[i], a[i], tw[i], twb[i], twbb[i]);
+    let mut acc = st.lanes();
+    for i in nch * LANES..len {
+        sums_add(&mut acc, 0, c[i], a[i], tw[i], twb[i], twbb[i]);
     }
     sums_total(&acc)
 }
 
-/// Add one pixel to lane 0 of the accumulators (n, w, wa, waa, wb, wbb, wab).
+/// Add one pixel to lane `l` of the accumulators (n, w, wa, waa, wb, wbb, wab).
 #[inline(always)]
-fn sums_add(acc: &mut [[f64; LANES]; 7], c: f64, a: f64, tw: f64, twb: f64, twbb: f64) {
+fn sums_add(acc: &mut [[f64; LANES]; 7], l: usize, c: f64, a: f64, tw: f64, twb: f64, twbb: f64) {
     let w = tw * c;
     let wa = w * a;
     let cb = c * twb;
-    acc[0][0] += if w > 0.0 { 1.0 } else { 0.0 };
-    acc[1][0] += w;
-    acc[2][0] += wa;
-    acc[3][0] += wa * a;
-    acc[4][0] += cb;
-    acc[5][0] += c * twbb;
-    acc[6][0] += cb * a;
+    acc[0][l] += if w > 0.0 { 1.0 } else { 0.0 };
+    acc[1][l] += w;
+    acc[2][l] += wa;
+    acc[3][l] += wa * a;
+    acc[4][l] += cb;
+    acc[5][l] += c * twbb;
+    acc[6][l] += cb * a;
 }
 
 /// The lanes added in order.
@@ -573,66 +558,146 @@ fn sums_lanes(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64]) -> Su
     for k in 0..nch {
         for l in 0..LANES {
             let i = k * LANES + l;
-            let w = tw[i] * c[i];
-            let wa = w * a[i];
-            let cb = c[i] * twb[i];
-            acc[0][l] += if w > 0.0 { 1.0 } else { 0.0 };
-            acc[1][l] += w;
-            acc[2][l] += wa;
-            acc[3][l] += wa * a[i];
-            acc[4][l] += cb;
-            acc[5][l] += c[i] * twbb[i];
-            acc[6][l] += cb * a[i];
+            sums_add(&mut acc, l, c[i], a[i], tw[i], twb[i], twbb[i]);
         }
     }
     for i in nch * LANES..len {
-        sums_add(&mut acc, c[i], a[i], tw[i], twb[i], twbb[i]);
+        sums_add(&mut acc, 0, c[i], a[i], tw[i], twb[i], twbb[i]);
     }
     sums_total(&acc)
 }
 
-crate::smooth::simd::multiversion! {
-    /// The coarse grid's interpolation at fraction `f` (see [`Direction::fill_coarse`]): the
-    /// coverage `c` and `a` = value − `ra` from the source's pixel values `m0`, `m1` and
-    /// usable flags `u0`, `u1` (1/0) on either side.
-    fn coarse_lerp(
-        f: f64,
-        ra: f64,
-        m0: &[f64],
-        m1: &[f64],
-        u0: &[f64],
-        u1: &[f64],
-        c: &mut [f64],
-        a: &mut [f64],
-    ) = coarse_lerp_body;
+/// The coarse grid's sums at interpolation fraction `f`: [`sums_kernel`] with the coverage
+/// c = (1 − f) u0 + f u1 and a = (1 − f) l + f r − `ra` computed on the fly from the
+/// source's `coarse_l`, `coarse_r` and usable flags on either side (see [`Prepared::coarse_l`]).
+#[allow(clippy::too_many_arguments)]
+fn coarse_sums(f: f64, ra: f64, src: [&[f64]; 4], tw: &[f64], twb: &[f64], twbb: &[f64]) -> Sums {
+    let len = tw.len();
+    let [l, r, u0, u1] = src.map(|x| &x[..len]);
+    let (twb, twbb) = (&twb[..len], &twbb[..len]);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above); all slices have `len` values.
+            return unsafe { coarse_sums_avx2(f, ra, [l, r, u0, u1], tw, twb, twbb) };
+        }
+    }
+    let g = 1.0 - f;
+    let nch = len / LANES;
+    let mut acc = [[0.0f64; LANES]; 7];
+    for k in 0..nch {
+        for ln in 0..LANES {
+            let i = k * LANES + ln;
+            let c = g * u0[i] + f * u1[i];
+            let a = (g * l[i] + f * r[i]) - ra;
+            sums_add(&mut acc, ln, c, a, tw[i], twb[i], twbb[i]);
+        }
+    }
+    for i in nch * LANES..len {
+        let c = g * u0[i] + f * u1[i];
+        let a = (g * l[i] + f * r[i]) - ra;
+        sums_add(&mut acc, 0, c, a, tw[i], twb[i], twbb[i]);
+    }
+    sums_total(&acc)
 }
 
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn coarse_lerp_body(
+/// [`coarse_sums`] with AVX2 intrinsics, the same arithmetic lane by lane.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn coarse_sums_avx2(
     f: f64,
     ra: f64,
-    m0: &[f64],
-    m1: &[f64],
-    u0: &[f64],
-    u1: &[f64],
-    c: &mut [f64],
-    a: &mut [f64],
-) {
+    src: [&[f64]; 4],
+    tw: &[f64],
+    twb: &[f64],
+    twbb: &[f64],
+) -> Sums {
+    use std::arch::x86_64::*;
+    let [l, r, u0, u1] = src;
+    let len = tw.len();
+    let nch = len / LANES;
     let g = 1.0 - f;
-    let len = c.len();
-    let (m0, m1, u0, u1, a) = (
-        &m0[..len],
-        &m1[..len],
-        &u0[..len],
-        &u1[..len],
-        &mut a[..len],
-    );
-    for k in 0..len {
-        c[k] = g * u0[k] + f * u1[k];
-        // Both usable: g m0 + f m1; only one: its value (the other m is 0).
-        let v = g * m0[k] + f * m1[k] + (1.0 - u1[k]) * f * m0[k] + (1.0 - u0[k]) * g * m1[k];
-        a[k] = v - ra;
+    let (gv, fv, rav) = (_mm256_set1_pd(g), _mm256_set1_pd(f), _mm256_set1_pd(ra));
+    let mut st = AccAvx2::new();
+    for k in 0..nch {
+        let i = k * LANES;
+        // SAFETY: i + 4 <= len for every slice.
+        let (lv, rv, u0v, u1v, tv, tbv, tbbv) = unsafe {
+            (
+                _mm256_loadu_pd(l.as_ptr().add(i)),
+                _mm256_loadu_pd(r.as_ptr().add(i)),
+                _mm256_loadu_pd(u0.as_ptr().add(i)),
+                _mm256_loadu_pd(u1.as_ptr().add(i)),
+                _mm256_loadu_pd(tw.as_ptr().add(i)),
+                _mm256_loadu_pd(twb.as_ptr().add(i)),
+                _mm256_loadu_pd(twbb.as_ptr().add(i)),
+            )
+        };
+        let cv = _mm256_add_pd(_mm256_mul_pd(gv, u0v), _mm256_mul_pd(fv, u1v));
+        let av = _mm256_sub_pd(
+            _mm256_add_pd(_mm256_mul_pd(gv, lv), _mm256_mul_pd(fv, rv)),
+            rav,
+        );
+        st.add(cv, av, tv, tbv, tbbv);
+    }
+    let mut acc = st.lanes();
+    for i in nch * LANES..len {
+        let c = g * u0[i] + f * u1[i];
+        let a = (g * l[i] + f * r[i]) - ra;
+        sums_add(&mut acc, 0, c, a, tw[i], twb[i], twbb[i]);
+    }
+    sums_total(&acc)
+}
+
+/// The seven accumulators of [`sums_add`] in AVX2 registers, one lane per pixel mod 4.
+#[cfg(target_arch = "x86_64")]
+struct AccAvx2([std::arch::x86_64::__m256d; 7]);
+
+#[cfg(target_arch = "x86_64")]
+impl AccAvx2 {
+    #[target_feature(enable = "avx2")]
+    fn new() -> Self {
+        AccAvx2([std::arch::x86_64::_mm256_setzero_pd(); 7])
+    }
+
+    /// [`sums_add`] for four pixels.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn add(
+        &mut self,
+        c: std::arch::x86_64::__m256d,
+        a: std::arch::x86_64::__m256d,
+        tw: std::arch::x86_64::__m256d,
+        twb: std::arch::x86_64::__m256d,
+        twbb: std::arch::x86_64::__m256d,
+    ) {
+        use std::arch::x86_64::*;
+        let s = &mut self.0;
+        let zero = _mm256_setzero_pd();
+        let w = _mm256_mul_pd(tw, c);
+        let wa = _mm256_mul_pd(w, a);
+        let cb = _mm256_mul_pd(c, twb);
+        let one = _mm256_set1_pd(1.0);
+        s[0] = _mm256_add_pd(
+            s[0],
+            _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(w, zero), one),
+        );
+        s[1] = _mm256_add_pd(s[1], w);
+        s[2] = _mm256_add_pd(s[2], wa);
+        s[3] = _mm256_add_pd(s[3], _mm256_mul_pd(wa, a));
+        s[4] = _mm256_add_pd(s[4], cb);
+        s[5] = _mm256_add_pd(s[5], _mm256_mul_pd(c, twbb));
+        s[6] = _mm256_add_pd(s[6], _mm256_mul_pd(cb, a));
+    }
+
+    #[target_feature(enable = "avx2")]
+    fn lanes(&self) -> [[f64; LANES]; 7] {
+        let mut o = [[0.0f64; LANES]; 7];
+        for (k, v) in self.0.iter().enumerate() {
+            // SAFETY: `o[k]` holds 4 f64.
+            unsafe { std::arch::x86_64::_mm256_storeu_pd(o[k].as_mut_ptr(), *v) };
+        }
+        o
     }
 }
 
@@ -706,18 +771,29 @@ impl Direction<'_> {
         self.sums(lo, hi, buf).r(min_pixels)
     }
 
-    /// Set `buf.c`, `buf.a` over `lo..hi` for the coarse grid: the source model's values at
-    /// its own pixels (precomputed) interpolated linearly to the shifted positions, with the
-    /// same coverage as [`Self::fill`]; at the edge of a gap (one bracketing pixel usable)
-    /// the value of the usable one. Only used to pick the bracket; the refinement evaluates
-    /// the model exactly. Branch-free over contiguous slices (`model_px` and `usable_px`
-    /// are 0 where not usable).
-    fn fill_coarse(&self, dv: f64, lo: usize, hi: usize, buf: &mut Work) {
+    /// The coarse grid's r of every bin at trial `dv`, into `out`: the source model's values
+    /// at its own pixels (precomputed) interpolated linearly to the shifted positions, with
+    /// the same coverage as [`Self::fill`]; at the edge of a gap (one bracketing pixel
+    /// usable) the value of the usable one. Only used to pick the bracket; the refinement
+    /// evaluates the model exactly. Where the grids are not log-uniform with one step, the
+    /// exact model instead.
+    fn coarse_r(
+        &self,
+        dv: f64,
+        lo: usize,
+        hi: usize,
+        min_pixels: usize,
+        buf: &mut Work,
+        out: &mut [f64],
+    ) {
         let gs = self.src.grid();
         let gt = self.tgt.grid();
         if !(gs.uniform && gt.uniform && (gt.h / gs.h - 1.0).abs() < 1e-9) {
             self.fill(dv, lo, hi, buf);
             self.weights_from_fill(lo, hi, false, buf);
+            for (o, &(blo, bhi)) in out.iter_mut().zip(&self.bins) {
+                *o = self.sums(blo, bhi, buf).r(min_pixels);
+            }
             return;
         }
         let q = self.sign * (dv / C_KMS).ln_1p();
@@ -727,26 +803,30 @@ impl Direction<'_> {
         let f = u_start - k0f;
         // Source pixel p = i + off for target pixel i; only 0 <= p < n has coverage.
         let off = k0f as i64 - lo as i64;
-        let i0 = (lo as i64).max(-off).min(hi as i64) as usize;
-        let i1 = (hi as i64).min(n - off).max(i0 as i64) as usize;
-        buf.c[lo..i0].fill(0.0);
-        buf.a[lo..i0].fill(0.0);
-        buf.c[i1..hi].fill(0.0);
-        buf.a[i1..hi].fill(0.0);
-        if i1 > i0 {
+        let (s, t) = (self.src, self.tgt);
+        for (o, &(blo, bhi)) in out.iter_mut().zip(&self.bins) {
+            let i0 = (blo as i64).max(-off).min(bhi as i64) as usize;
+            let i1 = (bhi as i64).min(n - off).max(i0 as i64) as usize;
             let p0 = (i0 as i64 + off) as usize;
-            let len = i1 - i0;
-            let (m0, m1) = (
-                &self.src.model_px[p0..p0 + len],
-                &self.src.model_px[p0 + 1..p0 + 1 + len],
-            );
-            let (u0, u1) = (
-                &self.src.usable_px[p0..p0 + len],
-                &self.src.usable_px[p0 + 1..p0 + 1 + len],
-            );
-            let ra = self.src.flux_ref;
-            let (c, a) = (&mut buf.c[i0..i1], &mut buf.a[i0..i1]);
-            coarse_lerp(f, ra, m0, m1, u0, u1, c, a);
+            let sums = if i1 > i0 {
+                let len = i1 - i0;
+                coarse_sums(
+                    f,
+                    s.flux_ref,
+                    [
+                        &s.coarse_l[p0..p0 + len],
+                        &s.coarse_r[p0..p0 + len],
+                        &s.usable_px[p0..p0 + len],
+                        &s.usable_px[p0 + 1..p0 + 1 + len],
+                    ],
+                    &t.weight[i0..i1],
+                    &t.wb[i0..i1],
+                    &t.wbb[i0..i1],
+                )
+            } else {
+                Sums::default()
+            };
+            *o = sums.r(min_pixels);
         }
     }
 
@@ -796,12 +876,12 @@ impl Direction<'_> {
         let step = 2.0 * cfg.range_kms / (ng - 1) as f64;
         let v0 = cfg.center_kms - cfg.range_kms;
         let mut best = vec![(f64::NEG_INFINITY, usize::MAX); nb];
+        let mut rs = vec![f64::NAN; nb];
         if lo < hi {
             for g in 0..ng {
                 let dv = v0 + g as f64 * step;
-                self.fill_coarse(dv, lo, hi, buf);
-                for (j, &(blo, bhi)) in self.bins.iter().enumerate() {
-                    let r = self.sums(blo, bhi, buf).r(cfg.min_pixels);
+                self.coarse_r(dv, lo, hi, cfg.min_pixels, buf, &mut rs);
+                for (j, &r) in rs.iter().enumerate() {
                     if r.is_finite() && r > best[j].0 {
                         best[j] = (r, g);
                     }
