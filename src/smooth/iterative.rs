@@ -110,16 +110,21 @@ impl IterativeSmoother {
         // R^{(0)} = F.
         let mut r = f.clone();
         let mut sm = vec![0.0; n];
-        let den = s.pixel_sums_den();
+        // 1 / Σ_j K w_j at the usable pixels (0 elsewhere).
+        let inv_den: Vec<f64> = s
+            .pixel_sums_den()
+            .iter()
+            .zip(&s.grid.usable)
+            .map(|(&d, &u)| if u { 1.0 / d } else { 0.0 })
+            .collect();
         for _ in 0..cfg.n_iter {
             for i in 0..n {
                 s.a_pad[s.pad + i] = s.w_pad[s.pad + i] * r[i];
             }
-            s.pixel_smooth(&den, &mut sm);
-            for i in 0..n {
-                if s.grid.usable[i] {
-                    r[i] += f[i] - sm[i];
-                }
+            s.pixel_smooth(&inv_den, &mut sm);
+            // f = 0 and sm = 0 (inv_den = 0) where not usable: r stays 0 there.
+            for ((ri, &fi), &si) in r.iter_mut().zip(&f).zip(&sm) {
+                *ri += fi - si;
             }
         }
         for i in 0..n {
@@ -158,20 +163,19 @@ impl IterativeSmoother {
         den
     }
 
-    /// Smooth the current `a_pad` (= w R) onto the pixels: out_i = Σ K a / den_i.
-    fn pixel_smooth(&self, den: &[f64], out: &mut [f64]) {
+    /// Smooth the current `a_pad` (= w R) onto the pixels: out_i = Σ K a · inv_den_i
+    /// (`inv_den` = 1 / Σ K w at the usable pixels, 0 elsewhere).
+    fn pixel_smooth(&self, inv_den: &[f64], out: &mut [f64]) {
         let n = self.grid.len();
         if self.grid.uniform {
             self.integer_smooth(&self.a_pad, out);
-            for i in 0..n {
-                if self.grid.usable[i] {
-                    out[i] /= den[i];
-                }
+            for (o, &id) in out[..n].iter_mut().zip(&inv_den[..n]) {
+                *o *= id;
             }
         } else {
             for i in 0..n {
                 if self.grid.usable[i] {
-                    out[i] = self.sums_general(self.grid.u[i], i).0 / den[i];
+                    out[i] = self.sums_general(self.grid.u[i], i).0 * inv_den[i];
                 }
             }
         }

@@ -206,47 +206,77 @@ impl Smoother for SplineSmoother {
     }
 }
 
-/// The fixed parts of the penalised system for knots `t` and weights `w`.
+/// The fixed parts of the penalised system for knots `t` and weights `w`: everything of
+/// `A = R + α QᵀW⁻¹Q` and of the fit that does not depend on α, so that one solve is a few
+/// multiplications per knot and the banded Cholesky.
 struct Penalised<'a> {
     t: &'a [f64],
     w: &'a [f64],
-    /// Knot spacings h_i = t_{i+1} − t_i.
-    h: Vec<f64>,
+    /// 1 / h_i, h_i = t_{i+1} − t_i the knot spacings.
+    inv_h: Vec<f64>,
+    /// 1 / w_i.
+    inv_w: Vec<f64>,
+    /// Band of A per interior knot c = 1..=m−2 (stored at c − 1): the R part and the
+    /// QᵀW⁻¹Q part of the diagonal (`d0`, `d1`), of the first off-diagonal (`e0`, `e1`)
+    /// and the QᵀW⁻¹Q part of the second (`f1`).
+    d0: Vec<f64>,
+    d1: Vec<f64>,
+    e0: Vec<f64>,
+    e1: Vec<f64>,
+    f1: Vec<f64>,
 }
 
 impl<'a> Penalised<'a> {
     fn new(t: &'a [f64], w: &'a [f64]) -> Self {
-        let h = t.windows(2).map(|p| p[1] - p[0]).collect();
-        Penalised { t, w, h }
+        let m = t.len();
+        let h: Vec<f64> = t.windows(2).map(|p| p[1] - p[0]).collect();
+        let inv_h: Vec<f64> = h.iter().map(|v| 1.0 / v).collect();
+        let inv_w: Vec<f64> = w.iter().map(|v| 1.0 / v).collect();
+        let nn = m - 2; // interior knots c = 1..=m-2, stored at c-1
+        let (mut d0, mut d1) = (vec![0.0; nn], vec![0.0; nn]);
+        let (mut e0, mut e1, mut f1) = (vec![0.0; nn], vec![0.0; nn], vec![0.0; nn]);
+        for c in 1..=m - 2 {
+            let k = c - 1;
+            let q_lo = inv_h[c - 1];
+            let q_mid = -(inv_h[c - 1] + inv_h[c]);
+            let q_hi = inv_h[c];
+            d0[k] = (h[c - 1] + h[c]) / 3.0;
+            d1[k] =
+                q_lo * q_lo * inv_w[c - 1] + q_mid * q_mid * inv_w[c] + q_hi * q_hi * inv_w[c + 1];
+            if c + 1 <= m - 2 {
+                let q_mid_next = -(inv_h[c] + inv_h[c + 1]);
+                e0[k] = h[c] / 6.0;
+                e1[k] = q_mid * q_hi * inv_w[c] + q_hi * q_mid_next * inv_w[c + 1];
+            }
+            if c + 2 <= m - 2 {
+                f1[k] = q_hi * inv_h[c + 1] * inv_w[c + 1];
+            }
+        }
+        Penalised {
+            t,
+            w,
+            inv_h,
+            inv_w,
+            d0,
+            d1,
+            e0,
+            e1,
+            f1,
+        }
     }
 
     /// Solve for one α.
     fn solve(&self, y: &[f64], alpha: f64) -> Fit {
         let m = self.t.len();
-        let h = &self.h;
+        let ih = &self.inv_h;
         let w = self.w;
-        let nn = m - 2; // interior knots c = 1..=m-2, stored at c-1
-                        // Band of A = R + α QᵀW⁻¹Q: d (diag), e (c, c+1), f (c, c+2).
-        let mut d = vec![0.0; nn];
-        let mut e = vec![0.0; nn];
-        let mut f = vec![0.0; nn];
-        let mut rhs = vec![0.0; nn];
-        for c in 1..=m - 2 {
-            let k = c - 1;
-            let q_lo = 1.0 / h[c - 1];
-            let q_mid = -(1.0 / h[c - 1] + 1.0 / h[c]);
-            let q_hi = 1.0 / h[c];
-            d[k] = (h[c - 1] + h[c]) / 3.0
-                + alpha * (q_lo * q_lo / w[c - 1] + q_mid * q_mid / w[c] + q_hi * q_hi / w[c + 1]);
-            if c + 1 <= m - 2 {
-                let q_mid_next = -(1.0 / h[c] + 1.0 / h[c + 1]);
-                e[k] = h[c] / 6.0 + alpha * (q_mid * q_hi / w[c] + q_hi * q_mid_next / w[c + 1]);
-            }
-            if c + 2 <= m - 2 {
-                f[k] = alpha * (q_hi * (1.0 / h[c + 1])) / w[c + 1];
-            }
-            rhs[k] = (y[c + 1] - y[c]) / h[c] - (y[c] - y[c - 1]) / h[c - 1];
-        }
+        let nn = m - 2;
+        let d: Vec<f64> = (0..nn).map(|k| self.d0[k] + alpha * self.d1[k]).collect();
+        let e: Vec<f64> = (0..nn).map(|k| self.e0[k] + alpha * self.e1[k]).collect();
+        let f: Vec<f64> = (0..nn).map(|k| alpha * self.f1[k]).collect();
+        let rhs: Vec<f64> = (1..=m - 2)
+            .map(|c| (y[c + 1] - y[c]) * ih[c] - (y[c] - y[c - 1]) * ih[c - 1])
+            .collect();
         let gi = penta_solve(&d, &e, &f, &rhs);
         let mut gam = vec![0.0; m];
         gam[1..m - 1].copy_from_slice(&gi);
@@ -255,14 +285,12 @@ impl<'a> Penalised<'a> {
         for i in 0..m {
             let mut qg = 0.0;
             if i + 1 < m {
-                qg += gam[i + 1] / h[i];
-                qg -= gam[i] / h[i];
+                qg += (gam[i + 1] - gam[i]) * ih[i];
             }
             if i >= 1 {
-                qg -= gam[i] / h[i - 1];
-                qg += gam[i - 1] / h[i - 1];
+                qg -= (gam[i] - gam[i - 1]) * ih[i - 1];
             }
-            let r = alpha * qg / w[i];
+            let r = alpha * qg * self.inv_w[i];
             g[i] = y[i] - r;
             chi2 += w[i] * r * r;
         }
@@ -358,23 +386,24 @@ fn find_alpha(solver: &Penalised, y: &[f64], target: f64) -> Result<(f64, Fit)> 
 /// off-diagonal `e` (e[i] = A[i][i+1]) and second `f` (f[i] = A[i][i+2]) by banded Cholesky.
 fn penta_solve(d: &[f64], e: &[f64], f: &[f64], b: &[f64]) -> Vec<f64> {
     let n = d.len();
-    // L has diagonal l0, sub-diagonal l1 (L[i][i-1]) and l2 (L[i][i-2]).
-    let mut l0 = vec![0.0; n];
+    // L has diagonal l0 (kept as 1 / l0, so that each row has one division), sub-diagonal
+    // l1 (L[i][i-1]) and l2 (L[i][i-2]).
     let mut l1 = vec![0.0; n];
     let mut l2 = vec![0.0; n];
+    let mut il0 = vec![0.0; n];
     for i in 0..n {
         if i >= 2 {
-            l2[i] = f[i - 2] / l0[i - 2];
+            l2[i] = f[i - 2] * il0[i - 2];
         }
         if i >= 1 {
             let mut v = e[i - 1];
             if i >= 2 {
                 v -= l2[i] * l1[i - 1];
             }
-            l1[i] = v / l0[i - 1];
+            l1[i] = v * il0[i - 1];
         }
         let v = d[i] - l1[i] * l1[i] - l2[i] * l2[i];
-        l0[i] = v.max(1e-300).sqrt();
+        il0[i] = 1.0 / v.max(1e-300).sqrt();
     }
     let mut z = vec![0.0; n];
     for i in 0..n {
@@ -385,7 +414,7 @@ fn penta_solve(d: &[f64], e: &[f64], f: &[f64], b: &[f64]) -> Vec<f64> {
         if i >= 2 {
             v -= l2[i] * z[i - 2];
         }
-        z[i] = v / l0[i];
+        z[i] = v * il0[i];
     }
     let mut x = vec![0.0; n];
     for i in (0..n).rev() {
@@ -396,7 +425,7 @@ fn penta_solve(d: &[f64], e: &[f64], f: &[f64], b: &[f64]) -> Vec<f64> {
         if i + 2 < n {
             v -= l2[i + 2] * x[i + 2];
         }
-        x[i] = v / l0[i];
+        x[i] = v * il0[i];
     }
     x
 }
