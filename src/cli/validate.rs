@@ -1,16 +1,28 @@
-//! `velmap validate`: the local method against mocks with known truth (paper §3).
+//! `velmap validate`: the local method against mocks with known truth (paper §3, §4).
 use std::path::PathBuf;
-use velmap::mock::load_mock;
+use velmap::mock::config::Layout;
+use velmap::mock::{load_mock, MockConfig};
 use velmap::smooth::SmoothingKind;
+use velmap::technique::Technique;
+use velmap::validate::paper2d::{paper_2d, Paper2dConfig, Paper2dValidation};
 use velmap::validate::{figures, paper_1d, requirements, Paper1dConfig, PAPER_LEVELS};
 
-/// Run a 1-D mock (paper-1d) over S/N(0) levels and seeds with both smoothers, every spaxel
-/// against the centre spaxel, and compare with the truth: writes `DIR/validation.json`
-/// (per level: bias A, scale bias κ, rms, with standard errors; the paper's requirements checked),
-/// `DIR/bias_vs_snr.png` and `DIR/rms_vs_snr.png`. Progress goes to stderr.
+/// Validate the local method on a mock with known truth, over S/N(0) levels and seeds.
+///
+/// A 1-D mock (paper-1d): both smoothers, every spaxel against the centre spaxel; writes
+/// `DIR/validation.json` (per level: bias A, scale bias κ, rms, with standard errors; the
+/// paper's §3 requirements checked), `DIR/bias_vs_snr.png` and `DIR/rms_vs_snr.png`.
+///
+/// A 2-D mock (paper-2d): both techniques × both smoothers, each seed's cube mapped as
+/// `velmap map` does; writes `DIR/validation.json` (per technique × smoother: pass fractions
+/// per unit S/N bin and cumulative, bins-passed counts, bias and rms against the truth, with
+/// standard errors over seeds; the paper's §4 statements checked), `DIR/pass_fraction_vs_snr.png`,
+/// `DIR/cumulative_pass_vs_snr.png`, `DIR/rms_vs_snr.png` and one
+/// `DIR/bins_passed_<technique>_<smoothing>.png` per combination. Progress goes to stderr.
 #[derive(clap::Args, Debug)]
 pub struct ValidateArgs {
-    /// The mock: a bundled name or a mock TOML path; must be a 1-D (major-axis) mock.
+    /// The mock: a bundled name (paper-1d, paper-2d) or a mock TOML path; a major-axis layout
+    /// runs the 1-D validation, a hexagon the 2-D one.
     #[arg(long, value_name = "NAME|PATH", default_value = "paper-1d")]
     pub mock: String,
     /// Output directory (created if missing).
@@ -19,28 +31,35 @@ pub struct ValidateArgs {
     /// Overwrite existing output files.
     #[arg(long)]
     pub force: bool,
-    /// S/N(0) levels, comma separated. Default: the paper's 50,35,25,18,12.3,10,7,5.5,4.5,4.
+    /// S/N(0) levels, comma separated. Default: 1-D, the paper's 50,35,25,18,12.3,10,7,5.5,4.5,4;
+    /// 2-D, the mock's own S/N(0) (50 for paper-2d).
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub levels: Option<Vec<f64>>,
-    /// Fewest seeds (noise realisations) per level. Default 100.
-    #[arg(long, value_name = "N", default_value_t = 100)]
-    pub seeds: usize,
-    /// Most seeds per level: seeds are added in batches of --batch until scale_bias_se ≤
+    /// Seeds (noise realisations) per level; for 1-D the fewest (more are added, see
+    /// --max-seeds). Default 100 (1-D), 5 (2-D).
+    #[arg(long, value_name = "N")]
+    pub seeds: Option<usize>,
+    /// 1-D only. Most seeds per level: seeds are added in batches of --batch until scale_bias_se ≤
     /// --target-se at every level of median S/N ≥ 4, or this cap. Default 1000.
     #[arg(long, value_name = "N", default_value_t = 1000)]
     pub max_seeds: usize,
-    /// Seeds added per round once --seeds are done. Default 50.
+    /// 1-D only. Seeds added per round once --seeds are done. Default 50.
     #[arg(long, value_name = "N", default_value_t = 50)]
     pub batch: usize,
-    /// Target standard error of κ, as a fraction (0.003 = 0.3 points). Default 0.003.
+    /// 1-D only. Target standard error of κ, as a fraction (0.003 = 0.3 points). Default 0.003.
     #[arg(long, value_name = "FRACTION", default_value_t = 0.003)]
     pub target_se: f64,
-    /// First seed; a level uses seeds first, first+1, ... Default 0.
-    #[arg(long, value_name = "N", default_value_t = 0)]
-    pub first_seed: u64,
-    /// A quick look: levels 50, 12.3, 7, 4 with 10 seeds each (no adaptive seeds).
+    /// First seed; a level uses seeds first, first+1, ... Default 0 (1-D), 1 (2-D, the seed
+    /// of `velmap demo`).
+    #[arg(long, value_name = "N")]
+    pub first_seed: Option<u64>,
+    /// A quick look. 1-D: levels 50, 12.3, 7, 4 with 10 seeds each (no adaptive seeds);
+    /// 2-D: 2 seeds.
     #[arg(long)]
     pub quick: bool,
+    /// 2-D only. Technique(s): `both`, `center` or `anchors`. Default both.
+    #[arg(long, value_name = "KIND", default_value = "both")]
+    pub technique: String,
     /// Smoother(s): `both`, `iterative` or `spline`. Default both.
     #[arg(long, value_name = "KIND", default_value = "both")]
     pub smoothing: String,
@@ -53,16 +72,23 @@ pub struct ValidateArgs {
     /// Criterion scale c. Default 1 (the paper).
     #[arg(long, default_value_t = 1.0)]
     pub crit_scale: f64,
-    /// Mask gas emission and sky lines at the mock's redshift (the mock has none). Default off.
-    #[arg(long)]
-    pub line_mask: bool,
+    /// Mask gas emission and sky lines at the mock's redshift, and the red end (see
+    /// --max-wave-aa); the mocks have no gas and no sky. Default false (1-D, the paper's test),
+    /// true (2-D, as `velmap map`).
+    #[arg(long, value_name = "BOOL")]
+    pub line_mask: Option<bool>,
+    /// With the line mask: mask everything redder than this observed wavelength, Å (`inf`
+    /// keeps the whole red end). Default 7700 (as `velmap map`).
+    #[arg(long, value_name = "AA", default_value_t = 7700.0)]
+    pub max_wave_aa: f64,
+    /// Continuum division half-width, log-λ pixels (0 = off, the paper's raw spectra).
+    /// Default 100 (as `velmap map`).
+    #[arg(long, value_name = "PIX", default_value_t = 100.0)]
+    pub continuum_pix: f64,
 }
 
-/// Run the validation and write its outputs.
-pub fn run(args: ValidateArgs) -> velmap::Result<()> {
-    let mock = load_mock(&args.mock)?;
-    let mut cfg = Paper1dConfig::new(mock);
-    cfg.smoothings = match args.smoothing.as_str() {
+fn smoothings(s: &str) -> velmap::Result<Vec<SmoothingKind>> {
+    Ok(match s {
         "both" => vec![SmoothingKind::Iterative, SmoothingKind::Spline],
         "iterative" => vec![SmoothingKind::Iterative],
         "spline" => vec![SmoothingKind::Spline],
@@ -71,35 +97,164 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
                 "--smoothing must be both, iterative or spline, not '{s}'"
             )))
         }
+    })
+}
+
+fn write_json(out: &mut velmap::OutputSet, json: &serde_json::Value) -> velmap::Result<()> {
+    let p = out.reserve("validation.json")?;
+    let text = serde_json::to_string_pretty(json)
+        .map_err(|e| velmap::Error::output(&p, e.to_string()))?;
+    std::fs::write(&p, text + "\n").map_err(|e| velmap::Error::output(&p, e.to_string()))
+}
+
+/// The 2-D validation (paper-2d): both techniques × both smoothers over seeds and levels.
+fn run_2d(args: &ValidateArgs, mock: MockConfig) -> velmap::Result<()> {
+    let mut cfg = Paper2dConfig::new(mock);
+    cfg.smoothings = smoothings(&args.smoothing)?;
+    cfg.techniques = match args.technique.as_str() {
+        "both" => vec![Technique::Center, Technique::Anchors],
+        t => vec![t.parse::<Technique>()?],
     };
-    if !(args.target_se.is_finite() && args.target_se > 0.0) {
-        return Err(velmap::Error::config(format!(
-            "--target-se must be positive, got {}",
-            args.target_se
-        )));
+    if let Some(l) = &args.levels {
+        cfg.levels = l.clone();
     }
+    cfg.seeds = match (args.seeds, args.quick) {
+        (Some(n), _) => n,
+        (None, true) => 2,
+        (None, false) => cfg.seeds,
+    };
+    if let Some(s) = args.first_seed {
+        cfg.first_seed = s;
+    }
+    cfg.map.smooth.delta_pix = args.delta;
+    cfg.map.smooth.spline_s = args.spline_s;
+    cfg.map.smooth.continuum_pix = args.continuum_pix;
+    cfg.map.pair.crit_scale = args.crit_scale;
+    cfg.map.line_mask = args.line_mask.unwrap_or(true);
+    cfg.map.mask.max_wave_aa = args.max_wave_aa;
+    let combos: Vec<String> = cfg
+        .techniques
+        .iter()
+        .flat_map(|t| cfg.smoothings.iter().map(move |k| format!("bins_passed_{t}_{k}.png")))
+        .collect();
+    let mut names: Vec<String> = [
+        "validation.json",
+        "pass_fraction_vs_snr.png",
+        "cumulative_pass_vs_snr.png",
+        "rms_vs_snr.png",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    names.extend(combos);
+    let name_refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
+    let mut out = velmap::OutputSet::new(&args.out, args.force)?;
+    out.check_free(&name_refs)?;
+    let t0 = std::time::Instant::now();
+    let v = paper_2d(&cfg, &|line| eprintln!("{line}"))?;
+    let json = serde_json::json!({
+        "velmap_version": env!("CARGO_PKG_VERSION"),
+        "mock": v.settings.mock.name,
+        "settings": v.settings,
+        "combinations": v.combinations,
+        "requirements": v.requirements,
+        "wall_seconds": t0.elapsed().as_secs_f64(),
+        "threads": rayon::current_num_threads(),
+    });
+    write_json(&mut out, &json)?;
+    figures::pass_fraction_2d(&v, &out.reserve("pass_fraction_vs_snr.png")?)?;
+    figures::cumulative_pass_2d(&v, &out.reserve("cumulative_pass_vs_snr.png")?)?;
+    figures::rms_2d(&v, &out.reserve("rms_vs_snr.png")?)?;
+    for c in &v.combinations {
+        let name = format!("bins_passed_{}_{}.png", c.technique, c.smoothing);
+        figures::bins_passed_2d(&v, c, &out.reserve(&name)?)?;
+    }
+    for f in out.commit()? {
+        println!("wrote {}", f.display());
+    }
+    print_2d(&v);
+    Ok(())
+}
+
+fn print_2d(v: &Paper2dValidation) {
+    println!(
+        "{:<20} {:>5} {:>16} {:>16} {:>16} {:>14} {:>14}",
+        "", "maps", "fit (all)", "fit S/N>=4", "fit S/N 4-5", "bias km/s", "rms km/s"
+    );
+    let pct = |f: f64, se: f64| format!("{:.1} ± {:.1}%", 100.0 * f, 100.0 * se);
+    for c in &v.combinations {
+        let ge4 = c.cumulative.iter().find(|x| x.snr_lo == 4.0);
+        let b45 = c.per_snr_bin.iter().find(|x| x.snr_lo == 4.0);
+        let show = |x: Option<&velmap::validate::paper2d::SnrCell>| {
+            x.map_or("-".to_string(), |x| {
+                pct(x.cell.fit_fraction, x.cell.fit_fraction_se)
+            })
+        };
+        println!(
+            "{:<20} {:>5} {:>16} {:>16} {:>16} {:>14} {:>14}",
+            format!("{} + {}", c.technique, c.smoothing),
+            c.runs,
+            pct(c.all.fit_fraction, c.all.fit_fraction_se),
+            show(ge4),
+            show(b45),
+            format!("{:+.2} ± {:.2}", c.all.bias_kms, c.all.bias_kms_se),
+            format!("{:.2} ± {:.2}", c.all.rms_kms, c.all.rms_kms_se),
+        );
+    }
+    for r in &v.requirements {
+        println!(
+            "{} {}\n    {}",
+            if r.pass { "PASS" } else { "FAIL" },
+            r.requirement,
+            r.detail
+        );
+    }
+}
+
+/// Run the validation and write its outputs.
+pub fn run(args: ValidateArgs) -> velmap::Result<()> {
+    let mock = load_mock(&args.mock)?;
     if !(args.crit_scale.is_finite() && args.crit_scale > 0.0) {
         return Err(velmap::Error::config(format!(
             "--crit-scale must be positive, got {}",
             args.crit_scale
         )));
     }
+    if !(args.max_wave_aa > 0.0) {
+        return Err(velmap::Error::config(format!(
+            "--max-wave-aa must be a positive wavelength or inf, got {}",
+            args.max_wave_aa
+        )));
+    }
+    if matches!(mock.layout, Layout::Hexagon { .. }) {
+        return run_2d(&args, mock);
+    }
+    let mut cfg = Paper1dConfig::new(mock);
+    cfg.smoothings = smoothings(&args.smoothing)?;
+    if !(args.target_se.is_finite() && args.target_se > 0.0) {
+        return Err(velmap::Error::config(format!(
+            "--target-se must be positive, got {}",
+            args.target_se
+        )));
+    }
     cfg.levels = args.levels.clone().unwrap_or_else(|| PAPER_LEVELS.to_vec());
-    cfg.min_seeds = args.seeds;
+    cfg.min_seeds = args.seeds.unwrap_or(cfg.min_seeds);
     cfg.max_seeds = args.max_seeds;
     cfg.batch = args.batch;
     cfg.target_scale_bias_se = args.target_se;
-    cfg.first_seed = args.first_seed;
+    cfg.first_seed = args.first_seed.unwrap_or(cfg.first_seed);
     cfg.smooth.delta_pix = args.delta;
+    cfg.smooth.continuum_pix = args.continuum_pix;
+    cfg.mask.max_wave_aa = args.max_wave_aa;
     cfg.smooth.spline_s = args.spline_s;
     cfg.pair.crit_scale = args.crit_scale;
-    cfg.line_mask = args.line_mask;
+    cfg.line_mask = args.line_mask.unwrap_or(false);
     if args.quick {
         if args.levels.is_none() {
             cfg.levels = vec![50.0, 12.3, 7.0, 4.0];
         }
-        cfg.min_seeds = 10;
-        cfg.max_seeds = 10;
+        cfg.min_seeds = args.seeds.unwrap_or(10);
+        cfg.max_seeds = cfg.min_seeds;
     }
     let names = ["validation.json", "bias_vs_snr.png", "rms_vs_snr.png"];
     let mut out = velmap::OutputSet::new(&args.out, args.force)?;
@@ -136,10 +291,7 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
         "wall_seconds": t0.elapsed().as_secs_f64(),
         "threads": rayon::current_num_threads(),
     });
-    let p = out.reserve("validation.json")?;
-    let text = serde_json::to_string_pretty(&json)
-        .map_err(|e| velmap::Error::output(&p, e.to_string()))?;
-    std::fs::write(&p, text + "\n").map_err(|e| velmap::Error::output(&p, e.to_string()))?;
+    write_json(&mut out, &json)?;
     let p = out.reserve("bias_vs_snr.png")?;
     figures::bias_vs_snr(&v, &p)?;
     let p = out.reserve("rms_vs_snr.png")?;

@@ -21,7 +21,7 @@ pub struct Accuracy {
     pub cover95: Option<f64>,
 }
 
-fn summarise(errors: &[f64], cover: Option<(f64, f64)>) -> Accuracy {
+pub(crate) fn summarise(errors: &[f64], cover: Option<(f64, f64)>) -> Accuracy {
     let n = errors.len();
     let nf = n.max(1) as f64;
     let mut abs: Vec<f64> = errors.iter().map(|e| e.abs()).collect();

@@ -23,12 +23,13 @@
 
 pub mod accuracy;
 pub mod figures;
+pub mod paper2d;
 
 use crate::error::{Error, Result};
 use crate::mock::config::Layout;
 use crate::mock::{MockConfig, MockModel};
 use crate::smooth::{SmoothConfig, SmoothingKind};
-use crate::spectrum::lines::LineMask;
+use crate::spectrum::lines::{LineMask, LineMaskConfig};
 use crate::spectrum::snr::der_snr;
 use crate::xcorr::{estimate_pair, prepare, PairConfig};
 use rayon::prelude::*;
@@ -52,6 +53,8 @@ pub struct Paper1dConfig {
     pub pair: PairConfig,
     /// Mask gas emission and sky lines at the mock's redshift (the mock has none). Default false.
     pub line_mask: bool,
+    /// What the line mask covers, when `line_mask` is on. Default [`LineMaskConfig::default`].
+    pub mask: LineMaskConfig,
     /// Fewest seeds per level. Default 100.
     pub min_seeds: usize,
     /// Most seeds per level (the cap of the adaptive count). Default 1000.
@@ -78,6 +81,7 @@ impl Paper1dConfig {
             smooth: SmoothConfig::default(),
             pair: PairConfig::default(),
             line_mask: false,
+            mask: LineMaskConfig::default(),
             min_seeds: 100,
             max_seeds: 1000,
             batch: 50,
@@ -375,7 +379,7 @@ pub fn paper_1d(
         targets.sort_by(f64::total_cmp);
         let median_snr = targets[targets.len() / 2];
         let mask = if cfg.line_mask {
-            LineMask::new(mock.redshift, 400.0)
+            LineMask::with_config(mock.redshift, &cfg.mask)
         } else {
             LineMask::none()
         };
