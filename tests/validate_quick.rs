@@ -64,3 +64,81 @@ fn validation_does_not_depend_on_the_thread_count() {
     };
     assert_eq!(key(&a), key(&b));
 }
+
+/// A small 2-D mock: a hexagon of radius 9 spaxels (~210 spaxels) with the paper-2d disc and
+/// a compact S/N profile (scale 8 spaxels: S/N from S/N(0) down to about S/N(0)/4 at the
+/// vertices), one population.
+fn small_2d(snr0: f64) -> velmap::validate::paper2d::Paper2dConfig {
+    use velmap::mock::config::Layout;
+    let mut m = load_mock("paper-2d").unwrap();
+    m.layout = Layout::Hexagon {
+        nx: 21,
+        ny: 21,
+        centre_x: 10,
+        centre_y: 10,
+        hex_radius_spaxels: 9.0,
+        hex_orient_deg: 0.0,
+    };
+    m.defects.dead_fibres.clear();
+    m.snr.snr0 = snr0;
+    m.snr.rc_spaxels = 8.0;
+    m.flux.scale_length_spaxels = 8.0;
+    m.population.outer_template = String::new();
+    let mut cfg = velmap::validate::paper2d::Paper2dConfig::new(m);
+    cfg.seeds = 2;
+    cfg.smoothings = vec![SmoothingKind::Iterative];
+    cfg
+}
+
+#[test]
+fn paper_2d_small_mock_fits_and_is_accurate() {
+    use velmap::technique::Technique;
+    let cfg = small_2d(40.0);
+    assert_eq!(
+        cfg.levels,
+        vec![40.0],
+        "default level is the mock's own S/N(0)"
+    );
+    let v = velmap::validate::paper2d::paper_2d(&cfg, &|_| {}).unwrap();
+    assert_eq!(v.combinations.len(), 2);
+    for c in &v.combinations {
+        assert_eq!(c.runs, 2);
+        let n = c.all.n;
+        assert!(n > 150 && n < 300, "{n} spaxels");
+        // Every spaxel is in exactly one unit S/N bin and one bins-passed class.
+        assert_eq!(c.per_snr_bin.iter().map(|b| b.cell.n).sum::<usize>(), n);
+        assert_eq!(c.all.by_bins_passed.iter().sum::<usize>(), n);
+        assert_eq!(c.cumulative[0].cell.n, n);
+        // S/N 40 down to ~10 on one population: nearly everything fits, velocities are
+        // accurate to a few km/s and unbiased against the (re-referenced) truth.
+        assert!(c.all.fit_fraction > 0.97, "{}: {:?}", c.technique, c.all);
+        assert!(
+            c.all.rms_kms < 15.0,
+            "{}: rms {}",
+            c.technique,
+            c.all.rms_kms
+        );
+        assert!(
+            c.all.bias_kms.abs() < 3.0,
+            "{}: bias {}",
+            c.technique,
+            c.all.bias_kms
+        );
+        assert!(c.all.rms_kms_se > 0.0 && c.all.fit_fraction_se.is_finite());
+        // The S/N range of the footprint: the lowest bin is well below S/N(0).
+        assert!(c.per_snr_bin[0].snr_lo < 15.0);
+    }
+    let s = &v.requirements;
+    assert_eq!(s.len(), 7);
+    // The 78% statements are measured and pass here; the spline one cannot (not run).
+    assert!(s[0].pass && s[1].pass, "{s:?}");
+    assert!(!s[4].pass && s[4].value.is_nan(), "{:?}", s[4]);
+    assert!(v.get(Technique::Anchors, SmoothingKind::Spline).is_none());
+}
+
+#[test]
+fn paper_2d_rejects_a_1d_mock() {
+    let cfg = velmap::validate::paper2d::Paper2dConfig::new(load_mock("paper-1d").unwrap());
+    let e = velmap::validate::paper2d::paper_2d(&cfg, &|_| {}).unwrap_err();
+    assert!(e.to_string().contains("not a 2-D"), "{e}");
+}

@@ -81,6 +81,10 @@ pub struct ValidateArgs {
     /// keeps the whole red end). Default 7700 (as `velmap map`).
     #[arg(long, value_name = "AA", default_value_t = 7700.0)]
     pub max_wave_aa: f64,
+    /// Cross-bin consistency tolerance, km/s (`inf` = off, the paper). Default 150 (as
+    /// `velmap map`).
+    #[arg(long, value_name = "KMS", default_value_t = 150.0)]
+    pub consistency_kms: f64,
     /// Continuum division half-width, log-λ pixels (0 = off, the paper's raw spectra).
     /// Default 100 (as `velmap map`).
     #[arg(long, value_name = "PIX", default_value_t = 100.0)]
@@ -102,8 +106,8 @@ fn smoothings(s: &str) -> velmap::Result<Vec<SmoothingKind>> {
 
 fn write_json(out: &mut velmap::OutputSet, json: &serde_json::Value) -> velmap::Result<()> {
     let p = out.reserve("validation.json")?;
-    let text = serde_json::to_string_pretty(json)
-        .map_err(|e| velmap::Error::output(&p, e.to_string()))?;
+    let text =
+        serde_json::to_string_pretty(json).map_err(|e| velmap::Error::output(&p, e.to_string()))?;
     std::fs::write(&p, text + "\n").map_err(|e| velmap::Error::output(&p, e.to_string()))
 }
 
@@ -130,12 +134,17 @@ fn run_2d(args: &ValidateArgs, mock: MockConfig) -> velmap::Result<()> {
     cfg.map.smooth.spline_s = args.spline_s;
     cfg.map.smooth.continuum_pix = args.continuum_pix;
     cfg.map.pair.crit_scale = args.crit_scale;
+    cfg.map.pair.consistency_kms = args.consistency_kms;
     cfg.map.line_mask = args.line_mask.unwrap_or(true);
     cfg.map.mask.max_wave_aa = args.max_wave_aa;
     let combos: Vec<String> = cfg
         .techniques
         .iter()
-        .flat_map(|t| cfg.smoothings.iter().map(move |k| format!("bins_passed_{t}_{k}.png")))
+        .flat_map(|t| {
+            cfg.smoothings
+                .iter()
+                .map(move |k| format!("bins_passed_{t}_{k}.png"))
+        })
         .collect();
     let mut names: Vec<String> = [
         "validation.json",
@@ -178,8 +187,8 @@ fn run_2d(args: &ValidateArgs, mock: MockConfig) -> velmap::Result<()> {
 
 fn print_2d(v: &Paper2dValidation) {
     println!(
-        "{:<20} {:>5} {:>16} {:>16} {:>16} {:>14} {:>14}",
-        "", "maps", "fit (all)", "fit S/N>=4", "fit S/N 4-5", "bias km/s", "rms km/s"
+        "{:<20} {:>5} {:>16} {:>16} {:>16} {:>14} {:>14} {:>9}",
+        "", "maps", "fit (all)", "fit S/N>=4", "fit S/N 4-5", "bias km/s", "rms km/s", "med|err|"
     );
     let pct = |f: f64, se: f64| format!("{:.1} ± {:.1}%", 100.0 * f, 100.0 * se);
     for c in &v.combinations {
@@ -191,7 +200,7 @@ fn print_2d(v: &Paper2dValidation) {
             })
         };
         println!(
-            "{:<20} {:>5} {:>16} {:>16} {:>16} {:>14} {:>14}",
+            "{:<20} {:>5} {:>16} {:>16} {:>16} {:>14} {:>14} {:>9.2}",
             format!("{} + {}", c.technique, c.smoothing),
             c.runs,
             pct(c.all.fit_fraction, c.all.fit_fraction_se),
@@ -199,6 +208,7 @@ fn print_2d(v: &Paper2dValidation) {
             show(b45),
             format!("{:+.2} ± {:.2}", c.all.bias_kms, c.all.bias_kms_se),
             format!("{:.2} ± {:.2}", c.all.rms_kms, c.all.rms_kms_se),
+            c.all.median_abs_kms,
         );
     }
     for r in &v.requirements {
@@ -248,6 +258,7 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
     cfg.mask.max_wave_aa = args.max_wave_aa;
     cfg.smooth.spline_s = args.spline_s;
     cfg.pair.crit_scale = args.crit_scale;
+    cfg.pair.consistency_kms = args.consistency_kms;
     cfg.line_mask = args.line_mask.unwrap_or(false);
     if args.quick {
         if args.levels.is_none() {

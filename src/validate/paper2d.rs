@@ -126,11 +126,15 @@ pub struct Cell {
     /// Rms of v − v_true over the fit spaxels, km/s, and its SE.
     pub rms_kms: f64,
     pub rms_kms_se: f64,
+    /// Median |v − v_true| over the fit spaxels, km/s (robust to the few wrong peaks that
+    /// dominate the rms).
+    pub median_abs_kms: f64,
 }
 
 fn cell(runs: &[Run], n_bins: usize, keep: &dyn Fn(&Rec) -> bool) -> Cell {
     let mut by = vec![0usize; n_bins + 1];
     let (mut pf, mut pb, mut pm) = (Vec::new(), Vec::new(), Vec::new());
+    let mut abs = Vec::new();
     for r in runs {
         let sel: Vec<&Rec> = r.recs.iter().filter(|x| keep(x)).collect();
         let nf = sel.iter().filter(|x| x.fit).count() as f64;
@@ -141,7 +145,9 @@ fn cell(runs: &[Run], n_bins: usize, keep: &dyn Fn(&Rec) -> bool) -> Cell {
         let e: Vec<f64> = sel.iter().filter(|x| x.fit).map(|x| x.err).collect();
         pb.push((e.iter().sum(), nf));
         pm.push((e.iter().map(|v| v * v).sum(), nf));
+        abs.extend(e.iter().map(|v| v.abs()));
     }
+    abs.sort_by(f64::total_cmp);
     let (f, fse) = ratio(&pf);
     let (b, bse) = ratio(&pb);
     let (ms, mse) = ratio(&pm);
@@ -156,6 +162,11 @@ fn cell(runs: &[Run], n_bins: usize, keep: &dyn Fn(&Rec) -> bool) -> Cell {
         bias_kms_se: bse,
         rms_kms: rms,
         rms_kms_se: mse / (2.0 * rms),
+        median_abs_kms: if abs.is_empty() {
+            f64::NAN
+        } else {
+            abs[abs.len() / 2]
+        },
     }
 }
 
@@ -466,8 +477,13 @@ pub fn statements(v: &Paper2dValidation) -> Vec<Statement> {
             "{k}: anchors ahead of centre at low S/N (fit fraction at S/N < 5, anchors − centre > 0; paper §4)"
         );
         let low = |t: Technique| {
-            v.get(t, k)
-                .map(|c| (c.below_snr5.fit_fraction, c.below_snr5.fit_fraction_se, c.below_snr5.n))
+            v.get(t, k).map(|c| {
+                (
+                    c.below_snr5.fit_fraction,
+                    c.below_snr5.fit_fraction_se,
+                    c.below_snr5.n,
+                )
+            })
         };
         out.push(match (low(Anchors), low(Center)) {
             (Some((fa, sa, na)), Some((fc, sc, nc))) if na > 0 && nc > 0 => {

@@ -45,6 +45,9 @@
 //! direction has no value). With a search centre `center_kms` ≠ 0 (absolute redshifts) the
 //! criterion is applied to the estimates relative to it, `dv_ab − center` and
 //! `dv_ba + center`, so that its 5 % term is 5 % of the velocity offset found, not of 2 cz.
+//! A passing bin whose estimate (dv_ab − dv_ba)/2 lies more than `consistency_kms` (150 km/s)
+//! from the median of the passing bins' estimates then fails too (cross-bin consistency, not
+//! in the paper: it rejects wrong peaks that both directions find).
 //! The pair is *fit* when at least `min_bins_pass` (2) bins pass at
 //! `crit_scale`; then `dv_kms` is the mean of the 2k passing estimates {dv_ab,j, −dv_ba,j}
 //! and `sigma_kms` their standard deviation (population form, divisor 2k, as numpy's `std`).
@@ -84,6 +87,14 @@ pub struct PairConfig {
     pub crit_floor_kms: f64,
     /// Bins that must pass for the pair to count as fit. Default 2 (of 4, the paper).
     pub min_bins_pass: usize,
+    /// Cross-bin consistency, km/s (a check the paper does not make): a bin that passes the
+    /// criterion still fails if its estimate, the mean (dv_ab − dv_ba)/2, lies farther than this
+    /// from the median of the passing bins' estimates. The symmetry criterion cannot reject a
+    /// wrong correlation peak that both directions find (at low S/N both find the same noise
+    /// feature of the noisier spectrum); wrong peaks land at unrelated velocities in different
+    /// bins, right ones agree. `f64::INFINITY` = off (the paper). Default 150 (about the
+    /// correlation peak's width, two MaNGA pixels); see docs/validation.md for the evidence.
+    pub consistency_kms: f64,
     /// Fewest pixels a bin's correlation may use at a trial shift; fewer gives no value.
     /// Default 50.
     pub min_pixels: usize,
@@ -102,6 +113,7 @@ impl Default for PairConfig {
             crit_frac: 0.05,
             crit_floor_kms: 10.0,
             min_bins_pass: 2,
+            consistency_kms: 150.0,
             min_pixels: 50,
         }
     }
@@ -174,6 +186,12 @@ impl PairConfig {
             return Err(Error::config(format!(
                 "min bins passing must be 1..={}, got {}",
                 self.n_bins, self.min_bins_pass
+            )));
+        }
+        if !(self.consistency_kms > 0.0) {
+            return Err(Error::config(format!(
+                "cross-bin consistency must be positive km/s (inf = off), got {}",
+                self.consistency_kms
             )));
         }
         if self.min_pixels < 3 {
@@ -311,7 +329,8 @@ pub struct BinEstimate {
     pub at_edge_ab: bool,
     /// The BA correlation peaked at the edge of the search range.
     pub at_edge_ba: bool,
-    /// Passes the criterion at `crit_scale`.
+    /// Passes the criterion at `crit_scale` (and agrees with the other passing bins within
+    /// [`PairConfig::consistency_kms`]).
     pub pass: bool,
     /// Smallest criterion scale at which this bin passes (∞ without both values).
     pub c_min: f64,
@@ -352,7 +371,32 @@ pub fn bin_c_min(dv_ab: Option<f64>, dv_ba: Option<f64>, frac: f64, floor_kms: f
     }
 }
 
-/// Combine per-bin estimates into the pair estimate (criterion, mean, σ, c_min).
+/// The cross-bin consistency check ([`PairConfig::consistency_kms`]): every passing bin whose
+/// estimate (dv_ab − dv_ba)/2 is farther than `tol_kms` from the median of the passing bins'
+/// estimates (the mean of the middle two for an even count) is set to fail.
+pub fn consistency(bins: &mut [BinEstimate], tol_kms: f64) {
+    let est =
+        |b: &BinEstimate| 0.5 * (b.dv_ab_kms.unwrap_or(f64::NAN) - b.dv_ba_kms.unwrap_or(f64::NAN));
+    let mut m: Vec<f64> = bins.iter().filter(|b| b.pass).map(est).collect();
+    if m.is_empty() {
+        return;
+    }
+    m.sort_by(f64::total_cmp);
+    let k = m.len();
+    let med = if k % 2 == 1 {
+        m[k / 2]
+    } else {
+        0.5 * (m[k / 2 - 1] + m[k / 2])
+    };
+    for b in bins.iter_mut().filter(|b| b.pass) {
+        if !((est(b) - med).abs() <= tol_kms) {
+            b.pass = false;
+        }
+    }
+}
+
+/// Combine per-bin estimates into the pair estimate (criterion, cross-bin consistency, mean,
+/// σ, c_min).
 pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
     let mut vals = Vec::with_capacity(2 * bins.len());
     let mut cmins = Vec::with_capacity(bins.len());
@@ -368,10 +412,13 @@ pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
         );
         b.pass = b.c_min.is_finite() && b.c_min <= cfg.crit_scale;
         cmins.push(b.c_min);
-        if b.pass {
-            vals.push(b.dv_ab_kms.unwrap());
-            vals.push(-b.dv_ba_kms.unwrap());
-        }
+    }
+    if cfg.consistency_kms.is_finite() {
+        consistency(&mut bins, cfg.consistency_kms);
+    }
+    for b in bins.iter().filter(|b| b.pass) {
+        vals.push(b.dv_ab_kms.unwrap());
+        vals.push(-b.dv_ba_kms.unwrap());
     }
     let n_pass = bins.iter().filter(|b| b.pass).count();
     cmins.sort_by(|a, b| a.partial_cmp(b).unwrap());
