@@ -66,8 +66,8 @@ pub struct ValidateArgs {
     /// Iterative smoothing length Δ, log-λ pixels. Default 1.5 (the paper).
     #[arg(long, default_value_t = 1.5)]
     pub delta: f64,
-    /// Spline smoothing bound s (χ² per point). Default 1 (the paper).
-    #[arg(long, default_value_t = 1.0)]
+    /// Spline smoothing bound s (χ² per point). Default 0.5 (`SmoothConfig::spline_s`).
+    #[arg(long, default_value_t = velmap::smooth::SmoothConfig::default().spline_s)]
     pub spline_s: f64,
     /// Criterion scale c. Default 1 (the paper).
     #[arg(long, default_value_t = 1.0)]

@@ -65,7 +65,7 @@ impl std::fmt::Display for SmoothingKind {
 }
 
 /// Settings of the smoother. Defaults are the paper's (§2): iterative, Δ = 1.5, N_it = 10;
-/// spline s = 1.
+/// spline s = 0.5 per point (see `spline_s`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
 pub struct SmoothConfig {
@@ -80,7 +80,12 @@ pub struct SmoothConfig {
     /// pixels; its value there is exp(−trunc²/2) = 3.7e-6 at the default). Default 5.
     pub kernel_trunc: f64,
     /// Spline smoothing bound s: the spline has Σ w_i (F_i − g(x_i))² = s · m over its m usable
-    /// pixels (χ² per point = s; the smoothest cubic spline that meets the bound). Default 1.
+    /// pixels (χ² per point = s; the smoothest cubic spline that meets the bound). Default 0.5:
+    /// the paper's "χ² per degree of freedom ≤ 1" counts the spline's own degrees of freedom
+    /// out of m; per point, s = 1 lets the spline flatten the absorption lines of low-S/N
+    /// spectra, and the criterion then passes few, biased pairs (docs/validation.md: on
+    /// paper-1d at median S/N 7, s = 1 fits 47% of pairs with κ = +8%, s = 0.5 fits 100% with
+    /// κ = −0.4 ± 0.7%).
     pub spline_s: f64,
     /// Continuum division before smoothing and correlating: half-width, in log-λ pixels, of
     /// the broad continuum (a boxcar mean over the usable pixels applied twice, i.e. a
@@ -98,7 +103,7 @@ impl Default for SmoothConfig {
             delta_pix: 1.5,
             n_iter: 10,
             kernel_trunc: 5.0,
-            spline_s: 1.0,
+            spline_s: 0.5,
             continuum_pix: 100.0,
         }
     }
