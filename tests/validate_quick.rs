@@ -104,7 +104,10 @@ fn paper_2d_small_mock_fits_and_is_accurate() {
     for c in &v.combinations {
         assert_eq!(c.runs, 2);
         let n = c.all.n;
-        assert!(n > 150 && n < 300, "{n} spaxels");
+        assert!(
+            n % 2 == 0 && n / 2 > 150 && n / 2 < 300,
+            "{n} spaxels in 2 maps"
+        );
         // Every spaxel is in exactly one unit S/N bin and one bins-passed class.
         assert_eq!(c.per_snr_bin.iter().map(|b| b.cell.n).sum::<usize>(), n);
         assert_eq!(c.all.by_bins_passed.iter().sum::<usize>(), n);
