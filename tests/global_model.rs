@@ -86,13 +86,17 @@ fn layouts_match_the_models() {
         "gaussian: one velocity per non-reference spaxel, no hyperparameters"
     );
     let r = Model::new(&ModelSpec::builtin("robust").unwrap(), &s.graph).unwrap();
-    assert_eq!(r.dim(), m + 1, "robust: velocities + ln s + ln tau");
+    assert_eq!(
+        r.dim(),
+        m,
+        "robust: velocities + ln s (the floor is fixed at 0)"
+    );
     assert!(r.eta_posthoc());
     let sm = Model::new(&ModelSpec::builtin("smooth").unwrap(), &s.graph).unwrap();
     assert_eq!(
         sm.dim(),
-        (m - 1) + m + 3,
-        "smooth: velocities + zeta + ln s, ln tau, ln lambda"
+        (m - 1) + m + 2,
+        "smooth: velocities + zeta + ln s, ln lambda"
     );
     assert!(!sm.car_pairs.is_empty());
 }
@@ -261,4 +265,57 @@ fn edge_csv_round_trip() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("missing.csv"), "{e}");
+}
+
+#[test]
+fn local_sigma_is_shrunk_towards_its_snr_prediction_by_bins_passed() {
+    use velmap::global::graph::{Edge, EdgeKind, Graph, Node};
+    // A star around node 0: node i has S/N 10, so every edge has S/N⁻² sum 0.01 + 0.01.
+    let nodes: Vec<Node> = (0..6)
+        .map(|i| Node {
+            x: i as f64,
+            y: 0.0,
+            snr: 10.0,
+            patch: Some(0),
+        })
+        .collect();
+    let sig = [10.0, 20.0, 20.0, 20.0, 40.0];
+    let bins = [2u32, 4, 4, 4, 8];
+    let edges: Vec<Edge> = (0..5)
+        .map(|k| Edge {
+            a: 0,
+            b: k + 1,
+            dv_kms: 1.0,
+            sigma_kms: sig[k],
+            n_bins_pass: bins[k],
+            kind: EdgeKind::SpaxelCentre,
+        })
+        .collect();
+    let g = Graph {
+        nodes,
+        edges,
+        reference: 0,
+    };
+    let mut spec = ModelSpec::builtin("robust").unwrap();
+    let nu0 = spec.error_model.sigma_prior_dof;
+    assert!(nu0 > 0.0, "the default model shrinks the local sigma");
+    let m = Model::new(&spec, &g).unwrap();
+    // a² = median of σ²/0.02 = 400/0.02, so σ_pred² = 400 for every edge.
+    for (k, e) in m.edges.iter().enumerate() {
+        let kk = bins[k] as f64 - 1.0;
+        let want = (kk * sig[k] * sig[k] + nu0 * 400.0) / (kk + nu0);
+        assert!(
+            (e.sl2 - want).abs() < 1e-9 * want,
+            "edge {k}: {} vs {want}",
+            e.sl2
+        );
+    }
+    // The 2-bin edge's tiny sigma moves most, the 8-bin edge's least.
+    let moved = |k: usize| (m.edges[k].sl2.sqrt() / sig[k]).ln().abs();
+    assert!(moved(0) > moved(4));
+    spec.error_model.sigma_prior_dof = 0.0;
+    let m0 = Model::new(&spec, &g).unwrap();
+    for (k, e) in m0.edges.iter().enumerate() {
+        assert_eq!(e.sl2, sig[k] * sig[k], "nu0 = 0 keeps the local sigma");
+    }
 }

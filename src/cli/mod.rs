@@ -9,3 +9,4 @@ pub mod pair;
 pub mod redshift;
 pub mod simulate;
 pub mod validate;
+pub mod validate_global;

@@ -56,10 +56,18 @@ pub struct ValidateArgs {
     /// Mask gas emission and sky lines at the mock's redshift (the mock has none). Default off.
     #[arg(long)]
     pub line_mask: bool,
+    /// Validate the global fit instead (a 2-D mock such as paper-2d): see the --global-* options.
+    #[arg(long)]
+    pub global: bool,
+    #[command(flatten)]
+    pub global_opts: super::validate_global::GlobalOpts,
 }
 
 /// Run the validation and write its outputs.
 pub fn run(args: ValidateArgs) -> velmap::Result<()> {
+    if args.global {
+        return super::validate_global::run(&args.mock, &args.out, args.force, &args.global_opts);
+    }
     let mock = load_mock(&args.mock)?;
     let mut cfg = Paper1dConfig::new(mock);
     cfg.smoothings = match args.smoothing.as_str() {

@@ -23,6 +23,7 @@
 
 pub mod accuracy;
 pub mod figures;
+pub mod global;
 
 use crate::error::{Error, Result};
 use crate::mock::config::Layout;

@@ -68,13 +68,22 @@ pub enum HyperPrior {
     },
 }
 
-/// The error model σ_e² = (s σ_local)² + τ².
+/// The error model σ_e² = (s σ̂_e)² + τ², with σ̂_e the local σ or its shrunk value.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ErrorModel {
     /// s: multiplies the local σ (dimensionless).
     pub scale: HyperPrior,
     /// τ: floor added in quadrature, km/s.
     pub floor_kms: HyperPrior,
+    /// ν₀, the prior degrees of freedom of an edge's true error scale (dimensionless; 0 =
+    /// take the local σ as exact). The local σ of an edge whose `n_bins_pass` = n bins
+    /// passed is a small-sample estimate with k = n − 1 degrees of freedom; with a scaled
+    /// inverse-χ² prior of ν₀ degrees of freedom centred on the prediction from the two
+    /// spaxels' S/N, σ_pred² = a² (S/N_a⁻² + S/N_b⁻²), its posterior-mean scale is
+    /// σ̂_e² = (k σ_local² + ν₀ σ_pred²)/(k + ν₀). a² is the median over the usable edges of
+    /// σ_local² / (S/N_a⁻² + S/N_b⁻²). Default 0.
+    #[serde(default)]
+    pub sigma_prior_dof: f64,
 }
 
 /// The noise shared by the edges of a spaxel.
@@ -186,6 +195,12 @@ impl ModelSpec {
                 return Err(format!("{what} has an invalid prior {p:?}"));
             }
         }
+        let d = self.error_model.sigma_prior_dof;
+        if !(d >= 0.0 && d.is_finite()) {
+            return Err(format!(
+                "error_model.sigma_prior_dof must be 0 or positive, got {d}"
+            ));
+        }
         if let HyperPrior::Fixed { value } = self.error_model.scale {
             if value <= 0.0 {
                 return Err("error_model.scale fixed value must be positive".into());
@@ -218,7 +233,7 @@ pub struct ModelEdge {
     pub b: usize,
     /// dv_e, km/s.
     pub d: f64,
-    /// σ_local,e², km²/s².
+    /// σ̂_e²: the local σ², or its shrunk value (see [`ErrorModel::sigma_prior_dof`]), km²/s².
     pub sl2: f64,
     /// Index of the edge in [`Graph::edges`].
     pub graph_edge: usize,
@@ -283,6 +298,40 @@ fn hyper_prior(p: HyperPrior, u: f64) -> (f64, f64, f64) {
     }
 }
 
+/// Replaces each edge's σ_local² by (k σ_local² + ν₀ σ_pred²)/(k + ν₀) (k = bins passed
+/// − 1, σ_pred² = a² (S/N_a⁻² + S/N_b⁻²), a² the median of σ_local²/(S/N_a⁻² + S/N_b⁻²));
+/// see [`ErrorModel::sigma_prior_dof`]. Edges with an unknown S/N keep their σ_local.
+fn shrink_local_sigma(edges: &mut [ModelEdge], graph: &Graph, active: &[usize], nu0: f64) {
+    if nu0 <= 0.0 {
+        return;
+    }
+    let g2 = |e: &ModelEdge| {
+        let (sa, sb) = (graph.nodes[active[e.a]].snr, graph.nodes[active[e.b]].snr);
+        if sa.is_finite() && sa > 0.0 && sb.is_finite() && sb > 0.0 {
+            1.0 / (sa * sa) + 1.0 / (sb * sb)
+        } else {
+            f64::NAN
+        }
+    };
+    let mut ratio: Vec<f64> = edges
+        .iter()
+        .map(|e| e.sl2 / g2(e))
+        .filter(|r| r.is_finite())
+        .collect();
+    if ratio.is_empty() {
+        return;
+    }
+    ratio.sort_by(f64::total_cmp);
+    let a2 = ratio[ratio.len() / 2];
+    for e in edges.iter_mut() {
+        let g = g2(e);
+        if g.is_finite() {
+            let k = (graph.edges[e.graph_edge].n_bins_pass as f64 - 1.0).max(0.0);
+            e.sl2 = (k * e.sl2 + nu0 * a2 * g) / (k + nu0);
+        }
+    }
+}
+
 /// A starting value of a hyperparameter: the fixed value, or the prior's median.
 fn hyper_init(p: HyperPrior) -> f64 {
     match p {
@@ -327,6 +376,7 @@ impl Model {
                 }
             }
         }
+        shrink_local_sigma(&mut edges, graph, &active, spec.error_model.sigma_prior_dof);
         // Shared-noise unit sd per node.
         let phi = spec.shared_noise.fraction;
         let mut share_sum = vec![0.0; m];

@@ -1,0 +1,167 @@
+//! `velmap validate --mock paper-2d --global --out DIR`: the global fit against mocks with
+//! known truth (coverage, rms against the local anchor map, fit counts, corrupted edges).
+//! Writes `DIR/validation-global.json`, `DIR/coverage_vs_snr.png`, `DIR/rms_ratio_vs_snr.png`;
+//! caches the edge graphs in `DIR/graphs` (or `--global-cache`). Progress goes to stderr.
+use std::path::{Path, PathBuf};
+use velmap::global::model::ModelSpec;
+use velmap::global::Method;
+use velmap::mock::load_mock;
+use velmap::validate::global::{global_figures, global_validation, GlobalValidationConfig};
+use velmap::Error;
+
+/// Options of `velmap validate --global` (all global-only).
+#[derive(clap::Args, Debug, Clone)]
+pub struct GlobalOpts {
+    /// S/N(0) levels of the global validation, comma separated. Default 7,12.3,25.
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "7,12.3,25"
+    )]
+    pub global_levels: Vec<f64>,
+    /// Seeds (noise realisations) per level for the global validation. Default 5.
+    #[arg(long, value_name = "N", default_value_t = 5)]
+    pub global_seeds: usize,
+    /// First seed of the global validation. Default 1.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub global_first_seed: u64,
+    /// Models fitted (names or TOML paths), comma separated; the first is the one checked
+    /// against the requirements. Default robust,gaussian.
+    #[arg(
+        long,
+        value_name = "LIST",
+        value_delimiter = ',',
+        default_value = "robust,gaussian"
+    )]
+    pub global_models: Vec<String>,
+    /// Posterior method of every global-validation fit: `laplace` (seconds) or `nuts`.
+    /// Default laplace.
+    #[arg(long, value_name = "METHOD", default_value = "laplace")]
+    pub global_method: String,
+    /// Skip the NUTS fit of the first model on each level's first seed (run to compare NUTS
+    /// with the Laplace fits).
+    #[arg(long)]
+    pub global_no_nuts_check: bool,
+    /// Fraction of usable edges corrupted in the corrupted-edge experiment (0 skips it).
+    /// Default 0.05.
+    #[arg(long, value_name = "FRACTION", default_value_t = 0.05)]
+    pub global_corrupt_frac: f64,
+    /// Offset added to each corrupted edge, km/s. Default 200.
+    #[arg(long, value_name = "KMS", default_value_t = 200.0)]
+    pub global_corrupt_kms: f64,
+    /// Directory of cached edge graphs (read if present, written otherwise). Default DIR/graphs.
+    #[arg(long, value_name = "DIR")]
+    pub global_cache: Option<PathBuf>,
+}
+
+/// Runs the global validation on `mock` and writes its outputs into `out`.
+pub fn run(mock: &str, out: &Path, force: bool, opts: &GlobalOpts) -> velmap::Result<()> {
+    let mcfg = load_mock(mock)?;
+    let cache = opts
+        .global_cache
+        .clone()
+        .unwrap_or_else(|| out.join("graphs"));
+    let mut cfg = GlobalValidationConfig::new(mcfg, cache)?;
+    if opts
+        .global_levels
+        .iter()
+        .any(|s| !(s.is_finite() && *s > 0.0))
+    {
+        return Err(Error::config(format!(
+            "--global-levels must be positive numbers, got {:?}",
+            opts.global_levels
+        )));
+    }
+    cfg.levels = opts.global_levels.clone();
+    cfg.seeds = opts.global_seeds;
+    cfg.first_seed = opts.global_first_seed;
+    cfg.models = opts
+        .global_models
+        .iter()
+        .map(|m| ModelSpec::load(m))
+        .collect::<velmap::Result<_>>()?;
+    cfg.fit.method = match opts.global_method.as_str() {
+        "laplace" => Method::Laplace,
+        "nuts" => Method::Nuts,
+        m => {
+            return Err(Error::config(format!(
+                "--global-method must be 'laplace' or 'nuts', got '{m}'"
+            )))
+        }
+    };
+    cfg.nuts_check = !opts.global_no_nuts_check;
+    if !(opts.global_corrupt_kms.is_finite()) {
+        return Err(Error::config("--global-corrupt-kms must be a number"));
+    }
+    cfg.corrupt_fraction = opts.global_corrupt_frac;
+    cfg.corrupt_kms = opts.global_corrupt_kms;
+    let names = [
+        "validation-global.json",
+        "coverage_vs_snr.png",
+        "rms_ratio_vs_snr.png",
+    ];
+    let mut set = velmap::OutputSet::new(out, force)?;
+    set.check_free(&names)?;
+    let t0 = std::time::Instant::now();
+    let v = global_validation(&cfg, &|line| eprintln!("{line}"))?;
+    let json = serde_json::json!({
+        "velmap_version": env!("CARGO_PKG_VERSION"),
+        "mock": v.settings.mock.name,
+        "validation": v,
+        "wall_seconds": t0.elapsed().as_secs_f64(),
+        "threads": rayon::current_num_threads(),
+    });
+    let p = set.reserve("validation-global.json")?;
+    let text = serde_json::to_string_pretty(&json)
+        .map_err(|e| Error::output(&p, format!("cannot serialise: {e}")))?;
+    std::fs::write(&p, text).map_err(|e| Error::output(&p, e.to_string()))?;
+    let pc = set.reserve("coverage_vs_snr.png")?;
+    let pr = set.reserve("rms_ratio_vs_snr.png")?;
+    global_figures(&v, &pc, &pr)?;
+    set.commit()?;
+    println!(
+        "{:<8} {:<10} {:<8} {:>5} {:>14} {:>14} {:>14} {:>12}",
+        "S/N(0)",
+        "model",
+        "method",
+        "runs",
+        "cover 68%",
+        "cover 95%",
+        "rms / local",
+        "fit vs local"
+    );
+    for l in &v.levels {
+        println!(
+            "{:<8} {:<10} {:<8} {:>5} {:>7.3} ± {:.3} {:>7.3} ± {:.3} {:>7.3} ± {:.3} {:>6.0}/{:.0}",
+            l.snr0,
+            l.model,
+            format!("{:?}", l.method).to_lowercase(),
+            l.runs,
+            l.cover68,
+            l.cover68_sd,
+            l.cover95,
+            l.cover95_sd,
+            l.rms_ratio,
+            l.rms_ratio_sd,
+            l.n_fit_global,
+            l.n_fit_local
+        );
+    }
+    for c in &v.checks {
+        println!(
+            "[{}] {}: {}",
+            if c.pass { "pass" } else { "FAIL" },
+            c.what,
+            c.value
+        );
+    }
+    println!(
+        "wrote {} (graphs {:.0} s, fits {:.0} s, total {:.0} s)",
+        out.join("validation-global.json").display(),
+        v.graph_s,
+        v.fit_s,
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
