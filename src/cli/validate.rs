@@ -85,6 +85,11 @@ pub struct ValidateArgs {
     /// Default 100 (as `velmap map`).
     #[arg(long, value_name = "PIX", default_value_t = 100.0)]
     pub continuum_pix: f64,
+    /// Validate the global fit instead (a 2-D mock such as paper-2d): see the --global-* options.
+    #[arg(long)]
+    pub global: bool,
+    #[command(flatten)]
+    pub global_opts: super::validate_global::GlobalOpts,
 }
 
 fn smoothings(s: &str) -> velmap::Result<Vec<SmoothingKind>> {
@@ -102,8 +107,8 @@ fn smoothings(s: &str) -> velmap::Result<Vec<SmoothingKind>> {
 
 fn write_json(out: &mut velmap::OutputSet, json: &serde_json::Value) -> velmap::Result<()> {
     let p = out.reserve("validation.json")?;
-    let text = serde_json::to_string_pretty(json)
-        .map_err(|e| velmap::Error::output(&p, e.to_string()))?;
+    let text =
+        serde_json::to_string_pretty(json).map_err(|e| velmap::Error::output(&p, e.to_string()))?;
     std::fs::write(&p, text + "\n").map_err(|e| velmap::Error::output(&p, e.to_string()))
 }
 
@@ -135,7 +140,11 @@ fn run_2d(args: &ValidateArgs, mock: MockConfig) -> velmap::Result<()> {
     let combos: Vec<String> = cfg
         .techniques
         .iter()
-        .flat_map(|t| cfg.smoothings.iter().map(move |k| format!("bins_passed_{t}_{k}.png")))
+        .flat_map(|t| {
+            cfg.smoothings
+                .iter()
+                .map(move |k| format!("bins_passed_{t}_{k}.png"))
+        })
         .collect();
     let mut names: Vec<String> = [
         "validation.json",
@@ -213,6 +222,9 @@ fn print_2d(v: &Paper2dValidation) {
 
 /// Run the validation and write its outputs.
 pub fn run(args: ValidateArgs) -> velmap::Result<()> {
+    if args.global {
+        return super::validate_global::run(&args.mock, &args.out, args.force, &args.global_opts);
+    }
     let mock = load_mock(&args.mock)?;
     if !(args.crit_scale.is_finite() && args.crit_scale > 0.0) {
         return Err(velmap::Error::config(format!(

@@ -23,6 +23,7 @@
 
 pub mod accuracy;
 pub mod figures;
+pub mod global;
 pub mod paper2d;
 
 use crate::error::{Error, Result};

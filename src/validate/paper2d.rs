@@ -466,8 +466,13 @@ pub fn statements(v: &Paper2dValidation) -> Vec<Statement> {
             "{k}: anchors ahead of centre at low S/N (fit fraction at S/N < 5, anchors − centre > 0; paper §4)"
         );
         let low = |t: Technique| {
-            v.get(t, k)
-                .map(|c| (c.below_snr5.fit_fraction, c.below_snr5.fit_fraction_se, c.below_snr5.n))
+            v.get(t, k).map(|c| {
+                (
+                    c.below_snr5.fit_fraction,
+                    c.below_snr5.fit_fraction_se,
+                    c.below_snr5.n,
+                )
+            })
         };
         out.push(match (low(Anchors), low(Center)) {
             (Some((fa, sa, na)), Some((fc, sc, nc))) if na > 0 && nc > 0 => {
