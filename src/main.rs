@@ -32,7 +32,8 @@ enum Command {
     Redshift(cli::redshift::RedshiftArgs),
     /// Simulate a mock galaxy cube with known truth: cube.fits, truth.fits, mock.json.
     Simulate(cli::simulate::SimulateArgs),
-    /// Validate the local method on a 1-D mock over S/N levels and seeds: validation.json and figures.
+    /// Validate against mocks with known truth: the local method (paper-1d, paper-2d) or, with
+    /// --global, the global fit; validation.json and figures.
     Validate(cli::validate::ValidateArgs),
 }
 
