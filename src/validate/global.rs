@@ -346,6 +346,12 @@ pub fn global_validation(
             cfg.corrupt_fraction
         )));
     }
+    if !matches!(cfg.mock.layout, crate::mock::config::Layout::Hexagon { .. }) {
+        return Err(Error::config(format!(
+            "the global validation needs a 2-D (hexagon) mock such as paper-2d; {} is not one",
+            cfg.mock.name
+        )));
+    }
     let truth_model = MockModel::new(&cfg.mock, None)?;
     let truth = truth_model.truth();
     let (mut runs, mut corrupted) = (Vec::new(), Vec::new());
