@@ -14,20 +14,24 @@ pub struct MethodArgs {
     #[arg(long, default_value = "iterative")]
     pub smoothing: SmoothingKind,
     /// Iterative smoothing length Δ, in pixels of the log-λ grid (1.5 px ≈ 104 km/s on MaNGA).
-    #[arg(long, default_value_t = 1.5)]
+    #[arg(long, default_value_t = SmoothConfig::default().delta_pix)]
     pub delta: f64,
     /// Iterations N_it of the iterative smoother.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = SmoothConfig::default().n_iter)]
     pub n_iter: usize,
-    /// Spline smoothing bound s (χ² per point).
-    #[arg(long, default_value_t = 1.0)]
+    /// Spline smoothing bound s (χ² per point; see `SmoothConfig::spline_s` for the choice).
+    #[arg(long, default_value_t = SmoothConfig::default().spline_s)]
     pub spline_s: f64,
     /// Criterion scale c of the symmetry criterion (paper eq. 2).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = PairConfig::default().crit_scale)]
     pub crit_scale: f64,
     /// Half-width of the velocity search range, km/s.
-    #[arg(long, default_value_t = 800.0)]
+    #[arg(long, default_value_t = PairConfig::default().range_kms)]
     pub search_kms: f64,
+    /// Cross-bin consistency, km/s: a passing bin farther than this from the median of the
+    /// passing bins fails (not in the paper; `inf` turns it off, the paper's estimator).
+    #[arg(long, value_name = "KMS", default_value_t = PairConfig::default().consistency_kms)]
+    pub consistency_kms: f64,
     /// Galaxy redshift z for the emission-line mask. Default: from the file, else measured
     /// against the bundled MaStar template.
     #[arg(long)]
@@ -53,6 +57,7 @@ impl MethodArgs {
         PairConfig {
             crit_scale: self.crit_scale,
             range_kms: self.search_kms,
+            consistency_kms: self.consistency_kms,
             ..PairConfig::default()
         }
     }
