@@ -89,6 +89,11 @@ pub struct ValidateArgs {
     /// Default 100 (as `velmap map`).
     #[arg(long, value_name = "PIX", default_value_t = 100.0)]
     pub continuum_pix: f64,
+    /// Validate the global fit instead (a 2-D mock such as paper-2d): see the --global-* options.
+    #[arg(long)]
+    pub global: bool,
+    #[command(flatten)]
+    pub global_opts: super::validate_global::GlobalOpts,
 }
 
 fn smoothings(s: &str) -> velmap::Result<Vec<SmoothingKind>> {
@@ -223,6 +228,9 @@ fn print_2d(v: &Paper2dValidation) {
 
 /// Run the validation and write its outputs.
 pub fn run(args: ValidateArgs) -> velmap::Result<()> {
+    if args.global {
+        return super::validate_global::run(&args.mock, &args.out, args.force, &args.global_opts);
+    }
     let mock = load_mock(&args.mock)?;
     if !(args.crit_scale.is_finite() && args.crit_scale > 0.0) {
         return Err(velmap::Error::config(format!(

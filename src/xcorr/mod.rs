@@ -218,8 +218,20 @@ pub struct Prepared {
     pub flux_ref: f64,
     /// The smoothed model of the flux (evaluable at any wavelength).
     pub model: SmoothModel,
-    /// The model at its own pixels (NaN where not usable), for the coarse search grid.
-    pub model_px: Vec<f64>,
+    /// The coarse search grid's interpolation as a source, with m_p the model at pixel p
+    /// where usable (0 elsewhere and at p = n) and u_p = 1/0 the usable flag: between pixels
+    /// p and p + 1 at fraction f the coarse value is (1 − f) `coarse_l[p]` + f `coarse_r[p]`,
+    /// with `coarse_l[p]` = m_p + (1 − u_p) m_{p+1} and `coarse_r[p]` = m_{p+1} + (1 − u_{p+1}) m_p
+    /// (linear interpolation between two usable pixels, the usable one's value at a gap edge).
+    pub coarse_l: Vec<f64>,
+    /// See [`Self::coarse_l`].
+    pub coarse_r: Vec<f64>,
+    /// u_p: 1 where usable, 0 elsewhere, and one trailing 0 (n + 1 values).
+    pub usable_px: Vec<f64>,
+    /// `weight · (flux − flux_ref)` per pixel (0 where not usable), for the sums as a target.
+    pub wb: Vec<f64>,
+    /// `weight · (flux − flux_ref)²` per pixel (0 where not usable).
+    pub wbb: Vec<f64>,
 }
 
 impl Prepared {
@@ -302,9 +314,33 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
     }
     let grid = LogGrid::new(&spec.wave_aa, &usable)?;
     let model = SmoothModel::build(grid, &flux, &weight, smooth)?;
-    let model_px = model.eval_at_pixels();
+    let mut m = vec![0.0; n + 1];
+    let mut cov = vec![0.0; n];
+    model.eval_u_uniform(0.0, 1.0, &mut m[..n], &mut cov);
+    let mut usable_px = vec![0.0; n + 1];
+    let (mut wb, mut wbb) = (vec![0.0; n], vec![0.0; n]);
+    for i in 0..n {
+        if usable[i] {
+            usable_px[i] = 1.0;
+            let b = flux[i] - flux_ref;
+            wb[i] = weight[i] * b;
+            wbb[i] = weight[i] * b * b;
+        } else {
+            m[i] = 0.0;
+        }
+    }
+    let coarse_l = (0..n)
+        .map(|p| m[p] + (1.0 - usable_px[p]) * m[p + 1])
+        .collect();
+    let coarse_r = (0..n)
+        .map(|p| m[p + 1] + (1.0 - usable_px[p + 1]) * m[p])
+        .collect();
     Ok(Prepared {
-        model_px,
+        coarse_l,
+        coarse_r,
+        usable_px,
+        wb,
+        wbb,
         wave_aa: spec.wave_aa.clone(),
         flux,
         weight,
@@ -473,6 +509,245 @@ impl Sums {
     }
 }
 
+/// Lanes of the sums' accumulators (independent partial sums, so that the loop vectorises).
+const LANES: usize = 4;
+
+/// The sums over pixels from the per-pixel coverage weight `c` (in [0, 1]) and
+/// `a = model − src.flux_ref` (any finite value where c = 0), with the target's `tw` =
+/// weight, `twb` = weight · b and `twbb` = weight · b² (b = flux − tgt.flux_ref): per pixel
+/// w = tw·c, Σw a, Σw a², Σw b = Σ c twb, Σw b² = Σ c twbb, Σw a b = Σ a c twb.
+/// Branch-free, in [`LANES`] partial sums (pixel i in lane i mod 4, the tail in lane 0, the
+/// lanes added in order); with AVX2 intrinsics where the CPU has them, the same arithmetic
+/// (no fused multiply-add), so the same bits.
+fn sums_kernel(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64]) -> Sums {
+    let len = c.len();
+    let (tw, twb, twbb, a) = (&tw[..len], &twb[..len], &twbb[..len], &a[..len]);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above); all slices have `len` values.
+            return unsafe { sums_avx2(tw, twb, twbb, c, a) };
+        }
+    }
+    sums_lanes(tw, twb, twbb, c, a)
+}
+
+/// [`sums_kernel`] with AVX2 intrinsics: one lane per pixel i mod 4, as [`sums_lanes`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sums_avx2(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64]) -> Sums {
+    use std::arch::x86_64::*;
+    let len = c.len();
+    let nch = len / LANES;
+    let mut st = AccAvx2::new();
+    for k in 0..nch {
+        let i = k * LANES;
+        // SAFETY: i + 4 <= len for every slice.
+        let (cv, av, tv, tbv, tbbv) = unsafe {
+            (
+                _mm256_loadu_pd(c.as_ptr().add(i)),
+                _mm256_loadu_pd(a.as_ptr().add(i)),
+                _mm256_loadu_pd(tw.as_ptr().add(i)),
+                _mm256_loadu_pd(twb.as_ptr().add(i)),
+                _mm256_loadu_pd(twbb.as_ptr().add(i)),
+            )
+        };
+        st.add(cv, av, tv, tbv, tbbv);
+    }
+    let mut acc = st.lanes();
+    for i in nch * LANES..len {
+        sums_add(&mut acc, 0, c[i], a[i], tw[i], twb[i], twbb[i]);
+    }
+    sums_total(&acc)
+}
+
+/// Add one pixel to lane `l` of the accumulators (n, w, wa, waa, wb, wbb, wab).
+#[inline(always)]
+fn sums_add(acc: &mut [[f64; LANES]; 7], l: usize, c: f64, a: f64, tw: f64, twb: f64, twbb: f64) {
+    let w = tw * c;
+    let wa = w * a;
+    let cb = c * twb;
+    acc[0][l] += if w > 0.0 { 1.0 } else { 0.0 };
+    acc[1][l] += w;
+    acc[2][l] += wa;
+    acc[3][l] += wa * a;
+    acc[4][l] += cb;
+    acc[5][l] += c * twbb;
+    acc[6][l] += cb * a;
+}
+
+/// The lanes added in order.
+#[inline(always)]
+fn sums_total(acc: &[[f64; LANES]; 7]) -> Sums {
+    let t = |k: usize| {
+        let mut s = 0.0;
+        for v in acc[k] {
+            s += v;
+        }
+        s
+    };
+    Sums {
+        n: t(0) as usize,
+        w: t(1),
+        wa: t(2),
+        waa: t(3),
+        wb: t(4),
+        wbb: t(5),
+        wab: t(6),
+    }
+}
+
+/// [`sums_kernel`] in portable code: one lane per pixel i mod 4, as [`sums_avx2`].
+fn sums_lanes(tw: &[f64], twb: &[f64], twbb: &[f64], c: &[f64], a: &[f64]) -> Sums {
+    let len = c.len();
+    let nch = len / LANES;
+    let mut acc = [[0.0f64; LANES]; 7];
+    for k in 0..nch {
+        for l in 0..LANES {
+            let i = k * LANES + l;
+            sums_add(&mut acc, l, c[i], a[i], tw[i], twb[i], twbb[i]);
+        }
+    }
+    for i in nch * LANES..len {
+        sums_add(&mut acc, 0, c[i], a[i], tw[i], twb[i], twbb[i]);
+    }
+    sums_total(&acc)
+}
+
+/// The coarse grid's sums at interpolation fraction `f`: [`sums_kernel`] with the coverage
+/// c = (1 − f) u0 + f u1 and a = (1 − f) l + f r − `ra` computed on the fly from the
+/// source's `coarse_l`, `coarse_r` and usable flags on either side (see [`Prepared::coarse_l`]).
+#[allow(clippy::too_many_arguments)]
+fn coarse_sums(f: f64, ra: f64, src: [&[f64]; 4], tw: &[f64], twb: &[f64], twbb: &[f64]) -> Sums {
+    let len = tw.len();
+    let [l, r, u0, u1] = src.map(|x| &x[..len]);
+    let (twb, twbb) = (&twb[..len], &twbb[..len]);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above); all slices have `len` values.
+            return unsafe { coarse_sums_avx2(f, ra, [l, r, u0, u1], tw, twb, twbb) };
+        }
+    }
+    let g = 1.0 - f;
+    let nch = len / LANES;
+    let mut acc = [[0.0f64; LANES]; 7];
+    for k in 0..nch {
+        for ln in 0..LANES {
+            let i = k * LANES + ln;
+            let c = g * u0[i] + f * u1[i];
+            let a = (g * l[i] + f * r[i]) - ra;
+            sums_add(&mut acc, ln, c, a, tw[i], twb[i], twbb[i]);
+        }
+    }
+    for i in nch * LANES..len {
+        let c = g * u0[i] + f * u1[i];
+        let a = (g * l[i] + f * r[i]) - ra;
+        sums_add(&mut acc, 0, c, a, tw[i], twb[i], twbb[i]);
+    }
+    sums_total(&acc)
+}
+
+/// [`coarse_sums`] with AVX2 intrinsics, the same arithmetic lane by lane.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn coarse_sums_avx2(
+    f: f64,
+    ra: f64,
+    src: [&[f64]; 4],
+    tw: &[f64],
+    twb: &[f64],
+    twbb: &[f64],
+) -> Sums {
+    use std::arch::x86_64::*;
+    let [l, r, u0, u1] = src;
+    let len = tw.len();
+    let nch = len / LANES;
+    let g = 1.0 - f;
+    let (gv, fv, rav) = (_mm256_set1_pd(g), _mm256_set1_pd(f), _mm256_set1_pd(ra));
+    let mut st = AccAvx2::new();
+    for k in 0..nch {
+        let i = k * LANES;
+        // SAFETY: i + 4 <= len for every slice.
+        let (lv, rv, u0v, u1v, tv, tbv, tbbv) = unsafe {
+            (
+                _mm256_loadu_pd(l.as_ptr().add(i)),
+                _mm256_loadu_pd(r.as_ptr().add(i)),
+                _mm256_loadu_pd(u0.as_ptr().add(i)),
+                _mm256_loadu_pd(u1.as_ptr().add(i)),
+                _mm256_loadu_pd(tw.as_ptr().add(i)),
+                _mm256_loadu_pd(twb.as_ptr().add(i)),
+                _mm256_loadu_pd(twbb.as_ptr().add(i)),
+            )
+        };
+        let cv = _mm256_add_pd(_mm256_mul_pd(gv, u0v), _mm256_mul_pd(fv, u1v));
+        let av = _mm256_sub_pd(
+            _mm256_add_pd(_mm256_mul_pd(gv, lv), _mm256_mul_pd(fv, rv)),
+            rav,
+        );
+        st.add(cv, av, tv, tbv, tbbv);
+    }
+    let mut acc = st.lanes();
+    for i in nch * LANES..len {
+        let c = g * u0[i] + f * u1[i];
+        let a = (g * l[i] + f * r[i]) - ra;
+        sums_add(&mut acc, 0, c, a, tw[i], twb[i], twbb[i]);
+    }
+    sums_total(&acc)
+}
+
+/// The seven accumulators of [`sums_add`] in AVX2 registers, one lane per pixel mod 4.
+#[cfg(target_arch = "x86_64")]
+struct AccAvx2([std::arch::x86_64::__m256d; 7]);
+
+#[cfg(target_arch = "x86_64")]
+impl AccAvx2 {
+    #[target_feature(enable = "avx2")]
+    fn new() -> Self {
+        AccAvx2([std::arch::x86_64::_mm256_setzero_pd(); 7])
+    }
+
+    /// [`sums_add`] for four pixels.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn add(
+        &mut self,
+        c: std::arch::x86_64::__m256d,
+        a: std::arch::x86_64::__m256d,
+        tw: std::arch::x86_64::__m256d,
+        twb: std::arch::x86_64::__m256d,
+        twbb: std::arch::x86_64::__m256d,
+    ) {
+        use std::arch::x86_64::*;
+        let s = &mut self.0;
+        let zero = _mm256_setzero_pd();
+        let w = _mm256_mul_pd(tw, c);
+        let wa = _mm256_mul_pd(w, a);
+        let cb = _mm256_mul_pd(c, twb);
+        let one = _mm256_set1_pd(1.0);
+        s[0] = _mm256_add_pd(
+            s[0],
+            _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(w, zero), one),
+        );
+        s[1] = _mm256_add_pd(s[1], w);
+        s[2] = _mm256_add_pd(s[2], wa);
+        s[3] = _mm256_add_pd(s[3], _mm256_mul_pd(wa, a));
+        s[4] = _mm256_add_pd(s[4], cb);
+        s[5] = _mm256_add_pd(s[5], _mm256_mul_pd(c, twbb));
+        s[6] = _mm256_add_pd(s[6], _mm256_mul_pd(cb, a));
+    }
+
+    #[target_feature(enable = "avx2")]
+    fn lanes(&self) -> [[f64; LANES]; 7] {
+        let mut o = [[0.0f64; LANES]; 7];
+        for (k, v) in self.0.iter().enumerate() {
+            // SAFETY: `o[k]` holds 4 f64.
+            unsafe { std::arch::x86_64::_mm256_storeu_pd(o[k].as_mut_ptr(), *v) };
+        }
+        o
+    }
+}
+
 /// One direction: `src` smoothed and shifted, `tgt` raw; `sign` = +1 (AB) or −1 (BA).
 struct Direction<'a> {
     src: &'a Prepared,
@@ -483,8 +758,8 @@ struct Direction<'a> {
 }
 
 impl Direction<'_> {
-    /// Fill `buf[lo..hi]` with the source model at the target pixels shifted for a trial
-    /// v_B − v_A of `dv` km/s.
+    /// Fill `buf.val`, `buf.cov` over `lo..hi` with the source model and its coverage at the
+    /// target pixels shifted for a trial v_B − v_A of `dv` km/s (exact evaluation).
     fn fill(&self, dv: f64, lo: usize, hi: usize, buf: &mut Work) {
         let q = self.sign * (dv / C_KMS).ln_1p();
         let gs = self.src.grid();
@@ -511,47 +786,61 @@ impl Direction<'_> {
         }
     }
 
-    /// Sums of bin pixel range `lo..hi` from a filled buffer.
-    #[inline]
-    fn sums(&self, lo: usize, hi: usize, buf: &Work) -> Sums {
-        let (ra, rb) = (self.src.flux_ref, self.tgt.flux_ref);
-        let (fl, wt) = (&self.tgt.flux, &self.tgt.weight);
-        let mut s = Sums::default();
-        let c = if buf.use_fix { &buf.fix } else { &buf.cov };
+    /// Set the sums' inputs `buf.c`, `buf.a` over `lo..hi` from a filled buffer, with the
+    /// coverage `buf.cov` or, with `fixed`, the refinement's fixed 0/1 weights `buf.fix`.
+    fn weights_from_fill(&self, lo: usize, hi: usize, fixed: bool, buf: &mut Work) {
+        let ra = self.src.flux_ref;
         for i in lo..hi {
-            // w > 0 only at usable target pixels; coverage 0 = no model there.
-            let w = wt[i] * c[i];
-            if w > 0.0 {
-                let a = buf.val[i] - ra;
-                let b = fl[i] - rb;
-                s.n += 1;
-                s.w += w;
-                s.wa += w * a;
-                s.wb += w * b;
-                s.waa += w * a * a;
-                s.wbb += w * b * b;
-                s.wab += w * a * b;
-            }
+            let c = if fixed { buf.fix[i] } else { buf.cov[i] };
+            buf.c[i] = c;
+            buf.a[i] = if c > 0.0 { buf.val[i] - ra } else { 0.0 };
         }
-        s
     }
 
-    /// r of bin `j` at trial dv.
-    fn r_bin(&self, j: usize, dv: f64, buf: &mut Work, min_pixels: usize) -> f64 {
+    /// Sums of bin pixel range `lo..hi` from `buf.c`, `buf.a`.
+    #[inline]
+    fn sums(&self, lo: usize, hi: usize, buf: &Work) -> Sums {
+        let t = self.tgt;
+        sums_kernel(
+            &t.weight[lo..hi],
+            &t.wb[lo..hi],
+            &t.wbb[lo..hi],
+            &buf.c[lo..hi],
+            &buf.a[lo..hi],
+        )
+    }
+
+    /// r of bin `j` at trial dv (exact model; coverage weights, or the fixed ones with `fixed`).
+    fn r_bin(&self, j: usize, dv: f64, fixed: bool, buf: &mut Work, min_pixels: usize) -> f64 {
         let (lo, hi) = self.bins[j];
         self.fill(dv, lo, hi, buf);
+        self.weights_from_fill(lo, hi, fixed, buf);
         self.sums(lo, hi, buf).r(min_pixels)
     }
 
-    /// Search every bin: returns per bin (value, at_edge).
-    /// Fill `buf[lo..hi]` for the coarse grid: the source model's values at its own pixels
-    /// (precomputed) interpolated linearly to the shifted positions, with the same coverage as
-    /// [`Self::fill`]. Only used to pick the bracket; the refinement evaluates the model exactly.
-    fn fill_coarse(&self, dv: f64, lo: usize, hi: usize, buf: &mut Work) {
+    /// The coarse grid's r of every bin at trial `dv`, into `out`: the source model's values
+    /// at its own pixels (precomputed) interpolated linearly to the shifted positions, with
+    /// the same coverage as [`Self::fill`]; at the edge of a gap (one bracketing pixel
+    /// usable) the value of the usable one. Only used to pick the bracket; the refinement
+    /// evaluates the model exactly. Where the grids are not log-uniform with one step, the
+    /// exact model instead.
+    fn coarse_r(
+        &self,
+        dv: f64,
+        lo: usize,
+        hi: usize,
+        min_pixels: usize,
+        buf: &mut Work,
+        out: &mut [f64],
+    ) {
         let gs = self.src.grid();
         let gt = self.tgt.grid();
         if !(gs.uniform && gt.uniform && (gt.h / gs.h - 1.0).abs() < 1e-9) {
             self.fill(dv, lo, hi, buf);
+            self.weights_from_fill(lo, hi, false, buf);
+            for (o, &(blo, bhi)) in out.iter_mut().zip(&self.bins) {
+                *o = self.sums(blo, bhi, buf).r(min_pixels);
+            }
             return;
         }
         let q = self.sign * (dv / C_KMS).ln_1p();
@@ -559,27 +848,32 @@ impl Direction<'_> {
         let n = gs.len() as i64;
         let k0f = u_start.floor();
         let f = u_start - k0f;
-        let k0 = k0f as i64;
-        let m = &self.src.model_px;
-        let us = &gs.usable;
-        for (k, i) in (lo..hi).enumerate() {
-            let p = k0 + k as i64;
-            if p < 0 || p >= n {
-                buf.val[i] = f64::NAN;
-                buf.cov[i] = 0.0;
-                continue;
-            }
-            let pu = p as usize;
-            let a = us[pu];
-            let b = f > 0.0 && pu + 1 < n as usize && us[pu + 1];
-            let (v, c) = match (a, b) {
-                (true, true) => ((1.0 - f) * m[pu] + f * m[pu + 1], 1.0),
-                (true, false) => (m[pu], 1.0 - f),
-                (false, true) => (m[pu + 1], f),
-                (false, false) => (f64::NAN, 0.0),
+        // Source pixel p = i + off for target pixel i; only 0 <= p < n has coverage.
+        let off = k0f as i64 - lo as i64;
+        let (s, t) = (self.src, self.tgt);
+        for (o, &(blo, bhi)) in out.iter_mut().zip(&self.bins) {
+            let i0 = (blo as i64).max(-off).min(bhi as i64) as usize;
+            let i1 = (bhi as i64).min(n - off).max(i0 as i64) as usize;
+            let p0 = (i0 as i64 + off) as usize;
+            let sums = if i1 > i0 {
+                let len = i1 - i0;
+                coarse_sums(
+                    f,
+                    s.flux_ref,
+                    [
+                        &s.coarse_l[p0..p0 + len],
+                        &s.coarse_r[p0..p0 + len],
+                        &s.usable_px[p0..p0 + len],
+                        &s.usable_px[p0 + 1..p0 + 1 + len],
+                    ],
+                    &t.weight[i0..i1],
+                    &t.wb[i0..i1],
+                    &t.wbb[i0..i1],
+                )
+            } else {
+                Sums::default()
             };
-            buf.val[i] = v;
-            buf.cov[i] = c;
+            *o = sums.r(min_pixels);
         }
     }
 
@@ -606,10 +900,9 @@ impl Direction<'_> {
                 buf.fix[i] = 0.0;
             }
         }
-        buf.use_fix = true;
-        let r0 = self.r_bin(j, x0, buf, cfg.min_pixels);
+        let r0 = self.r_bin(j, x0, true, buf, cfg.min_pixels);
         let mut f = |dv: f64| {
-            let r = self.r_bin(j, dv, buf, cfg.min_pixels);
+            let r = self.r_bin(j, dv, true, buf, cfg.min_pixels);
             if r.is_finite() {
                 -r
             } else {
@@ -618,7 +911,6 @@ impl Direction<'_> {
         };
         let f0 = if r0.is_finite() { -r0 } else { f64::INFINITY };
         let (x, fx) = brent_min(&mut f, a, x0, b, f0, cfg.tol_kms);
-        buf.use_fix = false;
         fx.is_finite().then_some((x, -fx))
     }
 
@@ -631,12 +923,12 @@ impl Direction<'_> {
         let step = 2.0 * cfg.range_kms / (ng - 1) as f64;
         let v0 = cfg.center_kms - cfg.range_kms;
         let mut best = vec![(f64::NEG_INFINITY, usize::MAX); nb];
+        let mut rs = vec![f64::NAN; nb];
         if lo < hi {
             for g in 0..ng {
                 let dv = v0 + g as f64 * step;
-                self.fill_coarse(dv, lo, hi, buf);
-                for (j, &(blo, bhi)) in self.bins.iter().enumerate() {
-                    let r = self.sums(blo, bhi, buf).r(cfg.min_pixels);
+                self.coarse_r(dv, lo, hi, cfg.min_pixels, buf, &mut rs);
+                for (j, &r) in rs.iter().enumerate() {
                     if r.is_finite() && r > best[j].0 {
                         best[j] = (r, g);
                     }
@@ -687,13 +979,17 @@ impl Direction<'_> {
     }
 }
 
-/// Scratch buffers of one estimate: the shifted model and its coverage per target pixel.
+/// Scratch buffers of one estimate: the shifted model and its coverage per target pixel,
+/// and the inputs of the sums.
 struct Work {
     val: Vec<f64>,
     cov: Vec<f64>,
     /// Fixed pixel weights (0 or 1) used instead of `cov` during a refinement.
     fix: Vec<f64>,
-    use_fix: bool,
+    /// Coverage weight per pixel for the sums (`cov` or `fix`).
+    c: Vec<f64>,
+    /// `model − src.flux_ref` per pixel (0 where c = 0).
+    a: Vec<f64>,
 }
 
 impl Work {
@@ -702,7 +998,8 @@ impl Work {
             val: vec![f64::NAN; n],
             cov: vec![0.0; n],
             fix: vec![0.0; n],
-            use_fix: false,
+            c: vec![0.0; n],
+            a: vec![0.0; n],
         }
     }
 }
@@ -934,7 +1231,7 @@ pub fn correlation(
         bins: vec![range_for(raw, lo_aa, hi_aa, 1.0, true)],
     };
     let mut buf = Work::new(raw.len());
-    dir.r_bin(0, dv_kms, &mut buf, min_pixels)
+    dir.r_bin(0, dv_kms, false, &mut buf, min_pixels)
 }
 
 #[cfg(test)]
