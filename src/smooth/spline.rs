@@ -391,6 +391,7 @@ fn penta_solve(d: &[f64], e: &[f64], f: &[f64], b: &[f64]) -> Vec<f64> {
     let mut l1 = vec![0.0; n];
     let mut l2 = vec![0.0; n];
     let mut il0 = vec![0.0; n];
+    let mut z = vec![0.0; n];
     for i in 0..n {
         if i >= 2 {
             l2[i] = f[i - 2] * il0[i - 2];
@@ -404,9 +405,7 @@ fn penta_solve(d: &[f64], e: &[f64], f: &[f64], b: &[f64]) -> Vec<f64> {
         }
         let v = d[i] - l1[i] * l1[i] - l2[i] * l2[i];
         il0[i] = 1.0 / v.max(1e-300).sqrt();
-    }
-    let mut z = vec![0.0; n];
-    for i in 0..n {
+        // Forward substitution L z = b in the same pass (row i of L is complete).
         let mut v = b[i];
         if i >= 1 {
             v -= l1[i] * z[i - 1];
