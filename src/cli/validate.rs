@@ -79,15 +79,15 @@ pub struct ValidateArgs {
     pub line_mask: Option<bool>,
     /// With the line mask: mask everything redder than this observed wavelength, Å (`inf`
     /// keeps the whole red end). Default 7700 (as `velmap map`).
-    #[arg(long, value_name = "AA", default_value_t = 7700.0)]
+    #[arg(long, value_name = "AA", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().max_wave_aa)]
     pub max_wave_aa: f64,
     /// Cross-bin consistency tolerance, km/s (`inf` = off, the paper). Default 150 (as
     /// `velmap map`).
-    #[arg(long, value_name = "KMS", default_value_t = 150.0)]
+    #[arg(long, value_name = "KMS", default_value_t = velmap::xcorr::PairConfig::default().consistency_kms)]
     pub consistency_kms: f64,
     /// Continuum division half-width, log-λ pixels (0 = off, the paper's raw spectra).
     /// Default 100 (as `velmap map`).
-    #[arg(long, value_name = "PIX", default_value_t = 100.0)]
+    #[arg(long, value_name = "PIX", default_value_t = velmap::smooth::SmoothConfig::default().continuum_pix)]
     pub continuum_pix: f64,
     /// Validate the global fit instead (a 2-D mock such as paper-2d): see the --global-* options.
     #[arg(long)]
