@@ -2,7 +2,8 @@
 //! anchor map rebuilt from a graph's edges, and the corrupted-edge experiment's corruption.
 
 use velmap::global::graph::{Edge, EdgeKind, Graph, Node};
-use velmap::validate::global::{corrupt_edges, local_map_from_graph};
+use velmap::technique::MapConfig;
+use velmap::validate::global::{corrupt_edges, graph_cache_name, local_map_from_graph};
 
 fn edge(a: usize, b: usize, dv: f64, kind: EdgeKind) -> Edge {
     Edge {
@@ -91,4 +92,19 @@ fn corruption_offsets_only_usable_edges_and_is_seeded() {
         all.iter().filter(|&&b| b).count(),
         g.edges.iter().filter(|e| e.usable(g.nodes.len())).count()
     );
+}
+
+#[test]
+fn cached_graphs_are_keyed_on_the_estimator_settings() {
+    let a = MapConfig::default();
+    let mut b = a.clone();
+    b.pair.consistency_kms = 100.0;
+    let mut c = a.clone();
+    c.smooth.delta_pix = 2.0;
+    let name = |m: &MapConfig| graph_cache_name("paper-2d", 7.0, 1, m);
+    assert_eq!(name(&a), name(&a.clone()), "same settings, same file");
+    assert_ne!(name(&a), name(&b), "another criterion, another file");
+    assert_ne!(name(&a), name(&c), "another smoothing length, another file");
+    assert_ne!(name(&a), graph_cache_name("paper-2d", 7.0, 2, &a));
+    assert!(name(&a).starts_with("paper-2d_snr7_seed1_") && name(&a).ends_with(".csv"));
 }

@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use velmap::mock::config::Layout;
 use velmap::mock::{load_mock, MockConfig};
 use velmap::smooth::SmoothingKind;
-use velmap::technique::Technique;
+use velmap::technique::{MapConfig, Technique};
 use velmap::validate::paper2d::{paper_2d, Paper2dConfig, Paper2dValidation};
 use velmap::validate::{figures, paper_1d, requirements, Paper1dConfig, PAPER_LEVELS};
 
@@ -117,6 +117,18 @@ fn write_json(out: &mut velmap::OutputSet, json: &serde_json::Value) -> velmap::
 }
 
 /// The 2-D validation (paper-2d): both techniques × both smoothers over seeds and levels.
+/// The local-method options of a 2-D validation (local or `--global`) applied to `map`.
+fn map_settings(args: &ValidateArgs, mut map: MapConfig) -> MapConfig {
+    map.smooth.delta_pix = args.delta;
+    map.smooth.spline_s = args.spline_s;
+    map.smooth.continuum_pix = args.continuum_pix;
+    map.pair.crit_scale = args.crit_scale;
+    map.pair.consistency_kms = args.consistency_kms;
+    map.line_mask = args.line_mask.unwrap_or(true);
+    map.mask.max_wave_aa = args.max_wave_aa;
+    map
+}
+
 fn run_2d(args: &ValidateArgs, mock: MockConfig) -> velmap::Result<()> {
     let mut cfg = Paper2dConfig::new(mock);
     cfg.smoothings = smoothings(&args.smoothing)?;
@@ -135,13 +147,7 @@ fn run_2d(args: &ValidateArgs, mock: MockConfig) -> velmap::Result<()> {
     if let Some(s) = args.first_seed {
         cfg.first_seed = s;
     }
-    cfg.map.smooth.delta_pix = args.delta;
-    cfg.map.smooth.spline_s = args.spline_s;
-    cfg.map.smooth.continuum_pix = args.continuum_pix;
-    cfg.map.pair.crit_scale = args.crit_scale;
-    cfg.map.pair.consistency_kms = args.consistency_kms;
-    cfg.map.line_mask = args.line_mask.unwrap_or(true);
-    cfg.map.mask.max_wave_aa = args.max_wave_aa;
+    cfg.map = map_settings(args, cfg.map);
     let combos: Vec<String> = cfg
         .techniques
         .iter()
@@ -228,9 +234,6 @@ fn print_2d(v: &Paper2dValidation) {
 
 /// Run the validation and write its outputs.
 pub fn run(args: ValidateArgs) -> velmap::Result<()> {
-    if args.global {
-        return super::validate_global::run(&args.mock, &args.out, args.force, &args.global_opts);
-    }
     let mock = load_mock(&args.mock)?;
     if !(args.crit_scale.is_finite() && args.crit_scale > 0.0) {
         return Err(velmap::Error::config(format!(
@@ -243,6 +246,10 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
             "--max-wave-aa must be a positive wavelength or inf, got {}",
             args.max_wave_aa
         )));
+    }
+    if args.global {
+        let map = map_settings(&args, MapConfig::default());
+        return super::validate_global::run(mock, &args.out, args.force, &args.global_opts, map);
     }
     if matches!(mock.layout, Layout::Hexagon { .. }) {
         return run_2d(&args, mock);

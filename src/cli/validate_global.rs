@@ -5,7 +5,8 @@
 use std::path::{Path, PathBuf};
 use velmap::global::model::ModelSpec;
 use velmap::global::Method;
-use velmap::mock::load_mock;
+use velmap::mock::MockConfig;
+use velmap::technique::MapConfig;
 use velmap::validate::global::{global_figures, global_validation, GlobalValidationConfig};
 use velmap::Error;
 
@@ -56,8 +57,13 @@ pub struct GlobalOpts {
 }
 
 /// Runs the global validation on `mock` and writes its outputs into `out`.
-pub fn run(mock: &str, out: &Path, force: bool, opts: &GlobalOpts) -> velmap::Result<()> {
-    let mcfg = load_mock(mock)?;
+pub fn run(
+    mcfg: MockConfig,
+    out: &Path,
+    force: bool,
+    opts: &GlobalOpts,
+    map: MapConfig,
+) -> velmap::Result<()> {
     let cache = opts
         .global_cache
         .clone()
@@ -96,6 +102,7 @@ pub fn run(mock: &str, out: &Path, force: bool, opts: &GlobalOpts) -> velmap::Re
     }
     cfg.corrupt_fraction = opts.global_corrupt_frac;
     cfg.corrupt_kms = opts.global_corrupt_kms;
+    cfg.map = map;
     let names = [
         "validation-global.json",
         "coverage_vs_snr.png",

@@ -26,6 +26,7 @@ use crate::global::{fit, FitConfig, FitResult, Method};
 use crate::mock::{MockConfig, MockModel};
 use crate::output::figures::{error_bar_plot, Series};
 use crate::progress::NoProgress;
+use crate::technique::MapConfig;
 use rand::{RngExt, SeedableRng};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -54,6 +55,9 @@ pub struct GlobalValidationConfig {
     pub corrupt_fraction: f64,
     /// Offset added to a corrupted edge, km/s. Default 200.
     pub corrupt_kms: f64,
+    /// Local-method settings of the maps and edges (smoother, estimator, anchors). Default
+    /// `MapConfig::default()`, as `velmap map`.
+    pub map: MapConfig,
     /// Directory of the cached edge graphs. Default `DIR/graphs`.
     pub cache_dir: PathBuf,
 }
@@ -76,6 +80,7 @@ impl GlobalValidationConfig {
             nuts_check: true,
             corrupt_fraction: 0.05,
             corrupt_kms: 200.0,
+            map: MapConfig::default(),
             cache_dir,
         })
     }
@@ -180,16 +185,31 @@ pub struct GlobalValidation {
     pub fit_s: f64,
 }
 
-/// File name of the cached graph of a mock at S/N(0) `snr0` and seed `seed`.
-pub fn graph_cache_name(mock: &str, snr0: f64, seed: u64) -> String {
-    format!("{mock}_snr{snr0}_seed{seed}.csv")
+/// File name of the cached graph of a mock at S/N(0) `snr0` and seed `seed`, built with the
+/// local-method settings `map` and the default edge sets: the name carries a hash of those
+/// settings, so a graph estimated with other settings (another estimator version's defaults, a
+/// different criterion) is never read back by mistake.
+pub fn graph_cache_name(mock: &str, snr0: f64, seed: u64, map: &MapConfig) -> String {
+    let key = serde_json::to_string(&(map, EdgeSetConfig::default()))
+        .expect("map and edge settings serialise");
+    // FNV-1a, 64 bit: stable across runs and platforms (std's hasher is not).
+    let h = key.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    });
+    format!("{mock}_snr{snr0}_seed{seed}_{h:016x}.csv")
 }
 
 /// The edge graph of `cfg` at `snr0`, `seed`: read from the cache, or simulated, mapped and
-/// estimated with the default map and edge settings (and cached). Returns the graph and the
-/// seconds spent building it (0 when cached).
-pub fn mock_graph(cfg: &MockConfig, snr0: f64, seed: u64, cache: &Path) -> Result<(Graph, f64)> {
-    let path = cache.join(graph_cache_name(&cfg.name, snr0, seed));
+/// estimated with the local-method settings `map` and the default edge sets (and cached).
+/// Returns the graph and the seconds spent building it (0 when cached).
+pub fn mock_graph(
+    cfg: &MockConfig,
+    snr0: f64,
+    seed: u64,
+    map: &MapConfig,
+    cache: &Path,
+) -> Result<(Graph, f64)> {
+    let path = cache.join(graph_cache_name(&cfg.name, snr0, seed, map));
     if path.exists() {
         return Ok((Graph::read_csv(&path)?, 0.0));
     }
@@ -197,10 +217,10 @@ pub fn mock_graph(cfg: &MockConfig, snr0: f64, seed: u64, cache: &Path) -> Resul
     let mut c = cfg.clone();
     c.snr.snr0 = snr0;
     let mock = crate::mock::simulate(&c, seed, None)?;
-    let map = crate::technique::run_map(&mock.cube, &Default::default(), &NoProgress)?;
+    let local = crate::technique::run_map(&mock.cube, map, &NoProgress)?;
     let g = crate::technique::graph::build_graph(
         &mock.cube,
-        &map,
+        &local,
         &EdgeSetConfig::default(),
         &NoProgress,
     )?;
@@ -364,7 +384,7 @@ pub fn global_validation(
     for &snr0 in &cfg.levels {
         for k in 0..cfg.seeds {
             let seed = cfg.first_seed + k as u64;
-            let (g, gs) = mock_graph(&cfg.mock, snr0, seed, &cfg.cache_dir)?;
+            let (g, gs) = mock_graph(&cfg.mock, snr0, seed, &cfg.map, &cfg.cache_dir)?;
             graph_s += gs;
             if gs > 0.0 {
                 log(&format!(
