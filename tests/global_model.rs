@@ -23,9 +23,12 @@ fn small() -> velmap::global::synth::Synth {
 
 /// Central finite differences of the log density along every coordinate.
 fn check_gradient(name: &str) {
+    check_gradient_of(name, &ModelSpec::builtin(name).unwrap());
+}
+
+fn check_gradient_of(name: &str, spec: &ModelSpec) {
     let s = small();
-    let spec = ModelSpec::builtin(name).unwrap();
-    let model = Model::new(&spec, &s.graph).unwrap();
+    let model = Model::new(spec, &s.graph).unwrap();
     let mut th = model.initial_theta(&initial_map(&s.graph));
     // Move away from any special point: velocities ± 20 km/s, ζ, hyperparameters ± 0.3.
     let mut rng = rand::rngs::StdRng::seed_from_u64(11);
@@ -73,6 +76,50 @@ fn gradient_robust_matches_finite_differences() {
 #[test]
 fn gradient_smooth_matches_finite_differences() {
     check_gradient("smooth");
+}
+
+/// The sampled shared offsets η = ω ζ with ω² = (s c)² + σ_sys²: the ln s derivative of ω
+/// with σ_sys alone (φ = 0, ω independent of s), with φ alone, and with both.
+#[test]
+fn gradient_smooth_with_systematic_offsets_matches_finite_differences() {
+    let base = ModelSpec::builtin("smooth").unwrap();
+    for (phi, sys) in [(0.0, 5.0), (0.3, 0.0), (0.3, 40.0)] {
+        let mut spec = base.clone();
+        spec.shared_noise.fraction = phi;
+        spec.shared_noise.sys_kms = sys;
+        check_gradient_of(&format!("smooth phi {phi} sys {sys}"), &spec);
+    }
+}
+
+#[test]
+fn systematic_offset_enters_omega_in_quadrature_unscaled_by_s() {
+    let s = small();
+    let mut spec = ModelSpec::builtin("robust").unwrap();
+    spec.shared_noise.fraction = 0.2;
+    spec.shared_noise.sys_kms = 0.0;
+    let m0 = Model::new(&spec, &s.graph).unwrap();
+    spec.shared_noise.sys_kms = 5.0;
+    let m5 = Model::new(&spec, &s.graph).unwrap();
+    for k in 0..m0.active.len() {
+        for sc in [0.4, 1.0, 2.0] {
+            let (w0, d0) = m0.omega(k, sc);
+            let (w5, d5) = m5.omega(k, sc);
+            assert!(
+                (w5 * w5 - w0 * w0 - 25.0).abs() < 1e-9 * w5 * w5,
+                "node {k}"
+            );
+            // ω0 ∝ s, so dω0/d ln s = ω0; σ_sys adds no s dependence: ω5 dω5 = ω0 dω0.
+            assert!((d0 - w0).abs() < 1e-12 * w0.max(1.0));
+            assert!((w5 * d5 - w0 * d0).abs() < 1e-9 * (w0 * d0).max(1.0));
+        }
+    }
+    let e = ModelSpec::parse(
+        &include_str!("../models/global/robust.toml").replace("sys_kms = 5.0", "sys_kms = -1.0"),
+        std::path::Path::new("neg.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("sys_kms"), "{e}");
 }
 
 #[test]

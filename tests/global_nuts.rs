@@ -122,6 +122,53 @@ fn laplace_is_exact_for_the_gaussian_model() {
     assert!(((r.nodes.q975[i] - r.nodes.mean[i]) - 1.959964 * sd[i]).abs() < 1e-4 * sd[i]);
 }
 
+/// The gaussian model plus a per-spaxel systematic offset σ_sys: the edges' posterior of w is
+/// unchanged, so v_i − v_ref has exact variance sd_i² + 2 σ_sys²; Laplace's sd and NUTS's
+/// post-hoc draws must both give it.
+#[test]
+fn systematic_offset_widens_laplace_and_nuts_alike() {
+    let s = small();
+    let (m, sd) = exact(&s.graph);
+    let mut spec = ModelSpec::builtin("gaussian").unwrap();
+    let sys = 5.0;
+    spec.shared_noise.sys_kms = sys;
+    let lap = fit(
+        &s.graph,
+        &spec,
+        None,
+        &FitConfig {
+            method: Method::Laplace,
+            ..Default::default()
+        },
+        None,
+    )
+    .unwrap();
+    let mut cfg = FitConfig::default();
+    cfg.nuts.tune = 500;
+    cfg.nuts.seed = 5;
+    let nuts = fit(&s.graph, &spec, None, &cfg, None).unwrap();
+    let (mut n, mut worst): (usize, f64) = (0, 0.0);
+    for i in 0..m.len() {
+        if i == s.graph.reference {
+            continue;
+        }
+        n += 1;
+        let want = (sd[i] * sd[i] + 2.0 * sys * sys).sqrt();
+        assert!(
+            (lap.nodes.mean[i] - m[i]).abs() < 1e-6,
+            "node {i}: Laplace mean"
+        );
+        assert!(
+            (lap.nodes.sd[i] - want).abs() < 1e-8 * want,
+            "node {i}: Laplace sd {} vs {want}",
+            lap.nodes.sd[i]
+        );
+        worst = worst.max((nuts.nodes.sd[i] / want - 1.0).abs());
+    }
+    assert!(n > 10);
+    assert!(worst < 0.10, "worst relative NUTS sd error {worst}");
+}
+
 #[test]
 fn same_seed_same_draws_whatever_the_thread_count() {
     let s = synthetic_graph(

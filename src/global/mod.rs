@@ -387,11 +387,11 @@ pub fn fit(
                 0.994457883209753,
                 1.959963984540054,
             ];
-            let cref = s * model.omega_unit[model.ref_active];
+            let cref = model.omega(model.ref_active, s).0;
             for (k, &node) in model.active.iter().enumerate() {
                 let var_w = model.layout.vel[k].map_or(0.0, |i| lap.sd[i].powi(2));
                 let var = if model.eta_posthoc() && k != model.ref_active {
-                    var_w + (s * model.omega_unit[k]).powi(2) + cref * cref
+                    var_w + model.omega(k, s).0.powi(2) + cref * cref
                 } else {
                     var_w
                 };

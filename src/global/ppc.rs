@@ -86,7 +86,7 @@ pub fn ppc(model: &Model, graph: &Graph, theta: &[f64]) -> PpcSummary {
     for k in 0..m {
         w[k] = model.layout.vel[k].map_or(0.0, |i| theta[i]);
         if let Some(z0) = model.layout.zeta {
-            w[k] += s * model.omega_unit[k] * theta[z0 + k];
+            w[k] += model.omega(k, s).0 * theta[z0 + k];
         }
     }
     let ne = model.edges.len();

@@ -7,19 +7,20 @@
 //! offset η_i ~ N(0, ω_i²) shared by all of its edges, so the data see w_i = v_i + η_i:
 //!
 //! dv_e = w_b − w_a + ξ_e,   ξ_e ~ Gaussian or Student-t_ν with scale σ_e,
-//! σ_e² = (s σ_local,e)² + τ²,   ω_i = s c_i,
+//! σ_e² = (s σ_local,e)² + τ²,   ω_i² = (s c_i)² + σ_sys²,
 //!
 //! where c_i² = k_ν² φ/(1 − φ) · σ̃_i² (k_ν = sqrt(ν/(ν−2)) turns the t scale into an sd),
 //! φ the shared fraction of a spaxel's noise variance
 //! (model file), σ̃_i² the mean over node i's edges of its share of σ_local,e² (split between
-//! the two spaxels by inverse S/N²). The η are invisible in cycle closures (they cancel
-//! around any cycle), so they cannot be learnt from the data: φ comes from the local method's
-//! measured edge correlations (DESIGN §6), and s, τ are learnt from the cycles.
+//! the two spaxels by inverse S/N²), and σ_sys (km/s, model file) the sd of a per-spaxel
+//! systematic offset (template mismatch), not scaled by s. The η are invisible in cycle
+//! closures (they cancel around any cycle), so they cannot be learnt from the data: φ and
+//! σ_sys are priors (calibration in `docs/global.md`), and s, τ are learnt from the cycles.
 //!
 //! Without a spatial prior (`gaussian`, `robust`) the posterior of v is that of w plus
 //! independent N(0, ω_i²) noise (and the reference's η, which shifts the whole map): the
 //! sampler explores (w, ln s, ln τ) and the η are drawn afterwards. With the CAR prior
-//! (`smooth`) the prior is on v, so η_i = s c_i ζ_i, ζ_i ~ N(0, 1), are sampled too.
+//! (`smooth`) the prior is on v, so η_i = ω_i ζ_i, ζ_i ~ N(0, 1), are sampled too.
 
 pub mod gaussian;
 pub mod robust;
@@ -91,6 +92,18 @@ pub struct ErrorModel {
 pub struct SharedNoise {
     /// φ: fraction of a spaxel's noise variance shared by all its edges (0 ≤ φ < 1).
     pub fraction: f64,
+    /// σ_sys: sd of a per-spaxel systematic offset, km/s (default 0), e.g. from the template
+    /// mismatch of a population gradient; it enters all edges of a spaxel, so the cycles
+    /// cannot learn it and it is not scaled by s.
+    #[serde(default)]
+    pub sys_kms: f64,
+}
+
+impl SharedNoise {
+    /// Whether any shared per-spaxel term is present.
+    pub fn any(&self) -> bool {
+        self.fraction > 0.0 || self.sys_kms > 0.0
+    }
 }
 
 /// The intrinsic-CAR spatial prior.
@@ -206,6 +219,12 @@ impl ModelSpec {
                 return Err("error_model.scale fixed value must be positive".into());
             }
         }
+        if !(self.shared_noise.sys_kms.is_finite() && self.shared_noise.sys_kms >= 0.0) {
+            return Err(format!(
+                "shared_noise.sys_kms must be a finite number ≥ 0, got {}",
+                self.shared_noise.sys_kms
+            ));
+        }
         if !(0.0..1.0).contains(&self.shared_noise.fraction) {
             return Err(format!(
                 "shared_noise.fraction must be in [0, 1), got {}",
@@ -271,8 +290,8 @@ pub struct Model {
     pub ref_active: usize,
     /// Usable edges between active nodes.
     pub edges: Vec<ModelEdge>,
-    /// c_i: shared-noise sd per unit s, km/s (ω_i = s c_i), per active node.
-    pub omega_unit: Vec<f64>,
+    /// k_ν² σ̃_i², km²/s², per active node: the unit of ω_i² (see [`Model::omega`]).
+    pub omega_base2: Vec<f64>,
     /// 1/σ_e² of every edge when s and τ are both fixed.
     pub fixed_inv_var: Option<Vec<f64>>,
     /// Spatial neighbour pairs (active indices) for the CAR prior.
@@ -378,7 +397,6 @@ impl Model {
         }
         shrink_local_sigma(&mut edges, graph, &active, spec.error_model.sigma_prior_dof);
         // Shared-noise unit sd per node.
-        let phi = spec.shared_noise.fraction;
         let mut share_sum = vec![0.0; m];
         let mut share_n = vec![0usize; m];
         let inv2 = |snr: f64| {
@@ -409,12 +427,12 @@ impl Model {
             Likelihood::StudentT { nu } if nu > 2.0 => (nu / (nu - 2.0)).sqrt(),
             _ => 1.0,
         };
-        let omega_unit: Vec<f64> = (0..m)
+        let omega_base2: Vec<f64> = (0..m)
             .map(|k| {
-                if share_n[k] == 0 || phi == 0.0 {
+                if share_n[k] == 0 {
                     0.0
                 } else {
-                    k_nu * (phi / (1.0 - phi) * share_sum[k] / share_n[k] as f64).sqrt()
+                    k_nu * k_nu * share_sum[k] / share_n[k] as f64
                 }
             })
             .collect();
@@ -439,7 +457,7 @@ impl Model {
                 }
             })
             .collect();
-        let zeta = if spec.smoothness.enabled && phi > 0.0 {
+        let zeta = if spec.smoothness.enabled && spec.shared_noise.any() {
             dim += m;
             Some(dim - m)
         } else {
@@ -476,7 +494,7 @@ impl Model {
             node_to_active,
             ref_active,
             edges,
-            omega_unit,
+            omega_base2,
             car_pairs,
             car_rank,
             layout: Layout {
@@ -497,7 +515,20 @@ impl Model {
 
     /// Whether the η are drawn after sampling (no spatial prior, φ > 0).
     pub fn eta_posthoc(&self) -> bool {
-        self.layout.zeta.is_none() && self.spec.shared_noise.fraction > 0.0
+        self.layout.zeta.is_none() && self.spec.shared_noise.any()
+    }
+
+    /// ω_k, the sd of active node k's shared offset η_k at scale s (km/s), and dω_k/d ln s:
+    /// ω_k² = (s c_k)² + σ_sys², c_k² = k_ν² φ/(1 − φ) σ̃_k² (see the module header).
+    pub fn omega(&self, k: usize, s: f64) -> (f64, f64) {
+        let sn = &self.spec.shared_noise;
+        let c2 = sn.fraction / (1.0 - sn.fraction) * self.omega_base2[k] * s * s;
+        let w2 = c2 + sn.sys_kms * sn.sys_kms;
+        if w2 <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let w = w2.sqrt();
+        (w, c2 / w)
     }
 
     /// (s, τ) at θ.
@@ -562,7 +593,7 @@ impl Model {
         let mut w = v.clone();
         if let Some(z0) = l.zeta {
             for k in 0..m {
-                w[k] += s * self.omega_unit[k] * theta[z0 + k];
+                w[k] += self.omega(k, s).0 * theta[z0 + k];
             }
         }
         let mut gw = vec![0.0; m];
@@ -627,9 +658,9 @@ impl Model {
             for k in 0..m {
                 let z = theta[z0 + k];
                 lp -= 0.5 * z * z;
-                let c = s * self.omega_unit[k];
+                let (c, dc) = self.omega(k, s);
                 grad[z0 + k] = gw[k] * c - z;
-                g_ls += gw[k] * c * z;
+                g_ls += gw[k] * dc * z;
             }
         }
         if let Some(i) = l.log_s {
@@ -682,15 +713,13 @@ impl Model {
                 nj += 1;
             }
             if let Some(z0) = l.zeta {
-                jl[nj] = (z0 + e.b, s * self.omega_unit[e.b]);
+                let ((ob, dob), (oa, doa)) = (self.omega(e.b, s), self.omega(e.a, s));
+                jl[nj] = (z0 + e.b, ob);
                 nj += 1;
-                jl[nj] = (z0 + e.a, -s * self.omega_unit[e.a]);
+                jl[nj] = (z0 + e.a, -oa);
                 nj += 1;
                 if let Some(ls) = l.log_s {
-                    jl[nj] = (
-                        ls,
-                        s * (self.omega_unit[e.b] * zeta(e.b) - self.omega_unit[e.a] * zeta(e.a)),
-                    );
+                    jl[nj] = (ls, dob * zeta(e.b) - doa * zeta(e.a));
                     nj += 1;
                 }
             }
@@ -760,13 +789,13 @@ impl Model {
         let mut out = vec![f64::NAN; self.n_nodes];
         let (s, _) = self.scale_floor(theta);
         let xref = xi.map_or(0.0, |x| {
-            x[self.ref_active] * s * self.omega_unit[self.ref_active]
+            x[self.ref_active] * self.omega(self.ref_active, s).0
         });
         for (k, &node) in self.active.iter().enumerate() {
             let mut v = self.layout.vel[k].map_or(0.0, |i| theta[i]);
             if let (Some(x), true) = (xi, self.eta_posthoc()) {
                 if k != self.ref_active {
-                    v += -x[k] * s * self.omega_unit[k] + xref;
+                    v += -x[k] * self.omega(k, s).0 + xref;
                 }
             }
             out[node] = v;
