@@ -33,6 +33,10 @@ pub struct BenchArgs {
     /// for `velmap map` under `/usr/bin/time -v`. Uses `--seed`.
     #[arg(long)]
     pub write_muse_like: Option<std::path::PathBuf>,
+    /// Spaxels along x and along y of the `--write-muse-like` cube (a cut-down cube for quick
+    /// profiling: 30 gives 900 spaxels, 33 MB). Default 300 (MUSE WFM).
+    #[arg(long, default_value_t = 300)]
+    pub muse_spaxels: usize,
     /// Instead of the stage table: map the mock (anchors, iterative), then time the graph of
     /// every pair within each patch on top of the default edge sets (`velmap fit
     /// --within-patch`'s edges; about 9 (N/9)² pairs, 10-20 CPU-minutes on paper-2d), with
@@ -44,7 +48,15 @@ pub struct BenchArgs {
 pub fn run(args: BenchArgs) -> velmap::Result<()> {
     let log = |s: &str| eprintln!("bench: {s}");
     if let Some(p) = &args.write_muse_like {
-        velmap::bench::write_muse_like(&velmap::bench::MuseLikeConfig::default(), args.seed, p)?;
+        if args.muse_spaxels == 0 {
+            return Err(velmap::Error::config("--muse-spaxels must be at least 1"));
+        }
+        let cfg = velmap::bench::MuseLikeConfig {
+            nx: args.muse_spaxels,
+            ny: args.muse_spaxels,
+            ..Default::default()
+        };
+        velmap::bench::write_muse_like(&cfg, args.seed, p)?;
         println!("wrote {}", p.display());
         return Ok(());
     }

@@ -232,8 +232,7 @@ impl Smoother for IterativeSmoother {
         &self.grid
     }
 
-    fn eval_u(&self, u: f64) -> Option<f64> {
-        let (k, f) = self.grid.locate(u)?;
+    fn eval_at(&self, u: f64, k: usize, f: f64) -> Option<f64> {
         if self.grid.coverage(k, f) <= 0.0 {
             return None;
         }

@@ -201,9 +201,46 @@ pub trait Smoother: Send + Sync + std::fmt::Debug {
     /// The data grid the model was built on.
     fn grid(&self) -> &LogGrid;
 
+    /// The model at grid coordinate `u` (pixel units, see [`LogGrid`]) in the interval
+    /// `(k, f)` that [`LogGrid::locate`] gives for `u`; `None` where the coverage is 0.
+    fn eval_at(&self, u: f64, k: usize, f: f64) -> Option<f64>;
+
     /// The model at grid coordinate `u` (pixel units, see [`LogGrid`]); `None` where the
     /// coverage is 0.
-    fn eval_u(&self, u: f64) -> Option<f64>;
+    fn eval_u(&self, u: f64) -> Option<f64> {
+        let (k, f) = self.grid().locate(u)?;
+        self.eval_at(u, k, f)
+    }
+
+    /// The model and its coverage at the increasing coordinates `u` (any spacing), written to
+    /// `out` (NaN where the coverage is 0) and `cov` (same length as `u`): [`Self::eval_u`]
+    /// and [`Self::coverage_u`] point by point, locating each point by a walk from the
+    /// previous one ([`LogGrid::locate_from`]) instead of a binary search.
+    fn eval_u_increasing(&self, u: &[f64], out: &mut [f64], cov: &mut [f64]) {
+        let g = self.grid();
+        let mut hint = 0;
+        for ((&ui, o), c) in u.iter().zip(out.iter_mut()).zip(cov.iter_mut()) {
+            match g.locate_from(ui, hint) {
+                Some((k, f)) => {
+                    hint = k;
+                    match self.eval_at(ui, k, f) {
+                        Some(v) => {
+                            *o = v;
+                            *c = g.coverage(k, f);
+                        }
+                        None => {
+                            *o = f64::NAN;
+                            *c = 0.0;
+                        }
+                    }
+                }
+                None => {
+                    *o = f64::NAN;
+                    *c = 0.0;
+                }
+            }
+        }
+    }
 
     /// The coverage at `u` (see the module docs), in [0, 1].
     fn coverage_u(&self, u: f64) -> f64 {
@@ -357,6 +394,30 @@ impl LogGrid {
         Some((k, (u - self.u[k]) / (self.u[k + 1] - self.u[k])))
     }
 
+    /// [`Self::locate`] by a walk from pixel `hint` (the interval of a nearby earlier point):
+    /// the same `(k, f)`, in O(distance) instead of O(log n) on a non-uniform grid.
+    #[inline]
+    pub fn locate_from(&self, u: f64, hint: usize) -> Option<(usize, f64)> {
+        if self.uniform {
+            return self.locate(u);
+        }
+        let n = self.u.len();
+        if !(u >= self.u[0] && u <= self.u[n - 1]) {
+            return None;
+        }
+        let mut k = hint.min(n - 1);
+        while self.u[k] > u {
+            k -= 1;
+        }
+        while k + 1 < n && self.u[k + 1] <= u {
+            k += 1;
+        }
+        if k >= n - 1 {
+            return Some((n - 1, 0.0));
+        }
+        Some((k, (u - self.u[k]) / (self.u[k + 1] - self.u[k])))
+    }
+
     /// The coverage in interval `(k, f)`: `(1 − f)·[k usable] + f·[k+1 usable]`.
     #[inline]
     pub fn coverage(&self, k: usize, f: f64) -> f64 {
@@ -404,8 +465,8 @@ impl Smoother for SmoothModel {
     fn grid(&self) -> &LogGrid {
         self.inner().grid()
     }
-    fn eval_u(&self, u: f64) -> Option<f64> {
-        self.inner().eval_u(u)
+    fn eval_at(&self, u: f64, k: usize, f: f64) -> Option<f64> {
+        self.inner().eval_at(u, k, f)
     }
     fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
         match self {

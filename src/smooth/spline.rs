@@ -128,8 +128,7 @@ impl Smoother for SplineSmoother {
         &self.grid
     }
 
-    fn eval_u(&self, u: f64) -> Option<f64> {
-        let (k, f) = self.grid.locate(u)?;
+    fn eval_at(&self, u: f64, k: usize, f: f64) -> Option<f64> {
         if self.grid.coverage(k, f) <= 0.0 {
             return None;
         }

@@ -316,7 +316,11 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
     let model = SmoothModel::build(grid, &flux, &weight, smooth)?;
     let mut m = vec![0.0; n + 1];
     let mut cov = vec![0.0; n];
-    model.eval_u_uniform(0.0, 1.0, &mut m[..n], &mut cov);
+    if model.grid().uniform {
+        model.eval_u_uniform(0.0, 1.0, &mut m[..n], &mut cov);
+    } else {
+        model.eval_u_increasing(&model.grid().u, &mut m[..n], &mut cov);
+    }
     let mut usable_px = vec![0.0; n + 1];
     let (mut wb, mut wbb) = (vec![0.0; n], vec![0.0; n]);
     for i in 0..n {
@@ -774,15 +778,13 @@ impl Direction<'_> {
             );
         } else {
             for i in lo..hi {
-                let u = gs.u_of_ln(gt.ln_of(i) - q);
-                let v = self.src.model.eval_u(u).unwrap_or(f64::NAN);
-                buf.val[i] = v;
-                buf.cov[i] = if v.is_nan() {
-                    0.0
-                } else {
-                    self.src.model.coverage_u(u)
-                };
+                buf.u[i] = gs.u_of_ln(gt.ln_of(i) - q);
             }
+            self.src.model.eval_u_increasing(
+                &buf.u[lo..hi],
+                &mut buf.val[lo..hi],
+                &mut buf.cov[lo..hi],
+            );
         }
     }
 
@@ -822,8 +824,9 @@ impl Direction<'_> {
     /// at its own pixels (precomputed) interpolated linearly to the shifted positions, with
     /// the same coverage as [`Self::fill`]; at the edge of a gap (one bracketing pixel
     /// usable) the value of the usable one. Only used to pick the bracket; the refinement
-    /// evaluates the model exactly. Where the grids are not log-uniform with one step, the
-    /// exact model instead.
+    /// evaluates the model exactly. Where the grids are not log-uniform with one step (MUSE's
+    /// linear λ), the same interpolation with each target pixel's own source interval and
+    /// fraction (located by a walk), a gather instead of contiguous slices.
     fn coarse_r(
         &self,
         dv: f64,
@@ -835,22 +838,38 @@ impl Direction<'_> {
     ) {
         let gs = self.src.grid();
         let gt = self.tgt.grid();
-        if !(gs.uniform && gt.uniform && (gt.h / gs.h - 1.0).abs() < 1e-9) {
-            self.fill(dv, lo, hi, buf);
-            self.weights_from_fill(lo, hi, false, buf);
+        let q = self.sign * (dv / C_KMS).ln_1p();
+        let (s, t) = (self.src, self.tgt);
+        if !self.one_log_step() {
+            // The same interpolation with a per-pixel interval and phase (a gather).
+            let mut hint = 0;
+            for i in lo..hi {
+                let u = gs.u_of_ln(gt.ln_of(i) - q);
+                let (c, a) = match gs.locate_from(u, hint) {
+                    Some((k, f)) => {
+                        hint = k;
+                        let g = 1.0 - f;
+                        (
+                            g * s.usable_px[k] + f * s.usable_px[k + 1],
+                            (g * s.coarse_l[k] + f * s.coarse_r[k]) - s.flux_ref,
+                        )
+                    }
+                    None => (0.0, 0.0),
+                };
+                buf.c[i] = c;
+                buf.a[i] = a;
+            }
             for (o, &(blo, bhi)) in out.iter_mut().zip(&self.bins) {
                 *o = self.sums(blo, bhi, buf).r(min_pixels);
             }
             return;
         }
-        let q = self.sign * (dv / C_KMS).ln_1p();
         let u_start = (gt.ln_of(lo) - q - gs.x0) / gs.h;
         let n = gs.len() as i64;
         let k0f = u_start.floor();
         let f = u_start - k0f;
         // Source pixel p = i + off for target pixel i; only 0 <= p < n has coverage.
         let off = k0f as i64 - lo as i64;
-        let (s, t) = (self.src, self.tgt);
         for (o, &(blo, bhi)) in out.iter_mut().zip(&self.bins) {
             let i0 = (blo as i64).max(-off).min(bhi as i64) as usize;
             let i1 = (bhi as i64).min(n - off).max(i0 as i64) as usize;
@@ -874,6 +893,73 @@ impl Direction<'_> {
                 Sums::default()
             };
             *o = sums.r(min_pixels);
+        }
+    }
+
+    /// Both grids log-uniform with the same step: the coarse grid's interpolation runs over
+    /// contiguous slices and picks the bracket alone (see [`Self::search`]).
+    fn one_log_step(&self) -> bool {
+        let (gs, gt) = (self.src.grid(), self.tgt.grid());
+        gs.uniform && gt.uniform && (gt.h / gs.h - 1.0).abs() < 1e-9
+    }
+
+    /// From coarse grid point `g` of bin `j`, climb the exact r (coverage weights, the
+    /// model evaluated exactly at the trial shifts `v0 + g·step`) to a grid point whose
+    /// neighbours are not higher: the grid point the exact coarse grid's maximum would give
+    /// when it is the local maximum nearest the interpolated one.
+    #[allow(clippy::too_many_arguments)]
+    fn climb(
+        &self,
+        j: usize,
+        g: usize,
+        v0: f64,
+        step: f64,
+        ng: usize,
+        min_pixels: usize,
+        buf: &mut Work,
+    ) -> usize {
+        let r_at = |g: usize, buf: &mut Work| {
+            let r = self.r_bin(j, v0 + g as f64 * step, false, buf, min_pixels);
+            if r.is_finite() {
+                r
+            } else {
+                f64::NEG_INFINITY
+            }
+        };
+        let mut g = g;
+        let mut rg = r_at(g, buf);
+        let mut left = if g > 0 {
+            r_at(g - 1, buf)
+        } else {
+            f64::NEG_INFINITY
+        };
+        let mut right = if g + 1 < ng {
+            r_at(g + 1, buf)
+        } else {
+            f64::NEG_INFINITY
+        };
+        loop {
+            if left > rg && left >= right {
+                right = rg;
+                rg = left;
+                g -= 1;
+                left = if g > 0 {
+                    r_at(g - 1, buf)
+                } else {
+                    f64::NEG_INFINITY
+                };
+            } else if right > rg {
+                left = rg;
+                rg = right;
+                g += 1;
+                right = if g + 1 < ng {
+                    r_at(g + 1, buf)
+                } else {
+                    f64::NEG_INFINITY
+                };
+            } else {
+                return g;
+            }
         }
     }
 
@@ -936,12 +1022,19 @@ impl Direction<'_> {
             }
         }
         let mut out = Vec::with_capacity(nb);
+        let climb = !self.one_log_step();
         for (j, &(_, g0)) in best.iter().enumerate() {
             if g0 == usize::MAX {
                 out.push((None, false));
                 continue;
             }
-            let mut g = g0;
+            // Off a single log step the interpolation is coarser (up to ~1.5 pixel-units per
+            // interval on a linear-λ grid): the exact r decides the bracket's centre.
+            let mut g = if climb {
+                self.climb(j, g0, v0, step, ng, cfg.min_pixels, buf)
+            } else {
+                g0
+            };
             let mut res = (None, false);
             // If the refined maximum sits on a bracket end, move the bracket one step that
             // way (the coarse grid is approximate) — at most a few times.
@@ -986,6 +1079,8 @@ struct Work {
     cov: Vec<f64>,
     /// Fixed pixel weights (0 or 1) used instead of `cov` during a refinement.
     fix: Vec<f64>,
+    /// Source grid coordinate of each shifted target pixel (non-uniform grids).
+    u: Vec<f64>,
     /// Coverage weight per pixel for the sums (`cov` or `fix`).
     c: Vec<f64>,
     /// `model − src.flux_ref` per pixel (0 where c = 0).
@@ -998,6 +1093,7 @@ impl Work {
             val: vec![f64::NAN; n],
             cov: vec![0.0; n],
             fix: vec![0.0; n],
+            u: vec![0.0; n],
             c: vec![0.0; n],
             a: vec![0.0; n],
         }
