@@ -62,6 +62,58 @@ fn tap_sums2_body(taps: &[f64], a: &[f64], w: &[f64], num: &mut [f64], den: &mut
     }
 }
 
+/// The kernel between the pixels of a non-uniform grid, K(u_i − u_j) for the j within the
+/// cut of each pixel i, in the order [`IterativeSmoother::sums_general`] sums them at u = u_i
+/// (j = i, i − 1, … then i + 1, …): computed once per spectrum, so that each iteration's
+/// pixel sums are the same numbers as [`IterativeSmoother::sums_general`]'s without an `exp`
+/// per tap.
+struct PixelTaps {
+    /// Pixel i's taps are `k[off[i]..off[i + 1]]`.
+    off: Vec<usize>,
+    /// Number of taps j ≤ i (scanned downwards from i) of each pixel.
+    left: Vec<usize>,
+    /// Kernel values.
+    k: Vec<f64>,
+}
+
+impl PixelTaps {
+    fn new(s: &IterativeSmoother) -> Self {
+        let u = &s.grid.u;
+        let n = u.len();
+        let (mut off, mut left, mut k) = (vec![0], Vec::with_capacity(n), Vec::new());
+        for i in 0..n {
+            let mut j = i as i64;
+            while j >= 0 && u[i] - u[j as usize] <= s.cut {
+                k.push(s.kern(u[i] - u[j as usize]));
+                j -= 1;
+            }
+            left.push((i as i64 - j) as usize);
+            let mut j = i + 1;
+            while j < n && u[j] - u[i] <= s.cut {
+                k.push(s.kern(u[j] - u[i]));
+                j += 1;
+            }
+            off.push(k.len());
+        }
+        PixelTaps { off, left, k }
+    }
+
+    /// Σ_j K(u_i − u_j) x_j for an unpadded `x` (same order as `sums_general`).
+    #[inline]
+    fn sum(&self, i: usize, x: &[f64]) -> f64 {
+        let taps = &self.k[self.off[i]..self.off[i + 1]];
+        let (l, r) = taps.split_at(self.left[i]);
+        let mut acc = 0.0;
+        for (t, &kt) in l.iter().enumerate() {
+            acc += kt * x[i - t];
+        }
+        for (t, &kt) in r.iter().enumerate() {
+            acc += kt * x[i + 1 + t];
+        }
+        acc
+    }
+}
+
 /// The iterative smoother's result: the accumulated residuals and the kernel.
 #[derive(Debug, Clone)]
 pub struct IterativeSmoother {
@@ -110,9 +162,10 @@ impl IterativeSmoother {
         // R^{(0)} = F.
         let mut r = f.clone();
         let mut sm = vec![0.0; n];
+        let taps = (!s.grid.uniform).then(|| PixelTaps::new(&s));
         // 1 / Σ_j K w_j at the usable pixels (0 elsewhere).
         let inv_den: Vec<f64> = s
-            .pixel_sums_den()
+            .pixel_sums_den(taps.as_ref())
             .iter()
             .zip(&s.grid.usable)
             .map(|(&d, &u)| if u { 1.0 / d } else { 0.0 })
@@ -121,7 +174,7 @@ impl IterativeSmoother {
             for i in 0..n {
                 s.a_pad[s.pad + i] = s.w_pad[s.pad + i] * r[i];
             }
-            s.pixel_smooth(&inv_den, &mut sm);
+            s.pixel_smooth(taps.as_ref(), &inv_den, &mut sm);
             // f = 0 and sm = 0 (inv_den = 0) where not usable: r stays 0 there.
             for ((ri, &fi), &si) in r.iter_mut().zip(&f).zip(&sm) {
                 *ri += fi - si;
@@ -147,16 +200,18 @@ impl IterativeSmoother {
         }
     }
 
-    /// Σ_j K(u_i − u_j) w_j at every pixel.
-    fn pixel_sums_den(&self) -> Vec<f64> {
+    /// Σ_j K(u_i − u_j) w_j at every pixel (`taps`: the pixel-to-pixel kernel of a
+    /// non-uniform grid, `None` on a uniform one).
+    fn pixel_sums_den(&self, taps: Option<&PixelTaps>) -> Vec<f64> {
         let n = self.grid.len();
         let mut den = vec![0.0; n];
-        if self.grid.uniform {
-            self.integer_smooth(&self.w_pad, &mut den);
-        } else {
-            for (i, d) in den.iter_mut().enumerate() {
-                if self.grid.usable[i] {
-                    *d = self.sums_general(self.grid.u[i], i).1;
+        match taps {
+            None => self.integer_smooth(&self.w_pad, &mut den),
+            Some(t) => {
+                for (i, d) in den.iter_mut().enumerate() {
+                    if self.grid.usable[i] {
+                        *d = t.sum(i, &self.w_pad[self.pad..]);
+                    }
                 }
             }
         }
@@ -164,18 +219,22 @@ impl IterativeSmoother {
     }
 
     /// Smooth the current `a_pad` (= w R) onto the pixels: out_i = Σ K a · inv_den_i
-    /// (`inv_den` = 1 / Σ K w at the usable pixels, 0 elsewhere).
-    fn pixel_smooth(&self, inv_den: &[f64], out: &mut [f64]) {
+    /// (`inv_den` = 1 / Σ K w at the usable pixels, 0 elsewhere; `taps` as in
+    /// [`Self::pixel_sums_den`]).
+    fn pixel_smooth(&self, taps: Option<&PixelTaps>, inv_den: &[f64], out: &mut [f64]) {
         let n = self.grid.len();
-        if self.grid.uniform {
-            self.integer_smooth(&self.a_pad, out);
-            for (o, &id) in out[..n].iter_mut().zip(&inv_den[..n]) {
-                *o *= id;
+        match taps {
+            None => {
+                self.integer_smooth(&self.a_pad, out);
+                for (o, &id) in out[..n].iter_mut().zip(&inv_den[..n]) {
+                    *o *= id;
+                }
             }
-        } else {
-            for i in 0..n {
-                if self.grid.usable[i] {
-                    out[i] = self.sums_general(self.grid.u[i], i).0 * inv_den[i];
+            Some(t) => {
+                for i in 0..n {
+                    if self.grid.usable[i] {
+                        out[i] = t.sum(i, &self.a_pad[self.pad..]) * inv_den[i];
+                    }
                 }
             }
         }
