@@ -1,7 +1,8 @@
 //! Golden outputs that guard every optimisation of the hot loops (smoothing, pair
 //! estimates, the map pipeline): velocities of a small deterministic mock map with both
-//! smoothers, and one pair estimate on the real spectra in tests/data, compared with stored
-//! values to [`TOL_KMS`].
+//! smoothers, of a small MUSE-like cube (linear-λ grid, the non-log-uniform paths), and one
+//! pair estimate on the real spectra in tests/data, compared with stored values to
+//! [`TOL_KMS`].
 //!
 //! The stored values are in `tests/data/golden/`. After a change that is *meant* to change
 //! results, regenerate them with
@@ -85,7 +86,11 @@ fn map_rows(kind: SmoothingKind) -> Vec<(String, f64)> {
         },
         ..MapConfig::default()
     };
-    let map = run_map(&mock.cube, &cfg, &NoProgress).unwrap();
+    rows_of(&run_map(&mock.cube, &cfg, &NoProgress).unwrap())
+}
+
+/// Rows of a map as stored in the golden files.
+fn rows_of(map: &velmap::technique::LocalMap) -> Vec<(String, f64)> {
     let mut rows = Vec::new();
     for s in &map.spaxels {
         let id = format!("{},{}", s.x, s.y);
@@ -94,6 +99,26 @@ fn map_rows(kind: SmoothingKind) -> Vec<(String, f64)> {
         rows.push((format!("nbins[{id}]"), s.n_bins_pass as f64));
     }
     rows
+}
+
+/// A 12 × 12-spaxel MUSE-like cube (3681 linear air wavelengths 4750-9350 Å, seed 1), written
+/// by `velmap::bench::write_muse_like` and read back: its grid is not log-uniform, so the map
+/// runs the gathered coarse search, its exact climb and the walking evaluation. The stored
+/// values were blessed with code whose `pairs.csv` on this cube (and on the 30 × 30 one) is
+/// identical to that of the estimator before those fast paths (exact coarse grid).
+#[test]
+fn golden_map_muse_like_linear_grid() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("muse12.fits");
+    let cfg = velmap::bench::MuseLikeConfig {
+        nx: 12,
+        ny: 12,
+        ..Default::default()
+    };
+    velmap::bench::write_muse_like(&cfg, 1, &path).unwrap();
+    let cube = velmap::cube::read(&path).unwrap();
+    let map = run_map(&cube, &MapConfig::default(), &NoProgress).unwrap();
+    check_or_bless("map_muse_like.txt", &rows_of(&map));
 }
 
 #[test]
