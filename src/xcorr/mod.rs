@@ -788,6 +788,29 @@ impl Direction<'_> {
         }
     }
 
+    /// `buf.cov` over `lo..hi` as [`Self::fill`] leaves it wherever it is ≥ 1 (all the
+    /// refinement's fixed pixel set needs). Off a single log step only the coverage is
+    /// computed, without the model: where the coverage is ≥ 1 the pixel's own kernel weight
+    /// makes Σ K w > 0, so the model exists and [`Self::fill`] gives the same coverage.
+    fn fill_for_cover(&self, dv: f64, lo: usize, hi: usize, buf: &mut Work) {
+        if self.one_log_step() {
+            return self.fill(dv, lo, hi, buf);
+        }
+        let q = self.sign * (dv / C_KMS).ln_1p();
+        let (gs, gt) = (self.src.grid(), self.tgt.grid());
+        let mut hint = 0;
+        for i in lo..hi {
+            let u = gs.u_of_ln(gt.ln_of(i) - q);
+            buf.cov[i] = match gs.locate_from(u, hint) {
+                Some((k, f)) => {
+                    hint = k;
+                    gs.coverage(k, f)
+                }
+                None => 0.0,
+            };
+        }
+    }
+
     /// Set the sums' inputs `buf.c`, `buf.a` over `lo..hi` from a filled buffer, with the
     /// coverage `buf.cov` or, with `fixed`, the refinement's fixed 0/1 weights `buf.fix`.
     fn weights_from_fill(&self, lo: usize, hi: usize, fixed: bool, buf: &mut Work) {
@@ -976,11 +999,11 @@ impl Direction<'_> {
         buf: &mut Work,
     ) -> Option<(f64, f64)> {
         let (blo, bhi) = self.bins[j];
-        self.fill(a, blo, bhi, buf);
+        self.fill_for_cover(a, blo, bhi, buf);
         for i in blo..bhi {
             buf.fix[i] = if buf.cov[i] >= 1.0 { 1.0 } else { 0.0 };
         }
-        self.fill(b, blo, bhi, buf);
+        self.fill_for_cover(b, blo, bhi, buf);
         for i in blo..bhi {
             if buf.cov[i] < 1.0 {
                 buf.fix[i] = 0.0;
