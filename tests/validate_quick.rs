@@ -2,6 +2,8 @@
 //! S/N(0) = 50 every pair fits and the rotation curve comes back unbiased; the result does not
 //! depend on the thread count.
 
+mod common;
+
 use velmap::mock::load_mock;
 use velmap::smooth::SmoothingKind;
 use velmap::validate::{paper_1d, requirements, Paper1dConfig};
@@ -65,25 +67,9 @@ fn validation_does_not_depend_on_the_thread_count() {
     assert_eq!(key(&a), key(&b));
 }
 
-/// A small 2-D mock: a hexagon of radius 9 spaxels (~210 spaxels) with the paper-2d disc and
-/// a compact S/N profile (scale 8 spaxels: S/N from S/N(0) down to about S/N(0)/4 at the
-/// vertices), one population.
+/// A small 2-D mock ([`common::mocks::small_hexagon_config`]), two seeds, iterative smoothing.
 fn small_2d(snr0: f64) -> velmap::validate::paper2d::Paper2dConfig {
-    use velmap::mock::config::Layout;
-    let mut m = load_mock("paper-2d").unwrap();
-    m.layout = Layout::Hexagon {
-        nx: 21,
-        ny: 21,
-        centre_x: 10,
-        centre_y: 10,
-        hex_radius_spaxels: 9.0,
-        hex_orient_deg: 0.0,
-    };
-    m.defects.dead_fibres.clear();
-    m.snr.snr0 = snr0;
-    m.snr.rc_spaxels = 8.0;
-    m.flux.scale_length_spaxels = 8.0;
-    m.population.outer_template = String::new();
+    let m = common::mocks::small_hexagon_config(snr0);
     let mut cfg = velmap::validate::paper2d::Paper2dConfig::new(m);
     cfg.seeds = 2;
     cfg.smoothings = vec![SmoothingKind::Iterative];

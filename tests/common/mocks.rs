@@ -1,11 +1,16 @@
 //! Small mocks shared by the pipeline tests.
 use velmap::mock::config::Layout;
-use velmap::mock::{load_mock, simulate, Mock};
+use velmap::mock::{load_mock, simulate, Mock, MockConfig};
 
 /// A small hexagon (radius 9 spaxels, ~210 spaxels on a 21 × 21 grid) with the paper-2d disc,
 /// a compact S/N and light profile (scale 8 spaxels, so the footprint spans S/N(0) down to
 /// about S/N(0)/6) and one population (this checks the machinery, not template mismatch).
 pub fn small_hexagon(snr0: f64, seed: u64) -> Mock {
+    simulate(&small_hexagon_config(snr0), seed, None).unwrap()
+}
+
+/// The configuration of [`small_hexagon`].
+pub fn small_hexagon_config(snr0: f64) -> MockConfig {
     let mut cfg = load_mock("paper-2d").unwrap();
     cfg.layout = Layout::Hexagon {
         nx: 21,
@@ -20,5 +25,5 @@ pub fn small_hexagon(snr0: f64, seed: u64) -> Mock {
     cfg.snr.rc_spaxels = 8.0;
     cfg.flux.scale_length_spaxels = 8.0;
     cfg.population.outer_template = String::new();
-    simulate(&cfg, seed, None).unwrap()
+    cfg
 }
