@@ -644,12 +644,31 @@ fn coarse_sums(f: f64, ra: f64, src: [&[f64]; 4], tw: &[f64], twb: &[f64], twbb:
             sums_add(&mut acc, ln, c, a, tw[i], twb[i], twbb[i]);
         }
     }
-    for i in nch * LANES..len {
+    coarse_tail(&mut acc, nch * LANES, f, ra, src, tw, twb, twbb);
+    sums_total(&acc)
+}
+
+/// The pixels `from..` past the last whole lane chunk of a coarse sum, added to lane 0 (shared
+/// by the portable and AVX2 kernels, so both give the same bits).
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn coarse_tail(
+    acc: &mut [[f64; LANES]; 7],
+    from: usize,
+    f: f64,
+    ra: f64,
+    src: [&[f64]; 4],
+    tw: &[f64],
+    twb: &[f64],
+    twbb: &[f64],
+) {
+    let [l, r, u0, u1] = src;
+    let g = 1.0 - f;
+    for i in from..tw.len() {
         let c = g * u0[i] + f * u1[i];
         let a = (g * l[i] + f * r[i]) - ra;
-        sums_add(&mut acc, 0, c, a, tw[i], twb[i], twbb[i]);
+        sums_add(acc, 0, c, a, tw[i], twb[i], twbb[i]);
     }
-    sums_total(&acc)
 }
 
 /// [`coarse_sums`] with AVX2 intrinsics, the same arithmetic lane by lane.
@@ -692,11 +711,7 @@ unsafe fn coarse_sums_avx2(
         st.add(cv, av, tv, tbv, tbbv);
     }
     let mut acc = st.lanes();
-    for i in nch * LANES..len {
-        let c = g * u0[i] + f * u1[i];
-        let a = (g * l[i] + f * r[i]) - ra;
-        sums_add(&mut acc, 0, c, a, tw[i], twb[i], twbb[i]);
-    }
+    coarse_tail(&mut acc, nch * LANES, f, ra, src, tw, twb, twbb);
     sums_total(&acc)
 }
 
