@@ -62,16 +62,225 @@ fn tap_sums2_body(taps: &[f64], a: &[f64], w: &[f64], num: &mut [f64], den: &mut
     }
 }
 
-/// The kernel between the pixels of a non-uniform grid, K(u_i − u_j) for the j within the
-/// cut of each pixel i, in the order [`IterativeSmoother::sums_general`] sums them at u = u_i
-/// (j = i, i − 1, … then i + 1, …): computed once per spectrum, so that each iteration's
-/// pixel sums are the same numbers as [`IterativeSmoother::sums_general`]'s without an `exp`
+/// Lanes of the kernel sums off a uniform grid: tap t of a window (pixel `jlo + t`) goes to
+/// lane t mod 4, the lanes are added in order at the end, so the loops vectorise and every
+/// evaluation of the same point gives the same bits.
+const LANES: usize = 4;
+
+/// ln 2 in two parts (Cody–Waite): `LN2_HI` has 32 significant bits, so k · `LN2_HI` is exact.
+const LN2_HI: f64 = 6.931_471_803_691_238e-1;
+const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+/// 1.5 · 2^52: adding it rounds to an integer, which then sits in the low mantissa bits.
+const EXP_SHIFT: f64 = 6_755_399_441_055_744.0;
+/// Smallest argument of [`exp_neg`] (smaller ones are clamped to it).
+const EXP_MIN: f64 = -700.0;
+/// Degree of the Taylor polynomial of [`exp_neg`].
+const EXP_DEG: usize = 13;
+/// 1 / i!, i = 0..=[`EXP_DEG`].
+const EXP_C: [f64; EXP_DEG + 1] = {
+    let mut c = [1.0f64; EXP_DEG + 1];
+    let mut i = 1;
+    while i <= EXP_DEG {
+        c[i] = c[i - 1] / i as f64;
+        i += 1;
+    }
+    c
+};
+
+/// e^x for x ≤ 0 in plain multiplications and additions, so that it vectorises (a libm
+/// `exp` call per kernel tap was most of the time of an exact evaluation off a log-uniform
+/// grid). x = k ln 2 + r with k = round(x / ln 2), |r| ≤ ln 2 / 2 ([`LN2_HI`], [`LN2_LO`]),
+/// e^r by its Taylor polynomial of degree 13 (truncation error below 5e-18, Horner), times
+/// 2^k written into the exponent bits. x is clamped to ≥ −700 (the kernel never needs less
+/// than e^−200). Within 1 ulp of libm's e^x (tested). [`window_sums_avx2`] does the
+/// same operations four at a time (same bits).
+#[inline(always)]
+fn exp_neg(x: f64) -> f64 {
+    let x = x.max(EXP_MIN);
+    let t = x * std::f64::consts::LOG2_E + EXP_SHIFT;
+    let kf = t - EXP_SHIFT;
+    let r = (x - kf * LN2_HI) - kf * LN2_LO;
+    let mut p = EXP_C[EXP_DEG];
+    for &c in EXP_C[..EXP_DEG].iter().rev() {
+        p = p * r + c;
+    }
+    // k = t − SHIFT as an integer (two's complement in the low bits), −1010 ≤ k ≤ 0.
+    let k = t.to_bits().wrapping_sub(EXP_SHIFT.to_bits());
+    p * f64::from_bits(k.wrapping_add(1023) << 52)
+}
+
+/// The truncated Gaussian kernel K(d) = exp(−d² / 2Δ²) for |d| ≤ `cut`, 0 beyond
+/// (`inv2d2` = 1 / 2Δ²); branch-free.
+#[inline(always)]
+fn kernel(d: f64, cut: f64, inv2d2: f64) -> f64 {
+    let e = exp_neg(-d * d * inv2d2);
+    if d.abs() <= cut {
+        e
+    } else {
+        0.0
+    }
+}
+
+/// Σ_j K(u − u_j) a_j and Σ_j K(u − u_j) w_j over the window `jlo..jhi` (the pixels within
+/// the cut of `u`, [`IterativeSmoother::window_from`]), in [`LANES`] partial sums. `up` = the
+/// smoother's `u_pad`, `a`, `w` = its padded arrays from pixel 0 (each with at least
+/// `LANES − 1` values past the last pixel, where K or the value is 0). With AVX2 where the
+/// CPU has it, the same arithmetic lane by lane (no fused multiply-add), so the same bits.
+#[inline]
+fn window_sums(
+    u: f64,
+    (jlo, jhi): (usize, usize),
+    up: &[f64],
+    a: &[f64],
+    w: &[f64],
+    cut: f64,
+    inv2d2: f64,
+) -> (f64, f64) {
+    let end = jlo + (jhi - jlo).div_ceil(LANES) * LANES;
+    let (up, a, w) = (&up[jlo..end], &a[jlo..end], &w[jlo..end]);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above); the slices have equal
+            // lengths, a multiple of LANES.
+            return unsafe { window_sums_avx2(u, up, a, w, cut, inv2d2) };
+        }
+    }
+    window_sums_lanes(u, up, a, w, cut, inv2d2)
+}
+
+/// [`window_sums`] in portable code over whole chunks of [`LANES`] pixels (the slices'
+/// common length is a multiple of it).
+fn window_sums_lanes(
+    u: f64,
+    up: &[f64],
+    a: &[f64],
+    w: &[f64],
+    cut: f64,
+    inv2d2: f64,
+) -> (f64, f64) {
+    let (mut num, mut den) = ([0.0; LANES], [0.0; LANES]);
+    for ((uu, aa), ww) in up
+        .chunks_exact(LANES)
+        .zip(a.chunks_exact(LANES))
+        .zip(w.chunks_exact(LANES))
+    {
+        for l in 0..LANES {
+            let e = kernel(u - uu[l], cut, inv2d2);
+            num[l] += e * aa[l];
+            den[l] += e * ww[l];
+        }
+    }
+    (lanes_total(&num), lanes_total(&den))
+}
+
+/// [`window_sums`] with AVX2 intrinsics ([`kernel`] and [`exp_neg`] four lanes at a time).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn window_sums_avx2(
+    u: f64,
+    up: &[f64],
+    a: &[f64],
+    w: &[f64],
+    cut: f64,
+    inv2d2: f64,
+) -> (f64, f64) {
+    use std::arch::x86_64::*;
+    let set = _mm256_set1_pd;
+    let (uv, cutv, iv) = (set(u), set(cut), set(inv2d2));
+    let (xmin, log2e, shift) = (set(EXP_MIN), set(std::f64::consts::LOG2_E), set(EXP_SHIFT));
+    let (hi, lo) = (set(LN2_HI), set(LN2_LO));
+    let bias = _mm256_set1_epi64x(1023);
+    let sign = set(-0.0);
+    let (mut num, mut den) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+    for j in (0..up.len()).step_by(LANES) {
+        // SAFETY: j + 4 <= len for every slice.
+        let (uu, aa, ww) = unsafe {
+            (
+                _mm256_loadu_pd(up.as_ptr().add(j)),
+                _mm256_loadu_pd(a.as_ptr().add(j)),
+                _mm256_loadu_pd(w.as_ptr().add(j)),
+            )
+        };
+        let d = _mm256_sub_pd(uv, uu);
+        // -d * d * inv2d2, as in `kernel`.
+        let x = _mm256_mul_pd(_mm256_mul_pd(_mm256_xor_pd(d, sign), d), iv);
+        let x = _mm256_max_pd(x, xmin);
+        let t = _mm256_add_pd(_mm256_mul_pd(x, log2e), shift);
+        let kf = _mm256_sub_pd(t, shift);
+        let r = _mm256_sub_pd(
+            _mm256_sub_pd(x, _mm256_mul_pd(kf, hi)),
+            _mm256_mul_pd(kf, lo),
+        );
+        let mut p = set(EXP_C[EXP_DEG]);
+        for &c in EXP_C[..EXP_DEG].iter().rev() {
+            p = _mm256_add_pd(_mm256_mul_pd(p, r), set(c));
+        }
+        let k = _mm256_sub_epi64(_mm256_castpd_si256(t), _mm256_castpd_si256(shift));
+        let scale = _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(k, bias)));
+        let e = _mm256_mul_pd(p, scale);
+        let inside = _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_andnot_pd(sign, d), cutv);
+        let e = _mm256_and_pd(e, inside);
+        num = _mm256_add_pd(num, _mm256_mul_pd(e, aa));
+        den = _mm256_add_pd(den, _mm256_mul_pd(e, ww));
+    }
+    let (mut n4, mut d4) = ([0.0; LANES], [0.0; LANES]);
+    // SAFETY: each array holds 4 f64.
+    unsafe {
+        _mm256_storeu_pd(n4.as_mut_ptr(), num);
+        _mm256_storeu_pd(d4.as_mut_ptr(), den);
+    }
+    (lanes_total(&n4), lanes_total(&d4))
+}
+
+/// The lanes added in order.
+#[inline(always)]
+fn lanes_total(x: &[f64; LANES]) -> f64 {
+    let mut s = 0.0;
+    for &v in x {
+        s += v;
+    }
+    s
+}
+
+/// [`Smoother::eval_u_increasing`] of the iterative smoother: each point's kernel window
+/// moved on from the previous point's (u increasing), its sums by [`window_sums`].
+fn eval_increasing(s: &IterativeSmoother, u: &[f64], out: &mut [f64], cov: &mut [f64]) {
+    let g = &s.grid;
+    let (a, w) = (&s.a_pad[s.pad..], &s.w_pad[s.pad..]);
+    let (mut hint, mut win, mut prev) = (0, (0, 0), f64::NEG_INFINITY);
+    for ((&ui, o), c) in u.iter().zip(out.iter_mut()).zip(cov.iter_mut()) {
+        (*o, *c) = (f64::NAN, 0.0);
+        let Some((k, f)) = g.locate_from(ui, hint) else {
+            continue;
+        };
+        hint = k;
+        let cv = g.coverage(k, f);
+        if cv <= 0.0 {
+            continue;
+        }
+        if ui < prev {
+            win = (0, 0);
+        }
+        prev = ui;
+        win = s.window_from(ui, win);
+        let (num, den) = window_sums(ui, win, &s.u_pad, a, w, s.cut, s.inv2d2);
+        if den > 0.0 {
+            (*o, *c) = (num / den, cv);
+        }
+    }
+}
+
+/// The kernel between the pixels of a non-uniform grid, K(u_i − u_j) for the window of each
+/// pixel i in the lane layout of [`window_sums`] at u = u_i (the window padded to whole
+/// chunks of [`LANES`] taps, zeros past its end): computed once per spectrum, so that each
+/// iteration's pixel sums are the same numbers as an evaluation at u_i, without an `exp`
 /// per tap.
 struct PixelTaps {
-    /// Pixel i's taps are `k[off[i]..off[i + 1]]`.
+    /// Pixel i's taps are `k[off[i]..off[i + 1]]`, for the pixels from `jlo[i]` on.
     off: Vec<usize>,
-    /// Number of taps j ≤ i (scanned downwards from i) of each pixel.
-    left: Vec<usize>,
+    /// First pixel of each pixel's window.
+    jlo: Vec<usize>,
     /// Kernel values.
     k: Vec<f64>,
 }
@@ -79,38 +288,34 @@ struct PixelTaps {
 impl PixelTaps {
     fn new(s: &IterativeSmoother) -> Self {
         let u = &s.grid.u;
-        let n = u.len();
-        let (mut off, mut left, mut k) = (vec![0], Vec::with_capacity(n), Vec::new());
-        for i in 0..n {
-            let mut j = i as i64;
-            while j >= 0 && u[i] - u[j as usize] <= s.cut {
-                k.push(s.kern(u[i] - u[j as usize]));
-                j -= 1;
+        let (mut off, mut jlo, mut k) = (vec![0], Vec::with_capacity(u.len()), Vec::new());
+        let mut win = (0, 0);
+        for &ui in u {
+            win = s.window_from(ui, win);
+            let mut j = win.0;
+            while j < win.1 {
+                k.extend((j..j + LANES).map(|j| kernel(ui - s.u_pad[j], s.cut, s.inv2d2)));
+                j += LANES;
             }
-            left.push((i as i64 - j) as usize);
-            let mut j = i + 1;
-            while j < n && u[j] - u[i] <= s.cut {
-                k.push(s.kern(u[j] - u[i]));
-                j += 1;
-            }
+            jlo.push(win.0);
             off.push(k.len());
         }
-        PixelTaps { off, left, k }
+        PixelTaps { off, jlo, k }
     }
 
-    /// Σ_j K(u_i − u_j) x_j for an unpadded `x` (same order as `sums_general`).
+    /// Σ_j K(u_i − u_j) x_j for `x` from pixel 0 with at least `LANES − 1` values past the
+    /// last pixel (the same sum as [`window_sums`] at u = u_i).
     #[inline]
     fn sum(&self, i: usize, x: &[f64]) -> f64 {
         let taps = &self.k[self.off[i]..self.off[i + 1]];
-        let (l, r) = taps.split_at(self.left[i]);
-        let mut acc = 0.0;
-        for (t, &kt) in l.iter().enumerate() {
-            acc += kt * x[i - t];
+        let x = &x[self.jlo[i]..self.jlo[i] + taps.len()];
+        let mut acc = [0.0; LANES];
+        for (kc, xc) in taps.chunks_exact(LANES).zip(x.chunks_exact(LANES)) {
+            for l in 0..LANES {
+                acc[l] += kc[l] * xc[l];
+            }
         }
-        for (t, &kt) in r.iter().enumerate() {
-            acc += kt * x[i + 1 + t];
-        }
-        acc
+        lanes_total(&acc)
     }
 }
 
@@ -130,6 +335,9 @@ pub struct IterativeSmoother {
     a_pad: Vec<f64>,
     /// w_i, zero-padded by `pad` on both sides.
     w_pad: Vec<f64>,
+    /// The pixel coordinates u_i and [`LANES`] values past the last one, beyond the cut of
+    /// every point of the grid (for whole lane chunks of [`window_sums`]).
+    u_pad: Vec<f64>,
 }
 
 impl IterativeSmoother {
@@ -150,8 +358,11 @@ impl IterativeSmoother {
                 f[i] = flux[i];
             }
         }
+        let far = grid.u[n - 1] + cut + 1.0;
+        let u_pad = grid.u.iter().copied().chain([far; LANES]).collect();
         let mut s = IterativeSmoother {
             grid,
+            u_pad,
             delta,
             cut,
             inv2d2,
@@ -191,13 +402,35 @@ impl IterativeSmoother {
         self.delta
     }
 
+    /// K(d) with libm's `exp`, for the taps of a uniform grid (at most 2 T Δ + 1 per
+    /// evaluation, shared by all its points; so the log-uniform results keep the bits they had
+    /// before [`kernel`]). Off a uniform grid every point has its own taps, and [`kernel`]
+    /// computes them.
     #[inline]
-    fn kern(&self, d: f64) -> f64 {
+    fn kern_uniform(&self, d: f64) -> f64 {
         if d.abs() <= self.cut {
             (-d * d * self.inv2d2).exp()
         } else {
             0.0
         }
+    }
+
+    /// The kernel window of `u`: `(jlo, jhi)` with `jlo..jhi` the pixels j with
+    /// |u − u_j| ≤ cut (contiguous, u_j increasing), found by walking up from `from`, a
+    /// window of a point ≤ u (or `(0, 0)`).
+    #[inline(always)]
+    fn window_from(&self, u: f64, from: (usize, usize)) -> (usize, usize) {
+        let g = &self.grid.u;
+        let n = g.len();
+        let (mut jlo, mut jhi) = from;
+        while jlo < n && u - g[jlo] > self.cut {
+            jlo += 1;
+        }
+        jhi = jhi.max(jlo);
+        while jhi < n && -(u - g[jhi]) <= self.cut {
+            jhi += 1;
+        }
+        (jlo, jhi)
     }
 
     /// Σ_j K(u_i − u_j) w_j at every pixel (`taps`: the pixel-to-pixel kernel of a
@@ -243,7 +476,7 @@ impl IterativeSmoother {
     /// Kernel values at integer offsets −M..=M, M = floor(cut).
     fn integer_taps(&self) -> Vec<f64> {
         let m = self.cut.floor() as i64;
-        (-m..=m).map(|d| self.kern(d as f64)).collect()
+        (-m..=m).map(|d| self.kern_uniform(d as f64)).collect()
     }
 
     /// out_i = Σ_d K(d) x_{i+d} over the integer offsets (uniform grid), for a padded `x`
@@ -254,35 +487,6 @@ impl IterativeSmoother {
         let taps = self.integer_taps();
         let base = self.pad - taps.len() / 2;
         tap_sums(&taps, &x_pad[base..], &mut out[..n]);
-    }
-
-    /// (Σ K a, Σ K w) at coordinate `u`, scanning outwards from pixel `k` (general grid).
-    fn sums_general(&self, u: f64, k: usize) -> (f64, f64) {
-        let n = self.grid.len();
-        let (mut num, mut den) = (0.0, 0.0);
-        let mut j = k as i64;
-        while j >= 0 {
-            let d = u - self.grid.u[j as usize];
-            if d > self.cut {
-                break;
-            }
-            let kk = self.kern(d);
-            num += kk * self.a_pad[self.pad + j as usize];
-            den += kk * self.w_pad[self.pad + j as usize];
-            j -= 1;
-        }
-        let mut j = k + 1;
-        while j < n {
-            let d = self.grid.u[j] - u;
-            if d > self.cut {
-                break;
-            }
-            let kk = self.kern(d);
-            num += kk * self.a_pad[self.pad + j];
-            den += kk * self.w_pad[self.pad + j];
-            j += 1;
-        }
-        (num, den)
     }
 }
 
@@ -295,12 +499,31 @@ impl Smoother for IterativeSmoother {
         if self.grid.coverage(k, f) <= 0.0 {
             return None;
         }
-        let (num, den) = self.sums_general(u, k);
+        // The window's start is the first pixel within the cut: from k, walk down.
+        let g = &self.grid.u;
+        let mut jlo = k;
+        while jlo > 0 && u - g[jlo - 1] <= self.cut {
+            jlo -= 1;
+        }
+        let win = self.window_from(u, (jlo, k));
+        let (num, den) = window_sums(
+            u,
+            win,
+            &self.u_pad,
+            &self.a_pad[self.pad..],
+            &self.w_pad[self.pad..],
+            self.cut,
+            self.inv2d2,
+        );
         if den > 0.0 {
             Some(num / den)
         } else {
             None
         }
+    }
+
+    fn eval_u_increasing(&self, u: &[f64], out: &mut [f64], cov: &mut [f64]) {
+        eval_increasing(self, u, out, cov);
     }
 
     fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
@@ -314,7 +537,9 @@ impl Smoother for IterativeSmoother {
         let k0 = k0 as i64;
         let m_lo = (f - self.cut).ceil() as i64;
         let m_hi = (f + self.cut).floor() as i64;
-        let taps: Vec<f64> = (m_lo..=m_hi).map(|m| self.kern(f - m as f64)).collect();
+        let taps: Vec<f64> = (m_lo..=m_hi)
+            .map(|m| self.kern_uniform(f - m as f64))
+            .collect();
         // Points with a data pixel p = k0 + k in 0..n: k in k_lo..k_hi; the others have no
         // coverage.
         let len = out.len() as i64;
@@ -351,6 +576,104 @@ impl Smoother for IterativeSmoother {
                 num[k] = f64::NAN;
                 den[k] = 0.0;
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Distance in units in the last place between two positive finite doubles.
+    fn ulps(a: f64, b: f64) -> u64 {
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    #[test]
+    fn exp_neg_within_one_ulp_of_libm() {
+        let mut worst = 0;
+        for i in 0..=2_000_000u32 {
+            let x = -700.0 * (i as f64 / 2e6).powi(2);
+            worst = worst.max(ulps(exp_neg(x), x.exp()));
+        }
+        for x in [
+            0.0,
+            -1e-300,
+            -1e-12,
+            -0.5 * std::f64::consts::LN_2,
+            -12.5,
+            -200.0,
+        ] {
+            worst = worst.max(ulps(exp_neg(x), x.exp()));
+        }
+        assert!(worst <= 1, "exp_neg is {worst} ulp from libm");
+        assert_eq!(exp_neg(0.0), 1.0);
+        assert_eq!(exp_neg(-800.0), exp_neg(EXP_MIN));
+    }
+
+    #[test]
+    fn window_sums_avx2_has_the_portable_bits() {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            let n = 64;
+            let up: Vec<f64> = (0..n)
+                .map(|i| 0.8 * i as f64 + 0.1 * (i as f64).sin())
+                .collect();
+            let a: Vec<f64> = (0..n).map(|i| (0.3 * i as f64).cos()).collect();
+            let w: Vec<f64> = (0..n).map(|i| 1.0 + 0.01 * i as f64).collect();
+            for k in 0..200 {
+                let u = 0.25 * k as f64 - 3.0;
+                let p = window_sums_lanes(u, &up, &a, &w, 7.5, 1.0 / 4.5);
+                // SAFETY: AVX2 checked above; equal lengths, a multiple of LANES.
+                let v = unsafe { window_sums_avx2(u, &up, &a, &w, 7.5, 1.0 / 4.5) };
+                assert_eq!(p.0.to_bits(), v.0.to_bits());
+                assert_eq!(p.1.to_bits(), v.1.to_bits());
+            }
+        }
+    }
+
+    /// Off a uniform grid the bulk evaluation gives the bits of the point-by-point one, and
+    /// the smoothing iteration's pixel sums are those of an evaluation at the pixels.
+    #[test]
+    fn bulk_and_pointwise_evaluations_agree_off_a_uniform_grid() {
+        let n = 400;
+        let wave: Vec<f64> = (0..n).map(|i| 4750.0 + 1.25 * i as f64).collect();
+        let mut usable = vec![true; n];
+        for u in &mut usable[150..160] {
+            *u = false;
+        }
+        let grid = LogGrid::new(&wave, &usable).unwrap();
+        assert!(!grid.uniform);
+        let flux: Vec<f64> = (0..n)
+            .map(|i| 1.0 + 0.3 * (0.21 * i as f64).sin() + 0.05 * (1.7 * i as f64).cos())
+            .collect();
+        let weight: Vec<f64> = (0..n).map(|i| if usable[i] { 4.0 } else { 0.0 }).collect();
+        let cfg = SmoothConfig::default();
+        let s = IterativeSmoother::new(grid.clone(), &flux, &weight, &cfg).unwrap();
+        let u: Vec<f64> = (0..3000).map(|k| -2.0 + 0.1337 * k as f64).collect();
+        let (mut out, mut cov) = (vec![0.0; u.len()], vec![0.0; u.len()]);
+        s.eval_u_increasing(&u, &mut out, &mut cov);
+        let mut seen = 0;
+        for (k, &uk) in u.iter().enumerate() {
+            match s.eval_u(uk) {
+                Some(v) => {
+                    assert_eq!(v.to_bits(), out[k].to_bits(), "u = {uk}");
+                    assert_eq!(cov[k], s.coverage_u(uk));
+                    seen += 1;
+                }
+                None => assert!(out[k].is_nan() && cov[k] == 0.0),
+            }
+        }
+        assert!(seen > 2000);
+        // The pixel sums of the last iteration: S(u_i) from the taps equals eval at u_i.
+        let taps = PixelTaps::new(&s);
+        for i in (0..n).filter(|&i| usable[i]) {
+            let num = taps.sum(i, &s.a_pad[s.pad..]);
+            let den = taps.sum(i, &s.w_pad[s.pad..]);
+            assert_eq!(
+                (num / den).to_bits(),
+                s.eval_u(grid.u[i]).unwrap().to_bits()
+            );
         }
     }
 }

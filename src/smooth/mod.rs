@@ -468,6 +468,12 @@ impl Smoother for SmoothModel {
     fn eval_at(&self, u: f64, k: usize, f: f64) -> Option<f64> {
         self.inner().eval_at(u, k, f)
     }
+    fn eval_u_increasing(&self, u: &[f64], out: &mut [f64], cov: &mut [f64]) {
+        match self {
+            SmoothModel::Iterative(s) => s.eval_u_increasing(u, out, cov),
+            SmoothModel::Spline(s) => s.eval_u_increasing(u, out, cov),
+        }
+    }
     fn eval_u_uniform(&self, u_start: f64, du: f64, out: &mut [f64], cov: &mut [f64]) {
         match self {
             SmoothModel::Iterative(s) => s.eval_u_uniform(u_start, du, out, cov),

@@ -774,16 +774,41 @@ struct Direction<'a> {
     sign: f64,
     /// Pixel ranges of the bins on the target grid.
     bins: Vec<(usize, usize)>,
+    /// Off a single log step ([`Self::one_log_step`]): the source grid coordinate of each
+    /// target pixel at zero shift, (ln λ_i − x0) / h of the source grid, so that a trial
+    /// shift q in ln λ puts pixel i at `tgt_u[i] − q / h`. Empty otherwise.
+    tgt_u: Vec<f64>,
 }
 
-impl Direction<'_> {
+impl<'a> Direction<'a> {
+    fn new(src: &'a Prepared, tgt: &'a Prepared, sign: f64, bins: Vec<(usize, usize)>) -> Self {
+        let mut d = Direction {
+            src,
+            tgt,
+            sign,
+            bins,
+            tgt_u: Vec::new(),
+        };
+        if !d.one_log_step() {
+            let (gs, gt) = (src.grid(), tgt.grid());
+            d.tgt_u = (0..gt.len()).map(|i| gs.u_of_ln(gt.ln_of(i))).collect();
+        }
+        d
+    }
+
+    /// The trial shift of v_B − v_A = `dv` km/s in units of the source grid's step.
+    #[inline]
+    fn shift_u(&self, dv: f64) -> f64 {
+        self.sign * (dv / C_KMS).ln_1p() / self.src.grid().h
+    }
+
     /// Fill `buf.val`, `buf.cov` over `lo..hi` with the source model and its coverage at the
     /// target pixels shifted for a trial v_B − v_A of `dv` km/s (exact evaluation).
     fn fill(&self, dv: f64, lo: usize, hi: usize, buf: &mut Work) {
-        let q = self.sign * (dv / C_KMS).ln_1p();
         let gs = self.src.grid();
         let gt = self.tgt.grid();
         if gt.uniform {
+            let q = self.sign * (dv / C_KMS).ln_1p();
             let u_start = (gt.ln_of(lo) - q - gs.x0) / gs.h;
             self.src.model.eval_u_uniform(
                 u_start,
@@ -792,8 +817,9 @@ impl Direction<'_> {
                 &mut buf.cov[lo..hi],
             );
         } else {
-            for i in lo..hi {
-                buf.u[i] = gs.u_of_ln(gt.ln_of(i) - q);
+            let qu = self.shift_u(dv);
+            for (u, &t) in buf.u[lo..hi].iter_mut().zip(&self.tgt_u[lo..hi]) {
+                *u = t - qu;
             }
             self.src.model.eval_u_increasing(
                 &buf.u[lo..hi],
@@ -811,11 +837,11 @@ impl Direction<'_> {
         if self.one_log_step() {
             return self.fill(dv, lo, hi, buf);
         }
-        let q = self.sign * (dv / C_KMS).ln_1p();
-        let (gs, gt) = (self.src.grid(), self.tgt.grid());
+        let qu = self.shift_u(dv);
+        let gs = self.src.grid();
         let mut hint = 0;
         for i in lo..hi {
-            let u = gs.u_of_ln(gt.ln_of(i) - q);
+            let u = self.tgt_u[i] - qu;
             buf.cov[i] = match gs.locate_from(u, hint) {
                 Some((k, f)) => {
                     hint = k;
@@ -876,32 +902,47 @@ impl Direction<'_> {
     ) {
         let gs = self.src.grid();
         let gt = self.tgt.grid();
-        let q = self.sign * (dv / C_KMS).ln_1p();
         let (s, t) = (self.src, self.tgt);
         if !self.one_log_step() {
-            // The same interpolation with a per-pixel interval and phase (a gather).
-            let mut hint = 0;
-            for i in lo..hi {
-                let u = gs.u_of_ln(gt.ln_of(i) - q);
-                let (c, a) = match gs.locate_from(u, hint) {
-                    Some((k, f)) => {
-                        hint = k;
-                        let g = 1.0 - f;
-                        (
-                            g * s.usable_px[k] + f * s.usable_px[k + 1],
-                            (g * s.coarse_l[k] + f * s.coarse_r[k]) - s.flux_ref,
-                        )
-                    }
-                    None => (0.0, 0.0),
+            // The same interpolation with a per-pixel interval and phase (a gather), the
+            // interval found by a walk from the previous pixel's (as `LogGrid::locate_from`).
+            let qu = self.shift_u(dv);
+            let us = &gs.u[..];
+            let n = us.len();
+            let (first, last) = (us[0], us[n - 1]);
+            let (up, cl, cr) = (&s.usable_px[..], &s.coarse_l[..], &s.coarse_r[..]);
+            let mut k = 0;
+            let px = self.tgt_u[lo..hi]
+                .iter()
+                .zip(&mut buf.c[lo..hi])
+                .zip(&mut buf.a[lo..hi]);
+            for ((&tu, c), a) in px {
+                let u = tu - qu;
+                if !(u >= first && u <= last) {
+                    (*c, *a) = (0.0, 0.0);
+                    continue;
+                }
+                while us[k] > u {
+                    k -= 1;
+                }
+                while k + 1 < n && us[k + 1] <= u {
+                    k += 1;
+                }
+                let f = if k + 1 < n {
+                    (u - us[k]) / (us[k + 1] - us[k])
+                } else {
+                    0.0
                 };
-                buf.c[i] = c;
-                buf.a[i] = a;
+                let g = 1.0 - f;
+                *c = g * up[k] + f * up[k + 1];
+                *a = (g * cl[k] + f * cr[k]) - s.flux_ref;
             }
             for (o, &(blo, bhi)) in out.iter_mut().zip(&self.bins) {
                 *o = self.sums(blo, bhi, buf).r(min_pixels);
             }
             return;
         }
+        let q = self.sign * (dv / C_KMS).ln_1p();
         let u_start = (gt.ln_of(lo) - q - gs.x0) / gs.h;
         let n = gs.len() as i64;
         let k0f = u_start.floor();
@@ -1242,12 +1283,7 @@ fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut Work) -> V
     if let Some(e) = &cfg.bin_edges_aa {
         return e.windows(2).map(|w| (w[0], w[1])).collect();
     }
-    let dir = Direction {
-        src: a,
-        tgt: b,
-        sign: 1.0,
-        bins: Vec::new(),
-    };
+    let dir = Direction::new(a, b, 1.0, Vec::new());
     let n = b.len();
     dir.fill(cfg.center_kms, 0, n, buf);
     let first = (0..n).find(|&i| b.usable[i] && buf.cov[i] > 0.0);
@@ -1310,26 +1346,26 @@ pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstima
     }
     let nl = limits.len();
     let scale_a = 1.0 / (1.0 + cfg.center_kms / C_KMS);
-    let ab = Direction {
-        src: a,
-        tgt: b,
-        sign: 1.0,
-        bins: limits
+    let ab = Direction::new(
+        a,
+        b,
+        1.0,
+        limits
             .iter()
             .enumerate()
             .map(|(j, &(l, h))| range_for(b, l, h, 1.0, j + 1 == nl))
             .collect(),
-    };
-    let ba = Direction {
-        src: b,
-        tgt: a,
-        sign: -1.0,
-        bins: limits
+    );
+    let ba = Direction::new(
+        b,
+        a,
+        -1.0,
+        limits
             .iter()
             .enumerate()
             .map(|(j, &(l, h))| range_for(a, l, h, scale_a, j + 1 == nl))
             .collect(),
-    };
+    );
     let rab = ab.search(cfg, &mut buf);
     let rba = ba.search(cfg, &mut buf);
     let bins = (0..nl)
@@ -1358,12 +1394,12 @@ pub fn correlation(
     dv_kms: f64,
     min_pixels: usize,
 ) -> f64 {
-    let dir = Direction {
-        src: smoothed,
-        tgt: raw,
-        sign: 1.0,
-        bins: vec![range_for(raw, lo_aa, hi_aa, 1.0, true)],
-    };
+    let dir = Direction::new(
+        smoothed,
+        raw,
+        1.0,
+        vec![range_for(raw, lo_aa, hi_aa, 1.0, true)],
+    );
     let mut buf = Work::new(raw.len());
     dir.r_bin(0, dv_kms, false, &mut buf, min_pixels)
 }
