@@ -174,7 +174,38 @@ fn window_sums_lanes(
     (lanes_total(&num), lanes_total(&den))
 }
 
-/// [`window_sums`] with AVX2 intrinsics ([`kernel`] and [`exp_neg`] four lanes at a time).
+/// [`kernel`] of four distances `d` with AVX2 intrinsics: the same operations lane by lane
+/// (no fused multiply-add), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+fn kernel_avx2(d: std::arch::x86_64::__m256d, cut: f64, inv2d2: f64) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    let set = _mm256_set1_pd;
+    let sign = set(-0.0);
+    // -d * d * inv2d2, then exp_neg.
+    let x = _mm256_mul_pd(_mm256_mul_pd(_mm256_xor_pd(d, sign), d), set(inv2d2));
+    let x = _mm256_max_pd(x, set(EXP_MIN));
+    let shift = set(EXP_SHIFT);
+    let t = _mm256_add_pd(_mm256_mul_pd(x, set(std::f64::consts::LOG2_E)), shift);
+    let kf = _mm256_sub_pd(t, shift);
+    let r = _mm256_sub_pd(
+        _mm256_sub_pd(x, _mm256_mul_pd(kf, set(LN2_HI))),
+        _mm256_mul_pd(kf, set(LN2_LO)),
+    );
+    let mut p = set(EXP_C[EXP_DEG]);
+    for &c in EXP_C[..EXP_DEG].iter().rev() {
+        p = _mm256_add_pd(_mm256_mul_pd(p, r), set(c));
+    }
+    let k = _mm256_sub_epi64(_mm256_castpd_si256(t), _mm256_castpd_si256(shift));
+    let bias = _mm256_set1_epi64x(1023);
+    let scale = _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(k, bias)));
+    let e = _mm256_mul_pd(p, scale);
+    let inside = _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_andnot_pd(sign, d), set(cut));
+    _mm256_and_pd(e, inside)
+}
+
+/// [`window_sums`] with AVX2 intrinsics ([`kernel_avx2`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn window_sums_avx2(
@@ -186,12 +217,7 @@ unsafe fn window_sums_avx2(
     inv2d2: f64,
 ) -> (f64, f64) {
     use std::arch::x86_64::*;
-    let set = _mm256_set1_pd;
-    let (uv, cutv, iv) = (set(u), set(cut), set(inv2d2));
-    let (xmin, log2e, shift) = (set(EXP_MIN), set(std::f64::consts::LOG2_E), set(EXP_SHIFT));
-    let (hi, lo) = (set(LN2_HI), set(LN2_LO));
-    let bias = _mm256_set1_epi64x(1023);
-    let sign = set(-0.0);
+    let uv = _mm256_set1_pd(u);
     let (mut num, mut den) = (_mm256_setzero_pd(), _mm256_setzero_pd());
     for j in (0..up.len()).step_by(LANES) {
         // SAFETY: j + 4 <= len for every slice.
@@ -202,25 +228,7 @@ unsafe fn window_sums_avx2(
                 _mm256_loadu_pd(w.as_ptr().add(j)),
             )
         };
-        let d = _mm256_sub_pd(uv, uu);
-        // -d * d * inv2d2, as in `kernel`.
-        let x = _mm256_mul_pd(_mm256_mul_pd(_mm256_xor_pd(d, sign), d), iv);
-        let x = _mm256_max_pd(x, xmin);
-        let t = _mm256_add_pd(_mm256_mul_pd(x, log2e), shift);
-        let kf = _mm256_sub_pd(t, shift);
-        let r = _mm256_sub_pd(
-            _mm256_sub_pd(x, _mm256_mul_pd(kf, hi)),
-            _mm256_mul_pd(kf, lo),
-        );
-        let mut p = set(EXP_C[EXP_DEG]);
-        for &c in EXP_C[..EXP_DEG].iter().rev() {
-            p = _mm256_add_pd(_mm256_mul_pd(p, r), set(c));
-        }
-        let k = _mm256_sub_epi64(_mm256_castpd_si256(t), _mm256_castpd_si256(shift));
-        let scale = _mm256_castsi256_pd(_mm256_slli_epi64::<52>(_mm256_add_epi64(k, bias)));
-        let e = _mm256_mul_pd(p, scale);
-        let inside = _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_andnot_pd(sign, d), cutv);
-        let e = _mm256_and_pd(e, inside);
+        let e = kernel_avx2(_mm256_sub_pd(uv, uu), cut, inv2d2);
         num = _mm256_add_pd(num, _mm256_mul_pd(e, aa));
         den = _mm256_add_pd(den, _mm256_mul_pd(e, ww));
     }
@@ -231,6 +239,37 @@ unsafe fn window_sums_avx2(
         _mm256_storeu_pd(d4.as_mut_ptr(), den);
     }
     (lanes_total(&n4), lanes_total(&d4))
+}
+
+/// `out[t] = K(u − up[t])` ([`kernel`]) for every t (equal lengths, a multiple of
+/// [`LANES`]); with AVX2 where the CPU has it (same bits).
+fn window_taps(u: f64, up: &[f64], out: &mut [f64], cut: f64, inv2d2: f64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above); equal lengths, a multiple
+            // of LANES.
+            return unsafe { window_taps_avx2(u, up, out, cut, inv2d2) };
+        }
+    }
+    for (o, &v) in out.iter_mut().zip(up) {
+        *o = kernel(u - v, cut, inv2d2);
+    }
+}
+
+/// [`window_taps`] with AVX2 intrinsics ([`kernel_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn window_taps_avx2(u: f64, up: &[f64], out: &mut [f64], cut: f64, inv2d2: f64) {
+    use std::arch::x86_64::*;
+    let uv = _mm256_set1_pd(u);
+    for j in (0..up.len()).step_by(LANES) {
+        // SAFETY: j + 4 <= len for both slices.
+        unsafe {
+            let d = _mm256_sub_pd(uv, _mm256_loadu_pd(up.as_ptr().add(j)));
+            _mm256_storeu_pd(out.as_mut_ptr().add(j), kernel_avx2(d, cut, inv2d2));
+        }
+    }
 }
 
 /// The lanes added in order.
@@ -292,11 +331,10 @@ impl PixelTaps {
         let mut win = (0, 0);
         for &ui in u {
             win = s.window_from(ui, win);
-            let mut j = win.0;
-            while j < win.1 {
-                k.extend((j..j + LANES).map(|j| kernel(ui - s.u_pad[j], s.cut, s.inv2d2)));
-                j += LANES;
-            }
+            let end = win.0 + (win.1 - win.0).div_ceil(LANES) * LANES;
+            let from = k.len();
+            k.resize(from + end - win.0, 0.0);
+            window_taps(ui, &s.u_pad[win.0..end], &mut k[from..], s.cut, s.inv2d2);
             jlo.push(win.0);
             off.push(k.len());
         }

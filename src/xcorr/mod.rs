@@ -877,9 +877,24 @@ impl<'a> Direction<'a> {
     }
 
     /// r of bin `j` at trial dv (exact model; coverage weights, or the fixed ones with `fixed`).
+    /// The fill of bin `j` at `dv` comes from `buf`'s memo of the last fills when it is there
+    /// (the refinement starts at the climb's last grid point) and goes into it otherwise.
     fn r_bin(&self, j: usize, dv: f64, fixed: bool, buf: &mut Work, min_pixels: usize) -> f64 {
         let (lo, hi) = self.bins[j];
-        self.fill(dv, lo, hi, buf);
+        let key = (j, dv.to_bits());
+        if let Some(m) = buf.memo.iter().find(|m| m.key == Some(key)) {
+            buf.val[lo..hi].copy_from_slice(&m.val);
+            buf.cov[lo..hi].copy_from_slice(&m.cov);
+        } else {
+            self.fill(dv, lo, hi, buf);
+            let m = &mut buf.memo[buf.memo_next];
+            buf.memo_next = (buf.memo_next + 1) % MEMO_FILLS;
+            m.key = Some(key);
+            m.val.clear();
+            m.val.extend_from_slice(&buf.val[lo..hi]);
+            m.cov.clear();
+            m.cov.extend_from_slice(&buf.cov[lo..hi]);
+        }
         self.weights_from_fill(lo, hi, fixed, buf);
         self.sums(lo, hi, buf).r(min_pixels)
     }
@@ -1081,6 +1096,10 @@ impl<'a> Direction<'a> {
 
     /// Search every bin: returns per bin (value, at_edge).
     fn search(&self, cfg: &PairConfig, buf: &mut Work) -> Vec<(Option<f64>, bool)> {
+        // The memo's keys are this direction's (bin, trial shift).
+        for m in &mut buf.memo {
+            m.key = None;
+        }
         let nb = self.bins.len();
         let lo = self.bins.iter().map(|b| b.0).min().unwrap_or(0);
         let hi = self.bins.iter().map(|b| b.1).max().unwrap_or(0);
@@ -1164,6 +1183,22 @@ struct Work {
     c: Vec<f64>,
     /// `model − src.flux_ref` per pixel (0 where c = 0).
     a: Vec<f64>,
+    /// The last [`MEMO_FILLS`] exact fills of one direction ([`Direction::r_bin`]).
+    memo: [FillMemo; MEMO_FILLS],
+    /// The memo entry the next fill replaces.
+    memo_next: usize,
+}
+
+/// Fills kept by [`Work::memo`]: the climb's last grid point is one of its last three
+/// evaluations (it and its two neighbours), and the refinement starts there.
+const MEMO_FILLS: usize = 3;
+
+/// One memoised fill: bin and trial shift (f64 bits), and `val`, `cov` over the bin's pixels.
+#[derive(Default)]
+struct FillMemo {
+    key: Option<(usize, u64)>,
+    val: Vec<f64>,
+    cov: Vec<f64>,
 }
 
 impl Work {
@@ -1175,6 +1210,8 @@ impl Work {
             u: vec![0.0; n],
             c: vec![0.0; n],
             a: vec![0.0; n],
+            memo: Default::default(),
+            memo_next: 0,
         }
     }
 }
