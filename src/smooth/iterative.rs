@@ -62,9 +62,9 @@ fn tap_sums2_body(taps: &[f64], a: &[f64], w: &[f64], num: &mut [f64], den: &mut
     }
 }
 
-/// Lanes of the kernel sums off a uniform grid: tap t of a window (pixel `jlo + t`) goes to
-/// lane t mod 4, the lanes are added in order at the end, so the loops vectorise and every
-/// evaluation of the same point gives the same bits.
+/// Lanes of the kernel sums of a point with taps of its own ([`window_sums`]): tap t of its
+/// window (pixel `jlo + t`) goes to lane t mod 4 and the lanes are added in order at the end,
+/// so that the loops vectorise and every evaluation of the same point gives the same bits.
 const LANES: usize = 4;
 
 /// ln 2 in two parts (Cody–Waite): `LN2_HI` has 32 significant bits, so k · `LN2_HI` is exact.
@@ -440,10 +440,11 @@ impl IterativeSmoother {
         self.delta
     }
 
-    /// K(d) with libm's `exp`, for the taps of a uniform grid (at most 2 T Δ + 1 per
-    /// evaluation, shared by all its points; so the log-uniform results keep the bits they had
-    /// before [`kernel`]). Off a uniform grid every point has its own taps, and [`kernel`]
-    /// computes them.
+    /// K(d) with libm's `exp`, for the taps that all points of a uniform grid share (the
+    /// smoothing iteration on it, and [`Smoother::eval_u_uniform`] with a unit step: at most
+    /// 2 T Δ + 1 values per call, whose cost does not matter), so that maps of log-uniform
+    /// cubes keep the bits they had before [`kernel`]. Every other evaluation (a point on its
+    /// own, any point of a non-uniform grid) has taps of its own, computed by [`kernel`].
     #[inline]
     fn kern_uniform(&self, d: f64) -> f64 {
         if d.abs() <= self.cut {
