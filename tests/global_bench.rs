@@ -243,6 +243,19 @@ fn manga_size_measurements() {
     }
 }
 
+/// Microseconds per call of `f`: the minimum over 30 rounds of 100 calls (robust to load).
+fn us_per_call(mut f: impl FnMut()) -> f64 {
+    (0..30)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            for _ in 0..100 {
+                f();
+            }
+            t.elapsed().as_secs_f64() * 1e4
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
 #[test]
 #[ignore]
 fn logp_timing() {
@@ -252,14 +265,19 @@ fn logp_timing() {
         let m = velmap::global::model::Model::new(&spec, &synth.graph).unwrap();
         let th = m.initial_theta(&initial_map(&synth.graph));
         let mut g = vec![0.0; th.len()];
-        let t = std::time::Instant::now();
-        let mut s = 0.0;
-        for _ in 0..1000 {
-            s += m.logp_grad(&th, &mut g);
-        }
+        let mut sc = velmap::global::model::Scratch::default();
+        let t = us_per_call(|| {
+            m.logp_grad_with(&th, &mut g, &mut sc);
+        });
+        println!("{name}: logp_grad {t:.1} us");
+        let f = velmap::global::laplace::fisher_factor(&m, &th).unwrap();
+        let z: Vec<f64> = (0..th.len()).map(|i| (i as f64).sin()).collect();
+        let (mut out, mut work) = (vec![0.0; th.len()], vec![0.0; th.len()]);
+        let t = us_per_call(|| f.unwhiten(&z, &mut out, &mut work));
+        let t2 = us_per_call(|| f.whiten_grad(&z, &mut g));
         println!(
-            "{name}: logp_grad {:.1} us ({s:.1})",
-            t.elapsed().as_secs_f64() * 1e3
+            "{name}: unwhiten {t:.1} us, whiten_grad {t2:.1} us (nnz(L) {})",
+            f.nnz_l()
         );
     }
 }

@@ -29,8 +29,13 @@ pub struct SparseFactor {
     /// Inverse permutation.
     pub perm_inv: Vec<usize>,
     col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
+    row_idx: Vec<u32>,
     values: Vec<f64>,
+    /// 1 / L_jj.
+    inv_diag: Vec<f64>,
+    /// The strictly lower part of L by columns and by rows, for the dense-vector solves.
+    lower_cols: Gather,
+    lower_rows: Gather,
     /// Non-zeros of the upper triangle of H.
     pub nnz_h: usize,
 }
@@ -56,6 +61,55 @@ fn csc_upper(n: usize, mut t: Vec<(usize, usize, f64)>) -> (Vec<usize>, Vec<usiz
         col_ptr[c + 1] += col_ptr[c];
     }
     (col_ptr, rows, vals)
+}
+
+/// Lists of (index, value) pairs, one list per row or column, each padded with zero
+/// values to a multiple of four entries: the inner loop of a dense triangular solve then has
+/// no remainder and four independent partial sums (no long dependency chain).
+#[derive(Debug, Clone)]
+struct Gather {
+    ptr: Vec<usize>,
+    idx: Vec<u32>,
+    val: Vec<f64>,
+}
+
+impl Gather {
+    /// From one list per row or column `i`; padding entries point at `i` itself.
+    fn new(lists: &[Vec<(u32, f64)>]) -> Gather {
+        let mut g = Gather {
+            ptr: vec![0],
+            idx: Vec::new(),
+            val: Vec::new(),
+        };
+        for (i, list) in lists.iter().enumerate() {
+            for &(k, v) in list {
+                g.idx.push(k);
+                g.val.push(v);
+            }
+            for _ in 0..(4 - list.len() % 4) % 4 {
+                g.idx.push(i as u32);
+                g.val.push(0.0);
+            }
+            g.ptr.push(g.idx.len());
+        }
+        g
+    }
+
+    /// Σ_k v_k x[idx_k] over list `i`.
+    #[inline]
+    fn dot(&self, i: usize, x: &[f64]) -> f64 {
+        let r = self.ptr[i]..self.ptr[i + 1];
+        let mut acc = [0.0f64; 4];
+        for (v4, i4) in self.val[r.clone()]
+            .chunks_exact(4)
+            .zip(self.idx[r].chunks_exact(4))
+        {
+            for l in 0..4 {
+                acc[l] += v4[l] * x[i4[l] as usize];
+            }
+        }
+        (acc[0] + acc[1]) + (acc[2] + acc[3])
+    }
 }
 
 impl SparseFactor {
@@ -135,6 +189,23 @@ impl SparseFactor {
                 ));
             }
         }
+        if values.len() > u32::MAX as usize {
+            return Err(Error::data(format!(
+                "the Cholesky factor has {} non-zeros, more than this build supports (2^32)",
+                values.len()
+            )));
+        }
+        let inv_diag = (0..n).map(|j| 1.0 / values[col_ptr[j]]).collect();
+        // Strictly lower entries by column (for Lᵀ solves) and by row (for L solves).
+        let (mut by_col, mut by_row) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+        for j in 0..n {
+            for p in col_ptr[j] + 1..col_ptr[j + 1] {
+                by_col[j].push((row_idx[p] as u32, values[p]));
+                by_row[row_idx[p]].push((j as u32, values[p]));
+            }
+        }
+        let (lower_cols, lower_rows) = (Gather::new(&by_col), Gather::new(&by_row));
+        let row_idx = row_idx.iter().map(|&i| i as u32).collect();
         Ok(SparseFactor {
             n,
             perm,
@@ -142,6 +213,9 @@ impl SparseFactor {
             col_ptr,
             row_idx,
             values,
+            inv_diag,
+            lower_cols,
+            lower_rows,
             nnz_h: nnz,
         })
     }
@@ -151,29 +225,33 @@ impl SparseFactor {
         self.values.len()
     }
 
-    /// Solves L u = b in place (permuted ordering), starting at row `from` (b zero above).
-    fn forward(&self, b: &mut [f64], from: usize) {
+    /// Solves L u = b in place (permuted ordering) for a sparse b, zero above row `from`:
+    /// column by column, skipping columns whose solution entry is zero, so the cost is that
+    /// of the non-zeros reached (the elimination-tree path for a unit vector).
+    fn forward_sparse(&self, b: &mut [f64], from: usize) {
         for j in from..self.n {
             let p0 = self.col_ptr[j];
-            let x = b[j] / self.values[p0];
+            let x = b[j] * self.inv_diag[j];
             b[j] = x;
             if x != 0.0 {
                 for p in p0 + 1..self.col_ptr[j + 1] {
-                    b[self.row_idx[p]] -= self.values[p] * x;
+                    b[self.row_idx[p] as usize] -= self.values[p] * x;
                 }
             }
+        }
+    }
+
+    /// Solves L u = b in place (permuted ordering) for a dense b, row by row.
+    fn forward(&self, b: &mut [f64]) {
+        for i in 0..self.n {
+            b[i] = (b[i] - self.lower_rows.dot(i, b)) * self.inv_diag[i];
         }
     }
 
     /// Solves Lᵀ u = b in place (permuted ordering).
     fn backward(&self, b: &mut [f64]) {
         for j in (0..self.n).rev() {
-            let p0 = self.col_ptr[j];
-            let mut s = b[j];
-            for p in p0 + 1..self.col_ptr[j + 1] {
-                s -= self.values[p] * b[self.row_idx[p]];
-            }
-            b[j] = s / self.values[p0];
+            b[j] = (b[j] - self.lower_cols.dot(j, b)) * self.inv_diag[j];
         }
     }
 
@@ -191,7 +269,7 @@ impl SparseFactor {
         for (new, &old) in self.perm.iter().enumerate() {
             out[new] = g[old];
         }
-        self.forward(out, 0);
+        self.forward(out);
     }
 
     /// z = Lᵀ P dθ (parameter → whitened coordinates).
@@ -203,7 +281,7 @@ impl SparseFactor {
         for j in 0..self.n {
             let mut s = 0.0;
             for p in self.col_ptr[j]..self.col_ptr[j + 1] {
-                s += self.values[p] * u[self.row_idx[p]];
+                s += self.values[p] * u[self.row_idx[p] as usize];
             }
             out[j] = s;
         }
@@ -215,7 +293,7 @@ impl SparseFactor {
         for (new, &old) in self.perm.iter().enumerate() {
             u[new] = b[old];
         }
-        self.forward(&mut u, 0);
+        self.forward(&mut u);
         self.backward(&mut u);
         let mut x = vec![0.0; self.n];
         for (new, &old) in self.perm.iter().enumerate() {
@@ -234,7 +312,7 @@ impl SparseFactor {
                     let p = self.perm_inv[i];
                     u.iter_mut().for_each(|x| *x = 0.0);
                     u[p] = 1.0;
-                    self.forward(u, p);
+                    self.forward_sparse(u, p);
                     u[p..].iter().map(|x| x * x).sum::<f64>()
                 },
             )

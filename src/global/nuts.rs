@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::laplace::SparseFactor;
-use super::model::Model;
+use super::model::{Model, Scratch};
 use crate::{Error, Result};
 
 /// Integrator of the Hamiltonian trajectories.
@@ -142,6 +142,7 @@ struct WhitenedLogp {
     theta: Vec<f64>,
     gtheta: Vec<f64>,
     work: Vec<f64>,
+    scratch: Scratch,
 }
 
 impl HasDims for WhitenedLogp {
@@ -170,7 +171,9 @@ impl CpuLogpFunc for WhitenedLogp {
         for (t, m) in self.theta.iter_mut().zip(self.mode.iter()) {
             *t += m;
         }
-        let lp = self.model.logp_grad(&self.theta, &mut self.gtheta);
+        let lp = self
+            .model
+            .logp_grad_with(&self.theta, &mut self.gtheta, &mut self.scratch);
         if !lp.is_finite() || self.gtheta.iter().any(|g| !g.is_finite()) {
             return Err(NonFinite);
         }
@@ -261,6 +264,7 @@ pub fn sample(
             theta: vec![0.0; dim],
             gtheta: vec![0.0; dim],
             work: vec![0.0; dim],
+            scratch: Scratch::default(),
         };
         let mut rng = rand::rngs::StdRng::seed_from_u64(mix_seed(cfg.seed, 2 * c as u64));
         let mut eta_rng = rand::rngs::StdRng::seed_from_u64(mix_seed(cfg.seed, 2 * c as u64 + 1));

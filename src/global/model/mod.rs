@@ -292,14 +292,78 @@ pub struct Model {
     pub edges: Vec<ModelEdge>,
     /// k_ν² σ̃_i², km²/s², per active node: the unit of ω_i² (see [`Model::omega`]).
     pub omega_base2: Vec<f64>,
-    /// 1/σ_e² of every edge when s and τ are both fixed.
-    pub fixed_inv_var: Option<Vec<f64>>,
+    /// How σ_e² is evaluated (precomputed per edge where the hyperparameters allow).
+    pub edge_scale: EdgeScale,
     /// Spatial neighbour pairs (active indices) for the CAR prior.
     pub car_pairs: Vec<(usize, usize)>,
     /// Rank m − k of the CAR precision.
     pub car_rank: f64,
     /// Parameter layout.
     pub layout: Layout,
+}
+
+/// Per-edge quantities of σ_e² = (s σ̂_e)² + τ² precomputed at construction, so that the
+/// hot loop of [`Model::logp_grad_with`] needs no logarithm of σ_e² and no division by it.
+#[derive(Debug, Clone)]
+pub enum EdgeScale {
+    /// s and τ both fixed: 1/σ_e² per edge (ln σ_e² is a constant and dropped).
+    Fixed(Vec<f64>),
+    /// τ fixed at 0, s learnt (the `robust` default): σ_e² = s² σ̂_e², with 1/σ̂_e² per
+    /// edge and Σ_e ln σ̂_e².
+    Scaled {
+        /// 1/σ̂_e² per edge, s²/km².
+        inv_sl2: Vec<f64>,
+        /// Σ_e ln σ̂_e² (σ̂_e in km/s).
+        sum_ln_sl2: f64,
+    },
+    /// τ learnt or fixed at a non-zero value: σ_e² evaluated per edge.
+    General,
+}
+
+/// Σ ln x_k for x_k ≥ 1, as the logarithm of running products: one logarithm per ~10²
+/// factors instead of one per factor (the Student-t edges' ln(1 + q) in the sampler's hot
+/// loop). The product is flushed into the sum before it can overflow; the relative
+/// rounding of a product of n factors is ~n·10⁻¹⁶, so the sum is exact to ~10⁻¹³ per flush.
+#[derive(Debug, Clone, Copy)]
+struct LnProduct {
+    prod: f64,
+    sum: f64,
+}
+
+impl Default for LnProduct {
+    fn default() -> Self {
+        LnProduct {
+            prod: 1.0,
+            sum: 0.0,
+        }
+    }
+}
+
+impl LnProduct {
+    /// Adds ln x (x ≥ 1, finite).
+    #[inline]
+    fn push(&mut self, x: f64) {
+        self.prod *= x;
+        if self.prod > 1e100 {
+            self.sum += self.prod.ln();
+            self.prod = 1.0;
+        }
+    }
+
+    /// Σ ln x.
+    fn total(self) -> f64 {
+        self.sum + self.prod.ln()
+    }
+}
+
+/// Reusable work buffers of [`Model::logp_grad_with`] (one per chain or thread), so that
+/// repeated evaluations allocate nothing.
+#[derive(Debug, Clone, Default)]
+pub struct Scratch {
+    v: Vec<f64>,
+    w: Vec<f64>,
+    gw: Vec<f64>,
+    gv: Vec<f64>,
 }
 
 /// Derivatives of a hyperprior in u = ln x: returns (log p(u), d/du, −d²/du²).
@@ -477,17 +541,21 @@ impl Model {
             HyperPrior::Fixed { .. }
         ));
         let log_lambda = next(spec.smoothness.enabled);
-        let fixed_inv_var = match (spec.error_model.scale, spec.error_model.floor_kms) {
-            (HyperPrior::Fixed { value: sv }, HyperPrior::Fixed { value: tv }) => Some(
+        let edge_scale = match (spec.error_model.scale, spec.error_model.floor_kms) {
+            (HyperPrior::Fixed { value: sv }, HyperPrior::Fixed { value: tv }) => EdgeScale::Fixed(
                 edges
                     .iter()
                     .map(|e| 1.0 / (sv * sv * e.sl2 + tv * tv))
                     .collect(),
             ),
-            _ => None,
+            (_, HyperPrior::Fixed { value: tv }) if tv == 0.0 => EdgeScale::Scaled {
+                inv_sl2: edges.iter().map(|e| 1.0 / e.sl2).collect(),
+                sum_ln_sl2: edges.iter().map(|e| e.sl2.ln()).sum(),
+            },
+            _ => EdgeScale::General,
         };
         Ok(Model {
-            fixed_inv_var,
+            edge_scale,
             spec: spec.clone(),
             n_nodes: n,
             active,
@@ -580,75 +648,127 @@ impl Model {
 
     /// Log posterior density (up to a constant) at θ; writes ∂/∂θ into `grad`.
     pub fn logp_grad(&self, theta: &[f64], grad: &mut [f64]) -> f64 {
+        self.logp_grad_with(theta, grad, &mut Scratch::default())
+    }
+
+    /// [`Model::logp_grad`] with caller-owned work buffers (the sampler's hot path).
+    pub fn logp_grad_with(&self, theta: &[f64], grad: &mut [f64], sc: &mut Scratch) -> f64 {
         let m = self.active.len();
         let l = &self.layout;
         grad.iter_mut().for_each(|g| *g = 0.0);
         let (s, tau) = self.scale_floor(theta);
-        let mut v = vec![0.0; m];
-        for k in 0..m {
-            if let Some(i) = l.vel[k] {
-                v[k] = theta[i];
+        let Scratch { v, w, gw, gv } = sc;
+        v.clear();
+        v.extend(l.vel.iter().map(|i| i.map_or(0.0, |i| theta[i])));
+        let w: &[f64] = match l.zeta {
+            Some(z0) => {
+                w.clear();
+                w.extend((0..m).map(|k| v[k] + self.omega(k, s).0 * theta[z0 + k]));
+                &w[..]
             }
-        }
-        let mut w = v.clone();
-        if let Some(z0) = l.zeta {
-            for k in 0..m {
-                w[k] += self.omega(k, s).0 * theta[z0 + k];
-            }
-        }
-        let mut gw = vec![0.0; m];
+            None => &v[..],
+        };
+        gw.clear();
+        gw.resize(m, 0.0);
         let (mut g_ls, mut g_lt) = (0.0, 0.0);
         let mut lp = 0.0;
         let tau2 = tau * tau;
         let s2 = s * s;
-        if let Some(iv) = &self.fixed_inv_var {
+        match (&self.edge_scale, self.spec.likelihood) {
             // Hyperparameters fixed: 1/σ_e² precomputed, ln σ_e² is a constant.
-            match self.spec.likelihood {
-                Likelihood::Gaussian => {
-                    for (e, &ivar) in self.edges.iter().zip(iv) {
-                        let r = e.d - (w[e.b] - w[e.a]);
-                        let dr = -r * ivar;
-                        lp += 0.5 * r * dr;
-                        gw[e.b] -= dr;
-                        gw[e.a] += dr;
-                    }
+            (EdgeScale::Fixed(iv), Likelihood::Gaussian) => {
+                for (e, &ivar) in self.edges.iter().zip(iv) {
+                    let r = e.d - (w[e.b] - w[e.a]);
+                    let dr = -r * ivar;
+                    lp += 0.5 * r * dr;
+                    gw[e.b] -= dr;
+                    gw[e.a] += dr;
                 }
-                Likelihood::StudentT { nu } => {
-                    for (e, &ivar) in self.edges.iter().zip(iv) {
-                        let r = e.d - (w[e.b] - w[e.a]);
-                        let q = r * r * ivar / nu;
-                        lp -= 0.5 * (nu + 1.0) * q.ln_1p();
-                        let dr = -(nu + 1.0) * r * ivar / (nu * (1.0 + q));
-                        gw[e.b] -= dr;
-                        gw[e.a] += dr;
+            }
+            (EdgeScale::Fixed(iv), Likelihood::StudentT { nu }) => {
+                let mut ln1p = LnProduct::default();
+                for (e, &ivar) in self.edges.iter().zip(iv) {
+                    let r = e.d - (w[e.b] - w[e.a]);
+                    let q = r * r * ivar / nu;
+                    ln1p.push(1.0 + q);
+                    let dr = -(nu + 1.0) * r * ivar / (nu * (1.0 + q));
+                    gw[e.b] -= dr;
+                    gw[e.a] += dr;
+                }
+                lp -= 0.5 * (nu + 1.0) * ln1p.total();
+            }
+            // σ_e² = s² σ̂_e²: ∂ℓ/∂ln s = 2 s² σ̂_e² ∂ℓ/∂σ_e², which is (r²/σ_e² − 1) for a
+            // Gaussian and ((ν+1) q/(1+q) − 1), q = r²/(ν σ_e²), for a Student-t edge.
+            (
+                EdgeScale::Scaled {
+                    inv_sl2,
+                    sum_ln_sl2,
+                },
+                lik,
+            ) => {
+                let is2 = 1.0 / s2;
+                lp -= 0.5 * (self.edges.len() as f64 * s2.ln() + sum_ln_sl2);
+                match lik {
+                    Likelihood::Gaussian => {
+                        for (e, &isl) in self.edges.iter().zip(inv_sl2) {
+                            let r = e.d - (w[e.b] - w[e.a]);
+                            let ivar = isl * is2;
+                            let q = r * r * ivar;
+                            lp -= 0.5 * q;
+                            let dr = -r * ivar;
+                            gw[e.b] -= dr;
+                            gw[e.a] += dr;
+                            g_ls += q - 1.0;
+                        }
+                    }
+                    Likelihood::StudentT { nu } => {
+                        let mut ln1p = LnProduct::default();
+                        for (e, &isl) in self.edges.iter().zip(inv_sl2) {
+                            let r = e.d - (w[e.b] - w[e.a]);
+                            let ivar = isl * is2;
+                            let q = r * r * ivar / nu;
+                            let h = 1.0 / (1.0 + q);
+                            ln1p.push(1.0 + q);
+                            let dr = -(nu + 1.0) * r * ivar * h / nu;
+                            gw[e.b] -= dr;
+                            gw[e.a] += dr;
+                            g_ls += (nu + 1.0) * q * h - 1.0;
+                        }
+                        lp -= 0.5 * (nu + 1.0) * ln1p.total();
                     }
                 }
             }
-        } else {
-            for e in &self.edges {
-                let r = e.d - (w[e.b] - w[e.a]);
-                let var = s2 * e.sl2 + tau2;
-                let (ll, dr, dvar) = match self.spec.likelihood {
-                    Likelihood::Gaussian => gaussian::edge_logp(r, var),
-                    Likelihood::StudentT { nu } => robust::edge_logp(r, var, nu),
-                };
-                lp += ll;
-                // r = d − w_b + w_a
-                gw[e.b] -= dr;
-                gw[e.a] += dr;
-                g_ls += dvar * 2.0 * s2 * e.sl2;
-                g_lt += dvar * 2.0 * tau2;
+            (EdgeScale::General, lik) => {
+                for e in &self.edges {
+                    let r = e.d - (w[e.b] - w[e.a]);
+                    let var = s2 * e.sl2 + tau2;
+                    let (ll, dr, dvar) = match lik {
+                        Likelihood::Gaussian => gaussian::edge_logp(r, var),
+                        Likelihood::StudentT { nu } => robust::edge_logp(r, var, nu),
+                    };
+                    lp += ll;
+                    // r = d − w_b + w_a
+                    gw[e.b] -= dr;
+                    gw[e.a] += dr;
+                    g_ls += dvar * 2.0 * s2 * e.sl2;
+                    g_lt += dvar * 2.0 * tau2;
+                }
             }
         }
         // v gradient: from w (dw/dv = 1) and the CAR prior.
-        let mut gv = gw.clone();
-        if let Some(ul) = l.log_lambda {
-            let (lc, du) = smooth::car_logp(&v, &self.car_pairs, theta[ul], self.car_rank, &mut gv);
-            let c = self.spec.smoothness.sd_prior_scale_kms;
-            let e = (-theta[ul]).exp() / (c * c);
-            lp += lc - 0.5 * e - 0.5 * theta[ul];
-            grad[ul] = du + 0.5 * e - 0.5;
-        }
+        let gv: &[f64] = match l.log_lambda {
+            Some(ul) => {
+                gv.clear();
+                gv.extend_from_slice(gw);
+                let (lc, du) = smooth::car_logp(v, &self.car_pairs, theta[ul], self.car_rank, gv);
+                let c = self.spec.smoothness.sd_prior_scale_kms;
+                let e = (-theta[ul]).exp() / (c * c);
+                lp += lc - 0.5 * e - 0.5 * theta[ul];
+                grad[ul] = du + 0.5 * e - 0.5;
+                &gv[..]
+            }
+            None => &gw[..],
+        };
         for k in 0..m {
             if let Some(i) = l.vel[k] {
                 grad[i] = gv[k];
