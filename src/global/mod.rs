@@ -173,6 +173,8 @@ pub struct SamplerSummary {
     pub max_rhat: f64,
     /// Wall time of the sampler (tuning and draws, all chains), seconds.
     pub time_s: f64,
+    /// Wall time of the kept draws only (tuning excluded; the slowest chain), seconds.
+    pub draws_time_s: f64,
     /// min_ess_bulk / time_s.
     pub min_ess_bulk_per_s: f64,
 }
@@ -556,6 +558,7 @@ pub fn fit(
                 min_ess_tail,
                 max_rhat,
                 time_s: out.time_s,
+                draws_time_s: out.sampling_time_s,
                 min_ess_bulk_per_s: min_ess_bulk / out.time_s,
             };
             // Warnings.

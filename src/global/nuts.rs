@@ -104,6 +104,8 @@ pub struct ChainStats {
     pub ebfmi: f64,
     /// Mean number of gradient evaluations per draw.
     pub mean_gradients: f64,
+    /// Mean number of gradient evaluations per tuning iteration.
+    pub mean_gradients_tune: f64,
 }
 
 /// Raw output of the sampler: θ-space quantities already mapped to velocities.
@@ -288,6 +290,7 @@ pub fn sample(
         let mut energies = Vec::with_capacity(nd);
         let (mut div, mut depth_sum, mut depth_hits, mut grads, mut step) =
             (0u64, 0u64, 0u64, 0u64, f64::NAN);
+        let mut grads_tune = 0u64;
         let mut theta = vec![0.0; dim];
         let mut work = vec![0.0; dim];
         let mut xi = vec![0.0; m];
@@ -300,7 +303,9 @@ pub fn sample(
             let (z, _, stats, prog) = chain
                 .expanded_draw()
                 .map_err(|e| Error::data(format!("sampler failed in chain {c}: {e}")))?;
-            if !tuning {
+            if tuning {
+                grads_tune += prog.num_gradients;
+            } else {
                 if prog.diverging {
                     div += 1;
                 }
@@ -355,6 +360,7 @@ pub fn sample(
             step_size: step,
             ebfmi,
             mean_gradients: grads as f64 / nd as f64,
+            mean_gradients_tune: grads_tune as f64 / cfg.tune.max(1) as f64,
         };
         Ok((
             vel,

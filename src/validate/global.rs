@@ -162,6 +162,13 @@ pub struct CorruptResult {
     pub n_flagged_corrupted: usize,
     /// Fraction of the corrupted edges that are flagged.
     pub recall: f64,
+    /// Corrupted edges whose local σ is at most `corrupt_kms / outlier_z`, i.e. whose offset
+    /// is at least an `outlier_z`-σ event (the detectable ones), and of those, flagged ones.
+    /// Where σ_local exceeds the offset, no residual test can single the edge out.
+    pub n_detectable: usize,
+    pub n_detectable_flagged: usize,
+    /// n_detectable_flagged / n_detectable.
+    pub recall_detectable: f64,
 }
 
 /// One pass/fail check of issue 4.
@@ -483,6 +490,10 @@ pub fn global_validation(
                     let s = scores(&gc, &r, &t, &local);
                     let flagged = &r.summary.ppc.outliers;
                     let hit = flagged.iter().filter(|f| bad[f.edge]).count();
+                    let sig_max = cfg.corrupt_kms / spec.ppc.outlier_z;
+                    let detectable = |k: usize| bad[k] && gc.edges[k].sigma_kms <= sig_max;
+                    let n_det = (0..gc.edges.len()).filter(|&k| detectable(k)).count();
+                    let hit_det = flagged.iter().filter(|f| detectable(f.edge)).count();
                     let c = CorruptResult {
                         snr0,
                         seed,
@@ -496,9 +507,12 @@ pub fn global_validation(
                         n_flagged: flagged.len(),
                         n_flagged_corrupted: hit,
                         recall: hit as f64 / nbad.max(1) as f64,
+                        n_detectable: n_det,
+                        n_detectable_flagged: hit_det,
+                        recall_detectable: hit_det as f64 / n_det.max(1) as f64,
                     };
                     log(&format!(
-                        "S/N(0) {snr0:>5} seed {seed} {:<9} corrupted {} edges: rms {:.2} -> {:.2} km/s ({:+.1}%), cov {:.3}/{:.3}, flagged {} of which corrupted {} ({:.0}% of corrupted)",
+                        "S/N(0) {snr0:>5} seed {seed} {:<9} corrupted {} edges: rms {:.2} -> {:.2} km/s ({:+.1}%), cov {:.3}/{:.3}, flagged {} of which corrupted {} ({:.0}% of corrupted; {} of the {} detectable, {:.0}%)",
                         spec.name,
                         nbad,
                         clean,
@@ -508,7 +522,10 @@ pub fn global_validation(
                         c.cover95,
                         c.n_flagged,
                         hit,
-                        100.0 * c.recall
+                        100.0 * c.recall,
+                        hit_det,
+                        n_det,
+                        100.0 * c.recall_detectable
                     ));
                     corrupted.push(c);
                 }
@@ -608,10 +625,12 @@ fn checks(
                 c.snr0
             ),
             value: format!(
-                "{:+.1}%, {} of {} flagged",
+                "{:+.1}%, {} of {} flagged ({} of the {} with σ_local ≤ offset/outlier_z)",
                 100.0 * c.rms_change,
                 c.n_flagged_corrupted,
-                c.n_corrupted
+                c.n_corrupted,
+                c.n_detectable_flagged,
+                c.n_detectable
             ),
             pass: c.rms_change < 0.2 && c.recall > 0.5,
         });
