@@ -273,7 +273,7 @@ fn logp_timing() {
         let f = velmap::global::laplace::fisher_factor(&m, &th).unwrap();
         let z: Vec<f64> = (0..th.len()).map(|i| (i as f64).sin()).collect();
         let (mut out, mut work) = (vec![0.0; th.len()], vec![0.0; th.len()]);
-        let t = us_per_call(|| f.unwhiten(&z, &mut out, &mut work));
+        let t = us_per_call(|| f.unwhiten(&th, &z, &mut out, &mut work));
         let t2 = us_per_call(|| f.whiten_grad(&z, &mut g));
         println!(
             "{name}: unwhiten {t:.1} us, whiten_grad {t2:.1} us (nnz(L) {})",

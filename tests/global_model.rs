@@ -348,7 +348,9 @@ fn local_sigma_is_shrunk_towards_its_snr_prediction_by_bins_passed() {
     assert!(nu0 > 0.0, "the default model shrinks the local sigma");
     let m = Model::new(&spec, &g).unwrap();
     // a² = median of σ²/0.02 = 400/0.02, so σ_pred² = 400 for every edge.
-    for (k, e) in m.edges.iter().enumerate() {
+    // Model edges are in their own (scrambled) order: graph_edge is the graph's index.
+    for e in &m.edges {
+        let k = e.graph_edge;
         let kk = bins[k] as f64 - 1.0;
         let want = (kk * sig[k] * sig[k] + nu0 * 400.0) / (kk + nu0);
         assert!(
@@ -358,11 +360,15 @@ fn local_sigma_is_shrunk_towards_its_snr_prediction_by_bins_passed() {
         );
     }
     // The 2-bin edge's tiny sigma moves most, the 8-bin edge's least.
-    let moved = |k: usize| (m.edges[k].sl2.sqrt() / sig[k]).ln().abs();
+    let moved = |k: usize| {
+        let e = m.edges.iter().find(|e| e.graph_edge == k).unwrap();
+        (e.sl2.sqrt() / sig[k]).ln().abs()
+    };
     assert!(moved(0) > moved(4));
     spec.error_model.sigma_prior_dof = 0.0;
     let m0 = Model::new(&spec, &g).unwrap();
-    for (k, e) in m0.edges.iter().enumerate() {
+    for e in &m0.edges {
+        let k = e.graph_edge;
         assert_eq!(e.sl2, sig[k] * sig[k], "nu0 = 0 keeps the local sigma");
     }
 }

@@ -255,12 +255,12 @@ impl SparseFactor {
         }
     }
 
-    /// dθ = Pᵀ L⁻ᵀ z (whitened → parameter coordinates). `work` has length n.
-    pub fn unwhiten(&self, z: &[f64], out: &mut [f64], work: &mut [f64]) {
+    /// θ = origin + Pᵀ L⁻ᵀ z (whitened → parameter coordinates). `work` has length n.
+    pub fn unwhiten(&self, origin: &[f64], z: &[f64], out: &mut [f64], work: &mut [f64]) {
         work.copy_from_slice(z);
         self.backward(work);
         for (new, &old) in self.perm.iter().enumerate() {
-            out[old] = work[new];
+            out[old] = origin[old] + work[new];
         }
     }
 

@@ -411,22 +411,14 @@ pub fn fit(
             let mut rng =
                 rand::rngs::StdRng::seed_from_u64(nuts::mix_seed(cfg.nuts.seed, u64::MAX));
             let dim = model.dim();
-            let (mut z, mut d, mut work, mut th) = (
-                vec![0.0; dim],
-                vec![0.0; dim],
-                vec![0.0; dim],
-                vec![0.0; dim],
-            );
+            let (mut z, mut work, mut th) = (vec![0.0; dim], vec![0.0; dim], vec![0.0; dim]);
             let mut xi = vec![0.0; m];
             let mut vel = Vec::with_capacity(nd * m);
             let mut hyp = Vec::with_capacity(nd * nh);
             for _ in 0..nd {
                 z.iter_mut()
                     .for_each(|x| *x = StandardNormal.sample(&mut rng));
-                factor.unwhiten(&z, &mut d, &mut work);
-                for i in 0..dim {
-                    th[i] = lap.mode[i] + d[i];
-                }
+                factor.unwhiten(&lap.mode, &z, &mut th, &mut work);
                 xi.iter_mut()
                     .for_each(|x| *x = StandardNormal.sample(&mut rng));
                 let v = model.node_velocities(&th, Some(&xi));

@@ -169,14 +169,13 @@ impl CpuLogpFunc for WhitenedLogp {
     }
 
     fn logp(&mut self, z: &[f64], grad: &mut [f64]) -> std::result::Result<f64, NonFinite> {
-        self.factor.unwhiten(z, &mut self.theta, &mut self.work);
-        for (t, m) in self.theta.iter_mut().zip(self.mode.iter()) {
-            *t += m;
-        }
+        self.factor
+            .unwhiten(&self.mode, z, &mut self.theta, &mut self.work);
         let lp = self
             .model
             .logp_grad_with(&self.theta, &mut self.gtheta, &mut self.scratch);
-        if !lp.is_finite() || self.gtheta.iter().any(|g| !g.is_finite()) {
+        // One non-finite component makes the sum non-finite (a vectorised pass).
+        if !lp.is_finite() || !self.gtheta.iter().sum::<f64>().is_finite() {
             return Err(NonFinite);
         }
         self.factor.whiten_grad(&self.gtheta, grad);
@@ -316,10 +315,7 @@ pub fn sample(
                 grads += prog.num_gradients;
                 step = prog.step_size;
                 energies.push(stats.point.energy);
-                factor.unwhiten(&z, &mut theta, &mut work);
-                for (t, mo) in theta.iter_mut().zip(mode.iter()) {
-                    *t += mo;
-                }
+                factor.unwhiten(&mode, &z, &mut theta, &mut work);
                 let xis = if model.eta_posthoc() {
                     for x in xi.iter_mut() {
                         *x = StandardNormal.sample(&mut eta_rng);

@@ -70,9 +70,10 @@ pub struct PpcSummary {
     pub outliers: Vec<FlaggedEdge>,
     /// Flagged edges by kind.
     pub outliers_by_kind: BTreeMap<String, usize>,
-    /// Standardised residual of every model edge (index into [`Graph::edges`], z).
+    /// Every model edge: (index into [`Graph::edges`], standardised residual z, the model's
+    /// σ̂_e in km/s at the posterior point).
     #[serde(skip)]
-    pub residuals: Vec<(usize, f64)>,
+    pub residuals: Vec<(usize, f64, f64)>,
 }
 
 /// Maximum number of triangles enumerated (all-pairs graphs have tens of millions).
@@ -220,8 +221,8 @@ pub fn ppc(model: &Model, graph: &Graph, theta: &[f64]) -> PpcSummary {
         residuals: model
             .edges
             .iter()
-            .zip(&z)
-            .map(|(e, &zz)| (e.graph_edge, zz))
+            .zip(z.iter().zip(&sig))
+            .map(|(e, (&zz, &se))| (e.graph_edge, zz, se))
             .collect(),
     }
 }

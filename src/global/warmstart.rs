@@ -77,10 +77,9 @@ impl Objective<'_> {
     /// θ at z.
     pub fn theta(&self, z: &[f64]) -> Vec<f64> {
         let n = z.len();
-        let (mut d, mut work) = (vec![0.0; n], vec![0.0; n]);
-        self.factor.unwhiten(z, &mut d, &mut work);
-        d.iter_mut().zip(self.theta0).for_each(|(x, t)| *x += t);
-        d
+        let (mut th, mut work) = (vec![0.0; n], vec![0.0; n]);
+        self.factor.unwhiten(self.theta0, z, &mut th, &mut work);
+        th
     }
 }
 

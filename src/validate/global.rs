@@ -162,9 +162,10 @@ pub struct CorruptResult {
     pub n_flagged_corrupted: usize,
     /// Fraction of the corrupted edges that are flagged.
     pub recall: f64,
-    /// Corrupted edges whose local σ is at most `corrupt_kms / outlier_z`, i.e. whose offset
-    /// is at least an `outlier_z`-σ event (the detectable ones), and of those, flagged ones.
-    /// Where σ_local exceeds the offset, no residual test can single the edge out.
+    /// Corrupted edges whose offset is at least `outlier_z` times the fitted model's own edge
+    /// scale σ̂_e (the detectable ones), and of those, flagged ones. Where σ̂_e exceeds
+    /// offset/outlier_z, the offset is hidden in the edge's noise: no residual test at the
+    /// model's scale can single it out without flagging many clean edges.
     pub n_detectable: usize,
     pub n_detectable_flagged: usize,
     /// n_detectable_flagged / n_detectable.
@@ -491,9 +492,12 @@ pub fn global_validation(
                     let flagged = &r.summary.ppc.outliers;
                     let hit = flagged.iter().filter(|f| bad[f.edge]).count();
                     let sig_max = cfg.corrupt_kms / spec.ppc.outlier_z;
-                    let detectable = |k: usize| bad[k] && gc.edges[k].sigma_kms <= sig_max;
-                    let n_det = (0..gc.edges.len()).filter(|&k| detectable(k)).count();
-                    let hit_det = flagged.iter().filter(|f| detectable(f.edge)).count();
+                    let mut detectable = vec![false; gc.edges.len()];
+                    for &(k, _, sig) in &r.summary.ppc.residuals {
+                        detectable[k] = bad[k] && sig <= sig_max;
+                    }
+                    let n_det = detectable.iter().filter(|&&d| d).count();
+                    let hit_det = flagged.iter().filter(|f| detectable[f.edge]).count();
                     let c = CorruptResult {
                         snr0,
                         seed,
@@ -625,7 +629,7 @@ fn checks(
                 c.snr0
             ),
             value: format!(
-                "{:+.1}%, {} of {} flagged ({} of the {} with σ_local ≤ offset/outlier_z)",
+                "{:+.1}%, {} of {} flagged ({} of the {} with σ̂_e ≤ offset/outlier_z)",
                 100.0 * c.rms_change,
                 c.n_flagged_corrupted,
                 c.n_corrupted,

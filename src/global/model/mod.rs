@@ -460,6 +460,10 @@ impl Model {
             }
         }
         shrink_local_sigma(&mut edges, graph, &active, spec.error_model.sigma_prior_dof);
+        // A scrambled order (a fixed multiplicative hash of the graph index): the graph lists
+        // edges by kind (e.g. all spaxel-centre edges together), so in graph order consecutive
+        // edges share a node and the gradient's scatter-adds queue on one address.
+        edges.sort_by_key(|e| (e.graph_edge as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
         // Shared-noise unit sd per node.
         let mut share_sum = vec![0.0; m];
         let mut share_n = vec![0usize; m];
