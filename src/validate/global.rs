@@ -638,6 +638,19 @@ fn checks(
             ),
             pass: c.rms_change < 0.2 && c.recall > 0.5,
         });
+        out.push(Check {
+            what: format!(
+                "S/N(0) {} corrupted edges: most detectable ones (offset ≥ outlier_z σ̂_e) flagged",
+                c.snr0
+            ),
+            value: format!(
+                "{} of {} ({:.0}%)",
+                c.n_detectable_flagged,
+                c.n_detectable,
+                100.0 * c.recall_detectable
+            ),
+            pass: c.recall_detectable > 0.5,
+        });
         if let Some(g) = corrupted
             .iter()
             .find(|o| o.snr0 == c.snr0 && o.model == "gaussian" && o.model != *main)
