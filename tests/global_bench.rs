@@ -281,3 +281,36 @@ fn logp_timing() {
         );
     }
 }
+
+/// The Laplace fit of the default model on a MUSE-size synthetic graph (hexagon of radius 186
+/// spaxels, ≈ 90 000 nodes, the default edge sets, the S/N profile stretched with the
+/// radius): the timing of issue 5's "Laplace fit on a MUSE-size cube at most 2 minutes",
+/// given the edges.
+#[test]
+#[ignore]
+fn laplace_muse_size() {
+    let t = std::time::Instant::now();
+    let synth = synthetic_graph(
+        &SynthConfig {
+            radius_spaxels: 186.0,
+            snr_scale_spaxels: 25.0 * 186.0 / 32.0,
+            ..SynthConfig::default()
+        },
+        7,
+    );
+    let g = &synth.graph;
+    println!(
+        "synthetic graph: {} nodes, {} edges in {:.1} s",
+        g.nodes.len(),
+        g.edges.len(),
+        t.elapsed().as_secs_f64()
+    );
+    let spec = ModelSpec::builtin("robust").unwrap();
+    let cfg = FitConfig {
+        method: Method::Laplace,
+        ..Default::default()
+    };
+    let r = fit(g, &spec, None, &cfg, None).unwrap();
+    println!("timings {:?}", r.summary.timings);
+    report("laplace MUSE-size", &r, &synth.v_true, g.reference);
+}

@@ -333,15 +333,19 @@ impl SparseFactor {
 pub struct LaplaceConfig {
     /// Fisher-scoring (Newton) steps after the warm start to polish the mode. Default 20.
     pub max_newton_steps: usize,
-    /// Stop the polishing when the gradient norm is below this. Default 1e-8.
-    pub tol_grad: f64,
+    /// Stop the polishing when the Newton decrement ½ gᵀ F⁻¹ g (F the Fisher information:
+    /// the log-density gain the next step predicts, in nats) is below this. Scale-free: at
+    /// 10⁻⁶ the next step would move the mode by ~10⁻³ posterior sd, whatever the graph's
+    /// size (Fisher scoring converges only linearly for Student-t edges, so a gradient-norm
+    /// target costs many refactorisations on large graphs for no visible change). Default 1e-6.
+    pub tol_decrement: f64,
 }
 
 impl Default for LaplaceConfig {
     fn default() -> Self {
         LaplaceConfig {
             max_newton_steps: 20,
-            tol_grad: 1e-8,
+            tol_decrement: 1e-6,
         }
     }
 }
@@ -402,8 +406,12 @@ pub fn laplace(model: &Model, theta: Vec<f64>, cfg: &LaplaceConfig) -> Result<La
     let mut lp = model.logp_grad(&th, &mut g);
     let mut steps = 0;
     let mut factor = fisher_factor(model, &th)?;
-    while steps < cfg.max_newton_steps && norm(&g) > cfg.tol_grad {
+    while steps < cfg.max_newton_steps {
         let dir = factor.solve(&g);
+        let decrement = 0.5 * g.iter().zip(&dir).map(|(a, b)| a * b).sum::<f64>();
+        if !(decrement > cfg.tol_decrement) {
+            break;
+        }
         let mut alpha = 1.0;
         let mut improved = false;
         let mut g2 = vec![0.0; n];

@@ -3,7 +3,7 @@
 //!
 //! The layout is a MaNGA 127-fibre bundle: spaxels of a 0.5″ grid inside a hexagon of
 //! circumradius `radius_spaxels` (32 gives ≈2650 spaxels), a thin inclined disc on the
-//! paper's rotation curve V(r) = V_c tanh(r/R_t) + s_out r, S/N(r) = S/N(0) e^{−r/25}, nine
+//! paper's rotation curve V(r) = V_c tanh(r/R_t) + s_out r, S/N(r) = S/N(0) e^{−r/r_s}, nine
 //! anchors (centre, ±16 spaxels along the major axis, ±8 along the minor axis, ±11 along
 //! both diagonals, at radius 32; in proportion for other radii), nearest-anchor patches and the default edge sets of
 //! [`EdgeSetConfig`](super::graph::EdgeSetConfig).
@@ -38,6 +38,9 @@ pub struct SynthConfig {
     pub pa_deg: f64,
     /// S/N at the centre. Default 12.3.
     pub snr0: f64,
+    /// Exponential scale length r_s of the S/N profile, spaxels. Default 25 (S/N(0)/3.6 at
+    /// the edge of the radius-32 hexagon); scale it with `radius_spaxels` for larger layouts.
+    pub snr_scale_spaxels: f64,
     /// Per-spaxel velocity noise at S/N 1, km/s (n_i = this / S/N_i). Default 120.
     pub noise_kms_at_snr1: f64,
     /// Shared fraction φ of a spaxel's noise variance (dimensionless). Default 0.35.
@@ -64,6 +67,7 @@ impl Default for SynthConfig {
             inclination_deg: 60.0,
             pa_deg: 30.0,
             snr0: 12.3,
+            snr_scale_spaxels: 25.0,
             noise_kms_at_snr1: 120.0,
             shared_fraction: 0.35,
             sigma_dof: 6.0,
@@ -180,7 +184,7 @@ pub fn synthetic_graph(cfg: &SynthConfig, seed: u64) -> Synth {
         nodes.push(Node {
             x,
             y,
-            snr: cfg.snr0 * (-rr / 25.0).exp(),
+            snr: cfg.snr0 * (-rr / cfg.snr_scale_spaxels).exp(),
             patch: Some(patch[i]),
         });
     }
