@@ -14,7 +14,8 @@
 //! | `laplace_s` | `global::laplace::laplace` from the warm start (default model) |
 //! | `nuts_1000_s` | `global::nuts::sample`, default model, 4 chains × (1000 tuning + 1000 kept draws), all chains in parallel |
 //! | `min_ess_bulk` | the smallest bulk ESS over all velocities of that run |
-//! | `nuts_gaussian_ess_per_s` | the `gaussian` model, same graph and sampler settings: smallest bulk ESS over velocities / sampler wall time |
+//! | `nuts_gaussian_ess_per_s` | the `gaussian` model, same graph and sampler settings: smallest bulk ESS over velocities / sampler wall time (tuning included) |
+//! | `nuts_gaussian_draws_s` | of that run, the wall time of the kept draws only (tuning excluded, slowest chain) |
 //!
 //! `cores` is the number of hardware threads, `threads` rayon's pool size.
 //!
@@ -101,6 +102,7 @@ pub struct BenchReport {
     pub nuts_gaussian_s: Option<f64>,
     pub nuts_gaussian_min_ess_bulk: Option<f64>,
     pub nuts_gaussian_ess_per_s: Option<f64>,
+    pub nuts_gaussian_draws_s: Option<f64>,
     /// Every sample of every stage, seconds, in run order.
     pub samples: Vec<(String, Vec<f64>)>,
 }
@@ -320,6 +322,7 @@ pub fn run_bench(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
         nuts_gaussian_s: None,
         nuts_gaussian_min_ess_bulk: None,
         nuts_gaussian_ess_per_s: None,
+        nuts_gaussian_draws_s: None,
         samples: Vec::new(),
     };
     if cfg.local_only {
@@ -381,7 +384,7 @@ pub fn run_bench(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
     report.nuts_divergences = Some(div);
 
     let gauss = ModelSpec::builtin("gaussian")?;
-    let (mut tg, mut eg, mut rate) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut tg, mut td, mut eg, mut rate) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for _ in 0..cfg.global_repeat {
         let r = global::fit(&graph, &gauss, None, &nuts_cfg, None)?;
         let s = r
@@ -390,12 +393,14 @@ pub fn run_bench(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
             .as_ref()
             .expect("NUTS method has a sampler summary");
         tg.push(s.time_s);
+        td.push(s.draws_time_s);
         eg.push(s.min_ess_bulk);
         rate.push(s.min_ess_bulk / s.time_s);
     }
     report.nuts_gaussian_s = Some(record("nuts_gaussian_s", tg));
     report.nuts_gaussian_min_ess_bulk = Some(median(&eg));
     report.nuts_gaussian_ess_per_s = Some(median(&rate));
+    report.nuts_gaussian_draws_s = Some(median(&td));
     report.samples = samples;
     Ok(report)
 }

@@ -155,6 +155,7 @@ pub fn run(args: BenchArgs) -> velmap::Result<()> {
         ("nuts_1000_s", opt(r.nuts_1000_s)),
         ("min_ess_bulk", opt(r.min_ess_bulk)),
         ("nuts_gaussian_ess_per_s", opt(r.nuts_gaussian_ess_per_s)),
+        ("nuts_gaussian_draws_s", opt(r.nuts_gaussian_draws_s)),
     ] {
         println!("{k:26} {v}");
     }
