@@ -173,6 +173,8 @@ pub struct SamplerSummary {
     pub max_rhat: f64,
     /// Wall time of the sampler (tuning and draws, all chains), seconds.
     pub time_s: f64,
+    /// Wall time of the kept draws only (tuning excluded; the slowest chain), seconds.
+    pub draws_time_s: f64,
     /// min_ess_bulk / time_s.
     pub min_ess_bulk_per_s: f64,
 }
@@ -409,22 +411,14 @@ pub fn fit(
             let mut rng =
                 rand::rngs::StdRng::seed_from_u64(nuts::mix_seed(cfg.nuts.seed, u64::MAX));
             let dim = model.dim();
-            let (mut z, mut d, mut work, mut th) = (
-                vec![0.0; dim],
-                vec![0.0; dim],
-                vec![0.0; dim],
-                vec![0.0; dim],
-            );
+            let (mut z, mut work, mut th) = (vec![0.0; dim], vec![0.0; dim], vec![0.0; dim]);
             let mut xi = vec![0.0; m];
             let mut vel = Vec::with_capacity(nd * m);
             let mut hyp = Vec::with_capacity(nd * nh);
             for _ in 0..nd {
                 z.iter_mut()
                     .for_each(|x| *x = StandardNormal.sample(&mut rng));
-                factor.unwhiten(&z, &mut d, &mut work);
-                for i in 0..dim {
-                    th[i] = lap.mode[i] + d[i];
-                }
+                factor.unwhiten(&lap.mode, &z, &mut th, &mut work);
                 xi.iter_mut()
                     .for_each(|x| *x = StandardNormal.sample(&mut rng));
                 let v = model.node_velocities(&th, Some(&xi));
@@ -556,6 +550,7 @@ pub fn fit(
                 min_ess_tail,
                 max_rhat,
                 time_s: out.time_s,
+                draws_time_s: out.sampling_time_s,
                 min_ess_bulk_per_s: min_ess_bulk / out.time_s,
             };
             // Warnings.

@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::laplace::SparseFactor;
-use super::model::Model;
+use super::model::{Model, Scratch};
 use crate::{Error, Result};
 
 /// Integrator of the Hamiltonian trajectories.
@@ -104,6 +104,8 @@ pub struct ChainStats {
     pub ebfmi: f64,
     /// Mean number of gradient evaluations per draw.
     pub mean_gradients: f64,
+    /// Mean number of gradient evaluations per tuning iteration.
+    pub mean_gradients_tune: f64,
 }
 
 /// Raw output of the sampler: θ-space quantities already mapped to velocities.
@@ -142,6 +144,7 @@ struct WhitenedLogp {
     theta: Vec<f64>,
     gtheta: Vec<f64>,
     work: Vec<f64>,
+    scratch: Scratch,
 }
 
 impl HasDims for WhitenedLogp {
@@ -166,12 +169,13 @@ impl CpuLogpFunc for WhitenedLogp {
     }
 
     fn logp(&mut self, z: &[f64], grad: &mut [f64]) -> std::result::Result<f64, NonFinite> {
-        self.factor.unwhiten(z, &mut self.theta, &mut self.work);
-        for (t, m) in self.theta.iter_mut().zip(self.mode.iter()) {
-            *t += m;
-        }
-        let lp = self.model.logp_grad(&self.theta, &mut self.gtheta);
-        if !lp.is_finite() || self.gtheta.iter().any(|g| !g.is_finite()) {
+        self.factor
+            .unwhiten(&self.mode, z, &mut self.theta, &mut self.work);
+        let lp = self
+            .model
+            .logp_grad_with(&self.theta, &mut self.gtheta, &mut self.scratch);
+        // One non-finite component makes the sum non-finite (a vectorised pass).
+        if !lp.is_finite() || !self.gtheta.iter().sum::<f64>().is_finite() {
             return Err(NonFinite);
         }
         self.factor.whiten_grad(&self.gtheta, grad);
@@ -261,6 +265,7 @@ pub fn sample(
             theta: vec![0.0; dim],
             gtheta: vec![0.0; dim],
             work: vec![0.0; dim],
+            scratch: Scratch::default(),
         };
         let mut rng = rand::rngs::StdRng::seed_from_u64(mix_seed(cfg.seed, 2 * c as u64));
         let mut eta_rng = rand::rngs::StdRng::seed_from_u64(mix_seed(cfg.seed, 2 * c as u64 + 1));
@@ -284,6 +289,7 @@ pub fn sample(
         let mut energies = Vec::with_capacity(nd);
         let (mut div, mut depth_sum, mut depth_hits, mut grads, mut step) =
             (0u64, 0u64, 0u64, 0u64, f64::NAN);
+        let mut grads_tune = 0u64;
         let mut theta = vec![0.0; dim];
         let mut work = vec![0.0; dim];
         let mut xi = vec![0.0; m];
@@ -296,7 +302,9 @@ pub fn sample(
             let (z, _, stats, prog) = chain
                 .expanded_draw()
                 .map_err(|e| Error::data(format!("sampler failed in chain {c}: {e}")))?;
-            if !tuning {
+            if tuning {
+                grads_tune += prog.num_gradients;
+            } else {
                 if prog.diverging {
                     div += 1;
                 }
@@ -307,10 +315,7 @@ pub fn sample(
                 grads += prog.num_gradients;
                 step = prog.step_size;
                 energies.push(stats.point.energy);
-                factor.unwhiten(&z, &mut theta, &mut work);
-                for (t, mo) in theta.iter_mut().zip(mode.iter()) {
-                    *t += mo;
-                }
+                factor.unwhiten(&mode, &z, &mut theta, &mut work);
                 let xis = if model.eta_posthoc() {
                     for x in xi.iter_mut() {
                         *x = StandardNormal.sample(&mut eta_rng);
@@ -351,6 +356,7 @@ pub fn sample(
             step_size: step,
             ebfmi,
             mean_gradients: grads as f64 / nd as f64,
+            mean_gradients_tune: grads_tune as f64 / cfg.tune.max(1) as f64,
         };
         Ok((
             vel,

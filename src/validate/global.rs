@@ -162,6 +162,14 @@ pub struct CorruptResult {
     pub n_flagged_corrupted: usize,
     /// Fraction of the corrupted edges that are flagged.
     pub recall: f64,
+    /// Corrupted edges whose offset is at least `outlier_z` times the fitted model's own edge
+    /// scale σ̂_e (the detectable ones), and of those, flagged ones. Where σ̂_e exceeds
+    /// offset/outlier_z, the offset is hidden in the edge's noise: no residual test at the
+    /// model's scale can single it out without flagging many clean edges.
+    pub n_detectable: usize,
+    pub n_detectable_flagged: usize,
+    /// n_detectable_flagged / n_detectable.
+    pub recall_detectable: f64,
 }
 
 /// One pass/fail check of issue 4.
@@ -483,6 +491,13 @@ pub fn global_validation(
                     let s = scores(&gc, &r, &t, &local);
                     let flagged = &r.summary.ppc.outliers;
                     let hit = flagged.iter().filter(|f| bad[f.edge]).count();
+                    let sig_max = cfg.corrupt_kms / spec.ppc.outlier_z;
+                    let mut detectable = vec![false; gc.edges.len()];
+                    for &(k, _, sig) in &r.summary.ppc.residuals {
+                        detectable[k] = bad[k] && sig <= sig_max;
+                    }
+                    let n_det = detectable.iter().filter(|&&d| d).count();
+                    let hit_det = flagged.iter().filter(|f| detectable[f.edge]).count();
                     let c = CorruptResult {
                         snr0,
                         seed,
@@ -496,9 +511,12 @@ pub fn global_validation(
                         n_flagged: flagged.len(),
                         n_flagged_corrupted: hit,
                         recall: hit as f64 / nbad.max(1) as f64,
+                        n_detectable: n_det,
+                        n_detectable_flagged: hit_det,
+                        recall_detectable: hit_det as f64 / n_det.max(1) as f64,
                     };
                     log(&format!(
-                        "S/N(0) {snr0:>5} seed {seed} {:<9} corrupted {} edges: rms {:.2} -> {:.2} km/s ({:+.1}%), cov {:.3}/{:.3}, flagged {} of which corrupted {} ({:.0}% of corrupted)",
+                        "S/N(0) {snr0:>5} seed {seed} {:<9} corrupted {} edges: rms {:.2} -> {:.2} km/s ({:+.1}%), cov {:.3}/{:.3}, flagged {} of which corrupted {} ({:.0}% of corrupted; {} of the {} detectable, {:.0}%)",
                         spec.name,
                         nbad,
                         clean,
@@ -508,7 +526,10 @@ pub fn global_validation(
                         c.cover95,
                         c.n_flagged,
                         hit,
-                        100.0 * c.recall
+                        100.0 * c.recall,
+                        hit_det,
+                        n_det,
+                        100.0 * c.recall_detectable
                     ));
                     corrupted.push(c);
                 }
@@ -608,12 +629,27 @@ fn checks(
                 c.snr0
             ),
             value: format!(
-                "{:+.1}%, {} of {} flagged",
+                "{:+.1}%, {} of {} flagged ({} of the {} with σ̂_e ≤ offset/outlier_z)",
                 100.0 * c.rms_change,
                 c.n_flagged_corrupted,
-                c.n_corrupted
+                c.n_corrupted,
+                c.n_detectable_flagged,
+                c.n_detectable
             ),
             pass: c.rms_change < 0.2 && c.recall > 0.5,
+        });
+        out.push(Check {
+            what: format!(
+                "S/N(0) {} corrupted edges: most detectable ones (offset ≥ outlier_z σ̂_e) flagged",
+                c.snr0
+            ),
+            value: format!(
+                "{} of {} ({:.0}%)",
+                c.n_detectable_flagged,
+                c.n_detectable,
+                100.0 * c.recall_detectable
+            ),
+            pass: c.recall_detectable > 0.5,
         });
         if let Some(g) = corrupted
             .iter()
