@@ -189,10 +189,10 @@ impl SparseFactor {
                 ));
             }
         }
-        if values.len() > u32::MAX as usize {
+        // Row and column indices are stored as u32.
+        if n > u32::MAX as usize {
             return Err(Error::data(format!(
-                "the Cholesky factor has {} non-zeros, more than this build supports (2^32)",
-                values.len()
+                "the fit has {n} parameters, more than the sparse factor supports (2^32)"
             )));
         }
         let inv_diag = (0..n).map(|j| 1.0 / values[col_ptr[j]]).collect();

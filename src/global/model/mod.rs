@@ -320,9 +320,9 @@ pub enum EdgeScale {
     General,
 }
 
-/// Σ ln x_k for x_k ≥ 1, as the logarithm of running products: one logarithm per ~10²
-/// factors instead of one per factor (the Student-t edges' ln(1 + q) in the sampler's hot
-/// loop). The product is flushed into the sum before it can overflow; the relative
+/// Σ ln x_k for x_k ≥ 1, as the logarithm of running products: one logarithm per hundreds
+/// of factors instead of one per factor (the Student-t edges' ln(1 + q) in the sampler's hot
+/// loop; a product grows past 10¹⁰⁰ after ~10³ typical factors 1 + q ≈ 1.25). The product is flushed into the sum before it can overflow; the relative
 /// rounding of a product of n factors is ~n·10⁻¹⁶, so the sum is exact to ~10⁻¹³ per flush.
 #[derive(Debug, Clone, Copy)]
 struct LnProduct {
