@@ -373,15 +373,14 @@ fn local_sigma_is_shrunk_towards_its_snr_prediction_by_bins_passed() {
     }
 }
 
-/// The precomputed fast paths of the log density (`EdgeScale::Fixed`, `EdgeScale::Scaled`
-/// with the Student-t sum taken as the logarithm of running products) give the same value
-/// and gradient as the per-edge reference formulas (`EdgeScale::General`), up to the
-/// constant Σ ln σ_e² that the fixed path drops.
+/// The precomputed fast path of the log density (`EdgeScale::Precomputed`, with the
+/// Student-t sum taken as the logarithm of running products) gives the same value and
+/// gradient as the per-edge reference formulas (`EdgeScale::General`).
 #[test]
 fn fast_edge_paths_match_the_general_formulas() {
     use velmap::global::model::{EdgeScale, HyperPrior};
     let s = small();
-    // Gaussian edges with a learnt scale: the Gaussian branch of `EdgeScale::Scaled`.
+    // Gaussian edges with a learnt scale: the learnt-scale Gaussian branch.
     let mut gauss_s = ModelSpec::builtin("gaussian").unwrap();
     gauss_s.error_model.scale = HyperPrior::Lognormal {
         mu: 0.0,
@@ -408,19 +407,11 @@ fn fast_edge_paths_match_the_general_formulas() {
         let (mut g1, mut g2) = (vec![0.0; th.len()], vec![0.0; th.len()]);
         let l1 = fast.logp_grad(&th, &mut g1);
         let l2 = general.logp_grad(&th, &mut g2);
-        let offset = match &fast.edge_scale {
-            // The fixed path drops −½ Σ ln σ_e² = ½ Σ ln(1/σ_e²).
-            EdgeScale::Fixed(iv) => iv.iter().map(|v| 0.5 * v.ln()).sum::<f64>(),
-            _ => 0.0,
-        };
         assert!(
             !matches!(fast.edge_scale, EdgeScale::General),
             "{name}: a fast path is in use"
         );
-        assert!(
-            ((l1 + offset) - l2).abs() < 1e-9 * l2.abs(),
-            "{name}: {l1} + {offset} vs {l2}"
-        );
+        assert!((l1 - l2).abs() < 1e-9 * l2.abs(), "{name}: {l1} vs {l2}");
         for (a, b) in g1.iter().zip(&g2) {
             assert!(
                 (a - b).abs() <= 1e-9 * (1.0 + b.abs()),

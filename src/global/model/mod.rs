@@ -306,17 +306,18 @@ pub struct Model {
 /// hot loop of [`Model::logp_grad_with`] needs no logarithm of σ_e² and no division by it.
 #[derive(Debug, Clone)]
 pub enum EdgeScale {
-    /// s and τ both fixed: 1/σ_e² per edge (ln σ_e² is a constant and dropped).
-    Fixed(Vec<f64>),
-    /// τ fixed at 0, s learnt (the `robust` default): σ_e² = s² σ̂_e², with 1/σ̂_e² per
-    /// edge and Σ_e ln σ̂_e².
-    Scaled {
-        /// 1/σ̂_e² per edge, s²/km².
-        inv_sl2: Vec<f64>,
-        /// Σ_e ln σ̂_e² (σ̂_e in km/s).
-        sum_ln_sl2: f64,
+    /// σ_e² = c · b_e with b_e fixed per edge: c = 1 and b_e = σ_e² when s and τ are both
+    /// fixed; c = s² and b_e = σ̂_e² when τ is fixed at 0 and s is learnt (the `robust`
+    /// default).
+    Precomputed {
+        /// 1/b_e per edge, s²/km².
+        inv_b: Vec<f64>,
+        /// Σ_e ln b_e (b_e in km²/s²).
+        sum_ln_b: f64,
+        /// Whether c = s² (s learnt) or 1.
+        learnt_scale: bool,
     },
-    /// τ learnt or fixed at a non-zero value: σ_e² evaluated per edge.
+    /// τ learnt, or fixed at a non-zero value with s learnt: σ_e² evaluated per edge.
     General,
 }
 
@@ -545,17 +546,19 @@ impl Model {
             HyperPrior::Fixed { .. }
         ));
         let log_lambda = next(spec.smoothness.enabled);
+        let precomputed = |b: Vec<f64>, learnt_scale: bool| EdgeScale::Precomputed {
+            sum_ln_b: b.iter().map(|x| x.ln()).sum(),
+            inv_b: b.iter().map(|x| 1.0 / x).collect(),
+            learnt_scale,
+        };
         let edge_scale = match (spec.error_model.scale, spec.error_model.floor_kms) {
-            (HyperPrior::Fixed { value: sv }, HyperPrior::Fixed { value: tv }) => EdgeScale::Fixed(
-                edges
-                    .iter()
-                    .map(|e| 1.0 / (sv * sv * e.sl2 + tv * tv))
-                    .collect(),
+            (HyperPrior::Fixed { value: sv }, HyperPrior::Fixed { value: tv }) => precomputed(
+                edges.iter().map(|e| sv * sv * e.sl2 + tv * tv).collect(),
+                false,
             ),
-            (_, HyperPrior::Fixed { value: tv }) if tv == 0.0 => EdgeScale::Scaled {
-                inv_sl2: edges.iter().map(|e| 1.0 / e.sl2).collect(),
-                sum_ln_sl2: edges.iter().map(|e| e.sl2.ln()).sum(),
-            },
+            (_, HyperPrior::Fixed { value: tv }) if tv == 0.0 => {
+                precomputed(edges.iter().map(|e| e.sl2).collect(), true)
+            }
             _ => EdgeScale::General,
         };
         Ok(Model {
@@ -679,44 +682,25 @@ impl Model {
         let tau2 = tau * tau;
         let s2 = s * s;
         match (&self.edge_scale, self.spec.likelihood) {
-            // Hyperparameters fixed: 1/σ_e² precomputed, ln σ_e² is a constant.
-            (EdgeScale::Fixed(iv), Likelihood::Gaussian) => {
-                for (e, &ivar) in self.edges.iter().zip(iv) {
-                    let r = e.d - (w[e.b] - w[e.a]);
-                    let dr = -r * ivar;
-                    lp += 0.5 * r * dr;
-                    gw[e.b] -= dr;
-                    gw[e.a] += dr;
-                }
-            }
-            (EdgeScale::Fixed(iv), Likelihood::StudentT { nu }) => {
-                let mut ln1p = LnProduct::default();
-                for (e, &ivar) in self.edges.iter().zip(iv) {
-                    let r = e.d - (w[e.b] - w[e.a]);
-                    let q = r * r * ivar / nu;
-                    ln1p.push(1.0 + q);
-                    let dr = -(nu + 1.0) * r * ivar / (nu * (1.0 + q));
-                    gw[e.b] -= dr;
-                    gw[e.a] += dr;
-                }
-                lp -= 0.5 * (nu + 1.0) * ln1p.total();
-            }
-            // σ_e² = s² σ̂_e²: ∂ℓ/∂ln s = 2 s² σ̂_e² ∂ℓ/∂σ_e², which is (r²/σ_e² − 1) for a
-            // Gaussian and ((ν+1) q/(1+q) − 1), q = r²/(ν σ_e²), for a Student-t edge.
+            // σ_e² = c b_e (c = s² if s is learnt, else 1): ∂ℓ/∂ln s = 2 c b_e ∂ℓ/∂σ_e², which
+            // is (r²/σ_e² − 1) for a Gaussian and ((ν+1) q/(1+q) − 1), q = r²/(ν σ_e²), for a
+            // Student-t edge (used only when s is learnt).
             (
-                EdgeScale::Scaled {
-                    inv_sl2,
-                    sum_ln_sl2,
+                EdgeScale::Precomputed {
+                    inv_b,
+                    sum_ln_b,
+                    learnt_scale,
                 },
                 lik,
             ) => {
-                let is2 = 1.0 / s2;
-                lp -= 0.5 * (self.edges.len() as f64 * s2.ln() + sum_ln_sl2);
+                let c = if *learnt_scale { s2 } else { 1.0 };
+                let ic = 1.0 / c;
+                lp -= 0.5 * (self.edges.len() as f64 * c.ln() + sum_ln_b);
                 match lik {
                     Likelihood::Gaussian => {
-                        for (e, &isl) in self.edges.iter().zip(inv_sl2) {
+                        for (e, &ib) in self.edges.iter().zip(inv_b) {
                             let r = e.d - (w[e.b] - w[e.a]);
-                            let ivar = isl * is2;
+                            let ivar = ib * ic;
                             let q = r * r * ivar;
                             lp -= 0.5 * q;
                             let dr = -r * ivar;
@@ -727,9 +711,9 @@ impl Model {
                     }
                     Likelihood::StudentT { nu } => {
                         let mut ln1p = LnProduct::default();
-                        for (e, &isl) in self.edges.iter().zip(inv_sl2) {
+                        for (e, &ib) in self.edges.iter().zip(inv_b) {
                             let r = e.d - (w[e.b] - w[e.a]);
-                            let ivar = isl * is2;
+                            let ivar = ib * ic;
                             let q = r * r * ivar / nu;
                             let h = 1.0 / (1.0 + q);
                             ln1p.push(1.0 + q);
