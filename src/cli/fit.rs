@@ -26,22 +26,22 @@ pub struct SamplerArgs {
     #[arg(long, default_value = "nuts")]
     pub method: String,
     /// Chains, run in parallel.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = NutsConfig::default().chains)]
     pub chains: usize,
     /// Tuning iterations per chain (discarded).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = NutsConfig::default().tune)]
     pub tune: u64,
     /// Kept draws per chain.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = NutsConfig::default().draws)]
     pub draws: u64,
     /// Seed of the sampler (same seed, same draws, whatever the thread count).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = NutsConfig::default().seed)]
     pub seed: u64,
     /// Target acceptance probability of the step-size adaptation.
-    #[arg(long, default_value_t = 0.8)]
+    #[arg(long, default_value_t = NutsConfig::default().target_accept)]
     pub target_accept: f64,
     /// Maximum tree depth (at most 2^depth steps per draw).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = NutsConfig::default().max_depth)]
     pub max_depth: u64,
     /// Keep every N-th draw in draws.fits.
     #[arg(long, default_value_t = 1)]

@@ -41,7 +41,13 @@ pub enum Integrator {
 pub struct NutsConfig {
     /// Number of chains (run in parallel). Default 4.
     pub chains: usize,
-    /// Tuning (warm-up) iterations per chain, discarded. Default 1000.
+    /// Tuning (warm-up) iterations per chain, discarded. Default 500: the sampler runs in
+    /// coordinates whitened by the Laplace factor, where the posterior is close to N(0, I),
+    /// so warm-up has only the step size and a near-identity diagonal metric to learn (the
+    /// long metric adaptation behind Stan's and PyMC's 1000 is done analytically). On the
+    /// paper-2d demo graph 500 and 1000 give the same R̂, bulk/tail ESS and divergences for
+    /// both `gaussian` and `robust`, and the same coverage over 5 seeds × 3 S/N levels
+    /// (docs/global.md, "Warm-up length").
     pub tune: u64,
     /// Kept draws per chain. Default 1000.
     pub draws: u64,
@@ -63,7 +69,7 @@ impl Default for NutsConfig {
     fn default() -> Self {
         NutsConfig {
             chains: 4,
-            tune: 1000,
+            tune: 500,
             draws: 1000,
             seed: 0,
             target_accept: 0.8,
