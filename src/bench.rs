@@ -12,7 +12,7 @@
 //! | `graph_s` | `technique::graph::build_graph` with the default edge sets, from the iterative map |
 //! | `warmstart_s` | model set-up, `global::initial_map` and `global::warmstart::warm_start` (default model) |
 //! | `laplace_s` | `global::laplace::laplace` from the warm start (default model) |
-//! | `nuts_1000_s` | `global::nuts::sample`, default model, 4 chains × (1000 tuning + 1000 kept draws), all chains in parallel |
+//! | `nuts_1000_s` | `global::nuts::sample`, default model and sampler settings, 4 chains × (default tuning, 500, + 1000 kept draws), all chains in parallel |
 //! | `min_ess_bulk` | the smallest bulk ESS over all velocities of that run |
 //! | `nuts_gaussian_ess_per_s` | the `gaussian` model, same graph and sampler settings: smallest bulk ESS over velocities / sampler wall time (tuning included) |
 //! | `nuts_gaussian_draws_s` | of that run, the wall time of the kept draws only (tuning excluded, slowest chain) |
