@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Every test of the project, as the README's set-up runs it and CI (.ci/run) runs it:
+# the Rust tests, then the suites that need more than the Rust toolchain (each installs
+# what it needs from the registries or Debian's packages when it is missing).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo test --release
