@@ -75,6 +75,7 @@ fn local(meta: &CubeMeta) -> LocalMapImages<'_> {
         nbins_pass: (0..n).map(|i| (i % 5) as i32 - 1).collect(),
         cmin: (0..n).map(|i| 0.5 + i as f64 * 0.25).collect(),
         patch: (0..n).map(|i| (i % 9) as i32).collect(),
+        crlb_kms: (0..n).map(|i| 3.0 + i as f64).collect(),
         ref_xy: (1, 1),
         ref_cz_kms: Some(8291.8),
         config_json: r#"{"technique": "anchors", "crit_scale": 1.0, "note": "Δv in km/s"}"#.into(),
@@ -151,7 +152,10 @@ fn local_maps_layout() {
     assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap(), m.cmin);
     let h = f.hdu("SNR").unwrap();
     assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap(), m.snr);
-    assert_eq!(f.num_hdus().unwrap(), 8);
+    let h = f.hdu("VEL_CRLB").unwrap();
+    assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap(), m.crlb_kms);
+    assert_eq!(h.read_key::<String>(&mut f, "BUNIT").unwrap(), "km/s");
+    assert_eq!(f.num_hdus().unwrap(), 9);
     if let Some(d) = std::env::var_os("VELMAP_KEEP_FITS") {
         std::fs::copy(&p, std::path::Path::new(&d).join("maps_sample.fits")).unwrap();
     }

@@ -26,6 +26,7 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
     let mut nbp = vec![-1; n];
     let mut cmin = vec![f64::NAN; n];
     let mut patch = vec![-1; n];
+    let mut crlb = vec![f64::NAN; n];
     for r in &map.selection.rejections {
         mask[r.index] = if r.reason == RejectReason::NoGoodPixels {
             NOCOV
@@ -44,6 +45,11 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
             f64::NAN
         };
         patch[i] = s.patch as i32;
+        crlb[i] = if s.crlb_kms.is_finite() {
+            s.crlb_kms
+        } else {
+            f64::NAN
+        };
         if s.fit {
             vel[i] = s.v_kms;
             ivar[i] = if s.sigma_kms > 0.0 {
@@ -77,6 +83,7 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
         nbins_pass: nbp,
         cmin,
         patch,
+        crlb_kms: crlb,
         ref_xy: (r.x, r.y),
         ref_cz_kms: map.redshift.map(|z| z * C_KMS),
         config_json,

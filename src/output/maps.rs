@@ -130,6 +130,9 @@ pub struct LocalMapImages<'a> {
     /// Patch (index of the anchor the spaxel was measured against, 0-based); -1 = none
     /// (the reference spaxel, the anchors' own pairs with the centre, and unselected spaxels).
     pub patch: Vec<i32>,
+    /// The Cramér-Rao bound of each spaxel's own velocity, km/s (`VEL_CRLB`,
+    /// [`crate::spectrum::crlb`]); NaN where not selected or not measurable.
+    pub crlb_kms: Vec<f64>,
     /// The reference spaxel `(x, y)`, zero-based; its velocity is 0 by definition.
     pub ref_xy: (usize, usize),
     /// c·z of the reference spaxel, km/s, when measured or given (`REFCZ`); adding it to
@@ -441,7 +444,8 @@ fn triplet(t: Triplet, shape: &[usize], wcs: &[Card]) -> Vec<Hdu> {
     ]
 }
 
-/// Write `maps.fits`: `VEL`, `VEL_IVAR`, `VEL_MASK`, `SNR`, `NBINS_PASS`, `CMIN`, `PATCH`
+/// Write `maps.fits`: `VEL`, `VEL_IVAR`, `VEL_MASK`, `SNR`, `NBINS_PASS`, `CMIN`, `PATCH`,
+/// `VEL_CRLB`
 /// (see the module docs for the layout and [`LocalMapImages`] for each quantity).
 pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     let n = m.nx * m.ny;
@@ -455,6 +459,7 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     check_len("NBINS_PASS", m.nbins_pass.len(), n)?;
     check_len("CMIN", m.cmin.len(), n)?;
     check_len("PATCH", m.patch.len(), n)?;
+    check_len("VEL_CRLB", m.crlb_kms.len(), n)?;
     if m.ref_xy.0 >= m.nx || m.ref_xy.1 >= m.ny {
         return Err(Error::data(format!(
             "reference spaxel {:?} is outside the {}x{} map",
@@ -516,6 +521,14 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
         ImageData::I32(m.patch.clone()),
         &wcs,
         "anchor index (0-based) of the spaxel's patch; -1 = none",
+    ));
+    hdus.push(single(
+        "VEL_CRLB",
+        "km/s",
+        &shape,
+        ImageData::F64(m.crlb_kms.clone()),
+        &wcs,
+        "Cramer-Rao bound of the spaxel's own velocity",
     ));
     write_fits(path, &primary, &hdus)
 }

@@ -22,6 +22,7 @@ fn graph_kind(k: PairKind) -> Option<EdgeKind> {
         PairKind::RefAnchor => Some(EdgeKind::AnchorCentre),
         PairKind::AnchorSpaxel => Some(EdgeKind::SpaxelAnchor),
         PairKind::AnchorCandidate => None,
+        PairKind::AnchorAnchor => Some(EdgeKind::AnchorAnchor),
     }
 }
 

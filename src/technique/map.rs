@@ -8,12 +8,14 @@
 
 use super::anchors::{assign_patches, ray_candidates, ray_direction, Anchor, AnchorConfig, RAYS};
 use super::geometry::{moments, Moments};
+use super::network::{self, Link, NetworkConfig, NetworkSolution};
 use super::reference::{choose_reference, DEFAULT_SEARCH_RADIUS};
 use super::{vector_add, Technique};
 use crate::cube::select::{select, Selection, SelectionConfig};
 use crate::cube::Cube;
 use crate::progress::Progress;
 use crate::smooth::SmoothConfig;
+use crate::spectrum::crlb::{shift_information, spatial_crlb_kms, CrlbConfig};
 use crate::spectrum::lines::{LineMask, LineMaskConfig};
 use crate::xcorr::redshift::{measure_cz, RedshiftConfig};
 use crate::xcorr::{estimate_pair, prepare, PairConfig, PairEstimate, Prepared};
@@ -48,6 +50,11 @@ pub struct MapConfig {
     pub reference_radius: f64,
     /// Anchor placement (PA, radii). Used by the anchors technique only.
     pub anchors: AnchorConfig,
+    /// How the anchors' velocities follow from their links (all links between anchors, or
+    /// the paper's direct reference → anchor estimate). Used by the anchors technique only.
+    pub network: NetworkConfig,
+    /// The per-spaxel precision limit (`VEL_CRLB`): slope-fit width and spatial averaging.
+    pub crlb: CrlbConfig,
 }
 
 impl Default for MapConfig {
@@ -63,6 +70,8 @@ impl Default for MapConfig {
             reference: None,
             reference_radius: DEFAULT_SEARCH_RADIUS,
             anchors: AnchorConfig::default(),
+            network: NetworkConfig::default(),
+            crlb: CrlbConfig::default(),
         }
     }
 }
@@ -79,6 +88,8 @@ pub enum PairKind {
     AnchorSpaxel,
     /// Reference → a candidate anchor that was not chosen (automatic placement).
     AnchorCandidate,
+    /// Between two outer anchors (the anchor network, [`super::network`]).
+    AnchorAnchor,
 }
 
 impl PairKind {
@@ -89,6 +100,7 @@ impl PairKind {
             PairKind::RefAnchor => "ref-anchor",
             PairKind::AnchorSpaxel => "anchor-spaxel",
             PairKind::AnchorCandidate => "anchor-candidate",
+            PairKind::AnchorAnchor => "anchor-anchor",
         }
     }
 }
@@ -129,6 +141,9 @@ pub struct SpaxelResult {
     pub anchor_failed: bool,
     /// Some bin's correlation peaked at the edge of the search range.
     pub at_edge: bool,
+    /// The Cramér-Rao bound of this spaxel's own velocity, km/s ([`crate::spectrum::crlb`]):
+    /// what a fit against its noiseless spectrum could reach (∞ when not measurable).
+    pub crlb_kms: f64,
 }
 
 /// Wall-clock time of each stage, seconds.
@@ -287,6 +302,16 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             (anchors, preps, Some(pa))
         }
     };
+    let net = match cfg.technique {
+        Technique::Anchors if cfg.network.enabled && anchors.len() > 2 => Some(solve_network(
+            &anchors,
+            &anchor_preps,
+            cfg,
+            &mut pairs,
+            &mut warnings,
+        )),
+        _ => None,
+    };
     let anchors_s = t2.elapsed().as_secs_f64();
 
     // Patches and the spaxel pairs.
@@ -340,6 +365,21 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     progress.finish_stage();
     let pairs_s = t3.elapsed().as_secs_f64();
 
+    // The precision limit of every selected spaxel (same usable pixels as the estimator).
+    let infos: Vec<_> = selection
+        .spaxels
+        .par_iter()
+        .map(|s| {
+            let sp = cube.spectrum(s.index);
+            let usable: Vec<bool> = (0..sp.len())
+                .map(|i| sp.good[i] && !mask.is_masked(sp.wave_aa[i]))
+                .collect();
+            shift_information(&sp.wave_aa, &sp.flux, &sp.ivar, &usable, &cfg.crlb)
+        })
+        .collect();
+    let fpos: Vec<(f64, f64)> = positions.iter().map(|&(x, y)| (x as f64, y as f64)).collect();
+    let crlb = spatial_crlb_kms(&fpos, &infos, &cfg.crlb);
+
     // Assemble the per-spaxel results.
     let mut spaxels: Vec<SpaxelResult> = selection
         .spaxels
@@ -358,6 +398,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             fit: false,
             anchor_failed: false,
             at_edge: false,
+            crlb_kms: crlb[n],
         })
         .collect();
     {
@@ -371,8 +412,17 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     }
     for (k, a) in anchors.iter().enumerate().skip(1) {
         let est = &pairs[anchor_pair[k].expect("every placed anchor has its estimate")].estimate;
-        set_from_estimate(&mut spaxels[a.node], est, (0.0, 0.0), true);
-        spaxels[a.node].patch = k;
+        let s = &mut spaxels[a.node];
+        set_from_estimate(s, est, (0.0, 0.0), true);
+        s.patch = k;
+        if let Some(net) = &net {
+            // The network's velocity replaces the direct estimate (bins and c_min stay the
+            // direct pair's, as the spaxel's own diagnostics).
+            let (v, sd) = (net.v_kms[k], net.sigma_kms[k]);
+            s.fit = v.is_finite() && sd.is_finite();
+            s.v_kms = if s.fit { v } else { f64::NAN };
+            s.sigma_kms = if s.fit { sd } else { f64::NAN };
+        }
     }
     for (&node, (a_node, kind, est)) in todo.iter().zip(estimates) {
         let base = match kind {
@@ -414,6 +464,72 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         timings,
         warnings,
     })
+}
+
+/// Estimate every link between two outer anchors, push them into `pairs` (kind
+/// [`PairKind::AnchorAnchor`]) and solve the anchor network ([`network::solve`]) over those
+/// and the reference → anchor estimates already in `pairs`. Rejected links are warned about.
+fn solve_network(
+    anchors: &[Anchor],
+    anchor_preps: &[Prepared],
+    cfg: &MapConfig,
+    pairs: &mut Vec<PairRecord>,
+    warnings: &mut Vec<String>,
+) -> NetworkSolution {
+    let m = anchors.len();
+    let todo: Vec<(usize, usize)> = (1..m)
+        .flat_map(|i| (i + 1..m).map(move |j| (i, j)))
+        .collect();
+    let ests: Vec<PairEstimate> = todo
+        .par_iter()
+        .map(|&(i, j)| estimate_pair(&anchor_preps[i - 1], &anchor_preps[j - 1], &cfg.pair))
+        .collect();
+    let mut links = Vec::new();
+    let mut names = Vec::new();
+    for (k, a) in anchors.iter().enumerate().skip(1) {
+        if let Some(p) = pairs
+            .iter()
+            .find(|p| p.kind == PairKind::RefAnchor && p.b == a.node)
+        {
+            if p.estimate.fit {
+                links.push(Link {
+                    a: 0,
+                    b: k,
+                    dv_kms: p.estimate.dv_kms,
+                    sigma_kms: p.estimate.sigma_kms,
+                    n_bins: p.estimate.n_bins_pass,
+                });
+                names.push(("centre", a.name.as_str()));
+            }
+        }
+    }
+    for (&(i, j), est) in todo.iter().zip(ests) {
+        if est.fit {
+            links.push(Link {
+                a: i,
+                b: j,
+                dv_kms: est.dv_kms,
+                sigma_kms: est.sigma_kms,
+                n_bins: est.n_bins_pass,
+            });
+            names.push((anchors[i].name.as_str(), anchors[j].name.as_str()));
+        }
+        pairs.push(PairRecord {
+            a: anchors[i].node,
+            b: anchors[j].node,
+            kind: PairKind::AnchorAnchor,
+            estimate: est,
+        });
+    }
+    let sol = network::solve(m, &links, &cfg.network);
+    for &r in &sol.rejected {
+        let l = &links[r];
+        warnings.push(format!(
+            "anchor link {} → {} ({:+.1} km/s) disagrees with the other paths by {:.1} standard errors; left out of the anchor network",
+            names[r].0, names[r].1, l.dv_kms, sol.z[r].abs()
+        ));
+    }
+    sol
 }
 
 /// Fill a spaxel's result from its own pair estimate, added to its anchor's velocity `base`

@@ -13,6 +13,7 @@ pub mod anchors;
 pub mod geometry;
 pub mod graph;
 pub mod map;
+pub mod network;
 pub mod reference;
 
 pub use anchors::{Anchor, AnchorConfig};
