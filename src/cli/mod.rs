@@ -10,3 +10,4 @@ pub mod redshift;
 pub mod simulate;
 pub mod validate;
 pub mod validate_global;
+pub mod validate_realistic;

@@ -94,6 +94,13 @@ pub struct ValidateArgs {
     pub global: bool,
     #[command(flatten)]
     pub global_opts: super::validate_global::GlobalOpts,
+    /// Realistic family only: a peer's rms per configuration and S/N bin (JSON written by
+    /// benches/peers/ppxf_compare.py), for the rms-ratio requirements.
+    #[arg(long, value_name = "FILE")]
+    pub peer: Option<PathBuf>,
+    /// Realistic family only: local maps only (no global fit).
+    #[arg(long)]
+    pub local_only: bool,
 }
 
 fn smoothings(s: &str) -> velmap::Result<Vec<SmoothingKind>> {
@@ -232,8 +239,47 @@ fn print_2d(v: &Paper2dValidation) {
     }
 }
 
+/// The realistic family (`--mock realistic` or one `realistic-NAME`): both local techniques and
+/// the global fit (model and method from `--global-models`' first entry and
+/// `--global-method`), seeds `--first-seed` (1) onwards, `--seeds` (5) of them; `--quick`: one
+/// seed, and no requirement is checked.
+fn run_realistic(args: &ValidateArgs) -> velmap::Result<()> {
+    let mocks = super::validate_realistic::realistic_mocks(&args.mock)?;
+    let n = if args.quick {
+        1
+    } else {
+        args.seeds.unwrap_or(5)
+    };
+    if n == 0 {
+        return Err(velmap::Error::config("--seeds must be at least 1"));
+    }
+    let first = args.first_seed.unwrap_or(1);
+    let model = args
+        .global_opts
+        .global_models
+        .first()
+        .map(|s| s.as_str())
+        .unwrap_or("robust");
+    let run = super::validate_realistic::RealisticRun {
+        mocks,
+        seeds: (first..first + n as u64).collect(),
+        map: map_settings(args, MapConfig::default()),
+        global: !args.local_only,
+        model,
+        method: &args.global_opts.global_method,
+        peer: args.peer.as_deref(),
+        out: &args.out,
+        force: args.force,
+        check: !args.quick,
+    };
+    super::validate_realistic::run(run)
+}
+
 /// Run the validation and write its outputs.
 pub fn run(args: ValidateArgs) -> velmap::Result<()> {
+    if args.mock == "realistic" || args.mock.starts_with("realistic-") {
+        return run_realistic(&args);
+    }
     let mock = load_mock(&args.mock)?;
     if !(args.crit_scale.is_finite() && args.crit_scale > 0.0) {
         return Err(velmap::Error::config(format!(

@@ -94,7 +94,13 @@ pub fn spatial_crlb_kms(
 ) -> Vec<f64> {
     let rho: Vec<f64> = infos
         .iter()
-        .map(|s| if s.norm > 0.0 { s.info / s.norm } else { f64::NAN })
+        .map(|s| {
+            if s.norm > 0.0 {
+                s.info / s.norm
+            } else {
+                f64::NAN
+            }
+        })
         .collect();
     let r2 = cfg.radius_spaxels * cfg.radius_spaxels;
     // A grid index of the positions keeps this linear in the number of spaxels.
@@ -122,7 +128,11 @@ pub fn spatial_crlb_kms(
                     }
                 }
             }
-            let info = if n > 0 { sum / n as f64 * s.norm } else { s.info };
+            let info = if n > 0 {
+                sum / n as f64 * s.norm
+            } else {
+                s.info
+            };
             ShiftInformation { info, norm: s.norm }.crlb_kms()
         })
         .collect()

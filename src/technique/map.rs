@@ -377,7 +377,10 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             shift_information(&sp.wave_aa, &sp.flux, &sp.ivar, &usable, &cfg.crlb)
         })
         .collect();
-    let fpos: Vec<(f64, f64)> = positions.iter().map(|&(x, y)| (x as f64, y as f64)).collect();
+    let fpos: Vec<(f64, f64)> = positions
+        .iter()
+        .map(|&(x, y)| (x as f64, y as f64))
+        .collect();
     let crlb = spatial_crlb_kms(&fpos, &infos, &cfg.crlb);
 
     // Assemble the per-spaxel results.

@@ -84,7 +84,12 @@ fn link_scale(l: &Link, floor: f64) -> f64 {
 }
 
 /// Weighted least squares for nodes 1..n with node 0 fixed at 0; `None` if singular.
-fn solve_wls(n: usize, links: &[Link], w: &[f64], floor: f64) -> Option<(DVector<f64>, DMatrix<f64>)> {
+fn solve_wls(
+    n: usize,
+    links: &[Link],
+    w: &[f64],
+    floor: f64,
+) -> Option<(DVector<f64>, DMatrix<f64>)> {
     let m = n - 1;
     let mut a = DMatrix::<f64>::zeros(m, m);
     let mut rhs = DVector::<f64>::zeros(m);
@@ -157,8 +162,12 @@ pub fn solve(n: usize, links: &[Link], cfg: &NetworkConfig) -> NetworkSolution {
         .collect();
     let mut w: Vec<f64> = usable.iter().map(|&u| if u { 1.0 } else { 0.0 }).collect();
     let nan = NetworkSolution {
-        v_kms: (0..n).map(|k| if k == 0 { 0.0 } else { f64::NAN }).collect(),
-        sigma_kms: (0..n).map(|k| if k == 0 { 0.0 } else { f64::NAN }).collect(),
+        v_kms: (0..n)
+            .map(|k| if k == 0 { 0.0 } else { f64::NAN })
+            .collect(),
+        sigma_kms: (0..n)
+            .map(|k| if k == 0 { 0.0 } else { f64::NAN })
+            .collect(),
         rejected: Vec::new(),
         z: vec![f64::NAN; links.len()],
         birge: 1.0,
@@ -187,9 +196,14 @@ pub fn solve(n: usize, links: &[Link], cfg: &NetworkConfig) -> NetworkSolution {
         }
         let sub: Vec<Link> = links
             .iter()
-            .map(|l| match (map.get(l.a).copied().flatten(), map.get(l.b).copied().flatten()) {
-                (Some(a), Some(b)) => Link { a, b, ..*l },
-                _ => Link { a: 0, b: 0, ..*l },
+            .map(|l| {
+                match (
+                    map.get(l.a).copied().flatten(),
+                    map.get(l.b).copied().flatten(),
+                ) {
+                    (Some(a), Some(b)) => Link { a, b, ..*l },
+                    _ => Link { a: 0, b: 0, ..*l },
+                }
             })
             .collect();
         let ws: Vec<f64> = sub
@@ -276,7 +290,12 @@ pub fn solve(n: usize, links: &[Link], cfg: &NetworkConfig) -> NetworkSolution {
     // Hard rejection of outliers, then a final unweighted solve of the kept links.
     let z = resid(&v);
     let scale = (1.4826
-        * median(z.iter().filter(|x| x.is_finite()).map(|x| x.abs()).collect()))
+        * median(
+            z.iter()
+                .filter(|x| x.is_finite())
+                .map(|x| x.abs())
+                .collect(),
+        ))
     .max(1.0);
     let mut rejected = Vec::new();
     let mut keep: Vec<f64> = usable.iter().map(|&u| if u { 1.0 } else { 0.0 }).collect();
@@ -360,7 +379,11 @@ mod tests {
         links[bad].dv_kms += 80.0;
         let s = solve(9, &links, &NetworkConfig::default());
         assert!(s.rejected.contains(&bad), "rejected {:?}", s.rejected);
-        assert!((s.v_kms[3] - truth[3]).abs() < 3.0, "anchor 3: {}", s.v_kms[3]);
+        assert!(
+            (s.v_kms[3] - truth[3]).abs() < 3.0,
+            "anchor 3: {}",
+            s.v_kms[3]
+        );
     }
 
     /// A node with no usable link gets NaN; the others are still solved.

@@ -220,3 +220,45 @@ pub fn bins_passed_2d(v: &Paper2dValidation, c: &Combination, path: &Path) -> Re
         "spaxels (all maps)",
     )
 }
+
+/// The realistic family: rms per S/N bin (bin lower edge on x) of every method, and the
+/// peer's, for one configuration.
+pub fn rms_realistic(
+    c: &super::realistic::ConfigResult,
+    peer: Option<(&str, &super::realistic::PeerRow)>,
+    path: &Path,
+) -> Result<()> {
+    let x = |k: usize| super::realistic::SNR_BINS[k].0;
+    let mut series = Vec::new();
+    for (i, m) in c.methods.iter().enumerate() {
+        let (xs, ys): (Vec<f64>, Vec<f64>) = m
+            .bins
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.n_fit > 0)
+            .map(|(k, b)| (x(k), b.rms_kms))
+            .unzip();
+        series.push(
+            Series::line(m.method.clone(), xs, ys)
+                .line_points()
+                .colour(i),
+        );
+    }
+    if let Some((name, row)) = peer {
+        let (xs, ys): (Vec<f64>, Vec<f64>) = row
+            .rms_kms
+            .iter()
+            .enumerate()
+            .filter_map(|(k, r)| r.filter(|v| v.is_finite()).map(|v| (x(k), v)))
+            .unzip();
+        series.push(Series::line(name.to_string(), xs, ys).dashed().colour(5));
+    }
+    error_bar_plot(
+        path,
+        &series,
+        &format!("{}: rms velocity error per S/N bin", c.name),
+        "S/N bin (lower edge)",
+        "rms (km/s)",
+        Some(0.0),
+    )
+}

@@ -25,6 +25,7 @@ pub mod accuracy;
 pub mod figures;
 pub mod global;
 pub mod paper2d;
+pub mod realistic;
 
 use crate::error::{Error, Result};
 use crate::mock::config::Layout;

@@ -1,0 +1,530 @@
+//! The realistic mock family (`models/mocks/realistic-*.toml`) against its truth: the local
+//! maps (centre and anchors) and the global fit, per S/N bin, per anchor patch, against the
+//! per-spaxel precision limit (CRLB) and, when given, against a peer's (pPXF's) rms.
+//!
+//! Each (configuration, seed) is one cube ([`crate::mock::simulate`]), mapped as `velmap map`
+//! does with both techniques, then fitted as `velmap fit CUBE` does (the anchors map, the
+//! default edge sets, the given model and sampler). A spaxel's error is
+//! `v − (v_true − v_true,ref)`, the truth re-referenced to the map's own reference spaxel
+//! (the mock's kinematic centre need not be on it). The reference is left out of every count.
+//!
+//! Per S/N bin ([`SNR_BINS`], DER_SNR measured on the cube): selected and fit spaxels, the fit
+//! fraction, rms, median |error|, bias A (mean relative error (v − v_t)/v_t over the fit spaxels
+//! with |v_t| ≥ [`A_MIN_TRUTH_KMS`], where the ratio is stable), the scale bias κ (least-squares
+//! slope of v on v_t, minus 1), rms / CRLB (the rms over the rms of the spaxels' own bounds) and,
+//! for the global fit, the coverage of the 68% and 95% central intervals.
+//!
+//! Per anchor patch: the mean error and its standard error. The spaxels of a patch share their
+//! anchor's error, so SE² = s²/n + σ_anchor², with s the spread of the patch's errors and
+//! σ_anchor the anchor's own (stated) error; a patch is offset when |mean| > 3 SE.
+//!
+//! Requirements (issue "Realistic galaxies (1 of 2)"), each printed PASS/FAIL:
+//! - global fit: |A| ≤ 3% over S/N ≥ 4 and fit fraction ≥ 90% of the selected spaxels;
+//! - anchors map: |A| ≤ 5% over S/N ≥ 4 and no patch more than 3 SE from zero;
+//! - with a peer table: global rms ≤ 1.5 × the peer's in every S/N bin ≥ 3 holding ≥ 30
+//!   spaxels, anchors rms ≤ 3 × the peer's in every such bin at S/N ≥ 4.
+
+use crate::error::{Error, Result};
+use crate::global::graph::EdgeSetConfig;
+use crate::global::model::ModelSpec;
+use crate::global::FitConfig;
+use crate::mock::MockConfig;
+use crate::progress::NoProgress;
+use crate::technique::{run_map, LocalMap, MapConfig, Technique};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The S/N bins of the report, `[lo, hi)` (the last open-ended).
+pub const SNR_BINS: [(f64, f64); 7] = [
+    (2.0, 3.0),
+    (3.0, 4.0),
+    (4.0, 5.0),
+    (5.0, 7.0),
+    (7.0, 10.0),
+    (10.0, 20.0),
+    (20.0, f64::INFINITY),
+];
+
+/// Spaxels with |v_true| below this (km/s) are left out of the bias A (its ratio diverges
+/// at v_true → 0); κ uses every spaxel.
+pub const A_MIN_TRUTH_KMS: f64 = 20.0;
+
+/// What to run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RealisticConfig {
+    /// The configurations.
+    pub mocks: Vec<MockConfig>,
+    /// Seeds per configuration.
+    pub seeds: Vec<u64>,
+    /// The local method (both techniques are run with it).
+    pub map: MapConfig,
+    /// Run the global fit too.
+    pub global: bool,
+    /// The global model, fit settings and edge sets.
+    pub model: ModelSpec,
+    pub fit: FitConfig,
+    pub edges: EdgeSetConfig,
+    /// A peer's rms per configuration and S/N bin (`peer[config][bin index]`, km/s).
+    pub peer: Option<PeerTable>,
+}
+
+/// A peer's rms per configuration name and S/N bin, as written by
+/// `benches/peers/ppxf_compare.py` (`{"name": ..., "configs": {NAME: {"rms_kms": [7 values],
+/// "n": [7 counts]}}}`; NaN or null where the bin is empty).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PeerTable {
+    pub name: String,
+    pub configs: BTreeMap<String, PeerRow>,
+}
+
+/// One configuration's peer figures per S/N bin.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PeerRow {
+    pub rms_kms: Vec<Option<f64>>,
+    #[serde(default)]
+    pub n: Vec<usize>,
+}
+
+/// One spaxel of one run, for one method.
+#[derive(Debug, Clone, Copy)]
+struct Rec {
+    snr: f64,
+    fit: bool,
+    err: f64,
+    truth: f64,
+    crlb: f64,
+    patch: usize,
+    cover: Option<(bool, bool)>,
+}
+
+/// The figures of one S/N bin.
+#[derive(Debug, Clone, Serialize)]
+pub struct BinStats {
+    pub snr_lo: f64,
+    pub snr_hi: f64,
+    pub n: usize,
+    pub n_fit: usize,
+    pub fit_fraction: f64,
+    pub rms_kms: f64,
+    pub median_abs_kms: f64,
+    /// Mean relative error (fraction) over fit spaxels with |v_t| ≥ [`A_MIN_TRUTH_KMS`].
+    pub bias_a: f64,
+    /// Least-squares slope of v on v_t, minus 1.
+    pub scale_bias: f64,
+    /// rms / sqrt(mean CRLB²) over the fit spaxels with a finite bound.
+    pub rms_over_crlb: f64,
+    pub cover68: Option<f64>,
+    pub cover95: Option<f64>,
+}
+
+/// One anchor patch's offset (pooled over seeds: one entry per run and patch).
+#[derive(Debug, Clone, Serialize)]
+pub struct PatchOffset {
+    pub seed: u64,
+    pub patch: usize,
+    pub n: usize,
+    pub mean_err_kms: f64,
+    pub se_kms: f64,
+}
+
+/// One method on one configuration, pooled over seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodStats {
+    /// `centre`, `anchors` or `global`.
+    pub method: String,
+    /// Every spaxel at S/N ≥ 2 (pooled), then the bins.
+    pub all: BinStats,
+    pub s4: BinStats,
+    pub bins: Vec<BinStats>,
+    /// Anchors only: every patch of every run.
+    pub patches: Vec<PatchOffset>,
+    pub seconds: f64,
+}
+
+/// One requirement, checked.
+#[derive(Debug, Clone, Serialize)]
+pub struct Requirement {
+    pub config: String,
+    pub requirement: String,
+    pub pass: bool,
+    pub detail: String,
+}
+
+/// One configuration's results.
+#[derive(Debug, Clone, Serialize)]
+pub struct ConfigResult {
+    pub name: String,
+    pub methods: Vec<MethodStats>,
+}
+
+/// The whole validation.
+#[derive(Debug, Clone, Serialize)]
+pub struct RealisticValidation {
+    pub seeds: Vec<u64>,
+    pub configs: Vec<ConfigResult>,
+    pub requirements: Vec<Requirement>,
+}
+
+impl RealisticValidation {
+    /// True when every requirement passes.
+    pub fn all_pass(&self) -> bool {
+        self.requirements.iter().all(|r| r.pass)
+    }
+}
+
+fn bin_stats(recs: &[&Rec], lo: f64, hi: f64) -> BinStats {
+    let sel: Vec<&&Rec> = recs.iter().filter(|r| r.snr >= lo && r.snr < hi).collect();
+    let fit: Vec<&&&Rec> = sel.iter().filter(|r| r.fit && r.err.is_finite()).collect();
+    let nf = fit.len();
+    let mean = |f: &dyn Fn(&Rec) -> f64, keep: &dyn Fn(&Rec) -> bool| {
+        let v: Vec<f64> = fit.iter().filter(|r| keep(r)).map(|r| f(r)).collect();
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    let ms = mean(&|r| r.err * r.err, &|_| true);
+    let mut abs: Vec<f64> = fit.iter().map(|r| r.err.abs()).collect();
+    abs.sort_by(f64::total_cmp);
+    let (svt, stt) = fit.iter().fold((0.0, 0.0), |(a, b), r| {
+        (a + (r.err + r.truth) * r.truth, b + r.truth * r.truth)
+    });
+    let crlb2 = mean(&|r| r.crlb * r.crlb, &|r| r.crlb.is_finite());
+    let cov = |k: usize| -> Option<f64> {
+        let c: Vec<bool> = fit
+            .iter()
+            .filter_map(|r| r.cover.map(|c| if k == 0 { c.0 } else { c.1 }))
+            .collect();
+        (!c.is_empty()).then(|| c.iter().filter(|&&b| b).count() as f64 / c.len() as f64)
+    };
+    BinStats {
+        snr_lo: lo,
+        snr_hi: hi,
+        n: sel.len(),
+        n_fit: nf,
+        fit_fraction: if sel.is_empty() {
+            f64::NAN
+        } else {
+            nf as f64 / sel.len() as f64
+        },
+        rms_kms: ms.sqrt(),
+        median_abs_kms: if abs.is_empty() {
+            f64::NAN
+        } else {
+            abs[abs.len() / 2]
+        },
+        bias_a: mean(&|r| r.err / r.truth, &|r| r.truth.abs() >= A_MIN_TRUTH_KMS),
+        scale_bias: if stt > 0.0 { svt / stt - 1.0 } else { f64::NAN },
+        rms_over_crlb: (ms / crlb2).sqrt(),
+        cover68: cov(0),
+        cover95: cov(1),
+    }
+}
+
+fn local_recs(map: &LocalMap, truth: &[f64]) -> Vec<Rec> {
+    let vref = truth[map.spaxels[map.reference].index];
+    map.spaxels
+        .iter()
+        .enumerate()
+        .filter(|(i, s)| *i != map.reference && s.snr.is_finite() && truth[s.index].is_finite())
+        .map(|(_, s)| {
+            let t = truth[s.index] - vref;
+            Rec {
+                snr: s.snr,
+                fit: s.fit,
+                err: if s.fit { s.v_kms - t } else { f64::NAN },
+                truth: t,
+                crlb: s.crlb_kms,
+                patch: s.patch,
+                cover: None,
+            }
+        })
+        .collect()
+}
+
+fn patch_offsets(map: &LocalMap, recs: &[Rec], seed: u64) -> Vec<PatchOffset> {
+    let mut out = Vec::new();
+    for (k, a) in map.anchors.iter().enumerate().skip(1) {
+        let e: Vec<f64> = recs
+            .iter()
+            .filter(|r| r.patch == k && r.fit && r.err.is_finite())
+            .map(|r| r.err)
+            .collect();
+        if e.len() < 5 {
+            continue;
+        }
+        let n = e.len() as f64;
+        let m = e.iter().sum::<f64>() / n;
+        let s2 = e.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0);
+        let sa = map.spaxels[a.node].sigma_kms;
+        let sa2 = if sa.is_finite() { sa * sa } else { 0.0 };
+        out.push(PatchOffset {
+            seed,
+            patch: k,
+            n: e.len(),
+            mean_err_kms: m,
+            se_kms: (s2 / n + sa2).sqrt(),
+        });
+    }
+    out
+}
+
+fn method_stats(
+    method: &str,
+    recs: &[Rec],
+    patches: Vec<PatchOffset>,
+    seconds: f64,
+) -> MethodStats {
+    let r: Vec<&Rec> = recs.iter().collect();
+    MethodStats {
+        method: method.into(),
+        all: bin_stats(&r, 2.0, f64::INFINITY),
+        s4: bin_stats(&r, 4.0, f64::INFINITY),
+        bins: SNR_BINS
+            .iter()
+            .map(|&(lo, hi)| bin_stats(&r, lo, hi))
+            .collect(),
+        patches,
+        seconds,
+    }
+}
+
+/// Run the validation; `log` gets one line per run.
+pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticValidation> {
+    if cfg.mocks.is_empty() || cfg.seeds.is_empty() {
+        return Err(Error::config(
+            "the realistic validation needs at least one configuration and one seed",
+        ));
+    }
+    cfg.map.smooth.validate()?;
+    cfg.map.pair.validate()?;
+    let mut configs = Vec::new();
+    for mock in &cfg.mocks {
+        let mut recs: BTreeMap<&str, Vec<Rec>> = BTreeMap::new();
+        let mut secs: BTreeMap<&str, f64> = BTreeMap::new();
+        let mut patches = Vec::new();
+        for &seed in &cfg.seeds {
+            let m = crate::mock::simulate(mock, seed, None)?;
+            let truth = &m.truth.vel_kms;
+            let mut anchors_map = None;
+            for tech in [Technique::Center, Technique::Anchors] {
+                let mc = MapConfig {
+                    technique: tech,
+                    ..cfg.map.clone()
+                };
+                let t0 = std::time::Instant::now();
+                let map = run_map(&m.cube, &mc, &NoProgress)?;
+                let name = if tech == Technique::Center {
+                    "centre"
+                } else {
+                    "anchors"
+                };
+                *secs.entry(name).or_default() += t0.elapsed().as_secs_f64();
+                let r = local_recs(&map, truth);
+                if tech == Technique::Anchors {
+                    patches.extend(patch_offsets(&map, &r, seed));
+                }
+                let acc = crate::validate::accuracy::summarise(
+                    &r.iter()
+                        .filter(|x| x.fit)
+                        .map(|x| x.err)
+                        .collect::<Vec<_>>(),
+                    None,
+                );
+                log(&format!(
+                    "{} seed {seed} {name}: {} fit, rms {:.1} km/s, median |err| {:.1} km/s ({:.1} s)",
+                    mock.name,
+                    acc.n,
+                    acc.rms_kms,
+                    acc.median_abs_kms,
+                    t0.elapsed().as_secs_f64()
+                ));
+                recs.entry(name).or_default().extend(r);
+                if tech == Technique::Anchors {
+                    anchors_map = Some(map);
+                }
+            }
+            if cfg.global {
+                let map = anchors_map.expect("the anchors map was made");
+                let t0 = std::time::Instant::now();
+                let g =
+                    crate::technique::graph::build_graph(&m.cube, &map, &cfg.edges, &NoProgress)?;
+                let fit = crate::global::fit(&g, &cfg.model, None, &cfg.fit, None)?;
+                *secs.entry("global").or_default() += t0.elapsed().as_secs_f64();
+                let nx = m.cube.nx;
+                let tref =
+                    truth[g.nodes[g.reference].y as usize * nx + g.nodes[g.reference].x as usize];
+                let ns = &fit.nodes;
+                let crlb_of: std::collections::HashMap<(usize, usize), f64> = map
+                    .spaxels
+                    .iter()
+                    .map(|s| ((s.x, s.y), s.crlb_kms))
+                    .collect();
+                let r: Vec<Rec> = g
+                    .nodes
+                    .iter()
+                    .enumerate()
+                    .filter(|(k, _)| *k != g.reference)
+                    .filter_map(|(k, n)| {
+                        let t = truth[n.y as usize * nx + n.x as usize] - tref;
+                        if !t.is_finite() || !n.snr.is_finite() {
+                            return None;
+                        }
+                        let fit_k = ns.fitted[k] && ns.mean[k].is_finite();
+                        Some(Rec {
+                            snr: n.snr,
+                            fit: fit_k,
+                            err: if fit_k { ns.mean[k] - t } else { f64::NAN },
+                            truth: t,
+                            crlb: crlb_of
+                                .get(&(n.x as usize, n.y as usize))
+                                .copied()
+                                .unwrap_or(f64::NAN),
+                            patch: n.patch.unwrap_or(0),
+                            cover: fit_k.then(|| {
+                                (
+                                    ns.q160[k] <= t && t <= ns.q840[k],
+                                    ns.q025[k] <= t && t <= ns.q975[k],
+                                )
+                            }),
+                        })
+                    })
+                    .collect();
+                let acc = crate::validate::accuracy::summarise(
+                    &r.iter()
+                        .filter(|x| x.fit)
+                        .map(|x| x.err)
+                        .collect::<Vec<_>>(),
+                    None,
+                );
+                log(&format!(
+                    "{} seed {seed} global: {} fit, rms {:.1} km/s, median |err| {:.1} km/s ({:.1} s)",
+                    mock.name,
+                    acc.n,
+                    acc.rms_kms,
+                    acc.median_abs_kms,
+                    t0.elapsed().as_secs_f64()
+                ));
+                recs.entry("global").or_default().extend(r);
+            }
+        }
+        let mut methods = Vec::new();
+        for name in ["centre", "anchors", "global"] {
+            if let Some(r) = recs.get(name) {
+                let p = if name == "anchors" {
+                    patches.clone()
+                } else {
+                    Vec::new()
+                };
+                methods.push(method_stats(name, r, p, secs[name]));
+            }
+        }
+        configs.push(ConfigResult {
+            name: mock.name.clone(),
+            methods,
+        });
+    }
+    let requirements = requirements(&configs, cfg.peer.as_ref());
+    Ok(RealisticValidation {
+        seeds: cfg.seeds.clone(),
+        configs,
+        requirements,
+    })
+}
+
+/// The requirements of the module docs, per configuration.
+pub fn requirements(configs: &[ConfigResult], peer: Option<&PeerTable>) -> Vec<Requirement> {
+    let mut out = Vec::new();
+    for c in configs {
+        let get = |m: &str| c.methods.iter().find(|x| x.method == m);
+        let mut push = |req: String, pass: bool, detail: String| {
+            out.push(Requirement {
+                config: c.name.clone(),
+                requirement: req,
+                pass,
+                detail,
+            })
+        };
+        if let Some(g) = get("global") {
+            push(
+                "global: |A| <= 3% at S/N >= 4".into(),
+                g.s4.bias_a.abs() <= 0.03,
+                format!("A = {:+.2}%", 100.0 * g.s4.bias_a),
+            );
+            push(
+                "global: fit fraction >= 90% of selected spaxels".into(),
+                g.all.fit_fraction >= 0.9,
+                format!(
+                    "{:.1}% ({} of {})",
+                    100.0 * g.all.fit_fraction,
+                    g.all.n_fit,
+                    g.all.n
+                ),
+            );
+        }
+        if let Some(a) = get("anchors") {
+            push(
+                "anchors: |A| <= 5% at S/N >= 4".into(),
+                a.s4.bias_a.abs() <= 0.05,
+                format!("A = {:+.2}%", 100.0 * a.s4.bias_a),
+            );
+            let bad: Vec<String> = a
+                .patches
+                .iter()
+                .filter(|p| p.mean_err_kms.abs() > 3.0 * p.se_kms)
+                .map(|p| {
+                    format!(
+                        "seed {} patch {}: {:+.1} ± {:.1}",
+                        p.seed, p.patch, p.mean_err_kms, p.se_kms
+                    )
+                })
+                .collect();
+            push(
+                "anchors: no patch mean error beyond 3 SE".into(),
+                bad.is_empty(),
+                if bad.is_empty() {
+                    format!("{} patches within 3 SE", a.patches.len())
+                } else {
+                    format!(
+                        "{} of {} offset: {}",
+                        bad.len(),
+                        a.patches.len(),
+                        bad.join("; ")
+                    )
+                },
+            );
+        }
+        if let Some(row) = peer.and_then(|p| p.configs.get(&c.name)) {
+            for (method, factor, snr_min) in [("global", 1.5, 3.0), ("anchors", 3.0, 4.0)] {
+                let Some(m) = get(method) else { continue };
+                let mut worst: Option<(f64, f64)> = None;
+                let mut ok = true;
+                let mut n_bins = 0;
+                for (k, b) in m.bins.iter().enumerate() {
+                    let Some(Some(p)) = row.rms_kms.get(k) else {
+                        continue;
+                    };
+                    if b.snr_lo < snr_min || b.n_fit < 30 || !p.is_finite() {
+                        continue;
+                    }
+                    n_bins += 1;
+                    let r = b.rms_kms / p;
+                    if worst.is_none_or(|w| r > w.1) {
+                        worst = Some((b.snr_lo, r));
+                    }
+                    ok &= r <= factor;
+                }
+                push(
+                    format!("{method}: rms <= {factor} x {} in every S/N >= {snr_min} bin with >= 30 spaxels", peer.map(|p| p.name.as_str()).unwrap_or("peer")),
+                    ok && n_bins > 0,
+                    match worst {
+                        Some((lo, r)) => format!("{n_bins} bins; worst {r:.2}x at S/N {lo}"),
+                        None => "no bin to compare".into(),
+                    },
+                );
+            }
+        }
+    }
+    out
+}
