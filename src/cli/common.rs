@@ -4,6 +4,7 @@
 use clap::Args;
 use velmap::progress::Progress;
 use velmap::smooth::{SmoothConfig, SmoothingKind};
+use velmap::technique::network::NetworkConfig;
 use velmap::xcorr::PairConfig;
 
 /// The local method's options: smoother, estimator, criterion, line mask.
@@ -39,6 +40,10 @@ pub struct MethodArgs {
     /// Do not mask gas emission lines and sky lines.
     #[arg(long)]
     pub no_line_mask: bool,
+    /// Solve the anchors' velocities from every link between anchors (`true`), or take each
+    /// anchor's direct estimate against the reference (`false`, the paper's technique).
+    #[arg(long, value_name = "BOOL", default_value_t = NetworkConfig::default().enabled, action = clap::ArgAction::Set)]
+    pub anchor_network: bool,
 }
 
 impl MethodArgs {
@@ -59,6 +64,13 @@ impl MethodArgs {
             range_kms: self.search_kms,
             consistency_kms: self.consistency_kms,
             ..PairConfig::default()
+        }
+    }
+    /// The anchor-network settings.
+    pub fn network(&self) -> NetworkConfig {
+        NetworkConfig {
+            enabled: self.anchor_network,
+            ..NetworkConfig::default()
         }
     }
     /// Check values that clap cannot.

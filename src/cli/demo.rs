@@ -63,6 +63,7 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
         technique: Technique::Anchors,
         smooth: args.method.smooth(),
         pair: args.method.pair(),
+        network: args.method.network(),
         redshift: args.method.z,
         line_mask: !args.method.no_line_mask,
         ..MapConfig::default()

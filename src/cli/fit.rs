@@ -245,6 +245,7 @@ fn load_graph(
         technique: Technique::Anchors,
         smooth: args.method.smooth(),
         pair: args.method.pair(),
+        network: args.method.network(),
         redshift: args.method.z,
         line_mask: !args.method.no_line_mask,
         reference: args.reference,

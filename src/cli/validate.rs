@@ -98,6 +98,10 @@ pub struct ValidateArgs {
     /// benches/peers/ppxf_compare.py), for the rms-ratio requirements.
     #[arg(long, value_name = "FILE")]
     pub peer: Option<PathBuf>,
+    /// Solve the anchors from every anchor link (`true`, as `velmap map`) or take the direct
+    /// reference → anchor estimates (`false`, the paper).
+    #[arg(long, value_name = "BOOL", default_value_t = true, action = clap::ArgAction::Set)]
+    pub anchor_network: bool,
     /// Realistic family only: local maps only (no global fit).
     #[arg(long)]
     pub local_only: bool,
@@ -133,6 +137,7 @@ fn map_settings(args: &ValidateArgs, mut map: MapConfig) -> MapConfig {
     map.pair.consistency_kms = args.consistency_kms;
     map.line_mask = args.line_mask.unwrap_or(true);
     map.mask.max_wave_aa = args.max_wave_aa;
+    map.network.enabled = args.anchor_network;
     map
 }
 
