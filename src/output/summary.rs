@@ -111,6 +111,11 @@ pub struct MapSummary<'a> {
     pub redshift: Option<f64>,
     pub redshift_source: crate::technique::map::RedshiftSource,
     pub pa_deg: Option<f64>,
+    /// Where the PA came from (`given`, `light`, `kinematic`, `not-needed`).
+    pub pa_source: crate::technique::map::PaSource,
+    /// The kinematic PA (receding side, degrees east of north), centre (spaxels) and rotation
+    /// S/N of the first-pass velocity field, when measured.
+    pub kinematic: Option<crate::technique::kinematics::KinematicFit>,
     pub white_light: Option<crate::technique::geometry::Moments>,
     pub anchors: &'a [crate::technique::Anchor],
     pub pass: PassStats,
@@ -138,6 +143,8 @@ pub fn map_summary<'a>(map: &'a LocalMap, meta: &'a CubeMeta) -> MapSummary<'a> 
         redshift: map.redshift,
         redshift_source: map.redshift_source,
         pa_deg: map.pa_deg,
+        pa_source: map.pa_source,
+        kinematic: map.kinematic,
         white_light: map.moments,
         anchors: &map.anchors,
         pass: pass_stats(map),

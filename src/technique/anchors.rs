@@ -6,10 +6,25 @@ use super::geometry::{pa_direction, Direction};
 
 /// How anchors are placed.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct AnchorConfig {
     /// Position angle of the major axis, degrees east of north (north = +y, east = −x).
-    /// Default: measured from the white-light image's flux-weighted second moments.
+    /// Default: measured (see `kinematic_pa`).
     pub pa_deg: Option<f64>,
+    /// Measure the PA from the kinematics too (not in the paper): a first-pass velocity field
+    /// (every other spaxel in x and y against the reference) is fitted by point symmetry
+    /// ([`super::kinematics`]); the white-light PA is kept where it agrees within
+    /// `pa_agree_deg` and the light is elongated (axis ratio < `round_axis_ratio`), the
+    /// kinematic PA is used otherwise, unless the field shows no rotation (rotation S/N <
+    /// `min_rotation_snr`), where the light's PA stays. `false` = the light's PA only (the
+    /// paper). Default true.
+    pub kinematic_pa: bool,
+    /// See `kinematic_pa`. Default 20 degrees.
+    pub pa_agree_deg: f64,
+    /// See `kinematic_pa`. Default 0.85 (dimensionless b/a).
+    pub round_axis_ratio: f64,
+    /// See `kinematic_pa`. Default 3 (dimensionless).
+    pub min_rotation_snr: f64,
     /// Anchor distances from the reference, spaxels, as `[major, minor, diagonal +45°,
     /// diagonal −45°]` (the same on both sides). Default: automatic (see below). For
     /// 7991-12701 the paper used `[16, 8, 7, 7]`.
@@ -35,6 +50,10 @@ impl Default for AnchorConfig {
     fn default() -> Self {
         Self {
             pa_deg: None,
+            kinematic_pa: true,
+            pa_agree_deg: 20.0,
+            round_axis_ratio: 0.85,
+            min_rotation_snr: 3.0,
             radii: None,
             max_radius_frac: 0.5,
             snr_frac: 0.5,

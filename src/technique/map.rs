@@ -8,6 +8,7 @@
 
 use super::anchors::{assign_patches, ray_candidates, ray_direction, Anchor, AnchorConfig, RAYS};
 use super::geometry::{moments, Moments};
+use super::kinematics::{fit_kinematic_pa, Field, KinematicFit};
 use super::network::{self, Link, NetworkConfig, NetworkSolution};
 use super::reference::{choose_reference, DEFAULT_SEARCH_RADIUS};
 use super::{vector_add, Technique};
@@ -156,6 +157,20 @@ pub struct MapTimings {
     pub total_s: f64,
 }
 
+/// Where the anchors' position angle came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PaSource {
+    /// `--pa`.
+    Given,
+    /// The white-light image's second moments.
+    Light,
+    /// The first-pass velocity field ([`super::kinematics`]).
+    Kinematic,
+    /// The centre technique places no anchors.
+    NotNeeded,
+}
+
 /// Where the redshift of the line mask came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -189,6 +204,10 @@ pub struct LocalMap {
     /// The white-light moments (centre, PA, axis ratio) and the PA actually used, degrees.
     pub moments: Option<Moments>,
     pub pa_deg: Option<f64>,
+    /// Where the PA came from.
+    pub pa_source: PaSource,
+    /// The kinematic PA and centre of the first-pass velocity field, when measured.
+    pub kinematic: Option<KinematicFit>,
     /// The selection, with every rejection and its reason.
     #[serde(skip)]
     pub selection: Selection,
@@ -276,14 +295,33 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         y: positions[reference].1,
         radius: 0.0,
     };
+    let mut kinematic = None;
+    let mut pa_source = PaSource::NotNeeded;
     let (anchors, anchor_preps, pa_deg) = match cfg.technique {
         Technique::Center => (vec![centre_anchor], Vec::new(), None),
         Technique::Anchors => {
             let pa = match cfg.anchors.pa_deg {
-                Some(p) => p,
-                None => mom.map(|m| m.pa_deg).ok_or_else(|| {
-                    Error::data("cannot measure a position angle: the white-light image has no positive flux; give --pa")
-                })?,
+                Some(p) => {
+                    pa_source = PaSource::Given;
+                    p
+                }
+                None => {
+                    let light = mom.map(|m| m.pa_deg);
+                    kinematic = if cfg.anchors.kinematic_pa {
+                        first_pass_kinematics(
+                            cube, &positions, &snr, reference, &ref_prep, cfg, &prep,
+                        )
+                    } else {
+                        None
+                    };
+                    let (pa, src, why) = choose_pa(light, mom.map(|m| m.axis_ratio), kinematic.as_ref(), &cfg.anchors)
+                        .ok_or_else(|| Error::data("cannot measure a position angle: the white-light image has no positive flux and the velocity field no rotation; give --pa"))?;
+                    pa_source = src;
+                    if let Some(w) = why {
+                        warnings.push(w);
+                    }
+                    pa
+                }
             };
             let (mut anchors, preps) = place_anchors(
                 cube,
@@ -463,10 +501,96 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         mask,
         moments: mom,
         pa_deg,
+        pa_source,
+        kinematic,
         selection,
         timings,
         warnings,
     })
+}
+
+/// The first-pass velocity field for the kinematic PA: every other selected spaxel in x and y
+/// (a quarter of them) with S/N ≥ the anchors' `min_snr`, against the reference, on a grid of
+/// half the resolution; its point-symmetry fit, with the centre scaled back to the cube's grid.
+fn first_pass_kinematics(
+    cube: &Cube,
+    positions: &[(usize, usize)],
+    snr: &[f64],
+    reference: usize,
+    ref_prep: &Prepared,
+    cfg: &MapConfig,
+    prep: &(dyn Fn(usize) -> Result<Prepared> + Sync),
+) -> Option<KinematicFit> {
+    let (rx, ry) = positions[reference];
+    // The coarse grid keeps the reference's parity, so the reference is on it.
+    let on = |x: usize, y: usize| x % 2 == rx % 2 && y % 2 == ry % 2;
+    let nodes: Vec<usize> = (0..positions.len())
+        .filter(|&n| {
+            let (x, y) = positions[n];
+            n != reference && on(x, y) && snr[n] >= cfg.anchors.min_snr
+        })
+        .collect();
+    let est: Vec<(usize, f64)> = nodes
+        .par_iter()
+        .filter_map(|&n| {
+            let p = prep(n).ok()?;
+            let e = estimate_pair(ref_prep, &p, &cfg.pair);
+            e.fit.then_some((n, e.dv_kms))
+        })
+        .collect();
+    let (cnx, cny) = (cube.nx.div_ceil(2) + 1, cube.ny.div_ceil(2) + 1);
+    let coarse = |x: usize, y: usize| ((x + 1 - rx % 2) / 2, (y + 1 - ry % 2) / 2);
+    let mut v = vec![f64::NAN; cnx * cny];
+    for (n, dv) in est {
+        let (cx, cy) = coarse(positions[n].0, positions[n].1);
+        v[cy * cnx + cx] = dv;
+    }
+    let (c0x, c0y) = coarse(rx, ry);
+    v[c0y * cnx + c0x] = 0.0;
+    let field = Field {
+        nx: cnx,
+        ny: cny,
+        v_kms: v,
+    };
+    let fit = fit_kinematic_pa(&field, c0x as f64, c0y as f64, 1.5)?;
+    // Back to the cube's grid: x = 2 cx + rx % 2.
+    let back = |c: f64, r: usize| 2.0 * c + (r % 2) as f64;
+    Some(KinematicFit {
+        x0: back(fit.x0, rx),
+        y0: back(fit.y0, ry),
+        ..fit
+    })
+}
+
+/// The anchors' PA from the light (`light`, with its axis ratio) and the kinematics, by the
+/// rule of [`AnchorConfig::kinematic_pa`]; with a sentence for the log when they disagree.
+fn choose_pa(
+    light: Option<f64>,
+    axis_ratio: Option<f64>,
+    kin: Option<&KinematicFit>,
+    a: &AnchorConfig,
+) -> Option<(f64, PaSource, Option<String>)> {
+    let rotating = kin.filter(|k| k.rotation_snr >= a.min_rotation_snr);
+    match (light, rotating) {
+        (None, None) => None,
+        (None, Some(k)) => Some((k.pa_deg.rem_euclid(180.0), PaSource::Kinematic, None)),
+        (Some(l), None) => Some((l, PaSource::Light, None)),
+        (Some(l), Some(k)) => {
+            let d = (l - k.pa_deg).rem_euclid(180.0);
+            let d = d.min(180.0 - d);
+            let round = axis_ratio.is_none_or(|q| q >= a.round_axis_ratio);
+            if d <= a.pa_agree_deg && !round {
+                Some((l, PaSource::Light, None))
+            } else {
+                let why = if round {
+                    format!("the light is round (b/a {:.2}): anchors follow the kinematic PA {:.1}° (light {:.1}°)", axis_ratio.unwrap_or(1.0), k.pa_deg.rem_euclid(180.0), l)
+                } else {
+                    format!("the kinematic PA {:.1}° differs from the light's {:.1}° by {:.1}°: anchors follow the kinematics", k.pa_deg.rem_euclid(180.0), l, d)
+                };
+                Some((k.pa_deg.rem_euclid(180.0), PaSource::Kinematic, Some(why)))
+            }
+        }
+    }
 }
 
 /// Estimate every link between two outer anchors, push them into `pairs` (kind

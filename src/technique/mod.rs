@@ -12,6 +12,7 @@
 pub mod anchors;
 pub mod geometry;
 pub mod graph;
+pub mod kinematics;
 pub mod map;
 pub mod network;
 pub mod reference;
