@@ -618,7 +618,7 @@ pub fn write_muse_like(cfg: &MuseLikeConfig, seed: u64, path: &Path) -> Result<(
     use rand_distr::{Distribution, StandardNormal};
     use std::io::Write;
     let err = |e: std::io::Error| Error::output(path, e.to_string());
-    let tpl = crate::mock::template::Template::bundled(crate::technique::map::REDSHIFT_TEMPLATE)?;
+    let tpl = crate::templates::Template::bundled(crate::technique::map::REDSHIFT_TEMPLATE)?;
     let (nx, ny, nw) = (cfg.nx, cfg.ny, cfg.nwave);
     let nsp = nx * ny;
     let (cx, cy) = ((nx as f64 - 1.0) / 2.0, (ny as f64 - 1.0) / 2.0);

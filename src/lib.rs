@@ -37,6 +37,7 @@ pub mod progress;
 pub mod smooth;
 pub mod spectrum;
 pub mod technique;
+pub mod templates;
 pub mod validate;
 pub mod xcorr;
 

@@ -115,7 +115,7 @@ fn a_real_spectrum_as_template() {
     // The paper-faithful template: the real central spaxel of 7991-12701 (DER_SNR ≈ 44, at
     // z = 0.0282). Its bad pixels stay bad in the mock, and S/N targets above its own are refused.
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/spaxel-38-38.txt");
-    let tpl = velmap::mock::Template::from_file(&path, 0.0282).unwrap();
+    let tpl = velmap::templates::Template::from_file(&path, 0.0282).unwrap();
     let bad_in_template = tpl.good.iter().filter(|&&g| !g).count();
     assert!(bad_in_template > 0);
     let mut cfg = load_mock("paper-1d").unwrap();

@@ -5,8 +5,8 @@
 //! through the pixels the same test gives errors of 0.09 km/s.)
 
 use velmap::cube::Spectrum;
-use velmap::mock::template::Template;
 use velmap::mock::{load_mock, MockModel};
+use velmap::templates::Template;
 
 const C: f64 = 299_792.458;
 /// Absorption lines: (rest wavelength Å, depth, Gaussian sigma in km/s ≈ 1.3 log pixels).

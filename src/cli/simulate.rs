@@ -1,7 +1,8 @@
 //! `velmap simulate`: write a mock galaxy cube with its truth.
 use std::path::PathBuf;
 use velmap::mock::output::{write_mock, TemplateSource};
-use velmap::mock::{load_mock, simulate, Template};
+use velmap::mock::{load_mock, simulate};
+use velmap::templates::Template;
 
 /// Simulate a mock galaxy (DESIGN §7, the paper's §3) and write `DIR/cube.fits` (MaNGA
 /// LOGCUBE layout), `DIR/truth.fits` (TRUE_VEL km/s relative to the reference spaxel REFX,

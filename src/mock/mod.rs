@@ -7,7 +7,7 @@
 //! profile, a population gradient between two templates, and defects (bad pixels, dead fibres).
 //!
 //! Each spaxel's spectrum is the template at `lambda / ((1 + z)(1 + v/c))`, evaluated by a cubic
-//! spline (never linear interpolation: see [`template`]), scaled to the surface brightness,
+//! spline (never linear interpolation: see [`crate::templates`]), scaled to the surface brightness,
 //! plus white Gaussian noise whose sigma gives the spectrum its target DER_SNR ([`noise`]).
 //! Noise comes from a per-spaxel random stream of the seed, so the same seed gives the same
 //! cube whatever the thread count.
@@ -25,8 +25,6 @@ pub mod galaxy;
 pub mod noise;
 pub mod output;
 pub mod simulate;
-pub mod template;
 
 pub use config::{load_mock, MockConfig, BUNDLED_MOCKS};
 pub use simulate::{simulate, Mock, MockModel, Truth};
-pub use template::Template;

@@ -4,10 +4,10 @@
 use super::config::{MockConfig, NoiseCalibration};
 use super::galaxy::{grid, spaxel_geometry, SpaxelGeometry};
 use super::noise::{sigma_for_der_snr, sigma_for_median_snr};
-use super::template::Template;
 use crate::consts::C_KMS;
 use crate::cube::{Cube, CubeKind, CubeMeta, HeaderValue, Spectrum, WaveMedium};
 use crate::error::{Error, Result};
+use crate::templates::Template;
 use rand::rngs::ChaCha8Rng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;

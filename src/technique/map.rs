@@ -450,7 +450,7 @@ fn mean_good_flux(cube: &Cube, index: usize) -> f64 {
 
 /// Measure the galaxy's redshift from the reference spectrum against the bundled template.
 fn measure_redshift(ref_spec: &crate::Spectrum, cfg: &MapConfig) -> Result<f64> {
-    let t = crate::mock::template::Template::bundled(REDSHIFT_TEMPLATE)?;
+    let t = crate::templates::Template::bundled(REDSHIFT_TEMPLATE)?;
     let tpl = crate::Spectrum {
         wave_aa: t.rest_wave_aa.clone(),
         flux: t.flux.clone(),

@@ -306,35 +306,19 @@ pub fn measure_cz_prepared(
 pub const DEFAULT_TEMPLATE: &str = "MaStar-SSP-A09.000-Z+0.00";
 
 /// Read a template spectrum: a bundled template by name
-/// ([`crate::mock::template::BUNDLED_TEMPLATES`]), else any spectrum file
+/// ([`crate::templates::BUNDLED_TEMPLATES`]), else any spectrum file
 /// [`crate::cube::read`] opens (its first spectrum).
 pub fn read_template(name_or_path: &str) -> crate::Result<Spectrum> {
-    if let Some((_, bytes)) = crate::mock::template::BUNDLED_TEMPLATES
-        .iter()
-        .find(|(n, _)| *n == name_or_path)
-    {
-        static COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        let k = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let tmp = std::env::temp_dir().join(format!(
-            "velmap-xcorr-template-{}-{k}-{name_or_path}.fits.gz",
-            std::process::id()
-        ));
-        std::fs::write(&tmp, bytes).map_err(|e| crate::Error::output(&tmp, e.to_string()))?;
-        let cube = crate::cube::read(&tmp);
-        let _ = std::fs::remove_file(&tmp);
-        return Ok(cube?.spectrum(0));
+    if crate::templates::is_bundled(name_or_path) {
+        return Ok(crate::templates::bundled_cube(name_or_path)?.spectrum(0));
     }
     let path = std::path::Path::new(name_or_path);
     if !path.exists() {
-        let names: Vec<&str> = crate::mock::template::BUNDLED_TEMPLATES
-            .iter()
-            .map(|(n, _)| *n)
-            .collect();
         return Err(crate::Error::input(
             path,
             format!(
                 "no such file, and not a bundled template ({})",
-                names.join(", ")
+                crate::templates::bundled_names()
             ),
         ));
     }
