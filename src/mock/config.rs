@@ -1,10 +1,20 @@
 //! The mock-galaxy configuration ([`MockConfig`]), read from `models/mocks/*.toml`.
 //!
 //! Every field is documented, with its unit, in the bundled files `models/mocks/paper-1d.toml`
-//! and `models/mocks/paper-2d.toml`; the doc comments here repeat the unit and meaning.
+//! and `models/mocks/paper-2d.toml`; the doc comments here repeat the unit and meaning. The
+//! realistic mocks (`models/mocks/realistic-*.toml`, docs/mocks.md) add optional sections, each
+//! off when absent so that the paper mocks are unchanged: `[losvd]` ([`Losvd`]), population
+//! `stops` ([`PopulationStop`]), `[noise_correlation]` ([`NoiseCorrelation`]), `[gas]` ([`Gas`]),
+//! `[sky_residuals]` ([`SkyResiduals`]), `[light]` ([`Light`]), the disc's
+//! `centre_offset_spaxels` and the rotation curve's `shape`.
 
+pub use super::correlated::NoiseCorrelation;
+pub use super::gas::Gas;
+pub use super::losvd::Losvd;
+pub use super::sky_residuals::SkyResiduals;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// A mock galaxy: geometry, kinematics, S/N profile, populations and defects.
@@ -29,6 +39,21 @@ pub struct MockConfig {
     pub flux: FluxProfile,
     pub defects: Defects,
     pub sky: Sky,
+    /// Gauss-Hermite LOSVD per spaxel; absent = no broadening beyond the templates' own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub losvd: Option<Losvd>,
+    /// Spatial correlation of the noise; absent = independent spaxels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_correlation: Option<NoiseCorrelation>,
+    /// Gas emission lines; absent = none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gas: Option<Gas>,
+    /// Unflagged sky-line residuals; absent = none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sky_residuals: Option<SkyResiduals>,
+    /// Shape of the light (isophotes) independent of the disc; absent = the disc's own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub light: Option<Light>,
 }
 
 /// The observed wavelength grid: `lambda_i = start_aa * 10^(i * log10_step)`, vacuum.
@@ -52,7 +77,8 @@ impl WavelengthGrid {
     }
 }
 
-/// Line-of-sight rotation curve `V(r) = vc_kms tanh(r / rt_spaxels) + s_out_kms_per_spaxel r`.
+/// Line-of-sight rotation curve `V(r) = vc_kms f(r / rt_spaxels) + s_out_kms_per_spaxel r`,
+/// `f` = tanh (the paper's) or (2/pi) arctan ([`CurveShape`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RotationCurve {
@@ -62,12 +88,37 @@ pub struct RotationCurve {
     pub rt_spaxels: f64,
     /// Outer slope s_out, km/s per spaxel.
     pub s_out_kms_per_spaxel: f64,
+    /// Shape f of the rise. Default "tanh".
+    #[serde(default, skip_serializing_if = "CurveShape::is_tanh")]
+    pub shape: CurveShape,
+}
+
+/// Shape of a rotation curve's rise to V_c.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CurveShape {
+    /// tanh(r / R_t): rises linearly and flattens within ~2 R_t (the paper's).
+    #[default]
+    Tanh,
+    /// (2/pi) arctan(r / R_t) (Courteau 1997): reaches V_c only slowly (64% at 2 R_t).
+    Arctan,
+}
+
+impl CurveShape {
+    fn is_tanh(&self) -> bool {
+        *self == CurveShape::Tanh
+    }
 }
 
 impl RotationCurve {
     /// V(r), km/s, at signed radius `r_spaxels` (odd in r).
     pub fn v_kms(&self, r_spaxels: f64) -> f64 {
-        self.vc_kms * (r_spaxels / self.rt_spaxels).tanh() + self.s_out_kms_per_spaxel * r_spaxels
+        let x = r_spaxels / self.rt_spaxels;
+        let f = match self.shape {
+            CurveShape::Tanh => x.tanh(),
+            CurveShape::Arctan => std::f64::consts::FRAC_2_PI * x.atan(),
+        };
+        self.vc_kms * f + self.s_out_kms_per_spaxel * r_spaxels
     }
 }
 
@@ -137,26 +188,133 @@ pub struct Disc {
     pub pa_deg: f64,
     /// Inclination, degrees (0 = face on, < 90).
     pub inclination_deg: f64,
+    /// Offset `[dx, dy]` of the galaxy's centre (kinematics and light) from the layout centre
+    /// (the reference spaxel and the hexagon's centre), spaxels; fractional values put the
+    /// kinematic centre off the spaxel grid. Default [0, 0].
+    #[serde(default, skip_serializing_if = "is_zero_offset")]
+    pub centre_offset_spaxels: [f64; 2],
 }
 
-/// Stellar populations: a centre template, optionally mixed towards an outer one with radius.
+fn is_zero_offset(v: &[f64; 2]) -> bool {
+    v[0] == 0.0 && v[1] == 0.0
+}
+
+/// The light's own shape `[light]`: elliptical isophotes with their own position angle and axis
+/// ratio, centred on the galaxy centre. With it, the S/N, surface-brightness, population,
+/// LOSVD and gas-EW profiles use the elliptical radius `R_light = sqrt(a^2 + (b / q)^2)` (a, b
+/// the offsets along and across the light's major axis, spaxels) instead of the disc's
+/// deprojected radius; the velocity field stays the disc's. Needs the hexagon layout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Light {
+    /// Position angle of the light's major axis, degrees from +y towards -x (as `disc.pa_deg`).
+    pub pa_deg: f64,
+    /// Axis ratio q = b/a of the isophotes, in (0, 1] (1 = round light, whose PA is meaningless).
+    pub axis_ratio: f64,
+}
+
+/// Stellar populations, in one of two forms:
+/// - the paper's: a centre template, optionally mixed towards an outer one with radius
+///   (`centre_template`, `outer_template`, `mix_r_in_spaxels`, `mix_r_out_spaxels`);
+/// - a radial sequence of `stops` (realistic mocks), each a mix of bundled templates at a
+///   radius, mixed linearly between neighbouring stops and constant beyond the first and last.
+///
+/// Templates are normalised to median 1 before mixing, so the weights are fractions of the
+/// light at that normalisation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Population {
-    /// Bundled template (file stem) of the centre.
+    /// Bundled template (file stem) of the centre (paper form; empty with `stops`).
+    #[serde(default)]
     pub centre_template: String,
     /// Bundled template of the outskirts; empty = one population.
     #[serde(default)]
     pub outer_template: String,
     /// Deprojected radius, spaxels, inside which the outer fraction is 0.
+    #[serde(default)]
     pub mix_r_in_spaxels: f64,
     /// Deprojected radius, spaxels, beyond which the outer fraction is 1 (linear in between).
+    #[serde(default)]
     pub mix_r_out_spaxels: f64,
+    /// The radial sequence (realistic form), radii strictly increasing; empty = paper form.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub stops: Vec<PopulationStop>,
+}
+
+/// One stop of a population sequence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PopulationStop {
+    /// Radius of the stop, spaxels (the radius of the light profile: see [`Light`]).
+    pub radius_spaxels: f64,
+    /// Weights of bundled templates (by file stem) at this radius, >= 0; normalised to sum 1.
+    pub weights: BTreeMap<String, f64>,
 }
 
 impl Population {
-    /// Fraction of the outer template at deprojected radius `r_spaxels` (0 with one population).
+    /// The templates in use, in a fixed order (centre then outer; or sorted by name for `stops`).
+    pub fn template_names(&self) -> Vec<String> {
+        if self.stops.is_empty() {
+            let mut v = vec![self.centre_template.clone()];
+            if !self.outer_template.is_empty() {
+                v.push(self.outer_template.clone());
+            }
+            return v;
+        }
+        let mut v: Vec<String> = self
+            .stops
+            .iter()
+            .flat_map(|s| s.weights.keys().cloned())
+            .collect();
+        v.sort();
+        v.dedup();
+        v
+    }
+
+    /// Weights of [`Self::template_names`] at radius `r_spaxels` (summing to 1).
+    pub fn weights_at(&self, r_spaxels: f64) -> Vec<f64> {
+        let names = self.template_names();
+        if self.stops.is_empty() {
+            let f = self.outer_fraction(r_spaxels);
+            return if names.len() == 2 {
+                vec![1.0 - f, f]
+            } else {
+                vec![1.0]
+            };
+        }
+        let of = |s: &PopulationStop| -> Vec<f64> {
+            let total: f64 = s.weights.values().sum();
+            names
+                .iter()
+                .map(|n| s.weights.get(n).copied().unwrap_or(0.0) / total)
+                .collect()
+        };
+        let st = &self.stops;
+        let j = st.partition_point(|s| s.radius_spaxels <= r_spaxels);
+        if j == 0 {
+            return of(&st[0]);
+        }
+        if j == st.len() {
+            return of(&st[j - 1]);
+        }
+        let (a, b) = (&st[j - 1], &st[j]);
+        let t = (r_spaxels - a.radius_spaxels) / (b.radius_spaxels - a.radius_spaxels);
+        of(a)
+            .iter()
+            .zip(of(b))
+            .map(|(x, y)| (1.0 - t) * x + t * y)
+            .collect()
+    }
+
+    /// Fraction of the light not in the central population: the outer template's weight (paper
+    /// form), or `1 - sum_j min(w_j, w_j(centre))` for `stops` (0 at the centre, 1 where no
+    /// template of the centre is left).
     pub fn outer_fraction(&self, r_spaxels: f64) -> f64 {
+        if !self.stops.is_empty() {
+            let c = self.weights_at(0.0);
+            let w = self.weights_at(r_spaxels);
+            return (1.0 - c.iter().zip(&w).map(|(a, b)| a.min(*b)).sum::<f64>()).max(0.0);
+        }
         if self.outer_template.is_empty() {
             return 0.0;
         }
@@ -218,6 +376,10 @@ pub struct Sky {
 pub const BUNDLED_MOCKS: &[(&str, &str)] = &[
     ("paper-1d", include_str!("../../models/mocks/paper-1d.toml")),
     ("paper-2d", include_str!("../../models/mocks/paper-2d.toml")),
+    (
+        "realistic-disc",
+        include_str!("../../models/mocks/realistic-disc.toml"),
+    ),
 ];
 
 impl MockConfig {
@@ -307,13 +469,47 @@ impl MockConfig {
                 }
             }
         }
-        if self.population.centre_template.is_empty() {
-            return Err("population.centre_template must name a bundled template".into());
-        }
-        if !self.population.outer_template.is_empty()
-            && !(self.population.mix_r_out_spaxels > self.population.mix_r_in_spaxels)
-        {
-            return Err("population.mix_r_out_spaxels must be larger than mix_r_in_spaxels".into());
+        let p = &self.population;
+        if p.stops.is_empty() {
+            if p.centre_template.is_empty() {
+                return Err(
+                    "population.centre_template must name a bundled template (or give population.stops)"
+                        .into(),
+                );
+            }
+            if !p.outer_template.is_empty() && !(p.mix_r_out_spaxels > p.mix_r_in_spaxels) {
+                return Err(
+                    "population.mix_r_out_spaxels must be larger than mix_r_in_spaxels".into(),
+                );
+            }
+        } else {
+            if !p.centre_template.is_empty() || !p.outer_template.is_empty() {
+                return Err(
+                    "population: give either centre_template/outer_template or stops, not both"
+                        .into(),
+                );
+            }
+            let mut last = f64::NEG_INFINITY;
+            for (k, s) in p.stops.iter().enumerate() {
+                if !(s.radius_spaxels.is_finite()
+                    && s.radius_spaxels >= 0.0
+                    && s.radius_spaxels > last)
+                {
+                    return Err(format!(
+                        "population.stops radii must be >= 0 and strictly increasing (stop {k}: {})",
+                        s.radius_spaxels
+                    ));
+                }
+                last = s.radius_spaxels;
+                if s.weights.is_empty()
+                    || s.weights.values().any(|w| !(w.is_finite() && *w >= 0.0))
+                    || !(s.weights.values().sum::<f64>() > 0.0)
+                {
+                    return Err(format!(
+                        "population.stops[{k}].weights must be >= 0 with a positive sum"
+                    ));
+                }
+            }
         }
         pos(self.flux.centre, "flux.centre")?;
         if !(self.flux.scale_length_spaxels >= 0.0) {
@@ -338,11 +534,54 @@ impl MockConfig {
             return Err("sky.ra_deg must be finite and sky.dec_deg within ±90".into());
         }
         pos(self.sky.spaxel_arcsec, "sky.spaxel_arcsec")?;
+        let hexagon = matches!(self.layout, Layout::Hexagon { .. });
+        if let Some(d) = &self.disc {
+            if d.centre_offset_spaxels
+                .iter()
+                .any(|v| !(v.is_finite() && v.abs() <= 10.0))
+            {
+                return Err(
+                    "disc.centre_offset_spaxels must hold two offsets within ±10 spaxels".into(),
+                );
+            }
+        }
+        if let Some(l) = &self.light {
+            if !hexagon {
+                return Err("the [light] section needs the hexagon layout".into());
+            }
+            if !l.pa_deg.is_finite() || !(l.axis_ratio > 0.0 && l.axis_ratio <= 1.0) {
+                return Err(format!(
+                    "light.pa_deg must be finite and light.axis_ratio in (0, 1], not {} and {}",
+                    l.pa_deg, l.axis_ratio
+                ));
+            }
+        }
+        if let Some(l) = &self.losvd {
+            l.validate()?;
+        }
+        if let Some(c) = &self.noise_correlation {
+            c.validate()?;
+        }
+        if let Some(g) = &self.gas {
+            g.validate()?;
+            if !hexagon && g.pa_offset_deg != 0.0 {
+                return Err("gas.pa_offset_deg needs the hexagon layout (a disc)".into());
+            }
+        }
+        if let Some(s) = &self.sky_residuals {
+            s.validate()?;
+        }
         Ok(())
+    }
+
+    /// True when the spectra need the broadening synthesis ([`super::stellar`]): an LOSVD or a
+    /// population sequence. Otherwise they are the templates shifted, as in the paper mocks.
+    pub fn needs_synthesis(&self) -> bool {
+        self.losvd.is_some() || !self.population.stops.is_empty()
     }
 }
 
-/// Load a mock by bundled name (`paper-1d`, `paper-2d`) or from a TOML file path.
+/// Load a mock by bundled name ([`BUNDLED_MOCKS`]) or from a TOML file path.
 pub fn load_mock(name_or_path: &str) -> Result<MockConfig> {
     if let Some((_, text)) = BUNDLED_MOCKS.iter().find(|(n, _)| *n == name_or_path) {
         return MockConfig::from_toml(

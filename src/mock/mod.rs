@@ -12,6 +12,13 @@
 //! Noise comes from a per-spaxel random stream of the seed, so the same seed gives the same
 //! cube whatever the thread count.
 //!
+//! The realistic mocks (`models/mocks/realistic-*.toml`, docs/mocks.md) switch on, each with
+//! its own optional section, the features of real cubes: a Gauss-Hermite LOSVD per spaxel with a
+//! dispersion gradient ([`losvd`], exact convolution in [`stellar`]), population sequences over
+//! 0.1-14 Gyr and two metallicities ([`config::Population`]), spatially correlated noise
+//! ([`correlated`]), gas emission lines ([`gas`]), unflagged sky residuals ([`sky_residuals`]),
+//! light independent of the kinematics and an off-grid kinematic centre ([`galaxy`]).
+//!
 //! ```no_run
 //! # fn main() -> velmap::Result<()> {
 //! let cfg = velmap::mock::load_mock("paper-2d")?;
@@ -21,10 +28,15 @@
 //! # Ok(()) }
 //! ```
 pub mod config;
+pub mod correlated;
 pub mod galaxy;
+pub mod gas;
+pub mod losvd;
 pub mod noise;
 pub mod output;
 pub mod simulate;
+pub mod sky_residuals;
+pub mod stellar;
 
 pub use config::{load_mock, MockConfig, BUNDLED_MOCKS};
 pub use simulate::{simulate, Mock, MockModel, Truth};

@@ -13,6 +13,14 @@
 //! | `OUTER_FRAC` | | fraction of the outer (young) template, NaN outside |
 //! | `NOISE_SIGMA` | 1E-17 erg/s/cm^2/Angstrom/spaxel | the Gaussian noise sigma per pixel, 0 without data |
 //! | `FOOTPRINT` | | 0 outside the footprint, 1 with data, 2 lost to a dead fibre |
+//! | `TRUE_SIGMA` | km/s | LOSVD dispersion (0 without `[losvd]`), NaN outside |
+//! | `TRUE_H3` | | Gauss-Hermite h3, NaN outside |
+//! | `TRUE_H4` | | Gauss-Hermite h4, NaN outside |
+//! | `TRUE_VEL_MEAN` | km/s | mean velocity of the LOSVD relative to the reference spaxel's (TRUE_VEL plus the h3 shift), NaN outside |
+//! | `LIGHT_R` | spaxel | radius of the light profile (S/N, populations, LOSVD, gas), NaN outside |
+//! | `POP_WEIGHTS` | | 3-D `[ntemplates, ny, nx]`: weight of template k (header `TEMPLk`) per spaxel, NaN outside |
+//! | `GAS_HA_EW` | Angstrom | gas Halpha equivalent width, rest frame (0 without gas), NaN outside |
+//! | `GAS_VEL` | km/s | gas line-of-sight velocity relative to the reference spaxel's stellar velocity, NaN outside or without gas |
 
 use super::simulate::{Mock, Truth};
 use crate::cube::HeaderValue;
@@ -99,7 +107,9 @@ fn truth_cards(mock: &Mock) -> Vec<Card> {
         v.push(Card::str(
             format!("TEMPL{k}"),
             name.clone(),
-            if k == 0 {
+            if !c.population.stops.is_empty() {
+                "template of POP_WEIGHTS plane k"
+            } else if k == 0 {
                 "centre template"
             } else {
                 "outer template"
@@ -171,6 +181,43 @@ pub fn truth_hdus(truth: &Truth, wcs: &[(String, HeaderValue)]) -> Vec<ImageHdu>
             ImageData::F64(truth.noise_sigma.clone()),
         ),
         img("FOOTPRINT", None, ImageData::I32(footprint)),
+        img(
+            "TRUE_SIGMA",
+            Some("km/s"),
+            ImageData::F64(truth.sigma_kms.clone()),
+        ),
+        img("TRUE_H3", None, ImageData::F64(truth.h3.clone())),
+        img("TRUE_H4", None, ImageData::F64(truth.h4.clone())),
+        img(
+            "TRUE_VEL_MEAN",
+            Some("km/s"),
+            ImageData::F64(truth.vel_mean_kms.clone()),
+        ),
+        img(
+            "LIGHT_R",
+            Some("spaxel"),
+            ImageData::F64(truth.light_radius_spaxels.clone()),
+        ),
+        {
+            let mut cards = wcs_cards.clone();
+            cards.extend(refs.iter().cloned());
+            ImageHdu::new(
+                "POP_WEIGHTS",
+                vec![truth.weights.len(), truth.ny, truth.nx],
+                ImageData::F64(truth.weights.concat()),
+            )
+            .with_cards(cards)
+        },
+        img(
+            "GAS_HA_EW",
+            Some("Angstrom"),
+            ImageData::F64(truth.gas_ew_aa.clone()),
+        ),
+        img(
+            "GAS_VEL",
+            Some("km/s"),
+            ImageData::F64(truth.gas_vel_kms.clone()),
+        ),
     ]
 }
 

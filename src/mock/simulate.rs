@@ -1,9 +1,19 @@
 //! The cube simulator: a [`MockModel`] (geometry, truth, noiseless spectra) and its noisy
 //! realisation for a seed ([`Mock`]).
+//!
+//! A spaxel's noiseless spectrum is its stellar spectrum (the templates shifted, or, with an
+//! LOSVD or a population sequence, synthesised by [`super::stellar`]) times its continuum level,
+//! plus its gas lines ([`super::gas`]). Its noise is white Gaussian from its own random stream,
+//! optionally correlated across spaxels ([`super::correlated`]), scaled to the sigma of its
+//! target S/N; sky residuals ([`super::sky_residuals`]) and bad pixels come last.
 
 use super::config::{MockConfig, NoiseCalibration};
 use super::galaxy::{grid, spaxel_geometry, SpaxelGeometry};
+use super::gas::{add_line, ha_continuum, pixel_edges, GAS_LINE_RATIOS};
+use super::losvd::mean_shift_kms;
 use super::noise::{sigma_for_der_snr, sigma_for_median_snr};
+use super::sky_residuals::{SKY_LINES_AA, SKY_STREAM};
+use super::stellar::StellarSynthesis;
 use crate::consts::C_KMS;
 use crate::cube::{Cube, CubeKind, CubeMeta, HeaderValue, Spectrum, WaveMedium};
 use crate::error::{Error, Result};
@@ -29,7 +39,8 @@ pub struct Truth {
     pub snr: Vec<f64>,
     /// Deprojected radius, spaxels (NaN outside the footprint).
     pub radius_spaxels: Vec<f64>,
-    /// Fraction of the outer (young) template in the spectrum (NaN outside).
+    /// Fraction of the outer (young) template in the spectrum (NaN outside); with population
+    /// stops, the fraction of the light not in the central mix.
     pub outer_fraction: Vec<f64>,
     /// The Gaussian noise sigma per pixel, flux units (0 where there is no data).
     pub noise_sigma: Vec<f64>,
@@ -37,6 +48,24 @@ pub struct Truth {
     pub inside: Vec<bool>,
     /// Inside, but lost to a dead fibre.
     pub dead: Vec<bool>,
+    /// LOSVD dispersion, km/s (0 without an LOSVD; NaN outside).
+    pub sigma_kms: Vec<f64>,
+    /// Gauss-Hermite h3 (NaN outside).
+    pub h3: Vec<f64>,
+    /// Gauss-Hermite h4 (NaN outside).
+    pub h4: Vec<f64>,
+    /// Mean velocity of the LOSVD relative to the reference spaxel's, km/s (equal to `vel_kms`
+    /// without h3; NaN outside).
+    pub vel_mean_kms: Vec<f64>,
+    /// Radius of the light profile (the S/N, population, LOSVD and gas profiles), spaxels.
+    pub light_radius_spaxels: Vec<f64>,
+    /// Per template (in the order of [`Mock::templates`]), its weight per spaxel (NaN outside).
+    pub weights: Vec<Vec<f64>>,
+    /// Gas Halpha equivalent width, Å rest frame (0 without gas; NaN outside).
+    pub gas_ew_aa: Vec<f64>,
+    /// Gas line-of-sight velocity relative to the reference spaxel's stellar velocity, km/s
+    /// (NaN outside, and where there is no gas).
+    pub gas_vel_kms: Vec<f64>,
 }
 
 /// A simulated cube with its truth.
@@ -65,8 +94,21 @@ pub struct MockModel {
     pub wave_aa: Vec<f64>,
     /// Per spaxel, flat index order.
     pub geometry: Vec<SpaxelGeometry>,
-    centre: Template,
-    outer: Option<Template>,
+    spectra: Stellar,
+    /// Pixel edges of `wave_aa`, Å.
+    edges: Vec<f64>,
+}
+
+/// How the stellar spectra are made.
+#[derive(Debug, Clone)]
+enum Stellar {
+    /// The templates shifted and mixed (the paper mocks).
+    Shifted {
+        centre: Template,
+        outer: Option<Template>,
+    },
+    /// Mixed and LOSVD-broadened ([`StellarSynthesis`]).
+    Synthesised(StellarSynthesis),
 }
 
 /// The per-spaxel random stream: ChaCha8 seeded by `seed`, stream = spaxel index, so every
@@ -83,24 +125,48 @@ impl MockModel {
     pub fn new(cfg: &MockConfig, template: Option<&Template>) -> Result<Self> {
         cfg.validate()
             .map_err(|m| Error::config(format!("mock '{}': {m}", cfg.name)))?;
-        let (centre, outer) = match template {
-            Some(t) => (t.clone(), None),
-            None => {
-                let c = Template::bundled(&cfg.population.centre_template)?;
-                let o = if cfg.population.outer_template.is_empty() {
-                    None
-                } else {
-                    Some(Template::bundled(&cfg.population.outer_template)?)
-                };
-                (c, o)
-            }
-        };
         let ((nx, ny), (ref_x, ref_y)) = grid(&cfg.layout);
         let mut geometry = spaxel_geometry(cfg);
-        if outer.is_none() {
-            geometry.iter_mut().for_each(|g| g.outer_fraction = 0.0);
-        }
+        let spectra = if cfg.needs_synthesis() {
+            let templates = match template {
+                Some(t) => {
+                    geometry.iter_mut().for_each(|g| {
+                        g.outer_fraction = 0.0;
+                        g.weights = vec![1.0];
+                    });
+                    vec![t.clone()]
+                }
+                None => cfg
+                    .population
+                    .template_names()
+                    .iter()
+                    .map(|n| Template::bundled(n))
+                    .collect::<Result<_>>()?,
+            };
+            Stellar::Synthesised(StellarSynthesis::new(templates)?)
+        } else {
+            let (centre, outer) = match template {
+                Some(t) => (t.clone(), None),
+                None => {
+                    let c = Template::bundled(&cfg.population.centre_template)?;
+                    let o = if cfg.population.outer_template.is_empty() {
+                        None
+                    } else {
+                        Some(Template::bundled(&cfg.population.outer_template)?)
+                    };
+                    (c, o)
+                }
+            };
+            if outer.is_none() {
+                geometry.iter_mut().for_each(|g| {
+                    g.outer_fraction = 0.0;
+                    g.weights = vec![1.0];
+                });
+            }
+            Stellar::Shifted { centre, outer }
+        };
         let wave_aa = cfg.wavelength.wavelengths_aa();
+        let edges = pixel_edges(&wave_aa);
         Ok(Self {
             config: cfg.clone(),
             nx,
@@ -109,18 +175,43 @@ impl MockModel {
             ref_y,
             wave_aa,
             geometry,
-            centre,
-            outer,
+            spectra,
+            edges,
         })
     }
 
-    /// Names of the templates in use (centre, then outer).
+    /// Names of the templates in use (in the order of the truth's weights).
     pub fn template_names(&self) -> Vec<String> {
-        let mut v = vec![self.centre.name.clone()];
-        if let Some(o) = &self.outer {
-            v.push(o.name.clone());
+        match &self.spectra {
+            Stellar::Shifted { centre, outer } => {
+                let mut v = vec![centre.name.clone()];
+                if let Some(o) = outer {
+                    v.push(o.name.clone());
+                }
+                v
+            }
+            Stellar::Synthesised(s) => s.templates.iter().map(|t| t.name.clone()).collect(),
         }
-        v
+    }
+
+    /// The first template (the centre's), whose resolution the cube carries.
+    fn first_template(&self) -> &Template {
+        match &self.spectra {
+            Stellar::Shifted { centre, .. } => centre,
+            Stellar::Synthesised(s) => &s.templates[0],
+        }
+    }
+
+    /// Instrumental FWHM, Å, at observed wavelength `lambda_aa` (from the templates' R; 2.5 Å
+    /// when they have none).
+    pub fn fwhm_aa(&self, lambda_aa: f64) -> f64 {
+        match self
+            .first_template()
+            .specres_at(lambda_aa / (1.0 + self.config.redshift))
+        {
+            Some(r) if r > 0.0 => lambda_aa / r,
+            _ => 2.5,
+        }
     }
 
     /// Flat index of the reference spaxel.
@@ -145,21 +236,60 @@ impl MockModel {
         let g = &self.geometry[i];
         let shift = (1.0 + self.config.redshift) * (1.0 + g.v_kms / C_KMS);
         let rest: Vec<f64> = self.wave_aa.iter().map(|w| w / shift).collect();
-        self.centre.eval_rest(&rest, &mut flux, &mut good);
-        if let Some(o) = &self.outer {
-            if g.outer_fraction > 0.0 {
-                let mut f2 = vec![0.0; n];
-                let mut g2 = vec![false; n];
-                o.eval_rest(&rest, &mut f2, &mut g2);
-                let w = g.outer_fraction;
-                for k in 0..n {
-                    flux[k] = (1.0 - w) * flux[k] + w * f2[k];
-                    good[k] &= g2[k];
+        match &self.spectra {
+            Stellar::Shifted { centre, outer } => {
+                centre.eval_rest(&rest, &mut flux, &mut good);
+                if let Some(o) = outer {
+                    if g.outer_fraction > 0.0 {
+                        let mut f2 = vec![0.0; n];
+                        let mut g2 = vec![false; n];
+                        o.eval_rest(&rest, &mut f2, &mut g2);
+                        let w = g.outer_fraction;
+                        for k in 0..n {
+                            flux[k] = (1.0 - w) * flux[k] + w * f2[k];
+                            good[k] &= g2[k];
+                        }
+                    }
                 }
             }
+            Stellar::Synthesised(s) => s.eval_rest(
+                &g.weights,
+                g.sigma_kms,
+                g.h3,
+                g.h4,
+                &rest,
+                &mut flux,
+                &mut good,
+            ),
         }
         flux.iter_mut().for_each(|f| *f *= g.flux_level);
+        if self.config.gas.is_some() && g.gas_ew_aa > 0.0 {
+            self.add_gas(g, shift, &mut flux, &good);
+        }
         (flux, good)
+    }
+
+    /// Add the gas lines of spaxel `g` (stellar redshift factor `shift`) to `flux`.
+    fn add_gas(&self, g: &SpaxelGeometry, shift: f64, flux: &mut [f64], good: &[bool]) {
+        let Some(gas) = &self.config.gas else {
+            return;
+        };
+        let Some(cont) = ha_continuum(&self.wave_aa, flux, good, shift) else {
+            return;
+        };
+        let z1 = (1.0 + self.config.redshift) * (1.0 + g.gas_v_kms / C_KMS);
+        let ha_flux = g.gas_ew_aa * z1 * cont;
+        for (name, ratio) in GAS_LINE_RATIOS {
+            let rest = crate::spectrum::lines::GAS_LINES_AA
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, w)| *w)
+                .expect("every gas line ratio names a line of GAS_LINES_AA");
+            let centre = rest * z1;
+            let inst = C_KMS / ((8f64 * 2f64.ln()).sqrt() * (centre / self.fwhm_aa(centre)));
+            let sigma = gas.sigma_kms.hypot(inst);
+            add_line(flux, &self.edges, centre, sigma, ha_flux * ratio);
+        }
     }
 
     /// The noise sigma (flux units) that gives the noiseless spectrum (`flux`, `good`) the S/N
@@ -180,7 +310,8 @@ impl MockModel {
     /// One noisy realisation of spaxel `i`: `noiseless` (from [`Self::noiseless`]) plus white
     /// Gaussian noise of `sigma`, with the configured random bad pixels, from the spaxel's own
     /// random stream for `seed`. Pixels without coverage, and every pixel of a spaxel without
-    /// data, are bad with ivar 0.
+    /// data, are bad with ivar 0. (Spatially correlated noise and sky residuals need all
+    /// spaxels: [`Self::realise`] adds them.)
     pub fn realise_spaxel(
         &self,
         i: usize,
@@ -188,24 +319,59 @@ impl MockModel {
         noiseless: &(Vec<f64>, Vec<bool>),
         sigma: f64,
     ) -> Spectrum {
+        if self.has_data(i) && sigma > 0.0 {
+            let (z, bad) = self.white_noise(i, seed);
+            self.assemble(i, noiseless, sigma, &z, &bad, None)
+        } else {
+            self.assemble(i, noiseless, 0.0, &[], &[], None)
+        }
+    }
+
+    /// The white N(0, 1) noise of spaxel `i` for `seed` and its random bad pixels, one of each
+    /// per pixel, drawn in turn from the spaxel's own stream.
+    fn white_noise(&self, i: usize, seed: u64) -> (Vec<f64>, Vec<bool>) {
+        let n = self.wave_aa.len();
+        let mut rng = spaxel_rng(seed, i);
+        let frac = self.config.defects.bad_pixel_fraction;
+        let mut z = Vec::with_capacity(n);
+        let mut bad = Vec::with_capacity(n);
+        for _ in 0..n {
+            z.push(rng.sample::<f64, _>(StandardNormal));
+            let u: f64 = rng.random();
+            bad.push(u < frac);
+        }
+        (z, bad)
+    }
+
+    /// The spectrum of spaxel `i`: `noiseless` + `sigma` × `noise` (+ `sky`) on covered pixels,
+    /// spikes and ivar 0 on the `bad` ones. Without data (or `sigma` = 0) all pixels are bad.
+    fn assemble(
+        &self,
+        i: usize,
+        noiseless: &(Vec<f64>, Vec<bool>),
+        sigma: f64,
+        noise: &[f64],
+        bad: &[bool],
+        sky: Option<&[f64]>,
+    ) -> Spectrum {
         let (f0, cov) = noiseless;
         let n = f0.len();
         let mut flux = vec![0.0; n];
         let mut ivar = vec![0.0; n];
         let mut good = vec![false; n];
         if self.has_data(i) && sigma > 0.0 {
-            let mut rng = spaxel_rng(seed, i);
             let level = self.geometry[i].flux_level;
             let d = &self.config.defects;
             let iv = 1.0 / (sigma * sigma);
             for k in 0..n {
-                let z: f64 = rng.sample(StandardNormal);
-                let u: f64 = rng.random();
                 if !cov[k] {
                     continue;
                 }
-                flux[k] = f0[k] + sigma * z;
-                if u < d.bad_pixel_fraction {
+                flux[k] = f0[k] + sigma * noise[k];
+                if let Some(s) = sky {
+                    flux[k] += s[k];
+                }
+                if bad[k] {
                     flux[k] += d.bad_pixel_spike * level;
                 } else {
                     ivar[k] = iv;
@@ -221,57 +387,81 @@ impl MockModel {
         }
     }
 
+    /// The sky residuals of spaxel `i` (noise `sigma`) for `seed`, or None without them.
+    fn sky_residual(&self, i: usize, seed: u64, sigma: f64) -> Option<Vec<f64>> {
+        let sr = self.config.sky_residuals.as_ref()?;
+        let mut rng = spaxel_rng(seed, 0);
+        rng.set_stream(SKY_STREAM + i as u64);
+        let z: Vec<f64> = (0..SKY_LINES_AA.len())
+            .map(|_| rng.sample::<f64, _>(StandardNormal))
+            .collect();
+        let mut out = vec![0.0; self.wave_aa.len()];
+        sr.add(&mut out, &self.wave_aa, &z, sigma, |l| self.fwhm_aa(l));
+        Some(out)
+    }
+
     /// The truth (without the per-spaxel noise sigma, which [`Self::realise`] fills in).
     pub fn truth(&self) -> Truth {
-        let vref = self.geometry[self.ref_index()].v_kms;
+        let gref = &self.geometry[self.ref_index()];
+        let vref = gref.v_kms;
+        let mref = vref + mean_shift_kms(gref.sigma_kms, gref.h3, gref.h4);
         let nan_out = |g: &SpaxelGeometry, v: f64| if g.inside { v } else { f64::NAN };
+        let map = |f: &dyn Fn(&SpaxelGeometry) -> f64| -> Vec<f64> {
+            self.geometry.iter().map(|g| nan_out(g, f(g))).collect()
+        };
+        let ntempl = self.template_names().len();
+        let gas = self.config.gas.is_some();
         Truth {
             nx: self.nx,
             ny: self.ny,
             ref_x: self.ref_x,
             ref_y: self.ref_y,
-            vel_kms: self
-                .geometry
-                .iter()
-                .map(|g| nan_out(g, g.v_kms - vref))
-                .collect(),
-            snr: self
-                .geometry
-                .iter()
-                .map(|g| nan_out(g, g.snr_target))
-                .collect(),
-            radius_spaxels: self
-                .geometry
-                .iter()
-                .map(|g| nan_out(g, g.radius_spaxels))
-                .collect(),
-            outer_fraction: self
-                .geometry
-                .iter()
-                .map(|g| nan_out(g, g.outer_fraction))
-                .collect(),
+            vel_kms: map(&|g| g.v_kms - vref),
+            snr: map(&|g| g.snr_target),
+            radius_spaxels: map(&|g| g.radius_spaxels),
+            outer_fraction: map(&|g| g.outer_fraction),
             noise_sigma: vec![0.0; self.geometry.len()],
             inside: self.geometry.iter().map(|g| g.inside).collect(),
             dead: self.geometry.iter().map(|g| g.dead).collect(),
+            sigma_kms: map(&|g| g.sigma_kms),
+            h3: map(&|g| g.h3),
+            h4: map(&|g| g.h4),
+            vel_mean_kms: map(&|g| g.v_kms + mean_shift_kms(g.sigma_kms, g.h3, g.h4) - mref),
+            light_radius_spaxels: map(&|g| g.light_radius_spaxels),
+            weights: (0..ntempl).map(|t| map(&|g| g.weights[t])).collect(),
+            gas_ew_aa: map(&|g| g.gas_ew_aa),
+            gas_vel_kms: map(&|g| {
+                if gas && g.gas_ew_aa > 0.0 {
+                    g.gas_v_kms - vref
+                } else {
+                    f64::NAN
+                }
+            }),
         }
     }
 
     /// The noisy cube for `seed`, with its truth. Spaxels are simulated in parallel, each from
-    /// its own random stream, so the result does not depend on the thread count.
+    /// its own random stream (and the spatial correlation summed in a fixed order), so the result
+    /// does not depend on the thread count.
     pub fn realise(&self, seed: u64) -> Result<Mock> {
         let n = self.wave_aa.len();
-        let per: Vec<Result<(Spectrum, f64)>> = (0..self.geometry.len())
-            .into_par_iter()
-            .map(|i| {
-                if !self.has_data(i) {
-                    let empty = (vec![0.0; n], vec![false; n]);
-                    return Ok((self.realise_spaxel(i, seed, &empty, 0.0), 0.0));
-                }
-                let nl = self.noiseless(i);
-                let sigma = self.noise_sigma(&nl.0, &nl.1, self.geometry[i].snr_target)?;
-                Ok((self.realise_spaxel(i, seed, &nl, sigma), sigma))
-            })
-            .collect();
+        let per: Vec<Result<(Spectrum, f64)>> =
+            if self.config.noise_correlation.is_none() && self.config.sky_residuals.is_none() {
+                (0..self.geometry.len())
+                    .into_par_iter()
+                    .map(|i| {
+                        if !self.has_data(i) {
+                            let empty = (vec![0.0; n], vec![false; n]);
+                            return Ok((self.realise_spaxel(i, seed, &empty, 0.0), 0.0));
+                        }
+                        let nl = self.noiseless(i);
+                        let sigma = self.noise_sigma(&nl.0, &nl.1, self.geometry[i].snr_target)?;
+                        Ok((self.realise_spaxel(i, seed, &nl, sigma), sigma))
+                    })
+                    .collect()
+            } else {
+                self.realise_all(seed)?.into_iter().map(Ok).collect()
+            };
         let mut truth = self.truth();
         let ns = self.geometry.len();
         let mut flux = Vec::with_capacity(ns * n);
@@ -306,15 +496,63 @@ impl MockModel {
         })
     }
 
+    /// Every spaxel's spectrum and noise sigma with the features that couple spaxels or need
+    /// the sigma: spatially correlated noise, sky residuals.
+    fn realise_all(&self, seed: u64) -> Result<Vec<(Spectrum, f64)>> {
+        let n = self.wave_aa.len();
+        struct One {
+            nl: (Vec<f64>, Vec<bool>),
+            sigma: f64,
+            z: Vec<f64>,
+            bad: Vec<bool>,
+        }
+        let ones: Vec<One> = (0..self.geometry.len())
+            .into_par_iter()
+            .map(|i| {
+                if !self.has_data(i) {
+                    return Ok(One {
+                        nl: (vec![0.0; n], vec![false; n]),
+                        sigma: 0.0,
+                        z: Vec::new(),
+                        bad: Vec::new(),
+                    });
+                }
+                let nl = self.noiseless(i);
+                let sigma = self.noise_sigma(&nl.0, &nl.1, self.geometry[i].snr_target)?;
+                let (z, bad) = self.white_noise(i, seed);
+                Ok(One { nl, sigma, z, bad })
+            })
+            .collect::<Result<_>>()?;
+        let mut ones = ones;
+        if let Some(c) = &self.config.noise_correlation {
+            let white: Vec<Vec<f64>> = ones.iter_mut().map(|o| std::mem::take(&mut o.z)).collect();
+            for (o, z) in ones.iter_mut().zip(c.correlate(&white, self.nx, self.ny)) {
+                o.z = z;
+            }
+        }
+        Ok(ones
+            .par_iter()
+            .enumerate()
+            .map(|(i, o)| {
+                if o.z.is_empty() || o.sigma <= 0.0 {
+                    return (self.assemble(i, &o.nl, 0.0, &[], &[], None), 0.0);
+                }
+                let sky = self.sky_residual(i, seed, o.sigma);
+                (
+                    self.assemble(i, &o.nl, o.sigma, &o.z, &o.bad, sky.as_deref()),
+                    o.sigma,
+                )
+            })
+            .collect())
+    }
+
     /// Spectral resolution on the observed grid (R is unchanged by redshift), from the centre
     /// template, when it has one.
     fn specres(&self) -> Option<Vec<f64>> {
-        self.centre.specres.as_ref()?;
+        let t = self.first_template();
+        t.specres.as_ref()?;
         let z1 = 1.0 + self.config.redshift;
-        self.wave_aa
-            .iter()
-            .map(|w| self.centre.specres_at(w / z1))
-            .collect()
+        self.wave_aa.iter().map(|w| t.specres_at(w / z1)).collect()
     }
 
     fn meta(&self) -> CubeMeta {

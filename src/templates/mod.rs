@@ -36,6 +36,22 @@ pub const BUNDLED_TEMPLATES: &[(&str, &[u8])] = &[
         "MaStar-SSP-A01.000-Z+0.00",
         include_bytes!("../../models/templates/MaStar-SSP-A01.000-Z+0.00.fits.gz"),
     ),
+    (
+        "MaStar-SSP-A00.100-Z+0.00",
+        include_bytes!("../../models/templates/MaStar-SSP-A00.100-Z+0.00.fits.gz"),
+    ),
+    (
+        "MaStar-SSP-A14.000-Z+0.00",
+        include_bytes!("../../models/templates/MaStar-SSP-A14.000-Z+0.00.fits.gz"),
+    ),
+    (
+        "MaStar-SSP-A09.000-Z-0.33",
+        include_bytes!("../../models/templates/MaStar-SSP-A09.000-Z-0.33.fits.gz"),
+    ),
+    (
+        "MaStar-SSP-A03.000-Z-0.33",
+        include_bytes!("../../models/templates/MaStar-SSP-A03.000-Z-0.33.fits.gz"),
+    ),
 ];
 
 /// Whether `name` is one of the [`BUNDLED_TEMPLATES`].
