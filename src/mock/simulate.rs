@@ -143,7 +143,8 @@ impl MockModel {
                     .map(|n| Template::bundled(n))
                     .collect::<Result<_>>()?,
             };
-            Stellar::Synthesised(StellarSynthesis::new(templates)?)
+            let obs_dln = cfg.wavelength.log10_step * std::f64::consts::LN_10;
+            Stellar::Synthesised(StellarSynthesis::new(templates, obs_dln)?)
         } else {
             let (centre, outer) = match template {
                 Some(t) => (t.clone(), None),
@@ -235,9 +236,9 @@ impl MockModel {
         }
         let g = &self.geometry[i];
         let shift = (1.0 + self.config.redshift) * (1.0 + g.v_kms / C_KMS);
-        let rest: Vec<f64> = self.wave_aa.iter().map(|w| w / shift).collect();
         match &self.spectra {
             Stellar::Shifted { centre, outer } => {
+                let rest: Vec<f64> = self.wave_aa.iter().map(|w| w / shift).collect();
                 centre.eval_rest(&rest, &mut flux, &mut good);
                 if let Some(o) = outer {
                     if g.outer_fraction > 0.0 {
@@ -252,12 +253,13 @@ impl MockModel {
                     }
                 }
             }
-            Stellar::Synthesised(s) => s.eval_rest(
+            Stellar::Synthesised(s) => s.eval_observed(
                 &g.weights,
                 g.sigma_kms,
                 g.h3,
                 g.h4,
-                &rest,
+                shift.ln(),
+                self.config.wavelength.start_aa.ln(),
                 &mut flux,
                 &mut good,
             ),

@@ -1,13 +1,15 @@
 //! Stellar spectra of a realistic mock: a mix of templates convolved with the spaxel's LOSVD,
 //! evaluated at its Doppler-shifted wavelengths.
 //!
-//! All templates of a mock share one uniform ln(lambda) grid (the bundled MaStar SSPs do). Per
-//! spaxel, the templates' mirror-extended Fourier spectra (computed once) are mixed with the
-//! spaxel's weights (convolution is linear, so mixing before broadening equals broadening each),
-//! multiplied by the analytic transform of the Gauss-Hermite LOSVD ([`super::losvd`]), upsampled
-//! [`UPSAMPLE`]-fold by zero padding and interpolated by a natural cubic spline at
-//! `ln(lambda / ((1 + z)(1 + v / c)))`: the same band-limited evaluation as an unbroadened
-//! template's ([`crate::templates`]), with the broadening exact at any sigma.
+//! All templates of a mock share one uniform ln(lambda) grid (the bundled MaStar SSPs do), and
+//! the mock's observed grid has the same step (MaNGA's 1e-4 in log10). Per spaxel, the
+//! templates' mirror-extended Fourier spectra (computed once) are mixed with the spaxel's weights
+//! (convolution is linear, so mixing before broadening equals broadening each), multiplied by the
+//! analytic transform of the Gauss-Hermite LOSVD ([`super::losvd`]) and by the phase
+//! `exp(i pi k f / n)` of the sub-pixel offset f between the observed pixels' rest wavelengths
+//! `lambda / ((1 + z)(1 + v / c))` and the template pixels, and transformed back: the
+//! band-limited spectrum ([`crate::templates`] evaluates the same signal by upsampling and a
+//! spline), broadened and shifted exactly at any sigma and velocity, at every observed pixel.
 //!
 //! A pixel is covered when its rest wavelength lies within the templates' range less the
 //! LOSVD's reach (5 sigma + 2 pixels, where the mirror extension would otherwise enter), and no
@@ -16,11 +18,12 @@
 use super::losvd::losvd_ft;
 use crate::consts::C_KMS;
 use crate::error::{Error, Result};
-use crate::templates::{CubicSpline, Template, Upsampler, UPSAMPLE};
+use crate::templates::{Template, Upsampler};
 use realfft::num_complex::Complex;
+use std::sync::Arc;
 
 /// The templates of a mock, prepared for broadening.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct StellarSynthesis {
     /// The templates, in the order of the weights.
     pub templates: Vec<Template>,
@@ -29,15 +32,16 @@ pub struct StellarSynthesis {
     /// Step in ln(lambda) per template pixel.
     dln: f64,
     n: usize,
-    up: Upsampler,
+    inv: Arc<dyn realfft::ComplexToReal<f64>>,
     spectra: Vec<Vec<Complex<f64>>>,
     /// Number of bad template pixels (in any template) before each pixel index (prefix counts).
     bad_before: Vec<usize>,
 }
 
 impl StellarSynthesis {
-    /// Prepare `templates` (at least one, all on one uniform ln(lambda) grid).
-    pub fn new(templates: Vec<Template>) -> Result<Self> {
+    /// Prepare `templates` (at least one, all on one uniform ln(lambda) grid) for an observed
+    /// grid of step `obs_dln` in ln(lambda) (an error unless it is the templates' step).
+    pub fn new(templates: Vec<Template>, obs_dln: f64) -> Result<Self> {
         let first = templates
             .first()
             .ok_or_else(|| Error::config("a mock needs at least one template"))?;
@@ -66,8 +70,17 @@ impl StellarSynthesis {
                 )));
             }
         }
-        let up = Upsampler::new(n, UPSAMPLE);
+        if !((obs_dln / dln - 1.0).abs() < 1e-7) {
+            return Err(Error::config(format!(
+                "an LOSVD or a population sequence needs the mock's wavelength step to be the \
+                 templates' (log10 step {:.6e}), not {:.6e}",
+                dln / std::f64::consts::LN_10,
+                obs_dln / std::f64::consts::LN_10
+            )));
+        }
+        let up = Upsampler::new(n, 1);
         let spectra = templates.iter().map(|t| up.spectrum(&t.flux)).collect();
+        let inv = realfft::RealFftPlanner::<f64>::new().plan_fft_inverse(2 * n);
         let mut bad_before = Vec::with_capacity(n + 1);
         let mut c = 0;
         bad_before.push(0);
@@ -81,7 +94,7 @@ impl StellarSynthesis {
             ln0: ln[0],
             dln,
             n,
-            up,
+            inv,
             spectra,
             bad_before,
             templates,
@@ -99,15 +112,18 @@ impl StellarSynthesis {
     }
 
     /// The mix `weights` of the templates, convolved with the LOSVD (`sigma_kms`, `h3`, `h4`),
-    /// at the rest wavelengths `lambda_rest_aa` (increasing): values into `out`, coverage into
+    /// at the observed pixels `ln(lambda_j) = obs_ln0 + j dln` (j < `out.len()`) of a spaxel whose
+    /// spectrum is redshifted by the factor `exp(ln_shift)`: values into `out`, coverage into
     /// `good`.
-    pub fn eval_rest(
+    #[allow(clippy::too_many_arguments)]
+    pub fn eval_observed(
         &self,
         weights: &[f64],
         sigma_kms: f64,
         h3: f64,
         h4: f64,
-        lambda_rest_aa: &[f64],
+        ln_shift: f64,
+        obs_ln0: f64,
         out: &mut [f64],
         good: &mut [bool],
     ) {
@@ -118,40 +134,57 @@ impl StellarSynthesis {
         );
         let n = self.n;
         let sig_pix = sigma_kms / self.velscale_kms();
+        // Template-pixel position of observed pixel j: p0 + j = (m0 + j) + f.
+        let p0 = (obs_ln0 - ln_shift - self.ln0) / self.dln;
+        let m0 = p0.floor();
+        let f = p0 - m0;
         let mut spec = vec![Complex::new(0.0, 0.0); n + 1];
         for (w, s) in weights.iter().zip(&self.spectra) {
             if *w != 0.0 {
                 spec.iter_mut().zip(s).for_each(|(a, b)| *a += *b * *w);
             }
         }
-        if sig_pix > 0.0 {
-            // Bin j of the 2n-point transform: angular frequency pi j / n per pixel.
-            for (j, c) in spec.iter_mut().enumerate() {
-                let (re, im) =
-                    losvd_ft(std::f64::consts::PI * j as f64 / n as f64, sig_pix, h3, h4);
-                *c *= Complex::new(re, im);
-            }
+        // Bin k of the 2n-point transform: angular frequency pi k / n per pixel.
+        for (k, c) in spec.iter_mut().enumerate() {
+            let w = std::f64::consts::PI * k as f64 / n as f64;
+            let (re, im) = if sig_pix > 0.0 {
+                losvd_ft(w, sig_pix, h3, h4)
+            } else {
+                (1.0, 0.0)
+            };
+            *c *= Complex::new(re, im) * Complex::from_polar(1.0, w * f);
         }
-        let fine = self.up.upsample(&spec);
-        let k = UPSAMPLE as f64;
-        let x: Vec<f64> = (0..fine.len())
-            .map(|m| self.ln0 + self.dln * m as f64 / k)
-            .collect();
-        let spline = CubicSpline::new(x, fine);
-        let reach = (5.0 * sig_pix).ceil() as usize + 2;
+        // The Nyquist term of a band-limited signal is S_n cos(pi p): real, cos(pi f) (-1)^m.
+        spec[0].im = 0.0;
+        let nyq = spec[n].re;
+        spec[n] = Complex::new(nyq, 0.0);
+        let mut y = self.inv.make_output_vec();
+        self.inv
+            .process(&mut spec, &mut y)
+            .expect("FFT sizes match");
+        let scale = 1.0 / (2 * n) as f64;
+        let reach = (5.0 * sig_pix).ceil() + 2.0;
         let last = (n - 1) as f64;
-        for (j, &lam) in lambda_rest_aa.iter().enumerate() {
-            let p = (lam.ln() - self.ln0) / self.dln;
-            if !(p >= reach as f64 && p <= last - reach as f64) {
+        for j in 0..out.len() {
+            let m = m0 + j as f64;
+            let p = m + f;
+            if !(p >= reach && p <= last - reach) {
                 out[j] = 0.0;
                 good[j] = false;
                 continue;
             }
-            let t = lam.ln();
-            out[j] = spline.eval(t);
-            let pi = p.floor() as usize;
-            let (a, b) = (pi.saturating_sub(reach), (pi + reach + 1).min(n));
+            let mi = m as usize;
+            out[j] = y[mi] * scale;
+            let r = reach as usize;
+            let (a, b) = (mi.saturating_sub(r), (mi + r + 2).min(n));
             good[j] = self.bad_before[b] == self.bad_before[a];
         }
+    }
+}
+
+impl std::fmt::Debug for StellarSynthesis {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let names: Vec<&str> = self.templates.iter().map(|t| t.name.as_str()).collect();
+        write!(f, "StellarSynthesis({})", names.join(", "))
     }
 }
