@@ -282,10 +282,13 @@ fn run_realistic(args: &ValidateArgs) -> velmap::Result<()> {
 
 /// Run the validation and write its outputs.
 pub fn run(args: ValidateArgs) -> velmap::Result<()> {
-    if args.mock == "realistic" || args.mock.starts_with("realistic-") {
+    if args.mock == "realistic" {
         return run_realistic(&args);
     }
     let mock = load_mock(&args.mock)?;
+    if mock.name.starts_with("realistic") {
+        return run_realistic(&args);
+    }
     if !(args.crit_scale.is_finite() && args.crit_scale > 0.0) {
         return Err(velmap::Error::config(format!(
             "--crit-scale must be positive, got {}",

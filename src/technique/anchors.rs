@@ -30,20 +30,35 @@ pub struct AnchorConfig {
     /// 7991-12701 the paper used `[16, 8, 7, 7]`.
     pub radii: Option<[f64; 4]>,
     /// Automatic placement: the largest radius, at most `max_radius_frac` of the footprint's
-    /// extent along that ray, whose spaxel has S/N ≥ max(`min_snr`, `snr_frac` × S/N of the
-    /// reference) and whose estimate against the reference passes in every wavelength bin
-    /// ("the anchor spectra should have good S/N", paper §4). Default 0.5 (dimensionless).
+    /// extent along that ray and at least `min_radius`, whose spaxel has S/N ≥
+    /// max(`min_snr`, `snr_frac` × S/N of the reference) and whose estimate against the
+    /// reference is fit with at least `min_bins` bins passing and a bin scatter ≤
+    /// `max_sigma_kms` ("the anchor spectra should have good S/N", paper §4); failing that, the
+    /// farthest such spaxel whose estimate is fit at all. Default 0.5 (dimensionless).
     pub max_radius_frac: f64,
     /// See `max_radius_frac`. Default 0.5 (dimensionless): on 7991-12701 (S/N ≈ 44 at the
     /// centre, scale length 25 spaxels) it puts the major-axis anchors near the paper's ±16.
     pub snr_frac: f64,
     /// See `max_radius_frac`. Default 5 (DER_SNR).
     pub min_snr: f64,
-    /// See `max_radius_frac`. Default 10 km/s.
+    /// See `max_radius_frac`. Default 3 of the 4 bins: a population or dispersion different
+    /// from the reference's often costs one bin (usually the reddest).
+    pub min_bins: usize,
+    /// See `max_radius_frac`. Default 25 km/s: the bin-to-bin scatter of a good S/N pair of
+    /// different populations (a scatter of 10 km/s, the earlier default, kept every anchor of
+    /// the realistic mocks within 2-4 spaxels of the reference, where the noise it shares with
+    /// the reference fakes the agreement).
     pub max_sigma_kms: f64,
-    /// Automatic anchors lie at least this far from the reference, spaxels (an anchor next
-    /// to the centre adds a link and no reach). Default 2.
+    /// Automatic anchors lie at least this far from the reference, spaxels. Default 5: MaNGA's
+    /// noise is correlated between spaxels as ρ(D) = exp(−(D/1.92)²/2) (Westfall et al. 2019,
+    /// §6.2), 0.58 at 2 spaxels and 0.03 at 5, and a pair sharing its noise is pulled towards
+    /// zero shift.
     pub min_radius: f64,
+    /// Patches leave out spaxels closer than this to their anchor, spaxels: such a spaxel is
+    /// measured against the nearest anchor (the reference included) at least this far away,
+    /// for the same reason as `min_radius` (ρ(4) = 0.11). 0 = the paper's nearest-anchor
+    /// patches. Default 4.
+    pub min_pair_distance: f64,
 }
 
 impl Default for AnchorConfig {
@@ -58,8 +73,10 @@ impl Default for AnchorConfig {
             max_radius_frac: 0.5,
             snr_frac: 0.5,
             min_snr: 5.0,
-            max_sigma_kms: 10.0,
-            min_radius: 2.0,
+            min_bins: 3,
+            max_sigma_kms: 25.0,
+            min_radius: 5.0,
+            min_pair_distance: 4.0,
         }
     }
 }
@@ -128,20 +145,36 @@ pub fn ray_candidates(
     out
 }
 
-/// Patch of every node: the index (into `anchors`) of the nearest anchor on the grid;
-/// ties go to the earlier anchor (the centre first).
-pub fn assign_patches(positions: &[(usize, usize)], anchors: &[Anchor]) -> Vec<usize> {
+/// Patch of every node: the index (into `anchors`) of the nearest anchor on the grid at
+/// least `min_distance` spaxels away (an anchor's own spaxel is always its own patch); with
+/// no anchor that far, the nearest. Ties go to the earlier anchor (the centre first).
+pub fn assign_patches(
+    positions: &[(usize, usize)],
+    anchors: &[Anchor],
+    min_distance: f64,
+) -> Vec<usize> {
     positions
         .iter()
         .map(|&(x, y)| {
             let mut best = (f64::INFINITY, 0usize);
+            let mut far = (f64::INFINITY, usize::MAX);
             for (k, a) in anchors.iter().enumerate() {
                 let d = (x as f64 - a.x as f64).hypot(y as f64 - a.y as f64);
+                if d == 0.0 {
+                    return k;
+                }
                 if d < best.0 - 1e-12 {
                     best = (d, k);
                 }
+                if d >= min_distance - 1e-9 && d < far.0 - 1e-12 {
+                    far = (d, k);
+                }
             }
-            best.1
+            if far.1 != usize::MAX {
+                far.1
+            } else {
+                best.1
+            }
         })
         .collect()
 }
@@ -176,8 +209,12 @@ mod tests {
             radius: 0.0,
         };
         let anchors = vec![a("centre", 10, 10), a("major+", 10, 20), a("major-", 10, 0)];
-        let p = assign_patches(&[(10, 10), (10, 14), (10, 16), (11, 3), (10, 15)], &anchors);
+        let p = assign_patches(&[(10, 10), (10, 14), (10, 16), (11, 3), (10, 15)], &anchors, 0.0);
         assert_eq!(p, vec![0, 0, 1, 2, 0]);
+        // With a minimum distance of 5, (10, 14) is 4 from the centre and 6 from major+: it
+        // goes to major+; (10, 16) is 4 from major+: the centre; the anchors keep their own.
+        let p = assign_patches(&[(10, 10), (10, 14), (10, 16), (10, 20)], &anchors, 5.0);
+        assert_eq!(p, vec![0, 1, 0, 1]);
     }
 }
 

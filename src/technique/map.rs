@@ -354,7 +354,10 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
 
     // Patches and the spaxel pairs.
     let t3 = Instant::now();
-    let patch = assign_patches(&positions, &anchors);
+    let patch = match cfg.technique {
+        Technique::Anchors => assign_patches(&positions, &anchors, cfg.anchors.min_pair_distance),
+        Technique::Center => assign_patches(&positions, &anchors, 0.0),
+    };
     let anchor_of_node: std::collections::HashMap<usize, usize> = anchors
         .iter()
         .enumerate()
@@ -774,9 +777,9 @@ fn place_anchors(
                     radius: rr,
                 };
                 let mut chosen = None;
-                // Fallback when no candidate meets every condition: the fit candidate with the
-                // most bins passing, then the smallest spread (its record index, anchor, spectrum).
-                let mut fallback: Option<(usize, Anchor, Prepared, (usize, f64))> = None;
+                // Fallback when no candidate meets every condition: the farthest fit candidate
+                // (its record index, anchor, spectrum).
+                let mut fallback: Option<(usize, Anchor, Prepared)> = None;
                 for &(rr, node) in cands.iter().rev() {
                     if rr > acfg.max_radius_frac * extent || rr < acfg.min_radius || !(snr[node] >= snr_min) {
                         continue;
@@ -784,8 +787,7 @@ fn place_anchors(
                     let Ok(p) = prep(node) else { continue };
                     let est = estimate_pair(ref_prep, &p, &cfg.pair);
                     let all_pass =
-                        est.fit && est.n_bins_pass == cfg.pair.n_bins && est.sigma_kms <= acfg.max_sigma_kms;
-                    let score = (est.n_bins_pass, est.sigma_kms);
+                        est.fit && est.n_bins_pass >= acfg.min_bins && est.sigma_kms <= acfg.max_sigma_kms;
                     let fit = est.fit;
                     records.push(PairRecord {
                         a: reference,
@@ -797,15 +799,12 @@ fn place_anchors(
                         chosen = Some((anchor(node, rr), p));
                         break;
                     }
-                    let better = fallback
-                        .as_ref()
-                        .is_none_or(|f| score.0 > f.3 .0 || (score.0 == f.3 .0 && score.1 < f.3 .1));
-                    if fit && better {
-                        fallback = Some((records.len() - 1, anchor(node, rr), p, score));
+                    if fit && fallback.is_none() {
+                        fallback = Some((records.len() - 1, anchor(node, rr), p));
                     }
                 }
                 if chosen.is_none() {
-                    if let Some((k, a, p, _)) = fallback {
+                    if let Some((k, a, p)) = fallback {
                         records[k].kind = PairKind::RefAnchor;
                         chosen = Some((a, p));
                     }
