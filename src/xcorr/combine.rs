@@ -1,0 +1,147 @@
+//! The combination of one pair's bins into its estimate.
+//!
+//! After the criterion (`criterion.rs`), the pair is *fit* when at least `min_bins_pass` (2)
+//! bins pass at `crit_scale`; then `dv_kms` is the mean of the 2k passing estimates
+//! {dv_ab,j, −dv_ba,j} and `sigma_kms` their standard deviation (population form, divisor 2k,
+//! as numpy's `std`). The pair's `c_min` is the smallest c at which `min_bins_pass` bins pass:
+//! the `min_bins_pass`-th smallest c_min,j.
+
+use super::{bin_c_min, consistency, PairConfig};
+
+/// One wavelength bin's two estimates and its criterion.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BinEstimate {
+    /// Bin limits in B's observed frame, Å.
+    pub lo_aa: f64,
+    pub hi_aa: f64,
+    /// Estimate of v_B − v_A from smoothing A (km/s); `None` at the range edge or no overlap.
+    pub dv_ab_kms: Option<f64>,
+    /// Estimate of v_A − v_B from smoothing B (km/s); `None` at the range edge or no overlap.
+    pub dv_ba_kms: Option<f64>,
+    /// The AB correlation peaked at the edge of the search range.
+    pub at_edge_ab: bool,
+    /// The BA correlation peaked at the edge of the search range.
+    pub at_edge_ba: bool,
+    /// Passes the criterion at `crit_scale` (and agrees with the other passing bins within
+    /// [`PairConfig::consistency_kms`]).
+    pub pass: bool,
+    /// Smallest criterion scale at which this bin passes (∞ without both values).
+    pub c_min: f64,
+}
+
+/// The estimate for one pair (A, B).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PairEstimate {
+    /// v_B − v_A, km/s: mean of the passing estimates; NaN unless `fit`.
+    pub dv_kms: f64,
+    /// Standard deviation of the passing estimates, km/s; NaN unless `fit`.
+    pub sigma_kms: f64,
+    /// Bins passing the criterion at `crit_scale`.
+    pub n_bins_pass: usize,
+    /// At least `min_bins_pass` bins pass.
+    pub fit: bool,
+    /// Smallest criterion scale at which `min_bins_pass` bins pass (∞ if never).
+    pub c_min: f64,
+    /// Per-bin details.
+    pub bins: Vec<BinEstimate>,
+}
+
+/// Combine per-bin estimates into the pair estimate (criterion, cross-bin consistency, mean,
+/// σ, c_min).
+pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
+    let mut vals = Vec::with_capacity(2 * bins.len());
+    let mut cmins = Vec::with_capacity(bins.len());
+    // The criterion compares the estimates relative to the search centre (for a centre of 0,
+    // the paper's; for an absolute redshift it keeps the 5 % term relative, not 5 % of 2 cz).
+    let c0 = cfg.center_kms;
+    for b in bins.iter_mut() {
+        b.c_min = bin_c_min(
+            b.dv_ab_kms.map(|v| v - c0),
+            b.dv_ba_kms.map(|v| v + c0),
+            cfg.crit_frac,
+            cfg.crit_floor_kms,
+        );
+        b.pass = b.c_min.is_finite() && b.c_min <= cfg.crit_scale;
+        cmins.push(b.c_min);
+    }
+    if cfg.consistency_kms.is_finite() {
+        consistency(&mut bins, cfg.consistency_kms);
+    }
+    for b in bins.iter().filter(|b| b.pass) {
+        vals.push(b.dv_ab_kms.unwrap());
+        vals.push(-b.dv_ba_kms.unwrap());
+    }
+    let n_pass = bins.iter().filter(|b| b.pass).count();
+    cmins.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let c_min = if cfg.min_bins_pass >= 1 && cmins.len() >= cfg.min_bins_pass {
+        cmins[cfg.min_bins_pass - 1]
+    } else {
+        f64::INFINITY
+    };
+    let fit = n_pass >= cfg.min_bins_pass;
+    let (dv, sd) = if fit {
+        let m = vals.iter().sum::<f64>() / vals.len() as f64;
+        let v = vals.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / vals.len() as f64;
+        (m, v.sqrt())
+    } else {
+        (f64::NAN, f64::NAN)
+    };
+    PairEstimate {
+        dv_kms: dv,
+        sigma_kms: sd,
+        n_bins_pass: n_pass,
+        fit,
+        c_min,
+        bins,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn criterion_and_combination_by_hand() {
+        let mk = |ab: f64, ba: f64| BinEstimate {
+            lo_aa: 0.0,
+            hi_aa: 1.0,
+            dv_ab_kms: Some(ab),
+            dv_ba_kms: Some(ba),
+            at_edge_ab: false,
+            at_edge_ba: false,
+            pass: false,
+            c_min: 0.0,
+        };
+        let cfg = PairConfig::default();
+        let bins = vec![
+            mk(100.0, -98.0),
+            mk(104.0, -100.0),
+            mk(215.0, -185.0),
+            mk(0.0, 50.0),
+        ];
+        let e = combine(bins, &cfg);
+        assert_eq!(e.n_bins_pass, 2);
+        assert!(e.fit);
+        // passing values 100, 98, 104, 100: mean 100.5, population sd sqrt(4.75)
+        assert!((e.dv_kms - 100.5).abs() < 1e-12);
+        assert!((e.sigma_kms - 4.75f64.sqrt()).abs() < 1e-12);
+        // c_mins: 2/10 = 0.2, 4/10.2 = 0.392, 30/20 = 1.5, 50/10 = 5 -> pair c_min = 4/10.2
+        assert!((e.c_min - 4.0 / 10.2).abs() < 1e-12);
+        let e2 = combine(
+            e.bins.clone(),
+            &PairConfig {
+                crit_scale: 0.3,
+                ..cfg.clone()
+            },
+        );
+        assert!(!e2.fit && e2.n_bins_pass == 1 && e2.dv_kms.is_nan());
+        let e3 = combine(
+            e.bins,
+            &PairConfig {
+                crit_scale: 1.5,
+                ..cfg
+            },
+        );
+        assert_eq!(e3.n_bins_pass, 3);
+    }
+}

@@ -1,0 +1,144 @@
+//! The estimator's settings ([`PairConfig`]) and their validation.
+
+use crate::consts::C_KMS;
+use crate::{Error, Result};
+
+/// Settings of the pairwise estimator.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct PairConfig {
+    /// Number of wavelength bins (equal pixel counts on the log grid). Default 4 (the paper).
+    pub n_bins: usize,
+    /// Bin edges in B's observed frame, Å, `n_bins + 1` increasing values; `None` (default)
+    /// = automatic equal-pixel bins over the common usable range.
+    pub bin_edges_aa: Option<Vec<f64>>,
+    /// Centre of the search range for v_B − v_A, km/s. Default 0.
+    pub center_kms: f64,
+    /// Half-width of the search range, km/s: dv is searched in center ± range. Default 800.
+    pub range_kms: f64,
+    /// Step of the coarse grid over the search range, km/s. Default 20 (0.29 MaNGA pixel;
+    /// the correlation peak is ≳ 150 km/s wide).
+    pub coarse_step_kms: f64,
+    /// Tolerance of the Brent refinement of the peak, km/s. Default 0.01.
+    pub tol_kms: f64,
+    /// Criterion scale c (`--crit-scale`). Default 1.
+    pub crit_scale: f64,
+    /// Fractional part of the criterion (the paper's 0.05). Default 0.05.
+    pub crit_frac: f64,
+    /// Floor of the criterion, km/s (the paper's 10 km/s). Default 10.
+    pub crit_floor_kms: f64,
+    /// Bins that must pass for the pair to count as fit. Default 2 (of 4, the paper).
+    pub min_bins_pass: usize,
+    /// Cross-bin consistency, km/s (a check the paper does not make): a bin that passes the
+    /// criterion still fails if its estimate, the mean (dv_ab − dv_ba)/2, lies farther than this
+    /// from the median of the passing bins' estimates. The symmetry criterion cannot reject a
+    /// wrong correlation peak that both directions find (at low S/N both find the same noise
+    /// feature of the noisier spectrum); wrong peaks land at unrelated velocities in different
+    /// bins, right ones agree. `f64::INFINITY` = off (the paper). Default 150 (about the
+    /// correlation peak's width, two MaNGA pixels); see docs/validation.md for the evidence.
+    pub consistency_kms: f64,
+    /// Fewest pixels a bin's correlation may use at a trial shift; fewer gives no value.
+    /// Default 50.
+    pub min_pixels: usize,
+}
+
+impl Default for PairConfig {
+    fn default() -> Self {
+        PairConfig {
+            n_bins: 4,
+            bin_edges_aa: None,
+            center_kms: 0.0,
+            range_kms: 800.0,
+            coarse_step_kms: 20.0,
+            tol_kms: 0.01,
+            crit_scale: 1.0,
+            crit_frac: 0.05,
+            crit_floor_kms: 10.0,
+            min_bins_pass: 2,
+            consistency_kms: 150.0,
+            min_pixels: 50,
+        }
+    }
+}
+
+impl PairConfig {
+    /// Check the values; one sentence naming the bad option.
+    pub fn validate(&self) -> Result<()> {
+        if self.n_bins == 0 || self.n_bins > 64 {
+            return Err(Error::config(format!(
+                "n_bins must be 1..64, got {}",
+                self.n_bins
+            )));
+        }
+        if let Some(e) = &self.bin_edges_aa {
+            if e.len() != self.n_bins + 1 || e.windows(2).any(|w| !(w[1] > w[0])) {
+                return Err(Error::config(format!(
+                    "bin edges must be {} increasing wavelengths, got {:?}",
+                    self.n_bins + 1,
+                    e
+                )));
+            }
+        }
+        if !(self.range_kms.is_finite() && self.range_kms > 0.0 && self.range_kms < 0.5 * C_KMS) {
+            return Err(Error::config(format!(
+                "search range must be in (0, {}) km/s, got {}",
+                0.5 * C_KMS,
+                self.range_kms
+            )));
+        }
+        if !(self.center_kms.is_finite()
+            && (self.center_kms - self.range_kms) > -0.9 * C_KMS
+            && self.center_kms < C_KMS)
+        {
+            return Err(Error::config(format!(
+                "search centre {} km/s is not usable with range {} km/s",
+                self.center_kms, self.range_kms
+            )));
+        }
+        if !(self.coarse_step_kms.is_finite()
+            && self.coarse_step_kms > 0.0
+            && self.coarse_step_kms * 2.0 < self.range_kms)
+        {
+            return Err(Error::config(format!(
+                "coarse step must be positive and below half the range, got {} km/s",
+                self.coarse_step_kms
+            )));
+        }
+        if (2.0 * self.range_kms / self.coarse_step_kms) > 1e6 {
+            return Err(Error::config(
+                "search grid too fine: over a million trial shifts",
+            ));
+        }
+        if !(self.tol_kms.is_finite() && self.tol_kms > 0.0) {
+            return Err(Error::config(format!(
+                "tolerance must be positive, got {}",
+                self.tol_kms
+            )));
+        }
+        if !(self.crit_scale.is_finite() && self.crit_scale >= 0.0) {
+            return Err(Error::config(format!(
+                "crit scale must be finite and >= 0, got {}",
+                self.crit_scale
+            )));
+        }
+        if !(self.crit_frac >= 0.0 && self.crit_floor_kms >= 0.0) {
+            return Err(Error::config("criterion fraction and floor must be >= 0"));
+        }
+        if self.min_bins_pass == 0 || self.min_bins_pass > self.n_bins {
+            return Err(Error::config(format!(
+                "min bins passing must be 1..={}, got {}",
+                self.n_bins, self.min_bins_pass
+            )));
+        }
+        if !(self.consistency_kms > 0.0) {
+            return Err(Error::config(format!(
+                "cross-bin consistency must be positive km/s (inf = off), got {}",
+                self.consistency_kms
+            )));
+        }
+        if self.min_pixels < 3 {
+            return Err(Error::config("min_pixels must be at least 3"));
+        }
+        Ok(())
+    }
+}
