@@ -10,6 +10,9 @@ use clap::{Parser, Subcommand};
     about = "Template-free stellar velocity maps from IFU cubes"
 )]
 struct Cli {
+    /// On an error, also print its internal form; on an internal failure (a bug), a backtrace.
+    #[arg(long, global = true)]
+    debug: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -38,7 +41,11 @@ enum Command {
 }
 
 fn main() {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => usage_error(e),
+    };
+    cli::install_panic_hook(cli.debug);
     let result: velmap::Result<()> = match cli.command {
         Command::Bench(a) => cli::bench::run(a),
         Command::Info(a) => cli::info::run(a),
@@ -51,7 +58,48 @@ fn main() {
         Command::Validate(a) => cli::validate::run(a),
     };
     if let Err(e) = result {
-        eprintln!("velmap: error: {e}");
-        std::process::exit(2);
+        cli::fail(&e.to_string(), cli.debug.then(|| format!("{e:?}")));
     }
+    cli::finish_stdout();
+}
+
+/// A command line clap cannot parse: `--help` and `--version` print as usual (exit 0);
+/// anything else is one line (the problem and where to look), exit 2.
+fn usage_error(e: clap::Error) -> ! {
+    use clap::error::ErrorKind;
+    if matches!(
+        e.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    ) {
+        let _ = e.print();
+        std::process::exit(
+            if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                2
+            } else {
+                0
+            },
+        );
+    }
+    let text = e.render().to_string();
+    let mut parts: Vec<&str> = Vec::new();
+    for line in text.lines() {
+        let t = line.trim();
+        if t.starts_with("Usage:") || t.starts_with("For more information") {
+            break;
+        }
+        if t.is_empty() || t.starts_with("tip:") {
+            continue;
+        }
+        parts.push(t.strip_prefix("error: ").unwrap_or(t));
+    }
+    use clap::CommandFactory;
+    let sub = std::env::args()
+        .skip(1)
+        .find(|a| !a.starts_with('-'))
+        .filter(|a| Cli::command().find_subcommand(a).is_some())
+        .map(|a| format!("velmap {a} --help"))
+        .unwrap_or_else(|| "velmap --help".into());
+    cli::fail(&format!("{} (see '{sub}')", parts.join(" ")), None);
 }

@@ -70,14 +70,37 @@ impl MethodArgs {
             )));
         }
         if let Some(z) = self.z {
-            if !(z.is_finite() && z > -0.01 && z < 10.0) {
+            let (lo, hi) = velmap::consts::Z_RANGE;
+            if !(z > lo && z < hi) {
                 return Err(velmap::Error::config(format!(
-                    "--z must be in (-0.01, 10), got {z}"
+                    "--z must be in ({lo}, {hi}), got {z}"
                 )));
             }
         }
         self.smooth().validate()?;
         self.pair().validate()
+    }
+}
+
+/// Check `--pa` (degrees east of north): a finite angle within ±360°.
+pub fn check_pa(pa: Option<f64>) -> velmap::Result<()> {
+    match pa {
+        Some(p) if !(p.abs() <= 360.0) => Err(velmap::Error::config(format!(
+            "--pa must be an angle in degrees from -360 to 360, got {p}"
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// A data error of the method ("no usable spaxel", "the log posterior is not finite"),
+/// reported as a problem of the input `path` it came from; other errors already name
+/// their file or option.
+pub fn name_input(e: velmap::Error, path: &std::path::Path) -> velmap::Error {
+    match e {
+        velmap::Error::Data(m) if !m.starts_with(&path.display().to_string()) => {
+            velmap::Error::input(path, m)
+        }
+        other => other,
     }
 }
 

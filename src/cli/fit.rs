@@ -76,6 +76,11 @@ impl SamplerArgs {
                 self.target_accept
             )));
         }
+        if self.thin == 0 {
+            return Err(Error::config(
+                "--thin must be at least 1 (1 keeps every draw)",
+            ));
+        }
         if self.max_depth == 0 || self.max_depth > 20 {
             return Err(Error::config(format!(
                 "--max-depth must be 1..20, got {}",
@@ -172,12 +177,14 @@ pub fn report_fit(fit: &FitResult) {
 pub fn run(args: FitArgs) -> velmap::Result<()> {
     let (spec, cfg, sets) = args.sampler.configs()?;
     args.method.validate()?;
+    super::common::check_pa(args.pa)?;
     let out = OutputSet::new(&args.out, args.force)?;
     out.check_free(FIT_OUTPUTS)?;
     let bar = Bar::new();
     let (graph, meta, nx, ny, pa) = load_graph(&args, &sets, &bar)?;
     let progress = nuts_progress(&bar, cfg.nuts.chains, cfg.nuts.tune + cfg.nuts.draws);
-    let fit = velmap::global::fit(&graph, &spec, None, &cfg, Some(&progress))?;
+    let fit = velmap::global::fit(&graph, &spec, None, &cfg, Some(&progress))
+        .map_err(|e| super::common::name_input(e, &args.input))?;
     velmap::progress::Progress::finish_stage(&bar);
     let config_json = serde_json::json!({ "model": spec, "fit": cfg, "edges": sets }).to_string();
     let geo = FitGeometry {
@@ -213,6 +220,7 @@ fn load_graph(
         }
         let graph = Graph::read_pairs_csv(&pairs)?;
         let (meta, nx, ny, pa) = read_map_summary(&summary)?;
+        graph.check_grid(&pairs, nx, ny)?;
         return Ok((graph, meta, nx, ny, pa));
     }
     if input.extension().is_some_and(|e| e == "csv") {
@@ -254,8 +262,10 @@ fn load_graph(
         },
         ..MapConfig::default()
     };
-    let map = velmap::technique::run_map(&cube, &map_cfg, bar)?;
-    let graph = velmap::technique::graph::build_graph(&cube, &map, sets, bar)?;
+    let map = velmap::technique::run_map(&cube, &map_cfg, bar)
+        .map_err(|e| super::common::name_input(e, input))?;
+    let graph = velmap::technique::graph::build_graph(&cube, &map, sets, bar)
+        .map_err(|e| super::common::name_input(e, input))?;
     Ok((graph, cube.meta.clone(), cube.nx, cube.ny, map.pa_deg))
 }
 
@@ -272,6 +282,13 @@ fn read_map_summary(path: &Path) -> velmap::Result<(CubeMeta, usize, usize, Opti
             "has no nx and ny: is it a velmap map summary?",
         ));
     };
+    let side = velmap::global::graph::MAX_GRID_SIDE;
+    if nx == 0 || ny == 0 || nx > side || ny > side {
+        return Err(Error::input(
+            path,
+            format!("has a grid of {nx} × {ny} spaxels; each side must be 1 to {side}"),
+        ));
+    }
     let meta: CubeMeta = v
         .get("input")
         .cloned()

@@ -70,6 +70,7 @@ impl MapArgs {
     /// The library configuration these options describe.
     pub fn config(&self) -> velmap::Result<MapConfig> {
         self.method.validate()?;
+        super::common::check_pa(self.pa)?;
         let mut cfg = MapConfig {
             technique: self.technique,
             smooth: self.method.smooth(),
@@ -98,7 +99,8 @@ pub fn run(args: MapArgs) -> velmap::Result<()> {
     out.check_free(LOCAL_OUTPUTS)?;
     out.check_free(LOCAL_FIGURES)?;
     let cube = velmap::cube::read(&args.cube)?;
-    let map = velmap::technique::run_map(&cube, &cfg, &Bar::new())?;
+    let map = velmap::technique::run_map(&cube, &cfg, &Bar::new())
+        .map_err(|e| super::common::name_input(e, &args.cube))?;
     let mut out = out;
     write_local_outputs(&map, &cube.meta, &mut out)?;
     let files = out.commit()?;

@@ -16,7 +16,7 @@
 
 use crate::error::{Error, Result};
 use std::fs::File;
-use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
+use std::io::{BufRead, BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 /// FITS block size, bytes.
@@ -27,6 +27,9 @@ const CARD: usize = 80;
 /// Real MaNGA and MUSE headers have a few hundred cards; a header without END within this
 /// limit is treated as corrupt rather than read forever.
 pub const MAX_HEADER_BLOCKS: usize = 1000;
+/// The most bytes a gzip-compressed FITS file may inflate to after its last HDU (blank or
+/// zero fill) before it is refused as corrupt: 16 MiB. Real files have at most a block.
+pub const MAX_TRAILING_BYTES: u64 = 16 << 20;
 
 /// A header value.
 #[derive(Debug, Clone, PartialEq)]
@@ -184,13 +187,17 @@ impl Hdu {
 }
 
 enum Source {
+    /// A regular, uncompressed file: its length is known and it can seek.
     Plain { r: BufReader<File>, len: u64 },
-    Gz(Box<BufReader<flate2::read::MultiGzDecoder<BufReader<File>>>>),
+    /// A gzip stream (inflated), a pipe, a FIFO or a device: read strictly in order.
+    Stream(Box<dyn BufRead>),
 }
 
 /// A sequential FITS reader over a plain or gzip-compressed file.
 pub struct FitsReader {
     path: PathBuf,
+    /// Whether the stream is inflated from gzip (for the error messages).
+    gzip: bool,
     src: Source,
     /// Bytes consumed from the (decompressed) stream.
     pos: u64,
@@ -202,29 +209,95 @@ pub struct FitsReader {
     ended: bool,
 }
 
-/// What the first bytes of a file say it is.
+/// What the content of a file is, judged from its first bytes (after inflating gzip).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Magic {
     /// Starts with `SIMPLE  =`.
     Fits,
-    /// gzip-compressed (magic 1f 8b); the content is examined after inflating.
-    Gzip,
-    /// Anything else.
+    /// Anything else (a text spectrum, or not a file velmap reads).
     Other,
 }
 
-/// Look at the first bytes of `path`.
-pub fn sniff(path: &Path) -> Result<Magic> {
-    let mut f = open_file(path)?;
-    let mut buf = [0u8; 9];
-    let n = read_up_to(&mut f, &mut buf)
-        .map_err(|e| Error::input(path, format!("cannot be read: {e}")))?;
-    if n >= 2 && buf[0] == 0x1f && buf[1] == 0x8b {
-        Ok(Magic::Gzip)
-    } else if n == 9 && &buf == b"SIMPLE  =" {
-        Ok(Magic::Fits)
+/// Bytes of the content examined to tell its kind.
+const MAGIC_LEN: usize = 9;
+
+/// A file opened once for reading, its kind detected without losing a byte, so that a
+/// pipe, a FIFO or `/dev/stdin` reads as well as a regular file.
+pub struct Input {
+    path: PathBuf,
+    /// The kind of the (inflated) content.
+    pub magic: Magic,
+    /// Whether the file is gzip-compressed (magic bytes 1f 8b, whatever its name).
+    pub gzip: bool,
+    /// Whether the content was empty.
+    pub empty: bool,
+    src: Source,
+}
+
+impl Input {
+    /// Open `path` and look at its first bytes (inflating a gzip stream first).
+    pub fn open(path: &Path) -> Result<Input> {
+        let f = open_file(path)?;
+        let regular = f.metadata().map(|m| m.is_file()).unwrap_or(false);
+        let mut raw = BufReader::with_capacity(1 << 20, f);
+        let rerr =
+            |e: std::io::Error| Error::input(path, format!("cannot be read: {}", io_text(&e)));
+        let mut head = [0u8; MAGIC_LEN];
+        let n = read_up_to(&mut raw, &mut head).map_err(rerr)?;
+        let gzip = n >= 2 && head[0] == 0x1f && head[1] == 0x8b;
+        // The bytes already taken are put back: by seeking for a regular file (which then
+        // stays seekable), by chaining them in front of the rest otherwise.
+        let raw: Box<dyn BufRead> = if regular {
+            raw.seek(SeekFrom::Start(0)).map_err(rerr)?;
+            if !gzip {
+                let len = raw.get_ref().metadata().map(|m| m.len()).unwrap_or(0);
+                let magic = magic_of(&head[..n]);
+                return Ok(Input {
+                    path: path.to_path_buf(),
+                    magic,
+                    gzip,
+                    empty: n == 0,
+                    src: Source::Plain { r: raw, len },
+                });
+            }
+            Box::new(raw)
+        } else {
+            Box::new(std::io::Cursor::new(head[..n].to_vec()).chain(raw))
+        };
+        let (stream, head, n): (Box<dyn BufRead>, _, _) = if gzip {
+            let mut dec = BufReader::with_capacity(1 << 20, flate2::read::MultiGzDecoder::new(raw));
+            let mut head = [0u8; MAGIC_LEN];
+            let n = read_up_to(&mut dec, &mut head).map_err(|e| {
+                Error::input(path, format!("is a corrupt gzip file ({})", io_text(&e)))
+            })?;
+            let s = std::io::Cursor::new(head[..n].to_vec()).chain(dec);
+            (Box::new(s), head, n)
+        } else {
+            (raw, head, n)
+        };
+        Ok(Input {
+            path: path.to_path_buf(),
+            magic: magic_of(&head[..n]),
+            gzip,
+            empty: n == 0,
+            src: Source::Stream(stream),
+        })
+    }
+
+    /// The whole (inflated) content as a buffered stream.
+    pub fn into_stream(self) -> Box<dyn BufRead> {
+        match self.src {
+            Source::Plain { r, .. } => Box::new(r),
+            Source::Stream(s) => s,
+        }
+    }
+}
+
+fn magic_of(head: &[u8]) -> Magic {
+    if head == b"SIMPLE  =" {
+        Magic::Fits
     } else {
-        Ok(Magic::Other)
+        Magic::Other
     }
 }
 
@@ -270,45 +343,26 @@ fn read_up_to<R: Read + ?Sized>(r: &mut R, buf: &mut [u8]) -> std::io::Result<us
     Ok(n)
 }
 
-/// Open `path` as a byte stream, inflating it if it is gzip-compressed.
-pub fn open_stream(path: &Path) -> Result<Box<dyn Read>> {
-    let magic = sniff(path)?;
-    let f = open_file(path)?;
-    Ok(match magic {
-        Magic::Gzip => Box::new(flate2::read::MultiGzDecoder::new(BufReader::new(f))),
-        _ => Box::new(BufReader::new(f)),
-    })
-}
-
 impl FitsReader {
-    /// Open a FITS file (plain or gzip). Fails with a clear message when the content is
-    /// not FITS.
+    /// Open a FITS file (plain or gzip, a regular file or a stream). Fails with a clear
+    /// message when the content is not FITS.
     pub fn open(path: &Path) -> Result<Self> {
-        let magic = sniff(path)?;
-        let f = open_file(path)?;
-        let src = match magic {
-            Magic::Gzip => Source::Gz(Box::new(BufReader::with_capacity(
-                1 << 20,
-                flate2::read::MultiGzDecoder::new(BufReader::new(f)),
-            ))),
-            _ => {
-                let len = f.metadata().map(|m| m.len()).unwrap_or(0);
-                Source::Plain {
-                    r: BufReader::with_capacity(1 << 20, f),
-                    len,
-                }
-            }
-        };
-        Ok(FitsReader {
-            path: path.to_path_buf(),
-            src,
+        Ok(Self::from_input(Input::open(path)?))
+    }
+
+    /// Read an opened file as FITS.
+    pub fn from_input(input: Input) -> Self {
+        FitsReader {
+            path: input.path,
+            gzip: input.gzip,
+            src: input.src,
             pos: 0,
             cur_remaining: 0,
             cur_padding: 0,
             cur_label: String::new(),
             next_index: 0,
             ended: false,
-        })
+        }
     }
 
     /// The file being read.
@@ -323,7 +377,7 @@ impl FitsReader {
     fn io_err(&self, e: std::io::Error, what: &str) -> Error {
         if e.kind() == std::io::ErrorKind::UnexpectedEof {
             self.err(format!("is truncated: it ends in the middle of {what}"))
-        } else if matches!(self.src, Source::Gz(_))
+        } else if self.gzip
             && matches!(
                 e.kind(),
                 std::io::ErrorKind::InvalidInput
@@ -348,7 +402,7 @@ impl FitsReader {
     fn read_block(&mut self, buf: &mut [u8], what: &str) -> Result<bool> {
         let r: &mut dyn Read = match &mut self.src {
             Source::Plain { r, .. } => r,
-            Source::Gz(r) => r.as_mut(),
+            Source::Stream(r) => r.as_mut(),
         };
         let n = read_up_to(r, buf).map_err(|e| self.io_err(e, what))?;
         self.pos += n as u64;
@@ -383,7 +437,7 @@ impl FitsReader {
                 self.pos = target;
                 Ok(())
             }
-            Source::Gz(r) => {
+            Source::Stream(r) => {
                 let got = std::io::copy(&mut r.as_mut().take(n), &mut std::io::sink());
                 let got = match got {
                     Ok(g) => g,
@@ -450,9 +504,19 @@ impl FitsReader {
                     // Bytes after the last HDU. Blank or zero fill is tolerated; anything
                     // else means a damaged file. A gzip stream is drained first, so that a
                     // corrupt stream is reported as such (its checksum is at the end).
-                    if let Source::Gz(r) = &mut self.src {
-                        if let Err(e) = std::io::copy(r.as_mut(), &mut std::io::sink()) {
-                            return Err(self.io_err(e, "the end of the file"));
+                    if let (true, Source::Stream(r)) = (self.gzip, &mut self.src) {
+                        let limit = MAX_TRAILING_BYTES;
+                        match std::io::copy(&mut r.as_mut().take(limit + 1), &mut std::io::sink()) {
+                            Err(e) => return Err(self.io_err(e, "the end of the file")),
+                            Ok(n) if n > limit => {
+                                self.ended = true;
+                                return Err(self.err(format!(
+                                    "is corrupt: more than {} MB follow its last HDU (HDU {})",
+                                    limit >> 20,
+                                    index - 1
+                                )));
+                            }
+                            Ok(_) => {}
                         }
                     }
                     self.ended = true;
@@ -505,6 +569,15 @@ impl FitsReader {
                 hdu.label()
             ))
         })?;
+        if let Source::Plain { len, .. } = &self.src {
+            let left = len.saturating_sub(self.pos);
+            if bytes > left {
+                return Err(self.err(format!(
+                    "is truncated: {} declares {bytes} bytes of data but only {left} remain in the file",
+                    hdu.label()
+                )));
+            }
+        }
         self.cur_remaining = bytes;
         self.cur_label = hdu.label();
         self.cur_padding = (BLOCK as u64 - bytes % BLOCK as u64) % BLOCK as u64;
@@ -673,7 +746,7 @@ impl FitsReader {
             let b = &mut buf[..k * bpv];
             let r: &mut dyn Read = match &mut self.src {
                 Source::Plain { r, .. } => r,
-                Source::Gz(r) => r.as_mut(),
+                Source::Stream(r) => r.as_mut(),
             };
             if let Err(e) = r.read_exact(b) {
                 return Err(self.io_err(e, &what));

@@ -37,48 +37,20 @@ pub const FALLBACK_MEMORY_LIMIT: u64 = 16 << 30;
 /// Bytes the reader keeps per cube pixel: f32 flux + f32 ivar + bool flag.
 const BYTES_PER_PIXEL: u64 = 9;
 
-/// Read a cube or spectrum file of any supported kind (see the module docs).
+/// Read a cube or spectrum file of any supported kind (see the module docs). The file is
+/// opened once, so a pipe or FIFO (`/dev/stdin`) reads as well as a regular file.
 pub fn read(path: &Path) -> Result<Cube> {
     let path_s = path.display().to_string();
-    if std::fs::metadata(path)
-        .map(|m| m.is_file() && m.len() == 0)
-        .unwrap_or(false)
-    {
+    let input = fits::Input::open(path)?;
+    if input.empty {
         return Err(Error::input(path, "is empty"));
     }
-    let mut cube = match fits::sniff(path)? {
-        Magic::Fits => read_fits(path)?,
-        Magic::Gzip => {
-            let mut s = fits::open_stream(path)?;
-            let mut head = [0u8; 9];
-            let n = read_head(&mut s, &mut head).map_err(|e| {
-                Error::input(
-                    path,
-                    format!("is a corrupt gzip file ({})", fits::io_text(&e)),
-                )
-            })?;
-            if n == 9 && &head == b"SIMPLE  =" {
-                read_fits(path)?
-            } else {
-                read_text(path)?
-            }
-        }
-        Magic::Other => read_text(path)?,
+    let mut cube = match input.magic {
+        Magic::Fits => read_fits(FitsReader::from_input(input))?,
+        Magic::Other => read_text(path, input.into_stream())?,
     };
     cube.meta.path = path_s;
     Ok(cube)
-}
-
-fn read_head<R: Read>(r: &mut R, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut n = 0;
-    while n < buf.len() {
-        let k = r.read(&mut buf[n..])?;
-        if k == 0 {
-            break;
-        }
-        n += k;
-    }
-    Ok(n)
 }
 
 /// The memory velmap lets one cube take, bytes.
@@ -303,8 +275,8 @@ fn read_1d(r: &mut FitsReader, hdu: &Hdu) -> Result<Vec<f64>> {
     Ok(v)
 }
 
-fn read_fits(path: &Path) -> Result<Cube> {
-    let mut r = FitsReader::open(path)?;
+fn read_fits(mut r: FitsReader) -> Result<Cube> {
+    let path = &r.path().to_path_buf();
     let mut p = Parts::default();
     while let Some(hdu) = r.next_hdu()? {
         if hdu.xtension.as_deref().is_some_and(|x| x != "IMAGE") {
@@ -649,7 +621,7 @@ const SPATIAL_WCS_KEYS: &[&str] = &[
     "CROTA2", "RADESYS", "EQUINOX", "LONPOLE", "LATPOLE",
 ];
 
-fn identity(meta: &mut CubeMeta, hdus: &[&Hdu]) {
+fn identity(path: &Path, meta: &mut CubeMeta, hdus: &[&Hdu]) -> Result<()> {
     let s = |keys: &[&str]| -> Option<String> {
         for h in hdus {
             for k in keys {
@@ -677,7 +649,36 @@ fn identity(meta: &mut CubeMeta, hdus: &[&Hdu]) {
     meta.object = s(&["PLATEIFU", "OBJECT"]);
     meta.ra_deg = f(&["OBJRA", "RA"]);
     meta.dec_deg = f(&["OBJDEC", "DEC"]);
-    meta.redshift = f(&["Z"]);
+    meta.redshift = header_redshift(path, hdus)?;
+    Ok(())
+}
+
+/// The galaxy redshift of header keyword `Z` (the first HDU that has it), checked against
+/// the range `--z` accepts ([`crate::consts::Z_RANGE`]); a `Z` that is not a number in that
+/// range is refused (a redshift from the header feeds the emission-line mask).
+fn header_redshift(path: &Path, hdus: &[&Hdu]) -> Result<Option<f64>> {
+    let (lo, hi) = crate::consts::Z_RANGE;
+    for h in hdus {
+        let Some(v) = h.get("Z") else { continue };
+        let (z, text) = match v {
+            Value::Float(z) => (*z, z.to_string()),
+            Value::Int(z) => (*z as f64, z.to_string()),
+            Value::Str(t) => (f64::NAN, format!("'{}'", truncate(t, 20))),
+            Value::Logical(b) => (f64::NAN, if *b { "T".into() } else { "F".into() }),
+            Value::Undefined => (f64::NAN, "(no value)".into()),
+        };
+        if !(z > lo && z < hi) {
+            return Err(Error::input(
+                path,
+                format!(
+                    "{} has Z = {text}, not a galaxy redshift in ({lo}, {hi}); correct the header keyword",
+                    h.label()
+                ),
+            ));
+        }
+        return Ok(Some(z));
+    }
+    Ok(None)
 }
 
 fn assemble(path: &Path, p: Parts) -> Result<Cube> {
@@ -812,7 +813,7 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
         }
     }
     let mut meta = CubeMeta::default();
-    identity(&mut meta, &[&primary, &fhdu]);
+    identity(path, &mut meta, &[&primary, &fhdu])?;
     meta.bunit = fhdu
         .get_str("BUNIT")
         .or_else(|| primary.get_str("BUNIT"))
@@ -873,7 +874,7 @@ fn assemble_template(
         .map(|&g| if g { TEMPLATE_IVAR } else { 0.0 })
         .collect();
     let mut meta = CubeMeta::default();
-    identity(&mut meta, &[primary]);
+    identity(path, &mut meta, &[primary])?;
     meta.bunit = primary
         .get_str("BUNIT")
         .map(|s| s.trim().to_string())
@@ -934,29 +935,56 @@ fn check_wave(path: &Path, w: &[f64]) -> Result<()> {
 /// flux, [inverse variance], [flag: 1 = good, anything else = do not use]. Without an ivar
 /// column every pixel gets ivar 1 (uniform weights), as for a template; without a flag
 /// column every pixel with finite flux and ivar > 0 is good. Gzip-compressed text is read too.
-fn read_text(path: &Path) -> Result<Cube> {
-    let s = fits::open_stream(path)?;
-    let reader = std::io::BufReader::new(s);
+/// The longest line a text spectrum may have, bytes. Real lines hold four numbers; a
+/// longer "line" means binary data or a stream without newlines, which is refused once
+/// this much of it has been read rather than held in memory.
+pub const MAX_TEXT_LINE_BYTES: usize = 4096;
+
+fn read_text(path: &Path, mut reader: Box<dyn BufRead>) -> Result<Cube> {
     let mut wave = Vec::new();
     let mut flux = Vec::new();
     let mut ivar = Vec::new();
     let mut flag = Vec::new();
     let mut ncol: Option<usize> = None;
-    for (ln, line) in reader.split(b'\n').enumerate() {
-        let line = line
+    let binary = || {
+        Error::input(
+            path,
+            "is neither a FITS file nor a text spectrum (it contains binary data)",
+        )
+    };
+    let mut buf = Vec::new();
+    let mut limit = memory_limit();
+    for ln in 0usize.. {
+        buf.clear();
+        let n = (&mut reader)
+            .take(MAX_TEXT_LINE_BYTES as u64 + 1)
+            .read_until(b'\n', &mut buf)
             .map_err(|e| Error::input(path, format!("cannot be read ({})", fits::io_text(&e))))?;
-        let Ok(line) = std::str::from_utf8(&line) else {
+        if n == 0 {
+            break;
+        }
+        if buf.contains(&0) {
+            return Err(binary());
+        }
+        if buf.len() > MAX_TEXT_LINE_BYTES {
             return Err(Error::input(
                 path,
-                "is neither a FITS file nor a text spectrum (it contains binary data)",
-            ));
-        };
-        if line.contains('\0') {
-            return Err(Error::input(
-                path,
-                "is neither a FITS file nor a text spectrum (it contains binary data)",
+                format!(
+                    "is not a text spectrum: line {} is longer than {MAX_TEXT_LINE_BYTES} bytes",
+                    ln + 1
+                ),
             ));
         }
+        if ln % 65536 == 65535 {
+            // Each row keeps four f64 values here and two f32 and a flag in the cube.
+            if (wave.len() as u64).saturating_mul(41) > limit {
+                return Err(Error::input(path, format!("is a text spectrum of more than {} lines, more than the available memory holds", wave.len())));
+            }
+            limit = memory_limit();
+        }
+        let Ok(line) = std::str::from_utf8(&buf) else {
+            return Err(binary());
+        };
         let t = line.trim();
         if t.is_empty() || t.starts_with('#') {
             continue;

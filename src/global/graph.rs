@@ -95,6 +95,48 @@ pub struct Edge {
     pub kind: EdgeKind,
 }
 
+/// The largest spaxel coordinate an edge file may name, plus one (spaxels per grid side):
+/// far beyond any IFU (MUSE has about 320), small enough that a grid of this side fits in
+/// memory.
+pub const MAX_GRID_SIDE: usize = 10_000;
+/// The largest |dv_kms| an edge may carry, km/s: half the speed of light, the widest
+/// search range the local estimator accepts (`PairConfig::range_kms`).
+pub const MAX_ABS_DV_KMS: f64 = 0.5 * crate::consts::C_KMS;
+/// The smallest sigma_kms an edge may carry, km/s (1 m/s, far below any spectrograph's
+/// precision; a smaller value would make the likelihood overflow).
+pub const MIN_SIGMA_KMS: f64 = 1e-3;
+
+/// Check one edge row's measured values: `dv_kms` and `sigma_kms` are both missing (NaN:
+/// not fit) or finite with |dv| ≤ [`MAX_ABS_DV_KMS`] and [`MIN_SIGMA_KMS`] ≤ sigma ≤
+/// [`MAX_ABS_DV_KMS`].
+fn check_edge_values(dv: f64, sigma: f64) -> std::result::Result<(), String> {
+    if dv.is_nan() {
+        return Ok(());
+    }
+    if !(dv.abs() <= MAX_ABS_DV_KMS) {
+        return Err(format!(
+            "dv_kms = {dv} is not a velocity difference (|dv| must be at most {MAX_ABS_DV_KMS} km/s)"
+        ));
+    }
+    if !(sigma >= MIN_SIGMA_KMS && sigma <= MAX_ABS_DV_KMS) {
+        return Err(format!(
+            "sigma_kms = {sigma} is not an uncertainty (it must be between {MIN_SIGMA_KMS} and {MAX_ABS_DV_KMS} km/s when dv_kms is given)"
+        ));
+    }
+    Ok(())
+}
+
+/// Check a spaxel coordinate read from an edge file: a whole number in [0, MAX_GRID_SIDE).
+fn check_coord(v: f64, what: &str) -> std::result::Result<(), String> {
+    if !(v >= 0.0 && v < MAX_GRID_SIDE as f64 && v.fract() == 0.0) {
+        return Err(format!(
+            "{what} = {v} is not a spaxel coordinate (a whole number from 0 to {})",
+            MAX_GRID_SIDE - 1
+        ));
+    }
+    Ok(())
+}
+
 impl Edge {
     /// Whether the edge can enter a fit: finite `dv_kms`, finite positive `sigma_kms`,
     /// two different valid endpoints.
@@ -509,6 +551,26 @@ impl Graph {
         Ok(())
     }
 
+    /// Check that every node lies on the `nx × ny` grid of the map it came from (`what`
+    /// names the file the nodes were read from).
+    pub fn check_grid(&self, what: &Path, nx: usize, ny: usize) -> Result<()> {
+        for n in &self.nodes {
+            if n.x.is_finite()
+                && n.y.is_finite()
+                && !(n.x >= 0.0 && n.y >= 0.0 && n.x < nx as f64 && n.y < ny as f64)
+            {
+                return Err(Error::input(
+                    what,
+                    format!(
+                        "names spaxel ({}, {}), outside the {nx} × {ny} grid of its map",
+                        n.x, n.y
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Writes the graph as one self-contained CSV file: comment lines
     /// `# velmap-edges v1`, `# reference=R`, `# n_nodes=N`, then a header and one row per
     /// edge with both endpoints' attributes:
@@ -648,6 +710,11 @@ impl Graph {
             if a >= limit || b >= limit {
                 return Err(bad(&format!("node index beyond n_nodes={limit}")));
             }
+            for (v, what) in [(na.x, "ax"), (na.y, "ay"), (nb.x, "bx"), (nb.y, "by")] {
+                check_coord(v, what).map_err(|m| bad(&m))?;
+            }
+            let (dv, sigma) = (fl(f[2], "dv_kms")?, fl(f[3], "sigma_kms")?);
+            check_edge_values(dv, sigma).map_err(|m| bad(&m))?;
             let need = a.max(b) + 1;
             if nodes.len() < need {
                 nodes.resize(need, None);
@@ -657,8 +724,8 @@ impl Graph {
             edges.push(Edge {
                 a,
                 b,
-                dv_kms: fl(f[2], "dv_kms")?,
-                sigma_kms: fl(f[3], "sigma_kms")?,
+                dv_kms: dv,
+                sigma_kms: sigma,
                 n_bins_pass: us(f[4], "n_bins_pass")? as u32,
                 kind,
             });
@@ -762,8 +829,17 @@ impl Graph {
                     nodes.len() - 1
                 })
             };
-            let a = node(int(iax)?, int(iay)?, flt(iasn)?);
-            let b = node(int(ibx)?, int(iby)?, flt(ibsn)?);
+            let xy = |ix: usize, iy: usize| -> Result<(i64, i64)> {
+                let (x, y) = (int(ix)?, int(iy)?);
+                check_coord(x as f64, header[ix]).map_err(&bad)?;
+                check_coord(y as f64, header[iy]).map_err(&bad)?;
+                Ok((x, y))
+            };
+            let ((ax, ay), (bx, by)) = (xy(iax, iay)?, xy(ibx, iby)?);
+            let (dv, sigma) = (flt(idv)?, flt(isg)?);
+            check_edge_values(dv, sigma).map_err(&bad)?;
+            let a = node(ax, ay, flt(iasn)?);
+            let b = node(bx, by, flt(ibsn)?);
             let kind_s = f[ikind].trim();
             let kind = match kind_s {
                 "ref-spaxel" => EdgeKind::SpaxelCentre,
@@ -780,8 +856,8 @@ impl Graph {
             edges.push(Edge {
                 a,
                 b,
-                dv_kms: flt(idv)?,
-                sigma_kms: flt(isg)?,
+                dv_kms: dv,
+                sigma_kms: sigma,
                 n_bins_pass: if nb.is_finite() && nb >= 0.0 {
                     nb as u32
                 } else {

@@ -173,10 +173,10 @@ impl SparseFactor {
                 &symbolic,
                 MemStack::new(&mut mem),
             )
-            .map_err(|e| {
-                Error::data(format!(
-                    "the Hessian at the mode is not positive definite ({e:?})"
-                ))
+            .map_err(|_| {
+                Error::data(
+                    "the Laplace approximation failed: the Hessian of the log posterior at its mode is not positive definite (the edges do not pin down every velocity)",
+                )
             })?;
         }
         let col_ptr = symbolic.col_ptr().to_vec();

@@ -64,6 +64,9 @@ pub fn write_fit_outputs(
     let s = &fit.summary;
     let mut mask = vec![NOCOV; nx * ny];
     for (k, n) in graph.nodes.iter().enumerate() {
+        if !(n.x >= 0.0 && n.y >= 0.0 && (n.x as usize) < nx && (n.y as usize) < ny) {
+            continue; // off the grid, as in `node_grid`
+        }
         let i = n.y as usize * nx + n.x as usize;
         mask[i] = if !ns.fitted[k] {
             DISCONNECTED
