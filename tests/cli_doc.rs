@@ -30,13 +30,56 @@ fn subcommands(top: &str) -> Vec<String> {
         .collect()
 }
 
+/// The exit codes and the output guarantee, as tests/faults.rs and tests/bad_input.rs check them.
+const GUARANTEES: &str = r#"
+## Exit codes and the output guarantee
+
+Exit codes (checked by `tests/faults.rs` and `tests/bad_input.rs`):
+
+- **0**: success. Also when standard output is closed before velmap has printed everything
+  (`velmap redshift FILE | head -1`): the run ends quietly, as Unix filters do.
+- **2**: any error: an unreadable or malformed input file (cube, edge CSV, header keyword such
+  as `Z` outside (-0.01, 10)), a bad option value (non-finite numbers such as `--pa=nan`
+  included), a misspelt option, an output that cannot be written, a full standard output,
+  another run writing the same `--out`. Standard error holds exactly one line,
+  `velmap: error: ...`, naming the file or option and the problem, with control characters
+  escaped; `--debug` adds a second line with the error's internal form. Nothing on standard
+  error depends on `RUST_BACKTRACE`.
+- **101**: an internal failure (a bug, never bad input): one line `velmap: internal error:
+  ... at FILE:LINE`; `--debug` adds a backtrace.
+
+Inputs are read once, from the start, so a pipe or FIFO (`velmap info /dev/stdin < cube.fits.gz`)
+reads like the file. A file that is not FITS is refused within its first 4096-byte line, a
+gzip-compressed FITS file once more than 16 MiB follow its last HDU, and a plain FITS file
+whose HDU declares more data than the file holds before anything is allocated.
+
+Output directories (`--out DIR` of `map`, `fit`, `simulate`, `validate`, and `DIR/mock`,
+`DIR/map`, `DIR/fit` of `demo`, each a set of its own):
+
+1. Before any work, velmap takes an exclusive lock, the file `.DIR.velmap-lock` beside `DIR`;
+   a second run on the same `DIR` is refused (exit 2) while the first one holds it.
+2. Without `--force`, a run any of whose outputs already exists in `DIR` is refused before any
+   work, and `DIR` is left as it was. A run refused for any reason creates nothing, not even
+   `DIR`.
+3. The outputs are written into a staging directory `.DIR.velmap-staging-PID` beside `DIR`,
+   and the finished set replaces `DIR` with one atomic rename (`renameat2` exchange). Files in
+   `DIR` that are not outputs of the run are kept; with `--force`, old outputs of the run's
+   kind that the new run does not write are removed with the old set. An existing `DIR` with
+   more than 10000 entries is refused.
+4. Whatever stops the run (an error, SIGTERM, kill -9, a crash) at whatever point, `DIR` holds
+   either the complete old set or the complete new set, never a mixture, and never a
+   temporary file. What a killed run leaves beside `DIR` (its staging directory and the lock
+   file) is recognised by name and removed by the next run on `DIR`.
+5. A `DIR` whose path contains `[` or `(` (which cfitsio, the FITS writer, would read as a
+   filter) is refused before any work.
+"#;
+
 fn generate() -> String {
     let top = help(&[]);
     let mut doc = String::from("# velmap command line\n\n");
     doc.push_str(&format!(
         "Generated from `velmap COMMAND --help` (velmap {}); every option's unit and default are \
-         in its help line. Exit code 0 on success, 2 on bad input or a bad option (one sentence \
-         on stderr, no partial output).\n\n",
+         in its help line. Exit codes and the output guarantee: see the last section.\n\n",
         env!("CARGO_PKG_VERSION")
     ));
     doc.push_str(&format!("```\n{}```\n", top));
@@ -45,6 +88,7 @@ fn generate() -> String {
     for sub in subs {
         doc.push_str(&format!("\n## velmap {sub}\n\n```\n{}```\n", help(&[&sub])));
     }
+    doc.push_str(GUARANTEES);
     doc
 }
 

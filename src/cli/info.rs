@@ -47,13 +47,7 @@ pub fn run(args: InfoArgs) -> velmap::Result<()> {
     } else {
         report.to_string()
     };
-    // A closed pipe (`velmap info FILE | head`) is not an error.
-    use std::io::Write;
-    let mut out = std::io::stdout().lock();
-    match out.write_all(text.as_bytes()).and_then(|_| out.flush()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
-            Err(velmap::Error::output("<stdout>", e.to_string()))
-        }
-        _ => Ok(()),
-    }
+    // Through the CLI's stdout rules: a closed pipe ends quietly, a full disk is an error.
+    println!("{}", text.strip_suffix('\n').unwrap_or(&text));
+    Ok(())
 }

@@ -287,7 +287,12 @@ pub fn sample(
             .collect();
         chain
             .set_position(&z0)
-            .map_err(|e| Error::data(format!("sampler start failed: {e}")))?;
+            .map_err(|e| {
+                Error::data(format!(
+                    "the sampler could not start at the Laplace mode ({}); the model may not suit these edges (try --model gaussian)",
+                    first_line(&e.to_string())
+                ))
+            })?;
         let total = cfg.tune + cfg.draws;
         let nd = cfg.draws as usize;
         let mut vel = Vec::with_capacity(nd * m);
@@ -305,9 +310,12 @@ pub fn sample(
             if !tuning && t_sample.is_none() {
                 t_sample = Some(std::time::Instant::now());
             }
-            let (z, _, stats, prog) = chain
-                .expanded_draw()
-                .map_err(|e| Error::data(format!("sampler failed in chain {c}: {e}")))?;
+            let (z, _, stats, prog) = chain.expanded_draw().map_err(|e| {
+                Error::data(format!(
+                    "the sampler failed in chain {c} ({})",
+                    first_line(&e.to_string())
+                ))
+            })?;
             if tuning {
                 grads_tune += prog.num_gradients;
             } else {
@@ -393,4 +401,9 @@ pub fn sample(
         time_s: t0.elapsed().as_secs_f64(),
         sampling_time_s,
     })
+}
+
+/// The first line of a sampler error (nuts-rs appends a backtrace to some of them).
+fn first_line(s: &str) -> &str {
+    s.lines().next().unwrap_or("").trim_end_matches(':')
 }
