@@ -59,8 +59,8 @@ Output directories (`--out DIR` of `map`, `fit`, `simulate`, `validate`, and `DI
 1. Before any work, velmap takes an exclusive lock, the file `.DIR.velmap-lock` beside `DIR`;
    a second run on the same `DIR` is refused (exit 2) while the first one holds it.
 2. Without `--force`, a run any of whose outputs already exists in `DIR` is refused before any
-   work, and `DIR` is left as it was. A run refused for any reason creates nothing, not even
-   `DIR`.
+   work, and `DIR` is left as it was. A run refused for any reason does not create `DIR`
+   (missing parent directories of `DIR` are created before the lock is taken).
 3. The outputs are written into a staging directory `.DIR.velmap-staging-PID` beside `DIR`,
    and the finished set replaces `DIR` with one atomic rename (`renameat2` exchange). Files in
    `DIR` that are not outputs of the run are kept; with `--force`, old outputs of the run's

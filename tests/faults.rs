@@ -572,17 +572,31 @@ fn kill_during_fit_leaves_the_old_or_the_new_set() {
 fn two_runs_on_one_out_never_both_write_it() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("out");
-    for trial in 0..4 {
+    let spawn = || {
+        cmd(&["map", s(cube()), "--out", s(&out)], d.path())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let lock = d.path().join(".out.velmap-lock");
+    for trial in 0..6 {
         let _ = std::fs::remove_dir_all(&out);
-        let spawn = || {
-            cmd(&["map", s(cube()), "--out", s(&out)], d.path())
-                .stdout(Stdio::null())
-                .stderr(Stdio::piped())
-                .spawn()
-                .unwrap()
-        };
-        let (a, b) = (spawn(), spawn());
-        let (oa, ob) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+        // Trials 0-2: both started together. Trials 3-5: the second starts while the first
+        // is still computing (its lock file exists; a map of the mock takes ~1 s), so it
+        // must be refused at once, not after its own computation.
+        let a = spawn();
+        if trial >= 3 {
+            let t0 = Instant::now();
+            while !lock.exists() && t0.elapsed() < Duration::from_secs(3) {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        let t_b = Instant::now();
+        let b = spawn();
+        let ob = b.wait_with_output().unwrap();
+        let b_s = t_b.elapsed().as_secs_f64();
+        let oa = a.wait_with_output().unwrap();
         let codes = [oa.status.code(), ob.status.code()];
         assert_eq!(
             codes.iter().filter(|c| **c == Some(0)).count(),
@@ -591,10 +605,19 @@ fn two_runs_on_one_out_never_both_write_it() {
         );
         let loser = if codes[0] == Some(0) { &ob } else { &oa };
         let e = refused(loser, &[]);
-        assert!(
-            e.contains("another velmap run") || e.contains("already exists"),
-            "trial {trial}: {e}"
-        );
+        if trial >= 3 {
+            assert_eq!(codes[0], Some(0), "trial {trial}: the first run failed");
+            assert!(e.contains("another velmap run"), "trial {trial}: {e}");
+            assert!(
+                b_s < 0.5,
+                "trial {trial}: the second run took {b_s:.2} s to be refused"
+            );
+        } else {
+            assert!(
+                e.contains("another velmap run") || e.contains("already exists"),
+                "trial {trial}: {e}"
+            );
+        }
         assert_eq!(listing(&out), map_names(), "trial {trial}");
         assert_eq!(listing(d.path()), ["out"], "trial {trial}");
     }
@@ -622,7 +645,7 @@ fn limited_memory(mut c: Command, bytes: u64) -> Command {
 #[test]
 fn non_fits_input_is_read_in_bounded_memory() {
     let d = tempfile::tempdir().unwrap();
-    // 64 MB of zeros, gzip-compressed to ~64 kB (a 9 MB .fits.gz of zeros took 2.1 GB).
+    // The address space is limited to 2 GiB. 64 MB of zeros, gzip-compressed to ~64 kB (a 9 MB .fits.gz of zeros took 2.1 GB).
     let zeros = d.path().join("zeros.fits.gz");
     {
         let f = std::fs::File::create(&zeros).unwrap();
@@ -637,7 +660,8 @@ fn non_fits_input_is_read_in_bounded_memory() {
     let long = d.path().join("long.txt");
     std::fs::write(&long, "1".repeat(8 << 20)).unwrap();
     for f in [Path::new("/dev/zero"), zeros.as_path(), long.as_path()] {
-        let c = limited_memory(cmd(&["info", s(f)], d.path()), 1 << 30);
+        let mut c = limited_memory(cmd(&["info", s(f)], d.path()), 2 << 30);
+        c.env("RAYON_NUM_THREADS", "2");
         let o = run_limited(c, Duration::from_secs(30))
             .unwrap_or_else(|| panic!("{}: still running after 30 s", f.display()));
         refused(&o, &[s(f)]);

@@ -5,7 +5,7 @@
 //! or return data that keep the readers' promises (shapes that agree; edges with finite,
 //! bounded values between spaxels on the grid).
 //!
-//! Bounded for CI: 160 cases per target by default (about 10 s in all on 2 cores);
+//! Bounded for CI: 400 cases per target by default (about 10 s in all on 2 cores);
 //! `FUZZ_CASES=N` runs more.
 use proptest::prelude::*;
 use std::path::{Path, PathBuf};
@@ -37,7 +37,7 @@ fn cases() -> u32 {
     std::env::var("FUZZ_CASES")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(160)
+        .unwrap_or(400)
 }
 
 /// One change to a file's bytes; positions are fractions of the length.
