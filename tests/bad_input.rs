@@ -373,7 +373,13 @@ fn zero_size_axes_and_huge_claims() {
     }
     bytes.extend_from_slice(hdr.as_bytes());
     bytes.extend_from_slice(&[0u8; 2880]);
-    refuses(d.path(), &put(d.path(), "huge.fits", &bytes), "memory");
+    // A plain file is refused by its length (the data cannot be there); a gzip stream,
+    // whose length is unknown until inflated, by the memory the cube would need.
+    refuses(
+        d.path(),
+        &put(d.path(), "huge.fits", &bytes),
+        "declares 730080000000000 bytes of data but only 2880 remain",
+    );
     refuses(
         d.path(),
         &put(d.path(), "huge.fits.gz", &gzip(&bytes)),

@@ -194,6 +194,15 @@ fn non_finite_or_silly_options_are_refused_at_once() {
         .unwrap_or_else(|| panic!("{opt}: still running after 20 s"));
         refused(&o, &[name]);
     }
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data");
+    let (a, b) = (data.join("spaxel-38-26.txt"), data.join("spaxel-38-38.txt"));
+    for (opt, name) in [
+        ("--line-half-width-kms=nan", "--line-half-width-kms"),
+        ("--max-wave-aa=nan", "--max-wave-aa"),
+    ] {
+        let o = run(&["pair", s(&a), s(&b), "--z", "0.0282", opt], d.path());
+        refused(&o, &[name]);
+    }
     let m = map_dir(d.path(), "m", &[]);
     for (opt, name) in [("--thin=0", "--thin"), ("--pa=nan", "--pa")] {
         let o = run_limited(

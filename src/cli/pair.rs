@@ -100,6 +100,18 @@ fn mask_redshift(
 
 pub fn run(args: PairArgs) -> Result<()> {
     args.method.validate()?;
+    if !(args.line_half_width_kms.is_finite() && args.line_half_width_kms >= 0.0) {
+        return Err(Error::config(format!(
+            "--line-half-width-kms must be a finite width >= 0 km/s, got {}",
+            args.line_half_width_kms
+        )));
+    }
+    if !(args.max_wave_aa > 0.0) {
+        return Err(Error::config(format!(
+            "--max-wave-aa must be a positive wavelength in Å (or inf), got {}",
+            args.max_wave_aa
+        )));
+    }
     let (sa, za, la) = read_spec(&args.a)?;
     let (sb, zb, lb) = read_spec(&args.b)?;
     let mask_cfg = LineMaskConfig {

@@ -58,6 +58,8 @@ const OLD_TAG: &str = ".velmap-old-";
 /// ```
 #[derive(Debug)]
 pub struct OutputSet {
+    /// The directory as the caller named it (for messages and the returned paths).
+    given: PathBuf,
     /// The final directory (canonical when it existed).
     dir: PathBuf,
     /// Its parent, where the lock and the staging directory live.
@@ -103,6 +105,7 @@ impl OutputSet {
             check_carryable(&dir, given)?;
         }
         Ok(Self {
+            given: given.to_path_buf(),
             dir,
             parent,
             name,
@@ -115,9 +118,9 @@ impl OutputSet {
         })
     }
 
-    /// The output directory.
+    /// The output directory, as given to [`OutputSet::new`].
     pub fn dir(&self) -> &Path {
-        &self.dir
+        &self.given
     }
 
     /// Declare `names` (relative to the directory) part of this set and check that none of
@@ -132,10 +135,9 @@ impl OutputSet {
             return Ok(());
         }
         for n in names {
-            let p = self.dir.join(n);
-            if p.symlink_metadata().is_ok() {
+            if self.dir.join(n).symlink_metadata().is_ok() {
                 return Err(Error::output(
-                    &p,
+                    self.given.join(n),
                     "already exists (use --force to overwrite)",
                 ));
             }
@@ -148,8 +150,8 @@ impl OutputSet {
     /// `force` is off.
     pub fn reserve(&mut self, name: &str) -> Result<PathBuf> {
         let rel = clean_name(name)?;
-        let fin = self.dir.join(&rel);
-        if !self.force && fin.symlink_metadata().is_ok() {
+        let fin = self.given.join(&rel);
+        if !self.force && self.dir.join(&rel).symlink_metadata().is_ok() {
             return Err(Error::output(
                 &fin,
                 "already exists (use --force to overwrite)",
@@ -158,7 +160,7 @@ impl OutputSet {
         if !self.staging_made {
             std::fs::create_dir(&self.staging).map_err(|e| {
                 Error::output(
-                    &self.dir,
+                    &self.given,
                     format!("cannot create {}: {e}", self.staging.display()),
                 )
             })?;
@@ -179,18 +181,18 @@ impl OutputSet {
     pub fn commit(mut self) -> Result<Vec<PathBuf>> {
         if !self.staging_made {
             std::fs::create_dir(&self.staging)
-                .map_err(|e| Error::output(&self.dir, e.to_string()))?;
+                .map_err(|e| Error::output(&self.given, e.to_string()))?;
             self.staging_made = true;
         }
         for r in &self.reserved {
             if self.staging.join(r).symlink_metadata().is_err() {
                 return Err(Error::output(
-                    self.dir.join(r),
+                    self.given.join(r),
                     "was reserved but never written",
                 ));
             }
         }
-        let werr = |e: std::io::Error| Error::output(&self.dir, e.to_string());
+        let werr = |e: std::io::Error| Error::output(&self.given, e.to_string());
         if let Ok(md) = std::fs::metadata(&self.dir) {
             carry_over(
                 &self.dir,
@@ -210,7 +212,7 @@ impl OutputSet {
         }
         self.staging_made = false;
         sync_dir(&self.parent);
-        Ok(self.reserved.iter().map(|r| self.dir.join(r)).collect())
+        Ok(self.reserved.iter().map(|r| self.given.join(r)).collect())
     }
 }
 
