@@ -83,18 +83,10 @@ fn hv(v: &HeaderValue) -> Value {
     }
 }
 
-/// True when the final file name (ignoring an [`crate::OutputSet`] temporary suffix
-/// `.tmp-<pid>` and a leading dot) ends in `.gz`.
+/// True when the file name ends in `.gz`.
 fn wants_gzip(path: &Path) -> bool {
-    let name = path
-        .file_name()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let base = match name.rfind(".tmp-") {
-        Some(i) if name[i + 5..].chars().all(|c| c.is_ascii_digit()) => &name[..i],
-        _ => name.as_str(),
-    };
-    base.ends_with(".gz")
+    path.file_name()
+        .is_some_and(|n| n.to_string_lossy().ends_with(".gz"))
 }
 
 /// Write `cube` to `path` in the MaNGA LOGCUBE layout (gzip-compressed when the name ends
