@@ -18,11 +18,12 @@
 //!    it, moved in with two renames that the next run completes if a crash falls between
 //!    them), and the old directory is deleted.
 //!
-//! What a crash (kill -9, power loss) at any point leaves: `DIR` holds either the complete
-//! old set or the complete new set, never a mixture; beside it there may be a stale
-//! `.DIR.velmap-staging-PID` (or `.DIR.velmap-old-PID`) directory and the lock file, which
-//! the next run on `DIR` (or [`remove_stale`]) recognises by name and removes. Nothing of
-//! this is ever written inside `DIR`. A run that fails with an error removes its staging
+//! What a crash of the process (kill -9, SIGTERM, an abort) at any point leaves: `DIR`
+//! holds either the complete old set or the complete new set, never a mixture; beside it
+//! there may be a stale `.DIR.velmap-staging-PID` (or `.DIR.velmap-old-PID`) directory and
+//! the lock file, which the next run on `DIR` (or [`remove_stale`]) recognises by name and
+//! removes. Nothing of this is ever written inside `DIR`. Files are not fsynced one by one,
+//! so a power loss right after a commit may leave files of the new set short. A run that fails with an error removes its staging
 //! directory and lock file itself (when the `OutputSet` is dropped).
 //!
 //! Programs that list a directory of output directories (e.g. one per galaxy) should skip
