@@ -96,16 +96,19 @@ fn contents(d: &Path) -> BTreeMap<String, Vec<u8>> {
         .collect()
 }
 
-/// The small-hexagon mock cube (21 × 21 spaxels, ~200 with data), written once.
+/// The small-hexagon mock cube (21 × 21 spaxels, ~200 with data), written once per test
+/// process to one fixed path in cargo's test scratch directory (rewritten each time under
+/// a temporary name and renamed, so runs neither pile up files nor see a half-written one).
 fn cube() -> &'static Path {
     static CUBE: OnceLock<PathBuf> = OnceLock::new();
     CUBE.get_or_init(|| {
-        let d =
-            Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("faults-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        let p = d.join("cube.fits");
+        let d = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        std::fs::create_dir_all(d).unwrap();
+        let p = d.join("faults-small-hexagon.fits");
+        let tmp = d.join(format!("faults-small-hexagon.fits.{}", std::process::id()));
         let mock = common::mocks::small_hexagon(50.0, 1);
-        velmap::cube::write::write_logcube(&mock.cube, &p).unwrap();
+        velmap::cube::write::write_logcube(&mock.cube, &tmp).unwrap();
+        std::fs::rename(&tmp, &p).unwrap();
         p
     })
 }
