@@ -36,6 +36,7 @@ pub mod output;
 pub mod progress;
 pub mod smooth;
 pub mod spectrum;
+pub mod survey;
 pub mod technique;
 pub mod validate;
 pub mod xcorr;

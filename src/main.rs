@@ -32,6 +32,8 @@ enum Command {
     Redshift(cli::redshift::RedshiftArgs),
     /// Simulate a mock galaxy cube with known truth: cube.fits, truth.fits, mock.json.
     Simulate(cli::simulate::SimulateArgs),
+    /// Many cubes: run a manifest (resumable, sharded), a Slurm job array, status, the table of results.
+    Survey(cli::survey::SurveyArgs),
     /// Validate against mocks with known truth: the local method (paper-1d, paper-2d) or, with
     /// --global, the global fit; validation.json and figures.
     Validate(cli::validate::ValidateArgs),
@@ -48,6 +50,7 @@ fn main() {
         Command::Pair(a) => cli::pair::run(a),
         Command::Redshift(a) => cli::redshift::run(a),
         Command::Simulate(a) => cli::simulate::run(a),
+        Command::Survey(a) => cli::survey::run(a),
         Command::Validate(a) => cli::validate::run(a),
     };
     if let Err(e) = result {

@@ -8,5 +8,6 @@ pub mod map;
 pub mod pair;
 pub mod redshift;
 pub mod simulate;
+pub mod survey;
 pub mod validate;
 pub mod validate_global;

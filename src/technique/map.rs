@@ -432,7 +432,7 @@ fn set_from_estimate(s: &mut SpaxelResult, est: &PairEstimate, base: (f64, f64),
 }
 
 /// Mean flux over a spaxel's good pixels (its white-light value); 0 when none.
-fn mean_good_flux(cube: &Cube, index: usize) -> f64 {
+pub fn mean_good_flux(cube: &Cube, index: usize) -> f64 {
     let (f, g) = (cube.flux_of(index), cube.good_of(index));
     let (mut s, mut n) = (0.0, 0usize);
     for (v, ok) in f.iter().zip(g) {
