@@ -118,9 +118,24 @@ fn run_records_every_galaxy_skips_on_rerun_and_collects_one_table() {
         let rec = record(&out, id);
         assert!(rec["fit"]["max_rhat"].as_f64().unwrap() < 1.2, "{rec}");
         // the small mock rotates at ~100-170 km/s projected; the summary must see it
-        let v1 = rec["rotation"]["v_1re_kms"].as_f64().unwrap();
-        assert!(v1 > 20.0 && v1 < 250.0, "{id}: V(1 Re) = {v1}");
-        assert_eq!(rec["rotation"]["re_source"], "half-light");
+        // Independent check: on the major axis the mock's speed is exactly its 1-D curve,
+        // |V(R)| = 170 tanh(R / 7.5) - 0.133 R km/s (tests/slurm/survey-small.toml).
+        let rot = &rec["rotation"];
+        assert_eq!(rot["re_source"], "half-light");
+        let re = rot["re_spaxels"].as_f64().unwrap();
+        assert!(re > 3.0 && re < 9.0, "{id}: R_e = {re} spaxels");
+        let truth = 170.0 * (re / 7.5).tanh() - 0.133 * re;
+        let (v1, e1) = (
+            rot["v_1re_kms"].as_f64().unwrap(),
+            rot["v_1re_err_kms"].as_f64().unwrap(),
+        );
+        assert!(e1 > 0.0 && e1 < 15.0, "{id}: error {e1}");
+        assert!(
+            (v1 - truth).abs() < 4.0 * e1 + 5.0,
+            "{id}: V(1 Re) = {v1} ± {e1}, truth {truth}"
+        );
+        // 2 R_e lies outside the 9-spaxel footprint: no value, not a made-up one
+        assert!(rot["v_2re_kms"].is_null());
     }
     // the corrupt cube: failed, at the read stage, its one-sentence reason names the file
     let bad = record(&out, "bad");

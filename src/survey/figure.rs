@@ -50,7 +50,7 @@ pub fn sample_figure(path: &Path, galaxies: &[Galaxy], states: &[State]) -> Resu
         path,
         &[panel],
         &format!(
-            "survey of {} galaxies: {} done, {} failed, {} pending or running",
+            "{} galaxies: {} done, {} failed, {} left",
             galaxies.len(),
             count("done"),
             count("failed"),

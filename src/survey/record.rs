@@ -18,6 +18,12 @@ pub const STATUS_FILE: &str = "status.json";
 /// The lock file of a galaxy, relative to its directory.
 pub const LOCK_FILE: &str = ".lock";
 
+/// JSON has no NaN: serde_json writes a non-finite float as `null`; read `null` back as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    use serde::Deserialize;
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// How a galaxy ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -63,9 +69,12 @@ pub struct FitFacts {
     /// Usable edges of the graph.
     pub n_edges: usize,
     /// Largest R̂ over velocities (NaN for Laplace).
+    #[serde(deserialize_with = "nan_if_null")]
     pub max_rhat: f64,
     /// Smallest bulk and tail ESS over velocities (NaN for Laplace).
+    #[serde(deserialize_with = "nan_if_null")]
     pub min_ess_bulk: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub min_ess_tail: f64,
     /// Divergent transitions, all chains.
     pub divergences: u64,
@@ -73,7 +82,9 @@ pub struct FitFacts {
     pub outlier_edges: usize,
     /// Posterior mean and sd of the edge-error scale s (dimensionless; 1 = the local σ
     /// as given), the hyperparameter the intervals' coverage rests on; NaN when the model has none.
+    #[serde(deserialize_with = "nan_if_null")]
     pub scale_mean: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub scale_sd: f64,
     /// The fit's warnings.
     pub warnings: Vec<String>,
@@ -83,12 +94,17 @@ pub struct FitFacts {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RotationFacts {
     /// Effective radius used, spaxels, and where it came from (`manifest` or `half-light`).
+    #[serde(deserialize_with = "nan_if_null")]
     pub re_spaxels: f64,
     pub re_source: String,
     /// Projected rotation speed at 1 and 2 R_e and its 1σ error, km/s (NaN: no spaxel there).
+    #[serde(deserialize_with = "nan_if_null")]
     pub v_1re_kms: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub v_1re_err_kms: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub v_2re_kms: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub v_2re_err_kms: f64,
     /// `fit` (posterior draws) or `map` (local map).
     pub source: String,
@@ -100,9 +116,13 @@ pub struct RotationFacts {
 /// Wall times of a galaxy, seconds.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Times {
+    #[serde(deserialize_with = "nan_if_null")]
     pub read_s: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub map_s: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub fit_s: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub total_s: f64,
 }
 
@@ -330,6 +350,29 @@ impl GalaxyLock {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_record_with_missing_values_reads_back_equal() {
+        let d = tempfile::tempdir().unwrap();
+        let mut rec = GalaxyRecord::new("g", Path::new("c.fits"));
+        rec.rotation = Some(RotationFacts {
+            re_spaxels: 5.0,
+            re_source: "half-light".into(),
+            v_1re_kms: 100.0,
+            v_1re_err_kms: 2.0,
+            v_2re_kms: f64::NAN,
+            v_2re_err_kms: f64::NAN,
+            source: "fit".into(),
+            curve_r: vec![1.0],
+            curve_v: vec![20.0],
+        });
+        write_record(d.path(), &rec).unwrap();
+        let back = read_record(d.path()).unwrap();
+        let r = back.rotation.as_ref().unwrap();
+        assert!(r.v_2re_kms.is_nan() && r.v_2re_err_kms.is_nan());
+        assert_eq!(r.v_1re_kms, 100.0);
+        assert_eq!(back.id, "g");
+    }
 
     #[test]
     fn done_needs_every_listed_file_and_the_lock_excludes_a_second_taker() {

@@ -40,9 +40,12 @@ fn speed_at(
     vel: Velocities,
     r: f64,
 ) -> Option<(f64, f64)> {
+    // A spaxel exactly on the band's edge is in (rounding of the rotation must not decide).
+    const BAND: f64 = BAND_SPAXELS;
+    const EPS: f64 = 1e-9;
     let side = |s: f64| -> Vec<usize> {
         (0..pos.len())
-            .filter(|&j| w[j].abs() <= BAND_SPAXELS && (u[j] - s * r).abs() <= BAND_SPAXELS)
+            .filter(|&j| w[j].abs() <= BAND + EPS && (u[j] - s * r).abs() <= BAND + EPS)
             .collect()
     };
     let (plus, minus) = (side(1.0), side(-1.0));
@@ -176,19 +179,23 @@ pub fn half_light_radius(
         return None;
     }
     r.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let (mut cum, mut prev_r, mut prev_c) = (0.0, 0.0, 0.0);
+    // The light within a spaxel's radius counts half of that spaxel (midpoint rule), so the
+    // grid's discreteness does not bias R_e low; interpolate linearly between spaxels.
+    let half = 0.5 * total;
+    let (mut cum, mut prev_r, mut prev_mid) = (0.0, 0.0, 0.0);
     for (ri, f) in r {
-        cum += f;
-        if cum >= 0.5 * total {
-            let t = if cum > prev_c {
-                (0.5 * total - prev_c) / (cum - prev_c)
+        let mid = cum + 0.5 * f;
+        if mid >= half {
+            let t = if mid > prev_mid {
+                (half - prev_mid) / (mid - prev_mid)
             } else {
                 1.0
             };
             return Some(prev_r + t * (ri - prev_r));
         }
+        cum += f;
         prev_r = ri;
-        prev_c = cum;
+        prev_mid = mid;
     }
     None
 }
@@ -282,8 +289,10 @@ mod tests {
             .collect();
         let re = half_light_radius(&s, (0.0, 0.0), 0.0, 1.0).unwrap();
         assert!((re / h - 1.6783).abs() < 0.02, "{}", re / h);
-        // Inclined (q = 0.5, major axis along PA 0 = +y): the same R_e along the major axis.
-        let s: Vec<(f64, f64, f64)> = grid(80)
+        // Inclined (q = 0.5, major axis along PA 0 = +y): the same R_e along the major axis
+        // (a longer scale, as the minor axis samples the disc at 2 spaxels per unit).
+        let h = 8.0;
+        let s: Vec<(f64, f64, f64)> = grid(100)
             .into_iter()
             .map(|(x, y)| (x, y, (-(y * y + (x / 0.5).powi(2)).sqrt() / h).exp()))
             .collect();

@@ -71,16 +71,18 @@ pub fn register(out: &Path, manifest: &Path, galaxies: &[Galaxy]) -> Result<()> 
         let mut g = g.clone();
         g.path = absolute(&g.path);
         match s.galaxies.iter().find(|o| o.id == g.id) {
-            Some(o) if o.path != g.path => return Err(Error::input(
-                manifest,
-                format!(
+            Some(o) if o.path != g.path => {
+                return Err(Error::input(
+                    manifest,
+                    format!(
                     "galaxy '{}' is {} here but {} in {}: give it another id or use another --out",
                     g.id,
                     g.path.display(),
                     o.path.display(),
                     p.display()
                 ),
-            )),
+                ))
+            }
             Some(_) => {}
             None => s.galaxies.push(g),
         }
