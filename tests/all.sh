@@ -5,3 +5,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --release
+# The real Slurm test of `velmap survey` (installs slurm-wlm and munge when missing; needs root,
+# as CI has; about 1-2 minutes; stops the daemons it starts).
+tests/slurm/run.sh target/release/velmap

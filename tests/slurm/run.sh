@@ -66,6 +66,7 @@ cleanup() {
 }
 trap cleanup EXIT
 trap 'exit 124' TERM INT
+trap 'echo "slurm test: FAIL: command failed (exit $?) at line $LINENO of tests/slurm/run.sh" >&2' ERR
 # A hard bound on the whole test (the waits below have their own).
 ( sleep 270; echo "slurm test: FAIL: took more than 270 s" >&2; kill -TERM $$ ) 2>/dev/null &
 WATCHDOG=$!
@@ -237,7 +238,7 @@ JOB=$(submit "$OUT")
 [ -n "$JOB" ] || fail "no job id from velmap survey slurm --submit"
 t0=$(date +%s)
 while :; do
-    ndone=$(ls "$OUT"/*/status.json 2>/dev/null | wc -l)
+    ndone=$(find "$OUT" -mindepth 2 -maxdepth 2 -name status.json | wc -l)
     [ "$ndone" -ge 1 ] && break
     [ $(( $(date +%s) - t0 )) -lt 120 ] || fail "no galaxy finished in 120 s"
     sleep 0.2
