@@ -111,8 +111,8 @@ pub struct SlurmArgs {
     /// CPUs (threads) per task.
     #[arg(long, default_value_t = 2)]
     pub cpus_per_task: usize,
-    /// Memory per task, as sbatch's --mem (docs/survey.md: about 1 GB per MaNGA cube with the fit).
-    #[arg(long, default_value = "2G")]
+    /// Memory per task, as sbatch's --mem (measured peak per MaNGA-size cube: 0.25 GB map only, 1.7 GB with the default fit; docs/survey.md).
+    #[arg(long, default_value = "3G")]
     pub mem: String,
     /// Wall-time limit per task, as sbatch's --time.
     #[arg(long, default_value = "04:00:00")]

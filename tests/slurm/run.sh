@@ -90,7 +90,8 @@ if ! munge -n </dev/null 2>/dev/null | unmunge >/dev/null 2>&1; then
 fi
 say "munge answers"
 
-# slurm.conf for this host, its real CPUs and memory.
+# slurm.conf for this host, its real CPUs and memory (addressed as 127.0.0.1, so that the
+# test does not depend on the host name resolving).
 HOST=$(hostname -s)
 NODE=$(slurmd -C | head -n 1)
 case "$NODE" in NodeName=*) ;; *) fail "slurmd -C printed '$NODE'";; esac
@@ -98,7 +99,7 @@ export SLURM_CONF=$STATE/slurm.conf
 mkdir -p "$STATE/ctld" "$STATE/spool"
 cat > "$SLURM_CONF" <<CONF
 ClusterName=velmap-test
-SlurmctldHost=$HOST
+SlurmctldHost=$HOST(127.0.0.1)
 SlurmUser=root
 AuthType=auth/munge
 CredType=cred/munge
@@ -118,7 +119,7 @@ SlurmctldPidFile=$STATE/slurmctld.pid
 SlurmdPidFile=$STATE/slurmd.pid
 SlurmctldLogFile=$STATE/slurmctld.log
 SlurmdLogFile=$STATE/slurmd.log
-$NODE State=UNKNOWN
+$NODE NodeAddr=127.0.0.1 State=UNKNOWN
 PartitionName=test Nodes=$HOST Default=YES MaxTime=INFINITE State=UP
 CONF
 slurmctld -D -i -f "$SLURM_CONF" >"$STATE/slurmctld.out" 2>&1 &
