@@ -340,11 +340,6 @@ impl GalaxyLock {
         }
         Ok(())
     }
-
-    /// The galaxy's directory.
-    pub fn dir(&self) -> &Path {
-        &self.dir
-    }
 }
 
 #[cfg(test)]
