@@ -21,6 +21,10 @@ pub enum Error {
     /// The data were read but the method cannot proceed (e.g. no usable spaxel).
     #[error("{0}")]
     Data(String),
+    /// The caller stopped the computation (Ctrl-C in Python, through
+    /// [`crate::progress::Progress::cancelled`]); nothing was written.
+    #[error("interrupted")]
+    Interrupted,
 }
 
 impl Error {

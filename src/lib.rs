@@ -26,7 +26,12 @@
 //! }
 //! # Ok(()) }
 //! ```
+// The command-line layer refers to the library as `velmap::`, as the binary and the Python
+// package that use it do.
+extern crate self as velmap;
+
 pub mod bench;
+pub mod cli;
 pub mod consts;
 pub mod cube;
 pub mod error;

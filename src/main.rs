@@ -1,7 +1,6 @@
 //! The `velmap` command line: parses arguments, calls the library, reports.
-mod cli;
-
 use clap::{Parser, Subcommand};
+use velmap::cli;
 
 #[derive(Parser)]
 #[command(
@@ -12,6 +11,8 @@ use clap::{Parser, Subcommand};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    #[command(flatten)]
+    threads: cli::common::ThreadArgs,
 }
 
 #[derive(Subcommand)]
@@ -39,17 +40,20 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
-    let result: velmap::Result<()> = match cli.command {
-        Command::Bench(a) => cli::bench::run(a),
-        Command::Info(a) => cli::info::run(a),
-        Command::Map(a) => cli::map::run(a),
-        Command::Demo(a) => cli::demo::run(a),
-        Command::Fit(a) => cli::fit::run(a),
-        Command::Pair(a) => cli::pair::run(a),
-        Command::Redshift(a) => cli::redshift::run(a),
-        Command::Simulate(a) => cli::simulate::run(a),
-        Command::Validate(a) => cli::validate::run(a),
-    };
+    let result: velmap::Result<()> =
+        cli.threads
+            .install_global()
+            .and_then(|()| match cli.command {
+                Command::Bench(a) => cli::bench::run(a),
+                Command::Info(a) => cli::info::run(a),
+                Command::Map(a) => cli::map::run(a),
+                Command::Demo(a) => cli::demo::run(a),
+                Command::Fit(a) => cli::fit::run(a),
+                Command::Pair(a) => cli::pair::run(a),
+                Command::Redshift(a) => cli::redshift::run(a),
+                Command::Simulate(a) => cli::simulate::run(a),
+                Command::Validate(a) => cli::validate::run(a),
+            });
     if let Err(e) = result {
         eprintln!("velmap: error: {e}");
         std::process::exit(2);

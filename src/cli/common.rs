@@ -1,5 +1,5 @@
-//! Options shared by the subcommands that run the local method (`map`, `pair`, `fit`,
-//! `demo`), and the terminal progress bar.
+//! Options shared by the subcommands: the local method's (`map`, `pair`, `fit`, `demo`),
+//! `--threads` (every command), and the progress display.
 
 use clap::Args;
 use velmap::progress::Progress;
@@ -81,13 +81,49 @@ impl MethodArgs {
     }
 }
 
-/// An indicatif progress bar on stderr (hidden when stderr is not a terminal).
-pub struct Bar {
-    bar: indicatif::ProgressBar,
+/// `--threads N`, an option of every command: the size of rayon's thread pool.
+#[derive(Debug, Clone, Args)]
+pub struct ThreadArgs {
+    /// Worker threads for the parallel stages (smoothing, pairs, chains). Default: one per
+    /// core (or `RAYON_NUM_THREADS`). Results do not depend on it.
+    #[arg(long, global = true, value_name = "N")]
+    pub threads: Option<usize>,
 }
+
+impl ThreadArgs {
+    /// Build the global thread pool with `--threads` threads (no-op without the option).
+    pub fn install_global(&self) -> velmap::Result<()> {
+        let Some(n) = self.threads else {
+            return Ok(());
+        };
+        if n == 0 {
+            return Err(velmap::Error::config("--threads must be at least 1"));
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .map_err(|e| velmap::Error::config(format!("--threads {n}: {e}")))
+    }
+}
+
+/// Progress on stderr: an indicatif bar on a terminal, otherwise (a log file, a pipe, a
+/// notebook) a plain line every 10 seconds and at the end of each stage.
+pub enum Bar {
+    Terminal(indicatif::ProgressBar),
+    Lines(velmap::progress::LineProgress),
+}
+
+/// Seconds between two progress lines when stderr is not a terminal.
+const LINE_EVERY_S: u64 = 10;
 
 impl Bar {
     pub fn new() -> Self {
+        use std::io::IsTerminal;
+        if !std::io::stderr().is_terminal() {
+            return Bar::Lines(velmap::progress::LineProgress::new(
+                std::time::Duration::from_secs(LINE_EVERY_S),
+            ));
+        }
         let bar = indicatif::ProgressBar::new(0);
         bar.set_style(
             indicatif::ProgressStyle::with_template(
@@ -96,21 +132,32 @@ impl Bar {
             .expect("valid template")
             .progress_chars("=> "),
         );
-        Self { bar }
+        Bar::Terminal(bar)
     }
 }
 
 impl Progress for Bar {
     fn stage(&self, name: &str, total: u64) {
-        self.bar.reset();
-        self.bar.set_length(total);
-        self.bar.set_position(0);
-        self.bar.set_message(name.to_string());
+        match self {
+            Bar::Terminal(bar) => {
+                bar.reset();
+                bar.set_length(total);
+                bar.set_position(0);
+                bar.set_message(name.to_string());
+            }
+            Bar::Lines(l) => l.stage(name, total),
+        }
     }
     fn inc(&self, n: u64) {
-        self.bar.inc(n);
+        match self {
+            Bar::Terminal(bar) => bar.inc(n),
+            Bar::Lines(l) => l.inc(n),
+        }
     }
     fn finish_stage(&self) {
-        self.bar.finish_and_clear();
+        match self {
+            Bar::Terminal(bar) => bar.finish_and_clear(),
+            Bar::Lines(l) => l.finish_stage(),
+        }
     }
 }

@@ -3,7 +3,7 @@
 //! default model, and compares both with the truth.
 
 use super::common::{Bar, MethodArgs};
-use super::fit::{nuts_progress, report_fit, SamplerArgs};
+use super::fit::{report_fit, SamplerArgs};
 use clap::Args;
 use std::path::PathBuf;
 use velmap::mock::output::{write_mock, TemplateSource, MOCK_FILES};
@@ -73,7 +73,7 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
     let t1 = std::time::Instant::now();
     let graph = velmap::technique::graph::build_graph(&mock.cube, &map, &sets, &bar)?;
     let t_graph = t1.elapsed().as_secs_f64();
-    let progress = nuts_progress(
+    let progress = velmap::global::nuts::progress_callback(
         &bar,
         fit_cfg.nuts.chains,
         fit_cfg.nuts.tune + fit_cfg.nuts.draws,

@@ -128,24 +128,6 @@ pub struct FitArgs {
     pub pa: Option<f64>,
 }
 
-/// The nuts progress bar: one bar over all chains' iterations.
-pub fn nuts_progress(
-    bar: &Bar,
-    chains: usize,
-    per_chain: u64,
-) -> impl Fn(velmap::global::nuts::ProgressUpdate) + Sync + '_ {
-    use velmap::progress::Progress;
-    bar.stage("sampling", chains as u64 * per_chain);
-    let done = std::sync::Mutex::new(vec![0u64; chains]);
-    move |u| {
-        let mut d = done.lock().expect("progress lock");
-        if u.chain < d.len() && u.done > d[u.chain] {
-            bar.inc(u.done - d[u.chain]);
-            d[u.chain] = u.done;
-        }
-    }
-}
-
 /// Print the end-of-fit report: timings, diagnostics and warnings.
 pub fn report_fit(fit: &FitResult) {
     let s = &fit.summary;
@@ -176,7 +158,11 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     out.check_free(FIT_OUTPUTS)?;
     let bar = Bar::new();
     let (graph, meta, nx, ny, pa) = load_graph(&args, &sets, &bar)?;
-    let progress = nuts_progress(&bar, cfg.nuts.chains, cfg.nuts.tune + cfg.nuts.draws);
+    let progress = velmap::global::nuts::progress_callback(
+        &bar,
+        cfg.nuts.chains,
+        cfg.nuts.tune + cfg.nuts.draws,
+    );
     let fit = velmap::global::fit(&graph, &spec, None, &cfg, Some(&progress))?;
     velmap::progress::Progress::finish_stage(&bar);
     let config_json = serde_json::json!({ "model": spec, "fit": cfg, "edges": sets }).to_string();
@@ -196,6 +182,25 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
         println!("wrote {}", f.display());
     }
     Ok(())
+}
+
+impl FitArgs {
+    /// The local map's settings for a cube input (the anchors technique).
+    pub fn map_config(&self) -> MapConfig {
+        MapConfig {
+            technique: Technique::Anchors,
+            smooth: self.method.smooth(),
+            pair: self.method.pair(),
+            redshift: self.method.z,
+            line_mask: !self.method.no_line_mask,
+            reference: self.reference,
+            anchors: AnchorConfig {
+                pa_deg: self.pa,
+                ..AnchorConfig::default()
+            },
+            ..MapConfig::default()
+        }
+    }
 }
 
 /// The graph to fit, with the header facts, grid size and PA of its source.
@@ -241,20 +246,7 @@ fn load_graph(
         ));
     }
     let cube = velmap::cube::read(input)?;
-    let map_cfg = MapConfig {
-        technique: Technique::Anchors,
-        smooth: args.method.smooth(),
-        pair: args.method.pair(),
-        redshift: args.method.z,
-        line_mask: !args.method.no_line_mask,
-        reference: args.reference,
-        anchors: AnchorConfig {
-            pa_deg: args.pa,
-            ..AnchorConfig::default()
-        },
-        ..MapConfig::default()
-    };
-    let map = velmap::technique::run_map(&cube, &map_cfg, bar)?;
+    let map = velmap::technique::run_map(&cube, &args.map_config(), bar)?;
     let graph = velmap::technique::graph::build_graph(&cube, &map, sets, bar)?;
     Ok((graph, cube.meta.clone(), cube.nx, cube.ny, map.pa_deg))
 }

@@ -3,6 +3,7 @@
 use super::common::MethodArgs;
 use clap::Args;
 use std::path::PathBuf;
+use velmap::smooth::SmoothConfig;
 use velmap::spectrum::lines::{LineMask, LineMaskConfig};
 use velmap::xcorr::{self, PairEstimate};
 use velmap::{Error, Result, Spectrum};
@@ -62,6 +63,42 @@ fn read_spec(arg: &str) -> Result<(Spectrum, Option<f64>, String)> {
     Ok((cube.spectrum(0), cube.meta.redshift, arg.to_string()))
 }
 
+impl PairArgs {
+    /// The smoother, estimator and line-mask settings these options describe (validated).
+    pub fn configs(&self) -> Result<(SmoothConfig, xcorr::PairConfig, LineMaskConfig)> {
+        self.method.validate()?;
+        let mask = LineMaskConfig {
+            gas_half_width_kms: self.line_half_width_kms,
+            telluric: self.telluric,
+            max_wave_aa: self.max_wave_aa,
+            ..Default::default()
+        };
+        let pair = xcorr::PairConfig {
+            n_bins: self.n_bins,
+            ..self.method.pair()
+        };
+        pair.validate()?;
+        Ok((self.method.smooth(), pair, mask))
+    }
+
+    /// The line mask and where its redshift came from (`None` with `--no-line-mask`): the
+    /// redshift is `--z`, else a file's (`za`, `zb`), else measured on A against the
+    /// bundled template.
+    pub fn line_mask(
+        &self,
+        a: &Spectrum,
+        za: Option<f64>,
+        zb: Option<f64>,
+    ) -> Result<(LineMask, Option<(f64, String)>)> {
+        if self.method.no_line_mask {
+            return Ok((LineMask::none(), None));
+        }
+        let (_, _, cfg) = self.configs()?;
+        let (z, src) = mask_redshift(self, a, za, zb)?;
+        Ok((LineMask::with_config(z, &cfg), Some((z, src))))
+    }
+}
+
 /// The redshift for the line mask: `--z`, else the file's, else measured on A against the
 /// bundled template.
 fn mask_redshift(
@@ -99,29 +136,12 @@ fn mask_redshift(
 }
 
 pub fn run(args: PairArgs) -> Result<()> {
-    args.method.validate()?;
+    let (smooth, pc, _) = args.configs()?;
     let (sa, za, la) = read_spec(&args.a)?;
     let (sb, zb, lb) = read_spec(&args.b)?;
-    let mask_cfg = LineMaskConfig {
-        gas_half_width_kms: args.line_half_width_kms,
-        telluric: args.telluric,
-        max_wave_aa: args.max_wave_aa,
-        ..Default::default()
-    };
-    let (mask, z_info) = if args.method.no_line_mask {
-        (LineMask::none(), None)
-    } else {
-        let (z, src) = mask_redshift(&args, &sa, za, zb)?;
-        (LineMask::with_config(z, &mask_cfg), Some((z, src)))
-    };
-    let smooth = args.method.smooth();
+    let (mask, z_info) = args.line_mask(&sa, za, zb)?;
     let pa = xcorr::prepare(&sa, &smooth, &mask).map_err(|e| Error::data(format!("{la}: {e}")))?;
     let pb = xcorr::prepare(&sb, &smooth, &mask).map_err(|e| Error::data(format!("{lb}: {e}")))?;
-    let pc = xcorr::PairConfig {
-        n_bins: args.n_bins,
-        ..args.method.pair()
-    };
-    pc.validate()?;
     let t0 = std::time::Instant::now();
     let e = xcorr::estimate_pair(&pa, &pb, &pc);
     let ms = t0.elapsed().as_secs_f64() * 1e3;

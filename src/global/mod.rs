@@ -154,6 +154,9 @@ pub struct Draws {
     pub hyper_names: Vec<String>,
     /// `hypers[(chain * n_draws + draw) * hyper_names.len() + h]`.
     pub hypers: Vec<f64>,
+    /// Per-draw sampler statistics (NUTS only; empty for Laplace draws): `(name, values)`
+    /// with the names of [`nuts::SAMPLE_STATS`], values `[chain * n_draws + draw]`.
+    pub sample_stats: Vec<(String, Vec<f64>)>,
 }
 
 /// Sampler facts.
@@ -316,7 +319,7 @@ pub fn fit(
     spec: &ModelSpec,
     init: Option<&[f64]>,
     cfg: &FitConfig,
-    progress: Option<&(dyn Fn(ProgressUpdate) + Sync)>,
+    progress: Option<&(dyn Fn(ProgressUpdate) -> std::ops::ControlFlow<()> + Sync)>,
 ) -> Result<FitResult> {
     let t_all = std::time::Instant::now();
     let mut timings = Timings::default();
@@ -460,6 +463,7 @@ pub fn fit(
                 velocities: vel,
                 hyper_names: slots.iter().map(|s| s.0.to_string()).collect(),
                 hypers: hyp,
+                sample_stats: Vec::new(),
             };
             (draws, None, hypers, lap.mode.clone())
         }
@@ -615,6 +619,11 @@ pub fn fit(
                 velocities: out.velocities,
                 hyper_names: out.hyper_names,
                 hypers: out.hypers,
+                sample_stats: nuts::SAMPLE_STATS
+                    .iter()
+                    .map(|n| n.to_string())
+                    .zip(out.sample_stats)
+                    .collect(),
             };
             timings.summaries_s += t2.elapsed().as_secs_f64();
             (draws, Some(ss), hypers, th)

@@ -9,6 +9,7 @@
 //! Chains run in parallel (rayon), each with its own generator seeded from (seed, chain), so
 //! the draws depend on the seed only, not on the number of threads.
 
+use std::ops::ControlFlow;
 use std::sync::Arc;
 
 use nuts_rs::{
@@ -114,6 +115,19 @@ pub struct ChainStats {
     pub mean_gradients_tune: f64,
 }
 
+/// The per-draw sampler statistics, with ArviZ's `sample_stats` names: `diverging` (1 if
+/// the trajectory diverged, else 0), `energy` (Hamiltonian at the draw), `tree_depth`,
+/// `step_size` (after adaptation), `n_steps` (leapfrog steps of the trajectory) and `lp`
+/// (log posterior density at the draw, up to a constant).
+pub const SAMPLE_STATS: [&str; 6] = [
+    "diverging",
+    "energy",
+    "tree_depth",
+    "step_size",
+    "n_steps",
+    "lp",
+];
+
 /// Raw output of the sampler: θ-space quantities already mapped to velocities.
 #[derive(Debug, Clone)]
 pub struct NutsOutput {
@@ -127,6 +141,9 @@ pub struct NutsOutput {
     pub chains: Vec<ChainStats>,
     /// Kept draws per chain.
     pub n_draws: usize,
+    /// Per-draw sampler statistics of the kept draws, `[chain][draw]` flattened, in the
+    /// order and with the names of [`SAMPLE_STATS`].
+    pub sample_stats: Vec<Vec<f64>>,
     /// Wall time of all chains (tuning and sampling), seconds.
     pub time_s: f64,
     /// Wall time of the kept draws only (max over chains of its sampling phase), seconds.
@@ -200,6 +217,29 @@ impl CpuLogpFunc for WhitenedLogp {
     }
 }
 
+/// The sampler's progress callback reporting to `progress`: one stage, `sampling`, over all
+/// chains' iterations (`chains * per_chain`), and a stop when `progress` is cancelled.
+pub fn progress_callback(
+    progress: &dyn crate::progress::Progress,
+    chains: usize,
+    per_chain: u64,
+) -> impl Fn(ProgressUpdate) -> ControlFlow<()> + Sync + '_ {
+    progress.stage("sampling", chains as u64 * per_chain);
+    let done = std::sync::Mutex::new(vec![0u64; chains]);
+    move |u| {
+        let mut d = done.lock().expect("progress lock");
+        if u.chain < d.len() && u.done > d[u.chain] {
+            progress.inc(u.done - d[u.chain]);
+            d[u.chain] = u.done;
+        }
+        if progress.cancelled() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
 /// A 64-bit mix (splitmix64) to derive per-chain seeds.
 pub fn mix_seed(seed: u64, stream: u64) -> u64 {
     let mut z = seed
@@ -217,7 +257,7 @@ pub fn sample(
     mode: &[f64],
     factor: &Arc<SparseFactor>,
     cfg: &NutsConfig,
-    progress: Option<&(dyn Fn(ProgressUpdate) + Sync)>,
+    progress: Option<&(dyn Fn(ProgressUpdate) -> ControlFlow<()> + Sync)>,
 ) -> Result<NutsOutput> {
     if cfg.chains == 0 || cfg.draws == 0 {
         return Err(Error::config("--chains and --draws must be at least 1"));
@@ -263,7 +303,8 @@ pub fn sample(
         Integrator::Leapfrog => KineticEnergyKind::Euclidean,
         Integrator::ExactNormal => KineticEnergyKind::ExactNormal,
     };
-    let run_chain = |c: usize| -> Result<(Vec<f64>, Vec<f64>, ChainStats, f64)> {
+    type ChainOut = (Vec<f64>, Vec<f64>, Vec<Vec<f64>>, ChainStats, f64);
+    let run_chain = |c: usize| -> Result<ChainOut> {
         let logp = WhitenedLogp {
             model: model.clone(),
             mode: mode.clone(),
@@ -293,6 +334,7 @@ pub fn sample(
         let mut vel = Vec::with_capacity(nd * m);
         let mut hyp = Vec::with_capacity(nd * nh);
         let mut energies = Vec::with_capacity(nd);
+        let mut per_draw: Vec<Vec<f64>> = vec![Vec::with_capacity(nd); SAMPLE_STATS.len()];
         let (mut div, mut depth_sum, mut depth_hits, mut grads, mut step) =
             (0u64, 0u64, 0u64, 0u64, f64::NAN);
         let mut grads_tune = 0u64;
@@ -321,6 +363,16 @@ pub fn sample(
                 grads += prog.num_gradients;
                 step = prog.step_size;
                 energies.push(stats.point.energy);
+                for (v, x) in per_draw.iter_mut().zip([
+                    f64::from(u8::from(prog.diverging)),
+                    stats.point.energy,
+                    stats.depth as f64,
+                    prog.step_size,
+                    prog.num_steps as f64,
+                    stats.point.logp,
+                ]) {
+                    v.push(x);
+                }
                 factor.unwhiten(&mode, &z, &mut theta, &mut work);
                 let xis = if model.eta_posthoc() {
                     for x in xi.iter_mut() {
@@ -335,13 +387,16 @@ pub fn sample(
                 hyp.extend(slots.iter().map(|(_, i, f)| f(theta[*i])));
             }
             if let Some(p) = progress {
-                p(ProgressUpdate {
+                let flow = p(ProgressUpdate {
                     chain: c,
                     done: it + 1,
                     total,
                     tuning,
                     divergences: div,
                 });
+                if flow.is_break() {
+                    return Err(Error::Interrupted);
+                }
             }
         }
         let ebfmi = {
@@ -367,20 +422,24 @@ pub fn sample(
         Ok((
             vel,
             hyp,
+            per_draw,
             st,
             t_sample.map_or(0.0, |t| t.elapsed().as_secs_f64()),
         ))
     };
-    let results: Vec<Result<(Vec<f64>, Vec<f64>, ChainStats, f64)>> =
-        (0..cfg.chains).into_par_iter().map(run_chain).collect();
+    let results: Vec<Result<ChainOut>> = (0..cfg.chains).into_par_iter().map(run_chain).collect();
     let mut velocities = Vec::with_capacity(cfg.chains * cfg.draws as usize * m);
     let mut hypers = Vec::new();
     let mut chains = Vec::new();
+    let mut sample_stats = vec![Vec::new(); SAMPLE_STATS.len()];
     let mut sampling_time_s: f64 = 0.0;
     for r in results {
-        let (v, h, s, t) = r?;
+        let (v, h, ps, s, t) = r?;
         velocities.extend(v);
         hypers.extend(h);
+        for (all, one) in sample_stats.iter_mut().zip(ps) {
+            all.extend(one);
+        }
         chains.push(s);
         sampling_time_s = sampling_time_s.max(t);
     }
@@ -390,6 +449,7 @@ pub fn sample(
         hyper_names,
         chains,
         n_draws: cfg.draws as usize,
+        sample_stats,
         time_s: t0.elapsed().as_secs_f64(),
         sampling_time_s,
     })

@@ -56,6 +56,23 @@ pub fn write_fit_outputs(
     geo: &FitGeometry,
     out: &mut OutputSet,
 ) -> Result<()> {
+    write_posterior(
+        &out.reserve("posterior.fits")?,
+        &posterior_images(graph, fit, geo),
+    )?;
+    write_draws(&out.reserve("draws.fits")?, &fit_draws(graph, fit, geo))?;
+    graph.write_csv(&out.reserve("edges.csv")?)?;
+    let p = out.reserve("fit_summary.json")?;
+    std::fs::write(&p, to_json(&fit.summary)?).map_err(|e| Error::output(&p, e.to_string()))?;
+    write_fit_figures(graph, fit, geo, out)
+}
+
+/// The posterior summary images of `fit` (the content of `posterior.fits`).
+pub fn posterior_images<'a>(
+    graph: &Graph,
+    fit: &FitResult,
+    geo: &FitGeometry<'a>,
+) -> PosteriorImages<'a> {
     let (nx, ny) = (geo.nx, geo.ny);
     let grid = |v: &[f64]| graph.node_grid(v, nx, ny);
     let ns = &fit.nodes;
@@ -99,7 +116,7 @@ pub fn write_fit_outputs(
     } else {
         "laplace"
     };
-    let images = PosteriorImages {
+    PosteriorImages {
         meta: geo.meta,
         nx,
         ny,
@@ -120,10 +137,14 @@ pub fn write_fit_outputs(
         hyper,
         config_json: geo.config_json.clone(),
         extra_primary: Vec::new(),
-    };
-    write_posterior(&out.reserve("posterior.fits")?, &images)?;
+    }
+}
 
-    // Draws, thinned.
+/// The posterior draws of `fit`, thinned by `geo.thin` (the content of `draws.fits`).
+pub fn fit_draws<'a>(graph: &Graph, fit: &FitResult, geo: &FitGeometry<'a>) -> Draws<'a> {
+    let s = &fit.summary;
+    let rx = graph.nodes[graph.reference].x as usize;
+    let ry = graph.nodes[graph.reference].y as usize;
     let d = &fit.draws;
     let thin = geo.thin.max(1);
     let kept: Vec<usize> = (0..d.n_draws).step_by(thin).collect();
@@ -138,7 +159,7 @@ pub fn write_fit_outputs(
             hyp.extend_from_slice(&d.hypers[row * nh..(row + 1) * nh]);
         }
     }
-    let draws = Draws {
+    Draws {
         meta: geo.meta,
         n_chains: d.n_chains,
         n_draws: kept.len(),
@@ -151,18 +172,22 @@ pub fn write_fit_outputs(
         hyper_names: d.hyper_names.clone(),
         hyper_units: d.hyper_names.iter().map(|n| units(n)).collect(),
         hyper: hyp,
-        sample_stats: Vec::new(),
+        sample_stats: d
+            .sample_stats
+            .iter()
+            .map(|(name, v)| {
+                let kept_v = (0..d.n_chains)
+                    .flat_map(|c| kept.iter().map(move |&k| v[c * d.n_draws + k]))
+                    .collect();
+                (name.clone(), kept_v)
+            })
+            .collect(),
         thin,
         ref_xy: (rx, ry),
         model: s.model.name.clone(),
         config_json: geo.config_json.clone(),
         extra_primary: Vec::new(),
-    };
-    write_draws(&out.reserve("draws.fits")?, &draws)?;
-    graph.write_csv(&out.reserve("edges.csv")?)?;
-    let p = out.reserve("fit_summary.json")?;
-    std::fs::write(&p, to_json(s)?).map_err(|e| Error::output(&p, e.to_string()))?;
-    write_fit_figures(graph, fit, geo, out)
+    }
 }
 
 /// The posterior figures: mean and sd maps, rotation-curve slices with 68% and 95%

@@ -86,6 +86,9 @@ pub fn build_graph(
     let prepared: Vec<(usize, Option<Prepared>)> = need
         .par_iter()
         .map(|&n| {
+            if progress.cancelled() {
+                return (n, None);
+            }
             let p = prepare(
                 &cube.spectrum(map.spaxels[n].index),
                 &map.config.smooth,
@@ -97,6 +100,7 @@ pub fn build_graph(
         })
         .collect();
     progress.finish_stage();
+    progress.check()?;
     let prepared: HashMap<usize, Prepared> = prepared
         .into_iter()
         .filter_map(|(n, p)| p.map(|p| (n, p)))
@@ -108,6 +112,7 @@ pub fn build_graph(
         .map(|&i| {
             let (a, b, kind) = wanted[i];
             let est = match (prepared.get(&a), prepared.get(&b)) {
+                _ if progress.cancelled() => crate::xcorr::combine(Vec::new(), &map.config.pair),
                 (Some(pa), Some(pb)) => estimate_pair(pa, pb, &map.config.pair),
                 _ => crate::xcorr::combine(Vec::new(), &map.config.pair),
             };
@@ -116,6 +121,7 @@ pub fn build_graph(
         })
         .collect();
     progress.finish_stage();
+    progress.check()?;
     let new: HashMap<usize, Edge> = new.into_iter().collect();
 
     let edges = wanted

@@ -287,6 +287,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             (anchors, preps, Some(pa))
         }
     };
+    progress.check()?;
     let anchors_s = t2.elapsed().as_secs_f64();
 
     // Patches and the spaxel pairs.
@@ -328,16 +329,20 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
                     PairKind::AnchorSpaxel,
                 )
             };
-            let est = match prep(node) {
-                Ok(p) => estimate_pair(a_prep, &p, &cfg.pair),
+            // Asked to stop: skip the work (the call returns Interrupted below).
+            let cancelled = progress.cancelled();
+            let est = match (!cancelled).then(|| prep(node)) {
+                None => crate::xcorr::combine(Vec::new(), &cfg.pair),
+                Some(Ok(p)) => estimate_pair(a_prep, &p, &cfg.pair),
                 // A spectrum too damaged to smooth gives an estimate with no bin.
-                Err(_) => crate::xcorr::combine(Vec::new(), &cfg.pair),
+                Some(Err(_)) => crate::xcorr::combine(Vec::new(), &cfg.pair),
             };
             progress.inc(1);
             (a_node, kind, est)
         })
         .collect();
     progress.finish_stage();
+    progress.check()?;
     let pairs_s = t3.elapsed().as_secs_f64();
 
     // Assemble the per-spaxel results.
