@@ -3,8 +3,8 @@
 use fitsio::FitsFile;
 use velmap::cube::{CubeMeta, HeaderValue};
 use velmap::output::maps::{
-    mask_names, write_draws, write_local_maps, write_posterior, Draws, HyperSummary,
-    LocalMapImages, PosteriorImages, DONOTUSE, NOTFIT, NOTSELECTED,
+    mask_names, write_draws, write_local_maps, write_posterior, DiscGeometry, Draws, HyperSummary,
+    LocalMapImages, PosteriorImages, DONOTUSE, FITFAILED, NOVALUE,
 };
 
 fn long_key(f: &mut FitsFile, key: &str) -> String {
@@ -57,9 +57,9 @@ fn local(meta: &CubeMeta) -> LocalMapImages<'_> {
     let mut vel: Vec<f64> = (0..n).map(|i| 10.0 * i as f64 - 50.0).collect();
     let mut mask = vec![0; n];
     vel[0] = f64::NAN;
-    mask[0] = NOTSELECTED;
+    mask[0] = NOVALUE;
     vel[11] = f64::NAN;
-    mask[11] = NOTFIT;
+    mask[11] = FITFAILED;
     vel[5] = 0.0; // the reference
     LocalMapImages {
         meta,
@@ -75,6 +75,13 @@ fn local(meta: &CubeMeta) -> LocalMapImages<'_> {
         nbins_pass: (0..n).map(|i| (i % 5) as i32 - 1).collect(),
         cmin: (0..n).map(|i| 0.5 + i as f64 * 0.25).collect(),
         patch: (0..n).map(|i| (i % 9) as i32).collect(),
+        binid: (0..n as i32)
+            .map(|i| if i == 0 { -1 } else { i - 1 })
+            .collect(),
+        disc: Some(DiscGeometry {
+            pa_deg: 90.0,
+            inclination_deg: 60.0,
+        }),
         ref_xy: (1, 1),
         ref_cz_kms: Some(8291.8),
         config_json: r#"{"technique": "anchors", "crit_scale": 1.0, "note": "Δv in km/s"}"#.into(),
@@ -106,16 +113,20 @@ fn local_maps_layout() {
     assert_eq!(cfg["technique"], "anchors");
     assert_eq!(cfg["note"], "Δv in km/s"); // non-ASCII survives as a JSON escape
 
-    let h = f.hdu("VEL").unwrap();
+    let h = f.hdu("STELLAR_VEL").unwrap();
     let vel: Vec<f64> = h.read_image(&mut f).unwrap();
     assert!(vel[0].is_nan() && vel[11].is_nan());
     assert_eq!(vel[7], 20.0); // (x=3, y=1) -> data[1, 3]
     assert_eq!(h.read_key::<String>(&mut f, "BUNIT").unwrap(), "km/s");
-    assert_eq!(h.read_key::<String>(&mut f, "ERRDATA").unwrap(), "VEL_IVAR");
+    assert_eq!(
+        h.read_key::<String>(&mut f, "ERRDATA").unwrap(),
+        "STELLAR_VEL_IVAR"
+    );
     assert_eq!(
         h.read_key::<String>(&mut f, "QUALDATA").unwrap(),
-        "VEL_MASK"
+        "STELLAR_VEL_MASK"
     );
+    assert_eq!(h.read_key::<String>(&mut f, "HDUCLASS").unwrap(), "SDSS");
     assert_eq!(h.read_key::<String>(&mut f, "HDUCLAS2").unwrap(), "DATA");
     assert_eq!(h.read_key::<String>(&mut f, "CTYPE1").unwrap(), "RA---TAN");
     assert_eq!(
@@ -127,20 +138,33 @@ fn local_maps_layout() {
     assert_eq!(h.read_key::<i64>(&mut f, "NAXIS1").unwrap(), NX as i64);
     assert_eq!(h.read_key::<i64>(&mut f, "NAXIS2").unwrap(), NY as i64);
 
-    let h = f.hdu("VEL_IVAR").unwrap();
+    let h = f.hdu("STELLAR_VEL_IVAR").unwrap();
     assert_eq!(h.read_key::<String>(&mut f, "HDUCLAS3").unwrap(), "INVMSE");
-    assert_eq!(h.read_key::<String>(&mut f, "SCIDATA").unwrap(), "VEL");
+    assert_eq!(
+        h.read_key::<String>(&mut f, "SCIDATA").unwrap(),
+        "STELLAR_VEL"
+    );
     assert_eq!(
         h.read_key::<String>(&mut f, "BUNIT").unwrap(),
         "(km/s)^{-2}"
     );
-    let h = f.hdu("VEL_MASK").unwrap();
+    let h = f.hdu("STELLAR_VEL_MASK").unwrap();
     assert_eq!(h.read_key::<String>(&mut f, "HDUCLAS2").unwrap(), "QUALITY");
-    assert_eq!(h.read_key::<String>(&mut f, "BIT2").unwrap(), "NOTFIT");
+    assert_eq!(
+        h.read_key::<String>(&mut f, "MASKNAME").unwrap(),
+        "MANGA_DAPPIXMASK"
+    );
+    // The DAP's numbers for the DAP's meanings.
+    assert_eq!(h.read_key::<String>(&mut f, "BIT0").unwrap(), "NOCOV");
+    assert_eq!(h.read_key::<String>(&mut f, "BIT4").unwrap(), "NOVALUE");
+    assert_eq!(h.read_key::<String>(&mut f, "BIT7").unwrap(), "FITFAILED");
+    assert_eq!(h.read_key::<String>(&mut f, "BIT8").unwrap(), "NEARBOUND");
+    assert_eq!(h.read_key::<String>(&mut f, "BIT30").unwrap(), "DONOTUSE");
+    assert!(h.read_key::<String>(&mut f, "BIT1").is_err());
     let mask: Vec<i32> = h.read_image(&mut f).unwrap();
-    assert_eq!(mask[0], NOTSELECTED | DONOTUSE);
-    assert_eq!(mask[11], NOTFIT | DONOTUSE);
-    assert_eq!(mask_names(mask[11]), vec!["NOTFIT", "DONOTUSE"]);
+    assert_eq!(mask[0], NOVALUE | DONOTUSE);
+    assert_eq!(mask[11], FITFAILED | DONOTUSE);
+    assert_eq!(mask_names(mask[11]), vec!["FITFAILED", "DONOTUSE"]);
     assert_eq!(mask.iter().filter(|&&m| m == 0).count(), NX * NY - 2);
 
     let h = f.hdu("NBINS_PASS").unwrap();
@@ -149,9 +173,31 @@ fn local_maps_layout() {
     assert_eq!(h.read_image::<Vec<i32>>(&mut f).unwrap(), m.patch);
     let h = f.hdu("CMIN").unwrap();
     assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap(), m.cmin);
-    let h = f.hdu("SNR").unwrap();
+    let h = f.hdu("SPX_SNR").unwrap();
     assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap(), m.snr);
-    assert_eq!(f.num_hdus().unwrap(), 8);
+    let h = f.hdu("BINID").unwrap();
+    assert_eq!(h.read_image::<Vec<i32>>(&mut f).unwrap(), m.binid);
+    // Sky offsets from the reference (1, 1): 0.5" spaxels, +x toward east = -pixel x.
+    let h = f.hdu("SPX_SKYCOO").unwrap();
+    assert_eq!(h.read_key::<i64>(&mut f, "NAXIS3").unwrap(), 2);
+    assert_eq!(h.read_key::<String>(&mut f, "C01").unwrap(), "On-sky X");
+    let sky: Vec<f64> = h.read_image(&mut f).unwrap();
+    let at = |c: usize, x: usize, y: usize| sky[c * NX * NY + y * NX + x];
+    assert!((at(0, 3, 1) - -1.0).abs() < 1e-9, "{}", at(0, 3, 1));
+    assert!((at(1, 1, 2) - 0.5).abs() < 1e-9 && at(0, 1, 1) == 0.0);
+    // PA 90 (major axis east-west), i = 60: 0.5" north is 1" in the disc, on the minor
+    // axis at PA - 90 = north (azimuth 90); 1" west is 1" on the major axis (azimuth 180).
+    let h = f.hdu("SPX_ELLCOO").unwrap();
+    let ell: Vec<f64> = h.read_image(&mut f).unwrap();
+    let (r, th) = (ell[2 * NX + 1], ell[NX * NY + 2 * NX + 1]);
+    assert!((r - 1.0).abs() < 1e-9, "R at (1, 2) = {r}");
+    assert!((th - 90.0).abs() < 1e-9, "theta at (1, 2) = {th}");
+    let (r, th) = (ell[NX + 3], ell[NX * NY + NX + 3]);
+    assert!(
+        (r - 1.0).abs() < 1e-9 && (th - 180.0).abs() < 1e-9,
+        "{r} {th}"
+    );
+    assert_eq!(f.num_hdus().unwrap(), 11);
     if let Some(d) = std::env::var_os("VELMAP_KEEP_FITS") {
         std::fs::copy(&p, std::path::Path::new(&d).join("maps_sample.fits")).unwrap();
     }
@@ -165,11 +211,14 @@ fn local_maps_refuse_inconsistent_input() {
     let mut m = local(&meta);
     m.vel_mask[11] = 0;
     let e = write_local_maps(&p, &m).unwrap_err().to_string();
-    assert!(e.contains("(3, 2)") && e.contains("VEL_MASK"), "{e}");
+    assert!(
+        e.contains("(3, 2)") && e.contains("STELLAR_VEL_MASK"),
+        "{e}"
+    );
     let mut m = local(&meta);
     m.snr.pop();
     let e = write_local_maps(&p, &m).unwrap_err().to_string();
-    assert!(e.contains("SNR") && e.contains("11"), "{e}");
+    assert!(e.contains("SPX_SNR") && e.contains("11"), "{e}");
     let mut m = local(&meta);
     m.config_json = "{not json".into();
     assert!(write_local_maps(&p, &m)
@@ -195,7 +244,7 @@ fn posterior_and_draws() {
         .collect();
     let shifted = |d: f64| mean.iter().map(|m| m + d).collect::<Vec<_>>();
     let mut mask = vec![0; n];
-    mask[0] = NOTSELECTED;
+    mask[0] = NOVALUE;
     let post = PosteriorImages {
         meta: &meta,
         nx: NX,
@@ -215,6 +264,7 @@ fn posterior_and_draws() {
         vel_mean: mean.clone(),
         vel_mask: mask,
         ref_xy: (1, 1),
+        ref_cz_kms: Some(8291.8),
         model: "robust".into(),
         method: "nuts".into(),
         hyper: vec![HyperSummary {
@@ -238,18 +288,35 @@ fn posterior_and_draws() {
     write_posterior(&p, &post).unwrap();
     let mut f = FitsFile::open(&p).unwrap();
     for name in [
-        "VEL_MEAN", "VEL_IVAR", "VEL_MASK", "VEL_SD", "VEL_Q025", "VEL_Q160", "VEL_Q500",
-        "VEL_Q840", "VEL_Q975", "RHAT", "ESS_BULK", "ESS_TAIL", "HYPER",
+        "STELLAR_VEL",
+        "STELLAR_VEL_IVAR",
+        "STELLAR_VEL_MASK",
+        "STELLAR_VEL_SD",
+        "STELLAR_VEL_Q025",
+        "STELLAR_VEL_Q160",
+        "STELLAR_VEL_Q500",
+        "STELLAR_VEL_Q840",
+        "STELLAR_VEL_Q975",
+        "RHAT",
+        "ESS_BULK",
+        "ESS_TAIL",
+        "HYPER",
     ] {
         assert!(f.hdu(name).is_ok(), "{name} missing");
     }
-    let h = f.hdu("VEL_MEAN").unwrap();
-    assert_eq!(h.read_key::<String>(&mut f, "ERRDATA").unwrap(), "VEL_IVAR");
-    let h = f.hdu("VEL_IVAR").unwrap();
-    assert_eq!(h.read_key::<String>(&mut f, "SCIDATA").unwrap(), "VEL_MEAN");
+    let h = f.hdu("STELLAR_VEL").unwrap();
+    assert_eq!(
+        h.read_key::<String>(&mut f, "ERRDATA").unwrap(),
+        "STELLAR_VEL_IVAR"
+    );
+    let h = f.hdu("STELLAR_VEL_IVAR").unwrap();
+    assert_eq!(
+        h.read_key::<String>(&mut f, "SCIDATA").unwrap(),
+        "STELLAR_VEL"
+    );
     let iv: Vec<f64> = h.read_image(&mut f).unwrap();
     assert_eq!((iv[0], iv[1]), (0.0, 0.25));
-    let h = f.hdu("VEL_Q975").unwrap();
+    let h = f.hdu("STELLAR_VEL_Q975").unwrap();
     assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap()[3], 3.0 + 3.92);
     let h = f.hdu("HYPER").unwrap();
     assert_eq!(
@@ -259,6 +326,7 @@ fn posterior_and_draws() {
     assert_eq!(h.read_col::<f64>(&mut f, "Q975").unwrap(), vec![5.5]);
     let ph = f.primary_hdu().unwrap();
     assert_eq!(ph.read_key::<String>(&mut f, "MODEL").unwrap(), "robust");
+    assert_eq!(ph.read_key::<f64>(&mut f, "REFCZ").unwrap(), 8291.8);
 
     // Draws: value (c, d, k) = 1000 c + 10 d + k.
     let (nc, ndr) = (2usize, 3usize);
@@ -290,6 +358,7 @@ fn posterior_and_draws() {
         ],
         thin: 1,
         ref_xy: (1, 1),
+        ref_cz_kms: None,
         model: "robust".into(),
         config_json: "{}".into(),
         extra_primary: vec![],

@@ -76,7 +76,6 @@ fn parse<A: Args + FromArgMatches>(command: &str, argv: Vec<String>) -> PyResult
     let mut words: Vec<String> = positional(command)?.iter().map(|s| s.to_string()).collect();
     words.extend(argv);
     let m = <Only<A> as CommandFactory>::command()
-        .name(format!("velmap.{command}"))
         .try_get_matches_from(words)
         .map_err(|e| {
             // clap's first line is the sentence ("error: unexpected argument '--x' found").
@@ -183,8 +182,14 @@ fn run<T: Send>(
             let _ = tx.send(r);
         });
         let mut last = (String::new(), u64::MAX);
+        let rx = Mutex::new(rx);
         loop {
-            match py.detach(|| rx.recv_timeout(Duration::from_millis(100))) {
+            let got = py.detach(|| {
+                rx.lock()
+                    .expect("result channel")
+                    .recv_timeout(Duration::from_millis(100))
+            });
+            match got {
                 Ok(r) => break r,
                 Err(mpsc::RecvTimeoutError::Disconnected) => {
                     break Err(velmap::Error::data("the velmap worker thread stopped"))
@@ -553,6 +558,7 @@ struct FitData {
     pa_deg: Option<f64>,
     config_json: String,
     thin: usize,
+    ref_cz_kms: Option<f64>,
 }
 
 impl FitData {
@@ -564,6 +570,7 @@ impl FitData {
             pa_deg: self.pa_deg,
             config_json: self.config_json.clone(),
             thin: self.thin,
+            ref_cz_kms: self.ref_cz_kms,
         }
     }
 }
@@ -714,6 +721,7 @@ fn fit(
         pa_deg: map.pa_deg,
         config_json,
         thin: args.sampler.thin.max(1),
+        ref_cz_kms: map.redshift.map(|z| z * velmap::consts::C_KMS),
     })
 }
 

@@ -88,6 +88,7 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
         pa_deg: map.pa_deg,
         config_json,
         thin: args.sampler.thin,
+        ref_cz_kms: map.redshift.map(|z| z * velmap::consts::C_KMS),
     };
     write_fit_outputs(&graph, &fit, &geo, &mut out_fit)?;
     out_mock.commit()?;

@@ -157,7 +157,7 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     let out = OutputSet::new(&args.out, args.force)?;
     out.check_free(FIT_OUTPUTS)?;
     let bar = Bar::new();
-    let (graph, meta, nx, ny, pa) = load_graph(&args, &sets, &bar)?;
+    let (graph, meta, nx, ny, pa, z) = load_graph(&args, &sets, &bar)?;
     let progress = velmap::global::nuts::progress_callback(
         &bar,
         cfg.nuts.chains,
@@ -173,6 +173,7 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
         pa_deg: pa,
         config_json,
         thin: args.sampler.thin,
+        ref_cz_kms: z.map(|z| z * velmap::consts::C_KMS),
     };
     let mut out = out;
     write_fit_outputs(&graph, &fit, &geo, &mut out)?;
@@ -203,12 +204,11 @@ impl FitArgs {
     }
 }
 
-/// The graph to fit, with the header facts, grid size and PA of its source.
-fn load_graph(
-    args: &FitArgs,
-    sets: &EdgeSetConfig,
-    bar: &Bar,
-) -> velmap::Result<(Graph, CubeMeta, usize, usize, Option<f64>)> {
+/// A graph with the header facts, grid size, PA and redshift of its source.
+type GraphSource = (Graph, CubeMeta, usize, usize, Option<f64>, Option<f64>);
+
+/// The graph to fit, with the header facts, grid size, PA and redshift of its source.
+fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result<GraphSource> {
     let input = &args.input;
     if input.is_dir() {
         let pairs = input.join("pairs.csv");
@@ -217,8 +217,8 @@ fn load_graph(
             return Err(Error::input(input, "is a directory without pairs.csv and summary.json: give a `velmap map` output directory, a cube or an edge CSV file"));
         }
         let graph = Graph::read_pairs_csv(&pairs)?;
-        let (meta, nx, ny, pa) = read_map_summary(&summary)?;
-        return Ok((graph, meta, nx, ny, pa));
+        let (meta, nx, ny, pa, z) = read_map_summary(&summary)?;
+        return Ok((graph, meta, nx, ny, pa, z));
     }
     if input.extension().is_some_and(|e| e == "csv") {
         let graph = Graph::read_csv(input)?;
@@ -243,16 +243,26 @@ fn load_graph(
             nx,
             ny,
             None,
+            None,
         ));
     }
     let cube = velmap::cube::read(input)?;
     let map = velmap::technique::run_map(&cube, &args.map_config(), bar)?;
     let graph = velmap::technique::graph::build_graph(&cube, &map, sets, bar)?;
-    Ok((graph, cube.meta.clone(), cube.nx, cube.ny, map.pa_deg))
+    Ok((
+        graph,
+        cube.meta.clone(),
+        cube.nx,
+        cube.ny,
+        map.pa_deg,
+        map.redshift,
+    ))
 }
 
-/// Grid size, header facts and PA from a map directory's `summary.json`.
-fn read_map_summary(path: &Path) -> velmap::Result<(CubeMeta, usize, usize, Option<f64>)> {
+/// Grid size, header facts, PA and redshift from a map directory's `summary.json`.
+fn read_map_summary(
+    path: &Path,
+) -> velmap::Result<(CubeMeta, usize, usize, Option<f64>, Option<f64>)> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
     let v: serde_json::Value = serde_json::from_str(&text)
@@ -271,5 +281,6 @@ fn read_map_summary(path: &Path) -> velmap::Result<(CubeMeta, usize, usize, Opti
         .transpose()
         .map_err(|e| Error::input(path, format!("has an unreadable 'input' section: {e}")))?
         .unwrap_or_default();
-    Ok((meta, nx, ny, v.get("pa_deg").and_then(|x| x.as_f64())))
+    let f = |k: &str| v.get(k).and_then(|x| x.as_f64());
+    Ok((meta, nx, ny, f("pa_deg"), f("redshift")))
 }

@@ -65,6 +65,12 @@ pub struct CubeMeta {
     /// order; empty when the file gives none.
     #[serde(default)]
     pub spaxel_redshift: Vec<f64>,
+    /// The keyword cards of the file's primary header `(key, value, comment)` in order,
+    /// without the structural ones (SIMPLE, BITPIX, NAXISn, EXTEND, checksums); copied into
+    /// the primary header of the map products (the DAP copies the DRP's). Not kept in the
+    /// JSON summaries.
+    #[serde(skip)]
+    pub primary_header: Vec<(String, HeaderValue, String)>,
 }
 
 /// A header card value kept for copying into outputs.

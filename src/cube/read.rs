@@ -642,6 +642,22 @@ fn header_value(v: &Value) -> Option<HeaderValue> {
     }
 }
 
+/// The keyword cards of a primary header, without the structural ones.
+fn primary_keywords(h: &Hdu) -> Vec<(String, HeaderValue, String)> {
+    const STRUCTURAL: &[&str] = &[
+        "SIMPLE", "BITPIX", "EXTEND", "BSCALE", "BZERO", "CHECKSUM", "DATASUM", "END",
+    ];
+    h.cards
+        .iter()
+        .filter(|c| !c.key.is_empty() && !STRUCTURAL.contains(&c.key.as_str()))
+        .filter(|c| !c.key.starts_with("NAXIS"))
+        .filter_map(|c| {
+            let v = c.value.as_ref().and_then(header_value)?;
+            Some((c.key.clone(), v, c.comment.clone()))
+        })
+        .collect()
+}
+
 /// Spatial WCS keywords copied from the flux HDU.
 const SPATIAL_WCS_KEYS: &[&str] = &[
     "WCSAXES", "CTYPE1", "CTYPE2", "CUNIT1", "CUNIT2", "CRPIX1", "CRPIX2", "CRVAL1", "CRVAL2",
@@ -813,6 +829,7 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
     }
     let mut meta = CubeMeta::default();
     identity(&mut meta, &[&primary, &fhdu]);
+    meta.primary_header = primary_keywords(&primary);
     meta.bunit = fhdu
         .get_str("BUNIT")
         .or_else(|| primary.get_str("BUNIT"))

@@ -6,7 +6,8 @@ use crate::cube::select::RejectReason;
 use crate::cube::CubeMeta;
 use crate::output::images::Card;
 use crate::output::maps::{
-    write_local_maps, LocalMapImages, DISCONNECTED, NEARBOUND, NOCOV, NOTFIT, NOTSELECTED,
+    write_local_maps, DiscGeometry, LocalMapImages, DISCONNECTED, FITFAILED, NEARBOUND, NOCOV,
+    NOVALUE,
 };
 use crate::output::summary::{map_summary, to_json};
 use crate::output::OutputSet;
@@ -26,16 +27,18 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
     let mut nbp = vec![-1; n];
     let mut cmin = vec![f64::NAN; n];
     let mut patch = vec![-1; n];
+    let mut binid = vec![-1; n];
     for r in &map.selection.rejections {
         mask[r.index] = if r.reason == RejectReason::NoGoodPixels {
             NOCOV
         } else {
-            NOTSELECTED
+            NOVALUE
         };
         snr[r.index] = r.snr.unwrap_or(f64::NAN);
     }
-    for s in &map.spaxels {
+    for (k, s) in map.spaxels.iter().enumerate() {
         let i = s.index;
+        binid[i] = k as i32;
         snr[i] = s.snr;
         nbp[i] = s.n_bins_pass as i32;
         cmin[i] = if s.c_min.is_finite() {
@@ -53,7 +56,7 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
             };
             mask[i] = 0;
         } else {
-            let mut m = NOTFIT;
+            let mut m = FITFAILED;
             if s.at_edge {
                 m |= NEARBOUND;
             }
@@ -77,6 +80,11 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
         nbins_pass: nbp,
         cmin,
         patch,
+        binid,
+        disc: map.moments.as_ref().map(|m| DiscGeometry {
+            pa_deg: map.pa_deg.unwrap_or(m.pa_deg),
+            inclination_deg: m.axis_ratio.clamp(0.0, 1.0).acos().to_degrees(),
+        }),
         ref_xy: (r.x, r.y),
         ref_cz_kms: map.redshift.map(|z| z * C_KMS),
         config_json,

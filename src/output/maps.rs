@@ -20,8 +20,25 @@
 //!   (and inverse variance 0) so that an unmasked use cannot mistake it for 0 km/s; its
 //!   mask is non-zero as well.
 //!
-//! The mask bits of `VEL_MASK` are [`VEL_MASK_BITS`]; 0 means good, and the writer sets
-//! [`DONOTUSE`] (bit 30, as in the DAP) on every spaxel with any other bit set.
+//! - Every extension has `HDUCLASS = 'SDSS'`; the velocity is `STELLAR_VEL` (with
+//!   `STELLAR_VEL_IVAR`, `STELLAR_VEL_MASK`) and the S/N `SPX_SNR`, as in the DAP, so code
+//!   written for DAP MAPS files (`hdu['STELLAR_VEL'].data`) reads velmap's.
+//! - The primary header also carries the input cube's primary header (the DRP's, for a
+//!   MaNGA cube), after velmap's own cards, and `REFCZ` (c z of the reference spaxel, km/s)
+//!   in every velocity product when the redshift is known.
+//!
+//! The mask bits of `STELLAR_VEL_MASK` are [`VEL_MASK_BITS`], named in the `BITn` cards,
+//! with `MASKNAME = 'MANGA_DAPPIXMASK'`: a bit that exists in the DAP's MANGA_DAPPIXMASK
+//! (NOCOV 0, NOVALUE 4, FITFAILED 7, NEARBOUND 8, DONOTUSE 30) has the DAP's number and
+//! meaning; velmap's own (DISCONNECTED 16, UNCONVERGED 17) use numbers the DAP leaves
+//! undefined. 0 means good, and the writer sets [`DONOTUSE`] on every spaxel with any other
+//! bit set.
+//!
+//! Velocities are relative to the reference spaxel, in the DAP's convention: a spaxel at
+//! redshift z has `V = c ((1 + z) / (1 + z_ref) − 1)` with `c z_ref = REFCZ`. So its c z
+//! is exactly `REFCZ + V + REFCZ · V / c` (not `REFCZ + V`), and its velocity relative to
+//! another systemic redshift z_sys (the DAP's `SCINPVEL`-based frame) is
+//! `c ((1 + z_ref)(1 + V / c) / (1 + z_sys) − 1)`; [`velocity_in_frame`] computes it.
 
 use crate::cube::CubeMeta;
 use crate::error::{Error, Result};
@@ -43,17 +60,21 @@ pub struct MaskBit {
 
 /// No spectrum: outside the IFU footprint, or every pixel flagged (DRP `DONOTUSE`).
 pub const NOCOV: i32 = 1 << 0;
-/// Has a spectrum but was not selected (S/N below the threshold, too few good pixels, ...).
-pub const NOTSELECTED: i32 = 1 << 1;
-/// Selected, but its pair estimate did not fit (fewer than two of the four bins passed).
-pub const NOTFIT: i32 = 1 << 2;
-/// The cross-correlation peak was at the edge of the search range (no value reported).
-pub const NEARBOUND: i32 = 1 << 3;
+/// Has a spectrum but was not selected (S/N below the threshold, too few good pixels, ...):
+/// the DAP's NOVALUE (bit 4, "did not meet selection criteria").
+pub const NOVALUE: i32 = 1 << 4;
+/// Selected, but its pair estimate did not fit (fewer than two of the four bins passed):
+/// the DAP's FITFAILED (bit 7).
+pub const FITFAILED: i32 = 1 << 7;
+/// The cross-correlation peak was at the edge of the search range (no value reported):
+/// the DAP's NEARBOUND (bit 8).
+pub const NEARBOUND: i32 = 1 << 8;
 /// Not linked to the reference spaxel: its anchor failed, or (global fit) its node is not
-/// in the reference's connected component of the edge graph.
-pub const DISCONNECTED: i32 = 1 << 4;
-/// (Posterior) the chains did not mix for this spaxel: R-hat > 1.01 or ESS < 400.
-pub const UNCONVERGED: i32 = 1 << 5;
+/// in the reference's connected component of the edge graph (velmap's own, bit 16).
+pub const DISCONNECTED: i32 = 1 << 16;
+/// (Posterior) the chains did not mix for this spaxel: R-hat > 1.01 or ESS < 400
+/// (velmap's own, bit 17).
+pub const UNCONVERGED: i32 = 1 << 17;
 /// Do not use this value (set with any other bit, as the DAP's bit 30).
 pub const DONOTUSE: i32 = 1 << 30;
 
@@ -65,27 +86,27 @@ pub const VEL_MASK_BITS: &[MaskBit] = &[
         description: "no spectrum: outside the footprint or all pixels flagged",
     },
     MaskBit {
-        bit: 1,
-        name: "NOTSELECTED",
+        bit: 4,
+        name: "NOVALUE",
         description: "not selected (low S/N or too few good pixels)",
     },
     MaskBit {
-        bit: 2,
-        name: "NOTFIT",
+        bit: 7,
+        name: "FITFAILED",
         description: "pair estimate not fit (fewer than two bins passed)",
     },
     MaskBit {
-        bit: 3,
+        bit: 8,
         name: "NEARBOUND",
         description: "correlation peak at the edge of the search range",
     },
     MaskBit {
-        bit: 4,
+        bit: 16,
         name: "DISCONNECTED",
         description: "not linked to the reference spaxel",
     },
     MaskBit {
-        bit: 5,
+        bit: 17,
         name: "UNCONVERGED",
         description: "posterior: R-hat > 1.01 or ESS < 400",
     },
@@ -95,6 +116,18 @@ pub const VEL_MASK_BITS: &[MaskBit] = &[
         description: "do not use (set with any other bit)",
     },
 ];
+
+/// The `MASKNAME` of every mask image: the bit numbers follow the DAP's pixel mask.
+pub const MASKNAME: &str = "MANGA_DAPPIXMASK";
+
+/// The velocity of a spaxel relative to the systemic redshift `z_sys`, km/s, from its
+/// velocity `v_kms` relative to the reference spaxel at redshift `z_ref` (`REFCZ / c`):
+/// `c ((1 + z_ref)(1 + v / c) / (1 + z_sys) − 1)`, exact (relativistic addition of the
+/// redshifts, the DAP's convention for velocities relative to a systemic redshift).
+pub fn velocity_in_frame(v_kms: f64, z_ref: f64, z_sys: f64) -> f64 {
+    use crate::consts::C_KMS;
+    C_KMS * ((1.0 + z_ref) * (1.0 + v_kms / C_KMS) / (1.0 + z_sys) - 1.0)
+}
 
 /// The names of the bits set in `mask`, in bit order (e.g. for a summary or a legend).
 pub fn mask_names(mask: i32) -> Vec<&'static str> {
@@ -130,15 +163,31 @@ pub struct LocalMapImages<'a> {
     /// Patch (index of the anchor the spaxel was measured against, 0-based); -1 = none
     /// (the reference spaxel, the anchors' own pairs with the centre, and unselected spaxels).
     pub patch: Vec<i32>,
+    /// `BINID`: the DAP's bin index, here one bin per used spaxel (its index among the
+    /// selected spaxels, 0-based); -1 = not used.
+    pub binid: Vec<i32>,
+    /// Projected disc geometry for `SPX_ELLCOO` (centre = the reference spaxel); `None`
+    /// when not measured (then `SPX_ELLCOO` is not written).
+    pub disc: Option<DiscGeometry>,
     /// The reference spaxel `(x, y)`, zero-based; its velocity is 0 by definition.
     pub ref_xy: (usize, usize),
-    /// c·z of the reference spaxel, km/s, when measured or given (`REFCZ`); adding it to
-    /// `VEL` gives an absolute (approximately systemic-frame) scale.
+    /// c·z of the reference spaxel, km/s, when measured or given (`REFCZ`); see the module
+    /// docs for the exact conversion of `STELLAR_VEL` to c z.
     pub ref_cz_kms: Option<f64>,
     /// The run's full configuration as a JSON document (written as `VMCONFIG`).
     pub config_json: String,
     /// Further primary-header cards (e.g. `TECHNIQ`, `SMOOTH`, timings).
     pub extra_primary: Vec<Card>,
+}
+
+/// The projected geometry of a thin disc, for elliptical coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DiscGeometry {
+    /// Position angle of the major axis, degrees east of north.
+    pub pa_deg: f64,
+    /// Inclination, degrees (0 = face on), from the white-light axis ratio b/a:
+    /// cos i = b/a (infinitely thin disc).
+    pub inclination_deg: f64,
 }
 
 /// One hyperparameter's posterior summary (a row of the `HYPER` table of `posterior.fits`).
@@ -190,6 +239,8 @@ pub struct PosteriorImages<'a> {
     pub vel_mask: Vec<i32>,
     /// The reference spaxel `(x, y)` (gauge v_ref = 0).
     pub ref_xy: (usize, usize),
+    /// c·z of the reference spaxel, km/s (`REFCZ`), when known.
+    pub ref_cz_kms: Option<f64>,
     /// Model name (`MODEL` card), e.g. `robust`.
     pub model: String,
     /// `nuts` or `laplace` (`METHOD` card).
@@ -225,6 +276,8 @@ pub struct Draws<'a> {
     pub thin: usize,
     /// The reference spaxel `(x, y)`.
     pub ref_xy: (usize, usize),
+    /// c·z of the reference spaxel, km/s (`REFCZ`), when known.
+    pub ref_cz_kms: Option<f64>,
     pub model: String,
     pub config_json: String,
     pub extra_primary: Vec<Card>,
@@ -277,6 +330,7 @@ fn primary_cards(
     meta: &CubeMeta,
     product: &str,
     ref_xy: (usize, usize),
+    ref_cz_kms: Option<f64>,
     config_json: &str,
 ) -> Result<Vec<Card>> {
     let mut c = vec![
@@ -317,11 +371,30 @@ fn primary_cards(
         "REFERENCE",
         "velocities relative to the reference spaxel",
     ));
+    if let Some(cz) = ref_cz_kms {
+        c.push(Card::float(
+            "REFCZ",
+            cz,
+            "c z of the reference spaxel [km/s]",
+        ));
+        c.push(Card::comment(
+            "c z of a spaxel = REFCZ + V + REFCZ * V / c (V = STELLAR_VEL)",
+        ));
+    }
     c.push(Card::str(
         "VMCONFIG",
         ascii_json(config_json)?,
         "run configuration (JSON)",
     ));
+    // The input's primary header (the DRP's), less what velmap wrote above.
+    if !meta.primary_header.is_empty() {
+        c.push(Card::comment("primary header of the input cube follows"));
+    }
+    for (key, value, comment) in &meta.primary_header {
+        if !c.iter().any(|k| &k.key == key) && key != "COMMENT" && key != "HISTORY" {
+            c.push(Card::new(key.clone(), value.clone(), ascii_lossy(comment)));
+        }
+    }
     Ok(c)
 }
 
@@ -356,6 +429,7 @@ fn finalise_mask(mask: &[i32], vel: &[f64], nx: usize) -> Result<Vec<i32>> {
 fn image_cards(unit: &str, class2: &str, wcs: &[Card]) -> Vec<Card> {
     let mut c = vec![
         Card::str("BUNIT", unit, "unit"),
+        Card::str("HDUCLASS", "SDSS", "SDSS format class"),
         Card::str("HDUCLAS1", "IMAGE", ""),
         Card::str("HDUCLAS2", class2, ""),
     ];
@@ -380,6 +454,109 @@ fn single(
         data,
         cards,
     })
+}
+
+/// A multi-channel map `[channel, y, x]` with the DAP's channel cards `Cnn` (name) and
+/// `Unn` (unit).
+fn channels(
+    name: &str,
+    chans: &[(&str, &str)],
+    nx: usize,
+    ny: usize,
+    data: &[&Vec<f64>],
+    wcs: &[Card],
+    desc: &str,
+) -> Hdu {
+    let mut cards = image_cards("", "DATA", wcs);
+    cards.insert(0, Card::comment(desc));
+    for (k, (c, u)) in chans.iter().enumerate() {
+        cards.push(Card::str(format!("C{:02}", k + 1), *c, "channel name"));
+        cards.push(Card::str(format!("U{:02}", k + 1), *u, "channel unit"));
+    }
+    Hdu::Image(ImageHdu {
+        name: name.into(),
+        shape: vec![chans.len(), ny, nx],
+        data: ImageData::F64(data.iter().flat_map(|v| v.iter().copied()).collect()),
+        cards,
+    })
+}
+
+/// The linear part of the spatial WCS: degrees on the sky per pixel step, as the matrix
+/// `[[dξ/dx, dξ/dy], [dη/dx, dη/dy]]` (ξ toward +RA, η toward +DEC); from `CDi_j`, else
+/// `PCi_j × CDELTi`, else `CDELTi`. `None` without a celestial (RA/DEC) WCS.
+fn pixel_to_sky(meta: &CubeMeta) -> Option<[[f64; 2]; 2]> {
+    use crate::cube::HeaderValue;
+    let get = |k: &str| {
+        meta.spatial_wcs
+            .iter()
+            .find(|(key, _)| key == k)
+            .and_then(|(_, v)| match v {
+                HeaderValue::Float(f) => Some(*f),
+                HeaderValue::Int(i) => Some(*i as f64),
+                HeaderValue::Str(_) => None,
+            })
+    };
+    let ctype1 = meta.spatial_wcs.iter().find(|(k, _)| k == "CTYPE1");
+    let celestial = matches!(ctype1, Some((_, HeaderValue::Str(s))) if s.starts_with("RA"));
+    if !celestial {
+        return None;
+    }
+    let cd = |i: usize, j: usize| get(&format!("CD{i}_{j}"));
+    let m = if cd(1, 1).is_some() || cd(2, 2).is_some() {
+        [
+            [cd(1, 1).unwrap_or(0.0), cd(1, 2).unwrap_or(0.0)],
+            [cd(2, 1).unwrap_or(0.0), cd(2, 2).unwrap_or(0.0)],
+        ]
+    } else {
+        let (d1, d2) = (get("CDELT1")?, get("CDELT2")?);
+        let pc =
+            |i: usize, j: usize| get(&format!("PC{i}_{j}")).unwrap_or(f64::from(u8::from(i == j)));
+        [
+            [d1 * pc(1, 1), d1 * pc(1, 2)],
+            [d2 * pc(2, 1), d2 * pc(2, 2)],
+        ]
+    };
+    (m.iter().flatten().all(|v| v.is_finite()) && m[0][0] * m[1][1] - m[0][1] * m[1][0] != 0.0)
+        .then_some(m)
+}
+
+/// Sky-right offsets (east, north) of every spaxel from `centre`, arcsec, `[y * nx + x]`
+/// (the tangent-plane offsets of the WCS's linear part: exact to ~1e-8 over an IFU's 30″).
+pub fn sky_offsets(
+    meta: &CubeMeta,
+    nx: usize,
+    ny: usize,
+    centre: (usize, usize),
+) -> Option<(Vec<f64>, Vec<f64>)> {
+    let m = pixel_to_sky(meta)?;
+    let (mut e, mut n) = (Vec::with_capacity(nx * ny), Vec::with_capacity(nx * ny));
+    for y in 0..ny {
+        for x in 0..nx {
+            let (dx, dy) = (x as f64 - centre.0 as f64, y as f64 - centre.1 as f64);
+            e.push(3600.0 * (m[0][0] * dx + m[0][1] * dy));
+            n.push(3600.0 * (m[1][0] * dx + m[1][1] * dy));
+        }
+    }
+    Some((e, n))
+}
+
+/// In-disc radius (the offsets' unit) and azimuth (degrees in [0, 360), 0 along the major
+/// axis at PA, 90 on the minor axis at PA − 90°: counter-clockwise on the sky with east to
+/// the left) of sky offsets
+/// `(east, north)` in the disc `g`: with the major-axis unit vector (sin PA, cos PA),
+/// u = e sin PA + n cos PA along it, w = −e cos PA + n sin PA across it, and
+/// R = √(u² + (w / cos i)²), θ = atan2(w / cos i, u).
+pub fn elliptical(east: &[f64], north: &[f64], g: DiscGeometry) -> (Vec<f64>, Vec<f64>) {
+    let (s, c) = g.pa_deg.to_radians().sin_cos();
+    let cosi = g.inclination_deg.to_radians().cos().max(1e-6);
+    east.iter()
+        .zip(north)
+        .map(|(&e, &n)| {
+            let u = e * s + n * c;
+            let w = (-e * c + n * s) / cosi;
+            (u.hypot(w), w.atan2(u).to_degrees().rem_euclid(360.0))
+        })
+        .unzip()
 }
 
 /// The values of a DAP triplet: data, inverse variance, finalised mask.
@@ -414,6 +591,7 @@ fn triplet(t: Triplet, shape: &[usize], wcs: &[Card]) -> Vec<Hdu> {
     ic.push(Card::str("QUALDATA", mkn.clone(), "mask HDU"));
     let mut mc = image_cards("", "QUALITY", wcs);
     mc.push(Card::str("HDUCLAS3", "FLAG32BIT", "bit mask, 0 = good"));
+    mc.push(Card::str("MASKNAME", MASKNAME, "bit numbers as the DAP's"));
     mc.push(Card::str("SCIDATA", name, "data HDU"));
     mc.push(Card::str("ERRDATA", ivn.clone(), "inverse variance HDU"));
     for b in VEL_MASK_BITS {
@@ -448,10 +626,11 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     if n == 0 {
         return Err(Error::data("the map has no spaxel"));
     }
-    check_len("VEL", m.vel_kms.len(), n)?;
-    check_len("VEL_IVAR", m.vel_ivar.len(), n)?;
-    check_len("VEL_MASK", m.vel_mask.len(), n)?;
-    check_len("SNR", m.snr.len(), n)?;
+    check_len("STELLAR_VEL", m.vel_kms.len(), n)?;
+    check_len("STELLAR_VEL_IVAR", m.vel_ivar.len(), n)?;
+    check_len("STELLAR_VEL_MASK", m.vel_mask.len(), n)?;
+    check_len("SPX_SNR", m.snr.len(), n)?;
+    check_len("BINID", m.binid.len(), n)?;
     check_len("NBINS_PASS", m.nbins_pass.len(), n)?;
     check_len("CMIN", m.cmin.len(), n)?;
     check_len("PATCH", m.patch.len(), n)?;
@@ -464,18 +643,11 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     let shape = [m.ny, m.nx];
     let wcs = spatial_wcs_cards(m.meta);
     let mask = finalise_mask(&m.vel_mask, &m.vel_kms, m.nx)?;
-    let mut primary = primary_cards(m.meta, "MAPS", m.ref_xy, &m.config_json)?;
-    if let Some(cz) = m.ref_cz_kms {
-        primary.push(Card::float(
-            "REFCZ",
-            cz,
-            "c z of the reference spaxel [km/s]",
-        ));
-    }
+    let mut primary = primary_cards(m.meta, "MAPS", m.ref_xy, m.ref_cz_kms, &m.config_json)?;
     primary.extend(m.extra_primary.iter().cloned());
     let mut hdus = triplet(
         Triplet {
-            names: ["VEL", "VEL_IVAR", "VEL_MASK"],
+            names: ["STELLAR_VEL", "STELLAR_VEL_IVAR", "STELLAR_VEL_MASK"],
             unit: "km/s",
             desc: "line-of-sight velocity relative to the reference spaxel",
             vals: &m.vel_kms,
@@ -486,13 +658,56 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
         &wcs,
     );
     hdus.push(single(
-        "SNR",
+        "SPX_SNR",
         "",
         &shape,
         ImageData::F64(m.snr.clone()),
         &wcs,
         "DER_SNR of the spectrum, per pixel",
     ));
+    hdus.push(single(
+        "BINID",
+        "",
+        &shape,
+        ImageData::I32(m.binid.clone()),
+        &wcs,
+        "bin index (one bin per used spaxel); -1 = not used",
+    ));
+    if let Some(sky) = sky_offsets(m.meta, m.nx, m.ny, m.ref_xy) {
+        hdus.push(channels(
+            "SPX_SKYCOO",
+            &[("On-sky X", "arcsec"), ("On-sky Y", "arcsec")],
+            m.nx,
+            m.ny,
+            &[&sky.0, &sky.1],
+            &wcs,
+            "sky-right offsets from the reference spaxel: +x toward +RA (east), +y toward +DEC",
+        ));
+        if let Some(g) = m.disc {
+            let (r, theta) = elliptical(&sky.0, &sky.1, g);
+            hdus.push(channels(
+                "SPX_ELLCOO",
+                &[
+                    ("Elliptical radius", "arcsec"),
+                    ("Elliptical azimuth", "deg"),
+                ],
+                m.nx,
+                m.ny,
+                &[&r, &theta],
+                &wcs,
+                "in-disc radius and azimuth about the reference spaxel (PA, inclination in header)",
+            ));
+            if let Some(Hdu::Image(h)) = hdus.last_mut() {
+                h.cards
+                    .push(Card::float("ELLPA", g.pa_deg, "major-axis PA, deg E of N"));
+                h.cards.push(Card::float(
+                    "ELLINC",
+                    g.inclination_deg,
+                    "inclination, deg (cos i = b/a)",
+                ));
+            }
+        }
+    }
     hdus.push(single(
         "NBINS_PASS",
         "",
@@ -529,13 +744,13 @@ pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
         return Err(Error::data("the map has no spaxel"));
     }
     let fields: [(&str, &Vec<f64>); 10] = [
-        ("VEL_MEAN", &p.vel_mean),
-        ("VEL_SD", &p.vel_sd),
-        ("VEL_Q025", &p.vel_q025),
-        ("VEL_Q160", &p.vel_q160),
-        ("VEL_Q500", &p.vel_q500),
-        ("VEL_Q840", &p.vel_q840),
-        ("VEL_Q975", &p.vel_q975),
+        ("STELLAR_VEL", &p.vel_mean),
+        ("STELLAR_VEL_SD", &p.vel_sd),
+        ("STELLAR_VEL_Q025", &p.vel_q025),
+        ("STELLAR_VEL_Q160", &p.vel_q160),
+        ("STELLAR_VEL_Q500", &p.vel_q500),
+        ("STELLAR_VEL_Q840", &p.vel_q840),
+        ("STELLAR_VEL_Q975", &p.vel_q975),
         ("RHAT", &p.rhat),
         ("ESS_BULK", &p.ess_bulk),
         ("ESS_TAIL", &p.ess_tail),
@@ -543,7 +758,7 @@ pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
     for (name, v) in &fields {
         check_len(name, v.len(), n)?;
     }
-    check_len("VEL_MASK", p.vel_mask.len(), n)?;
+    check_len("STELLAR_VEL_MASK", p.vel_mask.len(), n)?;
     if p.ref_xy.0 >= p.nx || p.ref_xy.1 >= p.ny {
         return Err(Error::data(format!(
             "reference spaxel {:?} is outside the {}x{} map",
@@ -553,7 +768,7 @@ pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
     let shape = [p.ny, p.nx];
     let wcs = spatial_wcs_cards(p.meta);
     let mask = finalise_mask(&p.vel_mask, &p.vel_mean, p.nx)?;
-    let mut primary = primary_cards(p.meta, "POSTERIOR", p.ref_xy, &p.config_json)?;
+    let mut primary = primary_cards(p.meta, "POSTERIOR", p.ref_xy, p.ref_cz_kms, &p.config_json)?;
     primary.push(Card::str("MODEL", ascii_lossy(&p.model), "global model"));
     primary.push(Card::str(
         "METHOD",
@@ -574,7 +789,7 @@ pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
         .collect();
     let mut hdus = triplet(
         Triplet {
-            names: ["VEL_MEAN", "VEL_IVAR", "VEL_MASK"],
+            names: ["STELLAR_VEL", "STELLAR_VEL_IVAR", "STELLAR_VEL_MASK"],
             unit: "km/s",
             desc: "posterior mean velocity rel. to the reference spaxel",
             vals: &p.vel_mean,
@@ -585,15 +800,19 @@ pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
         &wcs,
     );
     let descs = [
-        ("VEL_SD", "km/s", "posterior standard deviation"),
-        ("VEL_Q025", "km/s", "posterior 2.5% quantile"),
-        ("VEL_Q160", "km/s", "posterior 16% quantile"),
-        ("VEL_Q500", "km/s", "posterior median"),
-        ("VEL_Q840", "km/s", "posterior 84% quantile"),
-        ("VEL_Q975", "km/s", "posterior 97.5% quantile"),
+        ("STELLAR_VEL_SD", "km/s", "posterior standard deviation"),
+        ("STELLAR_VEL_Q025", "km/s", "posterior 2.5% quantile"),
+        ("STELLAR_VEL_Q160", "km/s", "posterior 16% quantile"),
+        ("STELLAR_VEL_Q500", "km/s", "posterior median"),
+        ("STELLAR_VEL_Q840", "km/s", "posterior 84% quantile"),
+        ("STELLAR_VEL_Q975", "km/s", "posterior 97.5% quantile"),
         ("RHAT", "", "rank-normalised split R-hat"),
         ("ESS_BULK", "", "bulk effective sample size"),
-        ("ESS_TAIL", "", "tail effective sample size"),
+        (
+            "ESS_TAIL",
+            "",
+            "tail ESS: min over the 5% and 95% quantiles",
+        ),
     ];
     for ((name, v), (_, unit, desc)) in fields.iter().skip(1).zip(descs) {
         hdus.push(single(
@@ -673,7 +892,7 @@ pub fn write_draws(path: &Path, d: &Draws) -> Result<()> {
             )));
         }
     }
-    let mut primary = primary_cards(d.meta, "DRAWS", d.ref_xy, &d.config_json)?;
+    let mut primary = primary_cards(d.meta, "DRAWS", d.ref_xy, d.ref_cz_kms, &d.config_json)?;
     primary.push(Card::str("MODEL", ascii_lossy(&d.model), "global model"));
     primary.push(Card::int("NCHAINS", d.n_chains as i64, "chains"));
     primary.push(Card::int(

@@ -39,6 +39,8 @@ pub struct FitGeometry<'a> {
     pub config_json: String,
     /// Keep every `thin`-th draw in `draws.fits` (1 = all).
     pub thin: usize,
+    /// c·z of the reference spaxel, km/s (`REFCZ`), when known.
+    pub ref_cz_kms: Option<f64>,
 }
 
 fn units(name: &str) -> String {
@@ -132,6 +134,7 @@ pub fn posterior_images<'a>(
         ess_tail: grid(&ns.ess_tail),
         vel_mask: mask,
         ref_xy: (rx, ry),
+        ref_cz_kms: geo.ref_cz_kms,
         model: s.model.name.clone(),
         method: method.into(),
         hyper,
@@ -184,6 +187,7 @@ pub fn fit_draws<'a>(graph: &Graph, fit: &FitResult, geo: &FitGeometry<'a>) -> D
             .collect(),
         thin,
         ref_xy: (rx, ry),
+        ref_cz_kms: geo.ref_cz_kms,
         model: s.model.name.clone(),
         config_json: geo.config_json.clone(),
         extra_primary: Vec::new(),
