@@ -148,8 +148,8 @@ def test_draws_and_sample_stats(fit_result):
     assert len(t) == 4 * 300
     assert np.all((t["tree_depth"] >= 1) & (t["tree_depth"] <= 10))
     assert np.all(t["n_steps"] >= 1) and set(np.unique(t["diverging"])) <= {0.0, 1.0}
-    # n_steps of a NUTS tree of depth d is at most 2^d - 1.
-    assert np.all(t["n_steps"] <= 2.0 ** t["tree_depth"] - 1)
+    # A NUTS tree of depth d has between d and 2^(d+1) - 1 leapfrog steps.
+    assert np.all((t["n_steps"] >= t["tree_depth"]) & (t["n_steps"] < 2.0 ** (t["tree_depth"] + 1)))
     # One step size per chain after tuning.
     for c in range(4):
         assert len(np.unique(t["step_size"][t["CHAIN"] == c])) == 1

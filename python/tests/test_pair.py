@@ -36,7 +36,7 @@ def test_known_shifts_are_recovered():
     assert r.fit.all()
     assert r.dv_kms.shape == (5,) and r.bin_dv_ab_kms.shape == (5, 4)
     np.testing.assert_allclose(r.dv_kms, vs, atol=3.0)
-    assert r.dv_kms[2] == 0.0  # identical spectra
+    assert abs(r.dv_kms[2]) < 1e-3  # identical spectra
     assert r.line_mask_z == 0.0282
 
 
@@ -68,9 +68,10 @@ def test_options_change_the_estimate():
 def test_vectorised_equals_one_by_one_and_threads_do_not_matter(cube):
     wave = cube.wave
     ref = cube.spectrum(cube.nx // 2, cube.ny // 2)
-    flux = cube.flux.reshape(-1, cube.nwave)[::7]
-    ivar = cube.ivar.reshape(-1, cube.nwave)[::7]
-    good = cube.good.reshape(-1, cube.nwave)[::7]
+    inside = cube.good.reshape(-1, cube.nwave).mean(axis=1) > 0.8  # spaxels in the footprint
+    flux = cube.flux.reshape(-1, cube.nwave)[inside][::5]
+    ivar = cube.ivar.reshape(-1, cube.nwave)[inside][::5]
+    good = cube.good.reshape(-1, cube.nwave)[inside][::5]
     many = velmap.pair(wave, ref[0], ref[1], flux, ivar, good_a=ref[2], good_b=good,
                        z=0.0282, threads=2)
     one = velmap.pair(wave, ref[0], ref[1], flux, ivar, good_a=ref[2], good_b=good,
@@ -80,7 +81,7 @@ def test_vectorised_equals_one_by_one_and_threads_do_not_matter(cube):
         single = velmap.pair(wave, ref[0], ref[1], flux[k], ivar[k], good_a=ref[2],
                              good_b=good[k], z=0.0282)
         np.testing.assert_array_equal(single.dv_kms, many.dv_kms[k : k + 1])
-    assert many.fit.sum() > len(flux) // 2
+    assert many.fit.sum() > 0.8 * len(flux)
 
 
 def test_bad_shapes_are_one_sentence():

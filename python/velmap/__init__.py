@@ -99,7 +99,8 @@ def _argv(command: str, opts: Dict[str, Any]) -> list:
             if value:
                 words.append(flag)
             continue
-        words += [flag, _word(value)]
+        # One word (`--crit-scale=-1.0`), so that a negative value is not taken for a flag.
+        words.append(f"{flag}={_word(value)}")
     return words
 
 
@@ -110,6 +111,8 @@ def _options_doc(command: str) -> str:
         if o["flag"]:
             default = " Default: False."
         text = " ".join(o["help"].split())
+        if text and not text.endswith("."):
+            text += "."
         lines.append(f"    {name}: {text}{default}")
     return "\n".join(lines)
 
