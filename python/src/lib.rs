@@ -369,7 +369,7 @@ fn nan_none(v: Option<f64>) -> f64 {
 /// The pairwise estimates v_B − v_A of rows of A against rows of B (one row broadcasts),
 /// as a dict of numpy arrays; see `velmap.pair`.
 #[pyfunction]
-#[pyo3(signature = (wave, flux_a, ivar_a, good_a, flux_b, ivar_b, good_b, argv, z_file=None, threads=None, progress=None))]
+#[pyo3(signature = (wave, flux_a, ivar_a, good_a, flux_b, ivar_b, good_b, argv, threads=None, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn pair<'py>(
     py: Python<'py>,
@@ -381,7 +381,6 @@ fn pair<'py>(
     ivar_b: PyReadonlyArray2<'py, f64>,
     good_b: PyReadonlyArray2<'py, bool>,
     argv: Vec<String>,
-    z_file: Option<f64>,
     threads: Option<usize>,
     progress: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -399,7 +398,7 @@ fn pair<'py>(
     }
     let (smooth, pc, _) = args.configs().map_err(to_py)?;
     let (estimates, z_info) = run(py, threads, progress, |p| {
-        let (mask, z_info) = args.line_mask(&sa[0], z_file, None)?;
+        let (mask, z_info) = args.line_mask(&sa[0], None, None)?;
         let prep_all = |s: &[Spectrum], name: &str| {
             p.stage(name, s.len() as u64);
             let v: Vec<Option<xcorr::Prepared>> = s

@@ -150,9 +150,10 @@ def test_draws_and_sample_stats(fit_result):
     assert np.all(t["n_steps"] >= 1) and set(np.unique(t["diverging"])) <= {0.0, 1.0}
     # A NUTS tree of depth d has between d and 2^(d+1) - 1 leapfrog steps.
     assert np.all((t["n_steps"] >= t["tree_depth"]) & (t["n_steps"] < 2.0 ** (t["tree_depth"] + 1)))
-    # One step size per chain after tuning.
+    # The adapted step size of each chain, jittered per draw by at most ±10% (nuts-rs).
     for c in range(4):
-        assert len(np.unique(t["step_size"][t["CHAIN"] == c])) == 1
+        st = t["step_size"][t["CHAIN"] == c]
+        assert np.all(st > 0) and st.max() / st.min() <= 1.1 / 0.9 + 1e-9
     assert h[0].header["REFCZ"] > 0
 
 
