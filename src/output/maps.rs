@@ -152,7 +152,7 @@ pub struct LocalMapImages<'a> {
     pub vel_kms: Vec<f64>,
     /// Inverse variance of `vel_kms`, (km/s)^-2; 0 where there is no value.
     pub vel_ivar: Vec<f64>,
-    /// `VEL_MASK` bits ([`VEL_MASK_BITS`]); 0 = good. Must be non-zero where `vel_kms` is NaN.
+    /// `STELLAR_VEL_MASK` bits ([`VEL_MASK_BITS`]); 0 = good. Must be non-zero where `vel_kms` is NaN.
     pub vel_mask: Vec<i32>,
     /// DER_SNR of the spaxel's spectrum (per pixel); NaN where not measured.
     pub snr: Vec<f64>,
@@ -235,7 +235,7 @@ pub struct PosteriorImages<'a> {
     /// Bulk and tail effective sample sizes (NaN for the Laplace method, or the reference).
     pub ess_bulk: Vec<f64>,
     pub ess_tail: Vec<f64>,
-    /// `VEL_MASK` bits; 0 = good; non-zero where `vel_mean` is NaN.
+    /// `STELLAR_VEL_MASK` bits; 0 = good; non-zero where `vel_mean` is NaN.
     pub vel_mask: Vec<i32>,
     /// The reference spaxel `(x, y)` (gauge v_ref = 0).
     pub ref_xy: (usize, usize),
@@ -416,7 +416,7 @@ fn finalise_mask(mask: &[i32], vel: &[f64], nx: usize) -> Result<Vec<i32>> {
         .map(|(i, (&m, &v))| {
             if m == 0 && !v.is_finite() {
                 return Err(Error::data(format!(
-                    "spaxel ({}, {}) has no velocity but VEL_MASK says it is good",
+                    "spaxel ({}, {}) has no velocity but STELLAR_VEL_MASK says it is good",
                     i % nx,
                     i / nx
                 )));
@@ -619,7 +619,8 @@ fn triplet(t: Triplet, shape: &[usize], wcs: &[Card]) -> Vec<Hdu> {
     ]
 }
 
-/// Write `maps.fits`: `VEL`, `VEL_IVAR`, `VEL_MASK`, `SNR`, `NBINS_PASS`, `CMIN`, `PATCH`
+/// Write `maps.fits`: `STELLAR_VEL`, `STELLAR_VEL_IVAR`, `STELLAR_VEL_MASK`, `SPX_SNR`,
+/// `BINID`, `SPX_SKYCOO` and `SPX_ELLCOO` (with a celestial WCS), `NBINS_PASS`, `CMIN`, `PATCH`
 /// (see the module docs for the layout and [`LocalMapImages`] for each quantity).
 pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     let n = m.nx * m.ny;
@@ -735,8 +736,8 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     write_fits(path, &primary, &hdus)
 }
 
-/// Write `posterior.fits`: `VEL_MEAN` (with `VEL_IVAR`, `VEL_MASK` as its DAP triplet),
-/// `VEL_SD`, `VEL_Q025`, `VEL_Q160`, `VEL_Q500`, `VEL_Q840`, `VEL_Q975`, `RHAT`,
+/// Write `posterior.fits`: `STELLAR_VEL` (the mean, with `STELLAR_VEL_IVAR`, `STELLAR_VEL_MASK`
+/// as its DAP triplet), `STELLAR_VEL_SD`, `STELLAR_VEL_Q025` .. `_Q975`, `RHAT`,
 /// `ESS_BULK`, `ESS_TAIL`, and the `HYPER` table of hyperparameter summaries.
 pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
     let n = p.nx * p.ny;
