@@ -79,6 +79,10 @@ def test_maps_read_the_dap_way(local_map, tmp_path):
         # The velocity products carry REFCZ, and the DRP-style primary keywords of the input.
         assert hdu[0].header["REFCZ"] == pytest.approx(0.0282 * 299792.458, rel=1e-6)
         assert hdu[0].header["OBJECT"].startswith("MOCK")
+        with fits.open(hdu[0].header["INFILE"]) as cube_file:
+            drp = cube_file[0].header
+        for key in ("PLATEIFU", "Z", "AIRORVAC", "CREATOR"):  # the cube's primary cards, copied
+            assert hdu[0].header[key] == drp[key], key
 
 
 def test_to_hdulist_equals_the_written_file(local_map, tmp_path):

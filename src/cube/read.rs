@@ -651,6 +651,13 @@ fn primary_keywords(h: &Hdu) -> Vec<(String, HeaderValue, String)> {
         .iter()
         .filter(|c| !c.key.is_empty() && !STRUCTURAL.contains(&c.key.as_str()))
         .filter(|c| !c.key.starts_with("NAXIS"))
+        // Standard keywords only (HIERARCH and malformed ones are not copied).
+        .filter(|c| {
+            c.key.len() <= 8
+                && c.key.chars().all(|ch| {
+                    ch.is_ascii_uppercase() || ch.is_ascii_digit() || ch == '_' || ch == '-'
+                })
+        })
         .filter_map(|c| {
             let v = c.value.as_ref().and_then(header_value)?;
             Some((c.key.clone(), v, c.comment.clone()))

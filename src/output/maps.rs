@@ -392,7 +392,11 @@ fn primary_cards(
     }
     for (key, value, comment) in &meta.primary_header {
         if !c.iter().any(|k| &k.key == key) && key != "COMMENT" && key != "HISTORY" {
-            c.push(Card::new(key.clone(), value.clone(), ascii_lossy(comment)));
+            let value = match value {
+                crate::cube::HeaderValue::Str(v) => crate::cube::HeaderValue::Str(ascii_lossy(v)),
+                v => v.clone(),
+            };
+            c.push(Card::new(key.clone(), value, ascii_lossy(comment)));
         }
     }
     Ok(c)
