@@ -5,7 +5,7 @@
 # (target/release/velmap, which `cargo test --release` builds) for the tests' mock.
 #
 # ArviZ 1.x needs Python >= 3.12: the newest such Python on the machine is used (pyenv's
-# included), else python3 (3.11) with ArviZ 1.x's parts arviz-base and arviz-stats.
+# included), else python3 (3.11) with ArviZ 1.x's parts arviz-base, arviz-stats, arviz-plots.
 # The Rust build goes to target/python (kept between runs, so only velmap recompiles);
 # everything else lives in a temporary directory removed at exit. Each step is time-bounded.
 set -euo pipefail
