@@ -50,6 +50,7 @@ fn synthetic(nx: usize, ny: usize, nw: usize) -> Cube {
                 ("CUNIT2".into(), HeaderValue::Str("deg".into())),
             ],
             spaxel_redshift: vec![],
+            primary_header: vec![],
         },
     }
 }

@@ -133,24 +133,6 @@ pub struct FitArgs {
     pub pa: Option<f64>,
 }
 
-/// The nuts progress bar: one bar over all chains' iterations.
-pub fn nuts_progress(
-    bar: &Bar,
-    chains: usize,
-    per_chain: u64,
-) -> impl Fn(velmap::global::nuts::ProgressUpdate) + Sync + '_ {
-    use velmap::progress::Progress;
-    bar.stage("sampling", chains as u64 * per_chain);
-    let done = std::sync::Mutex::new(vec![0u64; chains]);
-    move |u| {
-        let mut d = done.lock().expect("progress lock");
-        if u.chain < d.len() && u.done > d[u.chain] {
-            bar.inc(u.done - d[u.chain]);
-            d[u.chain] = u.done;
-        }
-    }
-}
-
 /// Print the end-of-fit report: timings, diagnostics and warnings.
 pub fn report_fit(fit: &FitResult) {
     let s = &fit.summary;
@@ -181,8 +163,12 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     let out = OutputSet::new(&args.out, args.force)?;
     out.check_free(FIT_OUTPUTS)?;
     let bar = Bar::new();
-    let (graph, meta, nx, ny, pa) = load_graph(&args, &sets, &bar)?;
-    let progress = nuts_progress(&bar, cfg.nuts.chains, cfg.nuts.tune + cfg.nuts.draws);
+    let (graph, meta, nx, ny, pa, z) = load_graph(&args, &sets, &bar)?;
+    let progress = velmap::global::nuts::progress_callback(
+        &bar,
+        cfg.nuts.chains,
+        cfg.nuts.tune + cfg.nuts.draws,
+    );
     let fit = velmap::global::fit(&graph, &spec, None, &cfg, Some(&progress))
         .map_err(|e| super::common::name_input(e, &args.input))?;
     velmap::progress::Progress::finish_stage(&bar);
@@ -194,6 +180,7 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
         pa_deg: pa,
         config_json,
         thin: args.sampler.thin,
+        ref_cz_kms: z.map(|z| z * velmap::consts::C_KMS),
     };
     let mut out = out;
     write_fit_outputs(&graph, &fit, &geo, &mut out)?;
@@ -205,12 +192,31 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     Ok(())
 }
 
-/// The graph to fit, with the header facts, grid size and PA of its source.
-fn load_graph(
-    args: &FitArgs,
-    sets: &EdgeSetConfig,
-    bar: &Bar,
-) -> velmap::Result<(Graph, CubeMeta, usize, usize, Option<f64>)> {
+impl FitArgs {
+    /// The local map's settings for a cube input (the anchors technique).
+    pub fn map_config(&self) -> MapConfig {
+        MapConfig {
+            technique: Technique::Anchors,
+            smooth: self.method.smooth(),
+            pair: self.method.pair(),
+            network: self.method.network(),
+            redshift: self.method.z,
+            line_mask: !self.method.no_line_mask,
+            reference: self.reference,
+            anchors: AnchorConfig {
+                pa_deg: self.pa,
+                ..AnchorConfig::default()
+            },
+            ..MapConfig::default()
+        }
+    }
+}
+
+/// A graph with the header facts, grid size, PA and redshift of its source.
+type GraphSource = (Graph, CubeMeta, usize, usize, Option<f64>, Option<f64>);
+
+/// The graph to fit, with the header facts, grid size, PA and redshift of its source.
+fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result<GraphSource> {
     let input = &args.input;
     if input.is_dir() {
         let pairs = input.join("pairs.csv");
@@ -219,9 +225,9 @@ fn load_graph(
             return Err(Error::input(input, "is a directory without pairs.csv and summary.json: give a `velmap map` output directory, a cube or an edge CSV file"));
         }
         let graph = Graph::read_pairs_csv(&pairs)?;
-        let (meta, nx, ny, pa) = read_map_summary(&summary)?;
+        let (meta, nx, ny, pa, z) = read_map_summary(&summary)?;
         graph.check_grid(&pairs, nx, ny)?;
-        return Ok((graph, meta, nx, ny, pa));
+        return Ok((graph, meta, nx, ny, pa, z));
     }
     if input.extension().is_some_and(|e| e == "csv") {
         let graph = Graph::read_csv(input)?;
@@ -246,32 +252,28 @@ fn load_graph(
             nx,
             ny,
             None,
+            None,
         ));
     }
     let cube = velmap::cube::read(input)?;
-    let map_cfg = MapConfig {
-        technique: Technique::Anchors,
-        smooth: args.method.smooth(),
-        pair: args.method.pair(),
-        network: args.method.network(),
-        redshift: args.method.z,
-        line_mask: !args.method.no_line_mask,
-        reference: args.reference,
-        anchors: AnchorConfig {
-            pa_deg: args.pa,
-            ..AnchorConfig::default()
-        },
-        ..MapConfig::default()
-    };
-    let map = velmap::technique::run_map(&cube, &map_cfg, bar)
+    let map = velmap::technique::run_map(&cube, &args.map_config(), bar)
         .map_err(|e| super::common::name_input(e, input))?;
     let graph = velmap::technique::graph::build_graph(&cube, &map, sets, bar)
         .map_err(|e| super::common::name_input(e, input))?;
-    Ok((graph, cube.meta.clone(), cube.nx, cube.ny, map.pa_deg))
+    Ok((
+        graph,
+        cube.meta.clone(),
+        cube.nx,
+        cube.ny,
+        map.pa_deg,
+        map.redshift,
+    ))
 }
 
-/// Grid size, header facts and PA from a map directory's `summary.json`.
-fn read_map_summary(path: &Path) -> velmap::Result<(CubeMeta, usize, usize, Option<f64>)> {
+/// Grid size, header facts, PA and redshift from a map directory's `summary.json`.
+fn read_map_summary(
+    path: &Path,
+) -> velmap::Result<(CubeMeta, usize, usize, Option<f64>, Option<f64>)> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
     let v: serde_json::Value = serde_json::from_str(&text)
@@ -297,5 +299,6 @@ fn read_map_summary(path: &Path) -> velmap::Result<(CubeMeta, usize, usize, Opti
         .transpose()
         .map_err(|e| Error::input(path, format!("has an unreadable 'input' section: {e}")))?
         .unwrap_or_default();
-    Ok((meta, nx, ny, v.get("pa_deg").and_then(|x| x.as_f64())))
+    let f = |k: &str| v.get(k).and_then(|x| x.as_f64());
+    Ok((meta, nx, ny, f("pa_deg"), f("redshift")))
 }

@@ -1,6 +1,8 @@
-//! One file per subcommand: its clap arguments and a `run` that calls the library; here,
-//! what all of them share for talking to the terminal: standard output, the error line and
-//! internal failures.
+//! The command line, top layer of the library: one file per subcommand, its clap arguments
+//! and a `run` that calls the library. The `velmap` binary dispatches to these; the Python
+//! package parses its keyword options with the same clap arguments (same names, defaults
+//! and documentation). Here, what all subcommands share for talking to the terminal:
+//! standard output, the error line and internal failures.
 //!
 //! Exit codes: 0 success (also when standard output is closed early, `velmap ... | head`);
 //! 2 any error (bad input, bad option, a full standard output), reported as one line

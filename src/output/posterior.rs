@@ -39,6 +39,8 @@ pub struct FitGeometry<'a> {
     pub config_json: String,
     /// Keep every `thin`-th draw in `draws.fits` (1 = all).
     pub thin: usize,
+    /// c·z of the reference spaxel, km/s (`REFCZ`), when known.
+    pub ref_cz_kms: Option<f64>,
 }
 
 fn units(name: &str) -> String {
@@ -56,6 +58,23 @@ pub fn write_fit_outputs(
     geo: &FitGeometry,
     out: &mut OutputSet,
 ) -> Result<()> {
+    write_posterior(
+        &out.reserve("posterior.fits")?,
+        &posterior_images(graph, fit, geo),
+    )?;
+    write_draws(&out.reserve("draws.fits")?, &fit_draws(graph, fit, geo))?;
+    graph.write_csv(&out.reserve("edges.csv")?)?;
+    let p = out.reserve("fit_summary.json")?;
+    std::fs::write(&p, to_json(&fit.summary)?).map_err(|e| Error::output(&p, e.to_string()))?;
+    write_fit_figures(graph, fit, geo, out)
+}
+
+/// The posterior summary images of `fit` (the content of `posterior.fits`).
+pub fn posterior_images<'a>(
+    graph: &Graph,
+    fit: &FitResult,
+    geo: &FitGeometry<'a>,
+) -> PosteriorImages<'a> {
     let (nx, ny) = (geo.nx, geo.ny);
     let grid = |v: &[f64]| graph.node_grid(v, nx, ny);
     let ns = &fit.nodes;
@@ -102,7 +121,7 @@ pub fn write_fit_outputs(
     } else {
         "laplace"
     };
-    let images = PosteriorImages {
+    PosteriorImages {
         meta: geo.meta,
         nx,
         ny,
@@ -118,15 +137,20 @@ pub fn write_fit_outputs(
         ess_tail: grid(&ns.ess_tail),
         vel_mask: mask,
         ref_xy: (rx, ry),
+        ref_cz_kms: geo.ref_cz_kms,
         model: s.model.name.clone(),
         method: method.into(),
         hyper,
         config_json: geo.config_json.clone(),
         extra_primary: Vec::new(),
-    };
-    write_posterior(&out.reserve("posterior.fits")?, &images)?;
+    }
+}
 
-    // Draws, thinned.
+/// The posterior draws of `fit`, thinned by `geo.thin` (the content of `draws.fits`).
+pub fn fit_draws<'a>(graph: &Graph, fit: &FitResult, geo: &FitGeometry<'a>) -> Draws<'a> {
+    let s = &fit.summary;
+    let rx = graph.nodes[graph.reference].x as usize;
+    let ry = graph.nodes[graph.reference].y as usize;
     let d = &fit.draws;
     let thin = geo.thin.max(1);
     let kept: Vec<usize> = (0..d.n_draws).step_by(thin).collect();
@@ -141,7 +165,7 @@ pub fn write_fit_outputs(
             hyp.extend_from_slice(&d.hypers[row * nh..(row + 1) * nh]);
         }
     }
-    let draws = Draws {
+    Draws {
         meta: geo.meta,
         n_chains: d.n_chains,
         n_draws: kept.len(),
@@ -154,18 +178,23 @@ pub fn write_fit_outputs(
         hyper_names: d.hyper_names.clone(),
         hyper_units: d.hyper_names.iter().map(|n| units(n)).collect(),
         hyper: hyp,
-        sample_stats: Vec::new(),
+        sample_stats: d
+            .sample_stats
+            .iter()
+            .map(|(name, v)| {
+                let kept_v = (0..d.n_chains)
+                    .flat_map(|c| kept.iter().map(move |&k| v[c * d.n_draws + k]))
+                    .collect();
+                (name.clone(), kept_v)
+            })
+            .collect(),
         thin,
         ref_xy: (rx, ry),
+        ref_cz_kms: geo.ref_cz_kms,
         model: s.model.name.clone(),
         config_json: geo.config_json.clone(),
         extra_primary: Vec::new(),
-    };
-    write_draws(&out.reserve("draws.fits")?, &draws)?;
-    graph.write_csv(&out.reserve("edges.csv")?)?;
-    let p = out.reserve("fit_summary.json")?;
-    std::fs::write(&p, to_json(s)?).map_err(|e| Error::output(&p, e.to_string()))?;
-    write_fit_figures(graph, fit, geo, out)
+    }
 }
 
 /// The posterior figures: mean and sd maps, rotation-curve slices with 68% and 95%

@@ -187,6 +187,7 @@ fn process(g: &Galaxy, cfg: &RunConfig, dir: &Path, rec: &mut GalaxyRecord) -> R
             nx: cube.nx,
             ny: cube.ny,
             pa_deg: map.pa_deg,
+            ref_cz_kms: map.redshift.map(|z| z * velmap::consts::C_KMS),
             config_json,
             thin: fs.thin,
         };
