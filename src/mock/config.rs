@@ -380,6 +380,22 @@ pub const BUNDLED_MOCKS: &[(&str, &str)] = &[
         "realistic-disc",
         include_str!("../../models/mocks/realistic-disc.toml"),
     ),
+    (
+        "realistic-young",
+        include_str!("../../models/mocks/realistic-young.toml"),
+    ),
+    (
+        "realistic-round",
+        include_str!("../../models/mocks/realistic-round.toml"),
+    ),
+    (
+        "realistic-slow",
+        include_str!("../../models/mocks/realistic-slow.toml"),
+    ),
+    (
+        "realistic-edge",
+        include_str!("../../models/mocks/realistic-edge.toml"),
+    ),
 ];
 
 impl MockConfig {
