@@ -94,6 +94,7 @@ fn noise_has_mangas_spatial_correlation_and_each_spaxel_its_variance() {
         // Standard error of a correlation coefficient, (1 - rho^2) / sqrt(n); pairs share
         // spaxels, so allow 6 of them with n halved.
         let tol = 6.0 * (1.0 - expect * expect) / (n as f64 / 2.0).sqrt();
+        eprintln!("D = {d}: measured rho {r:.4}, expected {expect:.4} ± {tol:.4} (n = {n})");
         assert!(
             (r - expect).abs() < tol,
             "D = {d}: measured rho {r:.4}, expected {expect:.4} ± {tol:.4} (n = {n})"

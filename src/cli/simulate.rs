@@ -6,14 +6,16 @@ use velmap::templates::Template;
 
 /// Simulate a mock galaxy (DESIGN §7, the paper's §3) and write `DIR/cube.fits` (MaNGA
 /// LOGCUBE layout), `DIR/truth.fits` (TRUE_VEL km/s relative to the reference spaxel REFX,
-/// REFY; TRUE_SNR) and `DIR/mock.json` (the full configuration and seed).
+/// REFY; TRUE_SNR; TRUE_SIGMA, POP_WEIGHTS, GAS_HA_EW, ...: docs/data-model.md §3.2) and
+/// `DIR/mock.json` (the full configuration and seed).
 #[derive(clap::Args, Debug)]
 pub struct SimulateArgs {
-    /// The mock: a bundled name (`paper-1d`, `paper-2d`) or the path of a mock TOML file
-    /// (see models/mocks/ for the documented fields).
+    /// The mock: a bundled name (`paper-1d`, `paper-2d`, `realistic-disc`, `realistic-young`,
+    /// `realistic-round`, `realistic-slow`, `realistic-edge`; docs/mocks.md) or the path of a
+    /// mock TOML file (see models/mocks/ for the documented fields).
     #[arg(long, value_name = "NAME|PATH", default_value = "paper-2d")]
     pub mock: String,
-    /// Central S/N, S/N(0) (DER_SNR per pixel), replacing the mock's `snr.snr0`. Default: the mock's (50).
+    /// Central S/N, S/N(0) (DER_SNR per pixel), replacing the mock's `snr.snr0`. Default: the mock's (paper mocks 50, realistic 35-40).
     #[arg(long, value_name = "X")]
     pub snr0: Option<f64>,
     /// Seed of the noise (any unsigned 64-bit integer); the same seed gives the same files.
