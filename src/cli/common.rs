@@ -44,6 +44,11 @@ pub struct MethodArgs {
     /// anchor's direct estimate against the reference (`false`, the paper's technique).
     #[arg(long, value_name = "BOOL", default_value_t = NetworkConfig::default().enabled, action = clap::ArgAction::Set)]
     pub anchor_network: bool,
+    /// Patches leave out spaxels closer than this to their anchor, spaxels (MaNGA's noise is
+    /// correlated between neighbouring spaxels, ρ(4) = 0.11); 0 = the paper's nearest-anchor
+    /// patches.
+    #[arg(long, value_name = "SPAXELS", default_value_t = velmap::technique::AnchorConfig::default().min_pair_distance)]
+    pub min_pair_distance: f64,
 }
 
 impl MethodArgs {
@@ -64,6 +69,13 @@ impl MethodArgs {
             range_kms: self.search_kms,
             consistency_kms: self.consistency_kms,
             ..PairConfig::default()
+        }
+    }
+    /// The anchor settings these options set (PA and radii stay automatic).
+    pub fn anchors(&self) -> velmap::technique::AnchorConfig {
+        velmap::technique::AnchorConfig {
+            min_pair_distance: self.min_pair_distance,
+            ..Default::default()
         }
     }
     /// The anchor-network settings.

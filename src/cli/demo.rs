@@ -64,6 +64,7 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
         smooth: args.method.smooth(),
         pair: args.method.pair(),
         network: args.method.network(),
+        anchors: args.method.anchors(),
         redshift: args.method.z,
         line_mask: !args.method.no_line_mask,
         ..MapConfig::default()

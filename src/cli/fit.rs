@@ -205,7 +205,7 @@ impl FitArgs {
             reference: self.reference,
             anchors: AnchorConfig {
                 pa_deg: self.pa,
-                ..AnchorConfig::default()
+                ..self.method.anchors()
             },
             ..MapConfig::default()
         }

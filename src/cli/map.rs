@@ -82,7 +82,7 @@ impl MapArgs {
             anchors: AnchorConfig {
                 pa_deg: self.pa,
                 radii: self.anchor_radii,
-                ..AnchorConfig::default()
+                ..self.method.anchors()
             },
             ..MapConfig::default()
         };

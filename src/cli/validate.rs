@@ -102,6 +102,10 @@ pub struct ValidateArgs {
     /// reference → anchor estimates (`false`, the paper).
     #[arg(long, value_name = "BOOL", default_value_t = true, action = clap::ArgAction::Set)]
     pub anchor_network: bool,
+    /// Patches leave out spaxels closer than this to their anchor, spaxels (0 = the paper's
+    /// nearest-anchor patches). Default 4 (as `velmap map`).
+    #[arg(long, value_name = "SPAXELS", default_value_t = velmap::technique::AnchorConfig::default().min_pair_distance)]
+    pub min_pair_distance: f64,
     /// Realistic family only: local maps only (no global fit).
     #[arg(long)]
     pub local_only: bool,
@@ -138,6 +142,7 @@ fn map_settings(args: &ValidateArgs, mut map: MapConfig) -> MapConfig {
     map.line_mask = args.line_mask.unwrap_or(true);
     map.mask.max_wave_aa = args.max_wave_aa;
     map.network.enabled = args.anchor_network;
+    map.anchors.min_pair_distance = args.min_pair_distance;
     map
 }
 
