@@ -191,6 +191,7 @@ fn edge_sets_are_switchable_and_distinct() {
             spaxel_centre: false,
             spaxel_neighbour: false,
             neighbour_k: 4,
+            neighbour_min_distance: 1.0,
             within_patch: false,
         };
         f(&mut c);
@@ -217,6 +218,24 @@ fn edge_sets_are_switchable_and_distinct() {
         "k = 4 gives about 2 edges per spaxel: {}",
         nb.len()
     );
+    // Neighbours beyond the noise-correlation length: every edge at least 4 spaxels long,
+    // and on the grid the four nearest such spaxels are the four along the axes at 4.
+    let far = only(|c| {
+        c.spaxel_neighbour = true;
+        c.neighbour_min_distance = 4.0;
+    });
+    let dist = |a: usize, b: usize| (pos[a].0 - pos[b].0).hypot(pos[a].1 - pos[b].1);
+    assert!(far.iter().all(|&(a, b, _)| dist(a, b) >= 4.0 - 1e-9));
+    let at4 = far
+        .iter()
+        .filter(|&&(a, b, _)| (dist(a, b) - 4.0).abs() < 1e-9)
+        .count();
+    assert!(
+        at4 * 10 >= far.len() * 8,
+        "most far neighbours at exactly 4 spaxels: {at4} of {}",
+        far.len()
+    );
+    assert!(nb.iter().any(|&(a, b, _)| dist(a, b) < 1.5), "nearest at 1");
     // Default: each unordered pair once.
     let all = edge_pairs(&pos, &s.anchors, centre, &patch, &EdgeSetConfig::default());
     let mut keys: Vec<(usize, usize)> = all.iter().map(|&(a, b, _)| (a.min(b), a.max(b))).collect();

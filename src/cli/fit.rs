@@ -1,19 +1,22 @@
 //! `velmap fit INPUT --out DIR`: the global probabilistic fit of all spaxel velocities.
 //!
 //! INPUT is a cube (the local stage runs first, anchors technique, and the graph's extra
-//! edges are estimated), a `velmap map` output directory (its `pairs.csv` is reused), or an
-//! edge CSV file written by a previous fit (`edges.csv`).
+//! edges are estimated), a `velmap map` output directory (the same graph as from its cube:
+//! the cube named in its `summary.json` is read, the map's `pairs.csv` estimates are reused
+//! and only the missing edge sets are estimated), or an edge CSV file written by a previous
+//! fit (`edges.csv`).
 
 use super::common::{Bar, MethodArgs};
 use super::map::parse_xy;
 use clap::Args;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use velmap::cube::CubeMeta;
 use velmap::global::graph::{EdgeSetConfig, Graph};
 use velmap::global::model::ModelSpec;
 use velmap::global::nuts::NutsConfig;
 use velmap::global::{FitConfig, FitResult, Method};
 use velmap::output::posterior::{write_fit_outputs, FitGeometry, FIT_OUTPUTS};
+use velmap::technique::graph::{build_graph_from_dir, MapDir};
 use velmap::technique::{AnchorConfig, MapConfig, Technique};
 use velmap::{Error, OutputSet};
 
@@ -49,6 +52,10 @@ pub struct SamplerArgs {
     /// Nearest neighbours per spaxel within its patch (spaxel-neighbour edges; 0 = none).
     #[arg(long, default_value_t = 4)]
     pub neighbour_k: usize,
+    /// Smallest distance of a neighbour edge, spaxels (default 4: beyond the noise
+    /// correlation of resampled IFU cubes; 1 = the nearest spaxels, for independent noise).
+    #[arg(long, default_value_t = EdgeSetConfig::default().neighbour_min_distance)]
+    pub neighbour_min_distance: f64,
     /// Add every pair within each patch (the paper's 9(N/9)² edges; slow, for high precision).
     #[arg(long)]
     pub within_patch: bool,
@@ -96,9 +103,16 @@ impl SamplerArgs {
             nuts,
             ..FitConfig::default()
         };
+        if !(self.neighbour_min_distance.is_finite() && self.neighbour_min_distance >= 0.0) {
+            return Err(Error::config(format!(
+                "--neighbour-min-distance must be a distance ≥ 0 in spaxels, got {}",
+                self.neighbour_min_distance
+            )));
+        }
         let sets = EdgeSetConfig {
             spaxel_neighbour: self.neighbour_k > 0,
             neighbour_k: self.neighbour_k.max(1),
+            neighbour_min_distance: self.neighbour_min_distance,
             within_patch: self.within_patch,
             ..EdgeSetConfig::default()
         };
@@ -206,14 +220,10 @@ fn load_graph(
 ) -> velmap::Result<(Graph, CubeMeta, usize, usize, Option<f64>)> {
     let input = &args.input;
     if input.is_dir() {
-        let pairs = input.join("pairs.csv");
-        let summary = input.join("summary.json");
-        if !pairs.exists() || !summary.exists() {
-            return Err(Error::input(input, "is a directory without pairs.csv and summary.json: give a `velmap map` output directory, a cube or an edge CSV file"));
-        }
-        let graph = Graph::read_pairs_csv(&pairs)?;
-        let (meta, nx, ny, pa) = read_map_summary(&summary)?;
-        return Ok((graph, meta, nx, ny, pa));
+        let dir = MapDir::read(input)?;
+        let cube = velmap::cube::read(&dir.cube_path)?;
+        let graph = build_graph_from_dir(&cube, &dir, sets, bar)?;
+        return Ok((graph, cube.meta.clone(), cube.nx, cube.ny, dir.pa_deg));
     }
     if input.extension().is_some_and(|e| e == "csv") {
         let graph = Graph::read_csv(input)?;
@@ -258,27 +268,4 @@ fn load_graph(
     let map = velmap::technique::run_map(&cube, &map_cfg, bar)?;
     let graph = velmap::technique::graph::build_graph(&cube, &map, sets, bar)?;
     Ok((graph, cube.meta.clone(), cube.nx, cube.ny, map.pa_deg))
-}
-
-/// Grid size, header facts and PA from a map directory's `summary.json`.
-fn read_map_summary(path: &Path) -> velmap::Result<(CubeMeta, usize, usize, Option<f64>)> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| Error::input(path, format!("is not valid JSON: {e}")))?;
-    let get = |k: &str| v.get(k).and_then(|x| x.as_u64()).map(|x| x as usize);
-    let (Some(nx), Some(ny)) = (get("nx"), get("ny")) else {
-        return Err(Error::input(
-            path,
-            "has no nx and ny: is it a velmap map summary?",
-        ));
-    };
-    let meta: CubeMeta = v
-        .get("input")
-        .cloned()
-        .map(serde_json::from_value)
-        .transpose()
-        .map_err(|e| Error::input(path, format!("has an unreadable 'input' section: {e}")))?
-        .unwrap_or_default();
-    Ok((meta, nx, ny, v.get("pa_deg").and_then(|x| x.as_f64())))
 }

@@ -74,7 +74,7 @@ impl MapArgs {
             technique: self.technique,
             smooth: self.method.smooth(),
             pair: self.method.pair(),
-        network: self.method.network(),
+            network: self.method.network(),
             redshift: self.method.z,
             line_mask: !self.method.no_line_mask,
             reference: self.reference,

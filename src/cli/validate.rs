@@ -53,8 +53,10 @@ pub struct ValidateArgs {
     /// of `velmap demo`).
     #[arg(long, value_name = "N")]
     pub first_seed: Option<u64>,
-    /// A quick look. 1-D: levels 50, 12.3, 7, 4 with 10 seeds each (no adaptive seeds);
-    /// 2-D: 2 seeds.
+    /// A quick look that checks no requirement (they are printed for information, and the
+    /// exit status is 0). 1-D: levels 50, 12.3, 7, 4 with 10 seeds each (no adaptive seeds);
+    /// 2-D: 2 seeds; `--global` and realistic: one seed. Without it, a failed requirement
+    /// makes the exit status 1.
     #[arg(long)]
     pub quick: bool,
     /// 2-D only. Technique(s): `both`, `center` or `anchors`. Default both.
@@ -205,7 +207,20 @@ fn run_2d(args: &ValidateArgs, mock: MockConfig) -> velmap::Result<()> {
         println!("wrote {}", f.display());
     }
     print_2d(&v);
+    let failed = v.requirements.iter().any(|r| !r.pass);
+    finish_requirements(args.quick, failed);
     Ok(())
+}
+
+/// After the requirement lines: a quick run says it checked none; otherwise a failed one
+/// exits with status 1 (the outputs are already written).
+fn finish_requirements(quick: bool, failed: bool) {
+    if quick {
+        println!("quick run: no requirement is checked (the lines above are for information; run without --quick to check them)");
+    } else if failed {
+        eprintln!("velmap: validation: a requirement failed (see above)");
+        std::process::exit(1);
+    }
 }
 
 fn print_2d(v: &Paper2dValidation) {
@@ -300,7 +315,14 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
     }
     if args.global {
         let map = map_settings(&args, MapConfig::default());
-        return super::validate_global::run(mock, &args.out, args.force, &args.global_opts, map);
+        return super::validate_global::run(
+            mock,
+            &args.out,
+            args.force,
+            &args.global_opts,
+            map,
+            args.quick,
+        );
     }
     if matches!(mock.layout, Layout::Hexagon { .. }) {
         return run_2d(&args, mock);
@@ -388,5 +410,6 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
             );
         }
     }
+    finish_requirements(args.quick, checks.iter().any(|c| !c.pass));
     Ok(())
 }

@@ -56,13 +56,16 @@ pub struct GlobalOpts {
     pub global_cache: Option<PathBuf>,
 }
 
-/// Runs the global validation on `mock` and writes its outputs into `out`.
+/// Runs the global validation on `mock` and writes its outputs into `out`. `quick`: one
+/// seed per level and no requirement checked (said so); otherwise a failed requirement
+/// exits with status 1 after everything is written.
 pub fn run(
     mcfg: MockConfig,
     out: &Path,
     force: bool,
     opts: &GlobalOpts,
     map: MapConfig,
+    quick: bool,
 ) -> velmap::Result<()> {
     let cache = opts
         .global_cache
@@ -80,7 +83,7 @@ pub fn run(
         )));
     }
     cfg.levels = opts.global_levels.clone();
-    cfg.seeds = opts.global_seeds;
+    cfg.seeds = if quick { 1 } else { opts.global_seeds };
     cfg.first_seed = opts.global_first_seed;
     cfg.models = opts
         .global_models
@@ -155,14 +158,6 @@ pub fn run(
             l.n_fit_local
         );
     }
-    for c in &v.checks {
-        println!(
-            "[{}] {}: {}",
-            if c.pass { "pass" } else { "FAIL" },
-            c.what,
-            c.value
-        );
-    }
     println!(
         "wrote {} (graphs {:.0} s, fits {:.0} s, total {:.0} s)",
         out.join("validation-global.json").display(),
@@ -170,5 +165,21 @@ pub fn run(
         v.fit_s,
         t0.elapsed().as_secs_f64()
     );
+    if quick {
+        println!("quick run (one seed per level): no requirement is checked (run without --quick for the PASS/FAIL lines)");
+        return Ok(());
+    }
+    for c in &v.checks {
+        println!(
+            "{} {}: {}",
+            if c.pass { "PASS" } else { "FAIL" },
+            c.what,
+            c.value
+        );
+    }
+    if v.checks.iter().any(|c| !c.pass) {
+        eprintln!("velmap: validation: a requirement failed (see above)");
+        std::process::exit(1);
+    }
     Ok(())
 }

@@ -131,6 +131,16 @@ pub struct EdgeSetConfig {
     /// information at the cost of more pairs. With the other default sets it gives the
     /// ≈10k-edge graph of issue 5 (2647 spaxels, 10190 edges).
     pub neighbour_k: usize,
+    /// Smallest centre distance of a neighbour edge, spaxels. Default 4: real IFU cubes
+    /// resample fibres onto the grid, so the noise of nearby spaxels is correlated (MaNGA:
+    /// ρ(D) = exp(−(D/1.92)²/2), Westfall et al. 2019 §6.2: 0.87 at D = 1, 0.58 at 2, 0.11
+    /// at 4), and an edge between spaxels closer than this shares most of its two spectra's
+    /// noise: its estimate is pulled towards 0 and its error is not that of independent
+    /// spectra. At D ≥ 4 the correlation is ≤ 0.11, and the k = 4 nearest such spaxels are
+    /// the four at exactly 4 spaxels along the grid axes (a 4-connected lattice of spacing 4),
+    /// which still closes short spaxel–neighbour–anchor cycles. 1 = the nearest spaxels
+    /// (the graph of issue 5, for cubes with independent noise).
+    pub neighbour_min_distance: f64,
     /// Every pair within each patch (the paper's 9 (N/9)², ~750k pairs at MaNGA size;
     /// streamed by [`edge_pairs_iter`]). Default off.
     pub within_patch: bool,
@@ -145,6 +155,7 @@ impl Default for EdgeSetConfig {
             spaxel_centre: true,
             spaxel_neighbour: true,
             neighbour_k: 4,
+            neighbour_min_distance: 4.0,
             within_patch: false,
         }
     }
@@ -230,11 +241,13 @@ pub fn base_pairs(
                 .or_default()
                 .push(i);
         }
+        let dmin2 = cfg.neighbour_min_distance.max(0.0).powi(2) - 1e-9;
+        let ring0 = (cfg.neighbour_min_distance.max(1.0).ceil() as i64).max(1);
         for i in 0..n {
             let (xi, yi) = positions[i];
             let (cx, cy) = ((xi / cell).floor() as i64, (yi / cell).floor() as i64);
             let mut cand: Vec<(f64, usize)> = Vec::new();
-            let mut ring = 1i64;
+            let mut ring = ring0;
             loop {
                 cand.clear();
                 for gx in cx - ring..=cx + ring {
@@ -244,7 +257,9 @@ pub fn base_pairs(
                                 if j != i && patch_of_node[j] == patch_of_node[i] {
                                     let d2 = (positions[j].0 - xi).powi(2)
                                         + (positions[j].1 - yi).powi(2);
-                                    cand.push((d2, j));
+                                    if d2 >= dmin2 {
+                                        cand.push((d2, j));
+                                    }
                                 }
                             }
                         }

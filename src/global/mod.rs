@@ -25,6 +25,7 @@ pub mod laplace;
 pub mod model;
 pub mod nuts;
 pub mod ppc;
+pub mod sbc;
 pub mod synth;
 pub mod warmstart;
 
@@ -113,6 +114,10 @@ pub struct NodeSummaries {
     pub mcse_mean: Vec<f64>,
     /// Whether the node was fit (connected to the reference).
     pub fitted: Vec<bool>,
+    /// Whether the node's posterior is multimodal (NUTS only; see [`chains_in_separate_modes`]):
+    /// its mean and sd then summarise several modes and should not be used as one value.
+    #[serde(default)]
+    pub multimodal: Vec<bool>,
 }
 
 /// Posterior summary of a hyperparameter (constrained scale).
@@ -217,6 +222,9 @@ pub struct FitSummary {
     pub hypers: Vec<HyperSummary>,
     /// Posterior predictive checks.
     pub ppc: PpcSummary,
+    /// Velocities whose posterior is multimodal (chains in separate modes; NUTS only).
+    #[serde(default)]
+    pub n_multimodal: usize,
     /// Warnings (thresholds exceeded, masked nodes, ...).
     pub warnings: Vec<String>,
     /// Timings.
@@ -309,6 +317,139 @@ fn summarise_scalar(
     (mean, sd, q, d)
 }
 
+/// Separation, in pooled within-chain sds, between two chains' means above which a
+/// poorly mixed velocity is called multimodal: 4. A unimodal posterior that mixes slowly
+/// leaves chain means about one sd apart (each chain has explored most of the mode); chains
+/// stuck in two modes of a spaxel whose edges fall into two inconsistent groups (the
+/// Student-t's "either group may be the outlier") sit many sds apart.
+pub const MODE_SEPARATION_SDS: f64 = 4.0;
+
+/// Whether the chains of one scalar sit in separate modes: some two chains' means differ by
+/// more than [`MODE_SEPARATION_SDS`] pooled within-chain sds, or one chain's draws split into
+/// two groups that far apart (a gap in its sorted draws wider than that, with at least 5% of
+/// the draws on each side).
+pub fn chains_in_separate_modes(chains: &[&[f64]]) -> bool {
+    let stats: Vec<(f64, f64)> = chains
+        .iter()
+        .filter(|c| c.len() > 1)
+        .map(|c| {
+            let n = c.len() as f64;
+            let m = c.iter().sum::<f64>() / n;
+            (
+                m,
+                c.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0),
+            )
+        })
+        .collect();
+    if stats.is_empty() {
+        return false;
+    }
+    let w = (stats.iter().map(|s| s.1).sum::<f64>() / stats.len() as f64).sqrt();
+    if !(w > 0.0) {
+        return false;
+    }
+    let (lo, hi) = stats
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| {
+            (a.min(s.0), b.max(s.0))
+        });
+    if hi - lo > MODE_SEPARATION_SDS * w {
+        return true;
+    }
+    // A chain that hops between two modes: its own draws have a wide empty gap.
+    chains.iter().any(|c| {
+        let mut v: Vec<f64> = c.iter().copied().filter(|x| x.is_finite()).collect();
+        if v.len() < 40 {
+            return false;
+        }
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        // Prefix sums of x and x² give each side's sd in O(1).
+        let (mut s1, mut s2) = (vec![0.0; n + 1], vec![0.0; n + 1]);
+        for i in 0..n {
+            s1[i + 1] = s1[i] + v[i];
+            s2[i + 1] = s2[i] + v[i] * v[i];
+        }
+        let sd = |a: usize, b: usize| {
+            let k = (b - a) as f64;
+            let m = (s1[b] - s1[a]) / k;
+            ((s2[b] - s2[a]) / k - m * m).max(0.0).sqrt()
+        };
+        // A gap after draw i (at least 5% of the draws on each side), compared with the
+        // larger side's own spread.
+        (n / 20..n - n / 20).any(|i| {
+            let gap = v[i] - v[i - 1];
+            let spread = sd(0, i).max(sd(i, n));
+            spread > 0.0 && gap > MODE_SEPARATION_SDS * spread
+        })
+    })
+}
+
+/// How far (in prior sds of ln x) a learnt hyperparameter may sit from its prior centre
+/// before the fit is refused as run to a bound: 8 (a prior density e⁻³² below its peak).
+pub const HYPER_BOUND_SDS: f64 = 8.0;
+
+/// Refuses a mode that is not a posterior, with one sentence saying why and what to do: a
+/// non-finite objective, parameter or marginal sd (the step diverged), or a learnt
+/// hyperparameter run to a bound (more than [`HYPER_BOUND_SDS`] prior sds of ln x from the
+/// prior centre: the data say nothing about it and the prior alone holds it, e.g. the edge
+/// scale s collapsing towards 0 on a graph with too few cycles).
+fn check_mode(
+    model: &Model,
+    theta: &[f64],
+    objective: f64,
+    sd: Option<&[f64]>,
+    stage: &str,
+    report: &GraphReport,
+) -> Result<()> {
+    use self::model::HyperPrior;
+    let bad_sd = sd.is_some_and(|sd| sd.iter().any(|x| !x.is_finite()));
+    if !objective.is_finite() || theta.iter().any(|x| !x.is_finite()) || bad_sd {
+        return Err(crate::Error::data(format!(
+            "the global fit's {stage} diverged (non-finite {}) on a graph of {} usable edges and {} independent cycles: check the edges for absurd values or fit with more edge sets (a cube or a map directory)",
+            if bad_sd { "marginal variances" } else { "log posterior or parameters" },
+            report.n_usable_edges,
+            report.n_independent_cycles
+        )));
+    }
+    let spec = &model.spec;
+    for (name, i, f) in model.hyper_slots() {
+        let x = f(theta[i]);
+        let (prior, what) = match name {
+            "scale" => (spec.error_model.scale, "edge-error scale s"),
+            "floor_kms" => (spec.error_model.floor_kms, "edge-error floor tau (km/s)"),
+            _ => (
+                HyperPrior::Halfnormal {
+                    scale: spec.smoothness.sd_prior_scale_kms,
+                },
+                "CAR sd (km/s)",
+            ),
+        };
+        // ln x in prior sds from the prior centre (half-normal: ln of x/scale, sd 1).
+        let dist = match prior {
+            HyperPrior::Lognormal { mu, sigma } => (x.ln() - mu) / sigma,
+            HyperPrior::Halfnormal { scale } => {
+                let z = (x / scale).ln();
+                if z > 0.0 {
+                    x / scale
+                } else {
+                    z
+                }
+            }
+            HyperPrior::Fixed { .. } => 0.0,
+        };
+        if !(dist.abs() <= HYPER_BOUND_SDS) {
+            return Err(crate::Error::data(format!(
+                "the global fit's {stage} ran the learnt {what} to a bound ({x:.3e}, {:.0} prior sds from its prior centre): the graph's {} usable edges and {} independent cycles cannot determine it, so no posterior is written; fit a cube or a `velmap map` directory (all edge sets) or fix it in the model file",
+                dist.abs(),
+                report.n_usable_edges,
+                report.n_independent_cycles
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Fits `graph` with the model `spec`, from the initial map `init` (km/s per node; the
 /// minimum-variance vector-addition map of [`initial_map`] if `None`).
 pub fn fit(
@@ -339,8 +480,17 @@ pub fn fit(
 
     let (theta_ws, ws) = warmstart::warm_start(&model, theta0, &cfg.warm_start)?;
     timings.warm_start_s = ws.time_s;
+    check_mode(&model, &theta_ws, ws.objective, None, "warm start", &report)?;
     let lap = laplace::laplace(&model, theta_ws, &cfg.laplace)?;
     timings.laplace_s = lap.report.time_s;
+    check_mode(
+        &model,
+        &lap.mode,
+        lap.report.objective,
+        Some(&lap.sd),
+        "Laplace step",
+        &report,
+    )?;
     let factor = Arc::new(lap.factor.clone());
 
     let m = model.active.len();
@@ -375,6 +525,7 @@ pub fn fit(
         ess_tail: vec![f64::NAN; nn],
         mcse_mean: vec![f64::NAN; nn],
         fitted: (0..nn).map(|i| model.node_to_active[i].is_some()).collect(),
+        multimodal: vec![false; nn],
     };
     let t = std::time::Instant::now();
     let (draws, sampler, hypers, theta_point) = match cfg.method {
@@ -471,7 +622,11 @@ pub fn fit(
             let nd = out.n_draws;
             let dg = Diagnoser::new(nd / 2);
             // Column k of chain c: velocities[(c*nd + d)*m + k].
-            let per_node: Vec<(f64, f64, [f64; 5], diagnostics::ScalarDiagnostics)> = (0..m)
+            #[allow(clippy::type_complexity)]
+            let per_node: Vec<(
+                (f64, f64, [f64; 5], diagnostics::ScalarDiagnostics),
+                bool,
+            )> = (0..m)
                 .into_par_iter()
                 .map(|k| {
                     let cols: Vec<Vec<f64>> = (0..nc)
@@ -482,18 +637,23 @@ pub fn fit(
                         })
                         .collect();
                     let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
-                    summarise_scalar(
+                    let summ = summarise_scalar(
                         &refs,
                         if k == model.ref_active {
                             None
                         } else {
                             Some(&dg)
                         },
-                    )
+                    );
+                    let multi = k != model.ref_active
+                        && summ.3.rhat > cfg.rhat_warn
+                        && chains_in_separate_modes(&refs);
+                    (summ, multi)
                 })
                 .collect();
             for (k, &node) in model.active.iter().enumerate() {
-                let (mean, sd, q, d) = per_node[k];
+                let ((mean, sd, q, d), multi) = per_node[k];
+                nodes.multimodal[node] = multi;
                 nodes.mean[node] = mean;
                 nodes.sd[node] = sd;
                 nodes.q025[node] = q[0];
@@ -554,6 +714,12 @@ pub fn fit(
                 min_ess_bulk_per_s: min_ess_bulk / out.time_s,
             };
             // Warnings.
+            let n_multi = nodes.multimodal.iter().filter(|&&b| b).count();
+            if n_multi > 0 {
+                warnings.push(format!(
+                    "{n_multi} velocities have a multimodal posterior (chains in separate modes; VEL_MASK bit MULTIMODAL): their mean and sd average the modes"
+                ));
+            }
             let n_rhat = nodes.rhat.iter().filter(|&&r| r > cfg.rhat_warn).count();
             if n_rhat > 0 {
                 warnings.push(format!(
@@ -643,6 +809,7 @@ pub fn fit(
         sampler,
         hypers,
         ppc,
+        n_multimodal: nodes.multimodal.iter().filter(|&&b| b).count(),
         warnings,
         timings,
     };

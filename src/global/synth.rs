@@ -53,7 +53,8 @@ pub struct SynthConfig {
     pub corrupt_fraction: f64,
     /// Offset added to corrupted edges, km/s. Default 200.
     pub corrupt_kms: f64,
-    /// Edge sets.
+    /// Edge sets. Default: the default sets with the nearest neighbours
+    /// (`neighbour_min_distance` 1), since the synthetic spaxels' noise is independent.
     pub edges: EdgeSetConfig,
 }
 
@@ -74,7 +75,10 @@ impl Default for SynthConfig {
             sigma_bias: 0.8,
             corrupt_fraction: 0.0,
             corrupt_kms: 200.0,
-            edges: EdgeSetConfig::default(),
+            edges: EdgeSetConfig {
+                neighbour_min_distance: 1.0,
+                ..EdgeSetConfig::default()
+            },
         }
     }
 }

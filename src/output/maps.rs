@@ -54,6 +54,9 @@ pub const NEARBOUND: i32 = 1 << 3;
 pub const DISCONNECTED: i32 = 1 << 4;
 /// (Posterior) the chains did not mix for this spaxel: R-hat > 1.01 or ESS < 400.
 pub const UNCONVERGED: i32 = 1 << 5;
+/// (Posterior) the chains sit in separate modes (set with UNCONVERGED): the mean and sd
+/// average several modes (`global::chains_in_separate_modes`).
+pub const MULTIMODAL: i32 = 1 << 6;
 /// Do not use this value (set with any other bit, as the DAP's bit 30).
 pub const DONOTUSE: i32 = 1 << 30;
 
@@ -88,6 +91,12 @@ pub const VEL_MASK_BITS: &[MaskBit] = &[
         bit: 5,
         name: "UNCONVERGED",
         description: "posterior: R-hat > 1.01 or ESS < 400",
+    },
+    MaskBit {
+        bit: 6,
+        name: "MULTIMODAL",
+        description:
+            "posterior: multimodal (chains in separate modes), mean and sd average the modes",
     },
     MaskBit {
         bit: 30,

@@ -6,8 +6,8 @@ use crate::global::graph::Graph;
 use crate::global::FitResult;
 use crate::output::figures as fig;
 use crate::output::maps::{
-    write_draws, write_posterior, Draws, HyperSummary, PosteriorImages, DISCONNECTED, NOCOV,
-    UNCONVERGED,
+    write_draws, write_posterior, Draws, HyperSummary, PosteriorImages, DISCONNECTED, MULTIMODAL,
+    NOCOV, UNCONVERGED,
 };
 use crate::output::summary::to_json;
 use crate::output::OutputSet;
@@ -67,6 +67,8 @@ pub fn write_fit_outputs(
         let i = n.y as usize * nx + n.x as usize;
         mask[i] = if !ns.fitted[k] {
             DISCONNECTED
+        } else if ns.multimodal.get(k).copied().unwrap_or(false) {
+            MULTIMODAL | UNCONVERGED
         } else if k != graph.reference
             && (ns.rhat[k].is_finite() && ns.rhat[k] > s.settings.rhat_warn
                 || ns.ess_bulk[k].is_finite() && ns.ess_bulk[k] < s.settings.ess_warn)

@@ -85,6 +85,14 @@ pub struct ErrorModel {
     /// σ_local² / (S/N_a⁻² + S/N_b⁻²). Default 0.
     #[serde(default)]
     pub sigma_prior_dof: f64,
+    /// Whether σ̂_e is turned into the error of the edge's estimate, σ̂_e/√n with n =
+    /// `n_bins_pass` (dimensionless switch; default false = the spread of the bins taken as
+    /// the edge's error, the paper's σ). The local estimate is the mean of the n passing
+    /// bins' estimates, whose noise (different wavelength ranges) is independent, so its
+    /// error is the bins' spread over √n; applied after the shrinkage (which estimates the
+    /// per-bin variance).
+    #[serde(default)]
+    pub error_of_mean: bool,
 }
 
 /// The noise shared by the edges of a spaxel.
@@ -461,6 +469,11 @@ impl Model {
             }
         }
         shrink_local_sigma(&mut edges, graph, &active, spec.error_model.sigma_prior_dof);
+        if spec.error_model.error_of_mean {
+            for e in edges.iter_mut() {
+                e.sl2 /= (graph.edges[e.graph_edge].n_bins_pass as f64).max(1.0);
+            }
+        }
         // A scrambled order (a fixed multiplicative hash of the graph index): the graph lists
         // edges by kind (e.g. all spaxel-centre edges together), so in graph order consecutive
         // edges share a node and the gradient's scatter-adds queue on one address.
