@@ -297,6 +297,17 @@ fn run_realistic(args: &ValidateArgs) -> velmap::Result<()> {
 
 /// Run the validation and write its outputs.
 pub fn run(args: ValidateArgs) -> velmap::Result<()> {
+    if args.global_opts.global_sbc > 0 {
+        let map = map_settings(&args, MapConfig::default());
+        let mock = load_mock(&args.mock)?;
+        return super::validate_global::run_sbc(
+            mock,
+            &args.out,
+            args.force,
+            &args.global_opts,
+            map,
+        );
+    }
     if args.mock == "realistic" || args.mock.starts_with("realistic-") {
         return run_realistic(&args);
     }

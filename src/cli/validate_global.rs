@@ -54,6 +54,127 @@ pub struct GlobalOpts {
     /// Directory of cached edge graphs (read if present, written otherwise). Default DIR/graphs.
     #[arg(long, value_name = "DIR")]
     pub global_cache: Option<PathBuf>,
+    /// Simulation-based calibration instead of the coverage validation: this many replicates
+    /// (≥ 200 for the test; 0 = off) of the first model on the subgraph within
+    /// `--global-sbc-radius` of the reference of the first level's first-seed graph, fit with
+    /// `--global-method` (use nuts). Writes DIR/sbc.json; exit status 1 if a rank test fails
+    /// (p ≤ 0.01). Default 0.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub global_sbc: usize,
+    /// Radius of the SBC subgraph around the reference, spaxels. Default 8 (~200 spaxels).
+    #[arg(long, value_name = "SPAXELS", default_value_t = 8.0)]
+    pub global_sbc_radius: f64,
+}
+
+/// `--global-sbc N`: simulation-based calibration of the first model on a small real graph
+/// of `mock` (see [`velmap::global::sbc`]).
+pub fn run_sbc(
+    mcfg: MockConfig,
+    out: &Path,
+    force: bool,
+    opts: &GlobalOpts,
+    map: MapConfig,
+) -> velmap::Result<()> {
+    let cache = opts
+        .global_cache
+        .clone()
+        .unwrap_or_else(|| out.join("graphs"));
+    let snr0 = *opts
+        .global_levels
+        .first()
+        .ok_or_else(|| Error::config("--global-levels is empty"))?;
+    if !(opts.global_sbc_radius > 0.0) {
+        return Err(Error::config("--global-sbc-radius must be positive"));
+    }
+    let spec = ModelSpec::load(
+        opts.global_models
+            .first()
+            .map(|s| s.as_str())
+            .unwrap_or("robust"),
+    )?;
+    let mut cfg = velmap::global::FitConfig::default();
+    cfg.method = match opts.global_method.as_str() {
+        "laplace" => Method::Laplace,
+        "nuts" => Method::Nuts,
+        m => {
+            return Err(Error::config(format!(
+                "--global-method must be 'laplace' or 'nuts', got '{m}'"
+            )))
+        }
+    };
+    // 4 chains × 500 draws thinned by 10: 200 nearly independent draws per replicate.
+    cfg.nuts.tune = 300;
+    cfg.nuts.draws = 500;
+    let mut set = velmap::OutputSet::new(out, force)?;
+    set.check_free(&["sbc.json"])?;
+    let (g, _) =
+        velmap::validate::global::mock_graph(&mcfg, snr0, opts.global_first_seed, &map, &cache)?;
+    let sub = g.within_radius(opts.global_sbc_radius);
+    eprintln!(
+        "SBC: {} replicates of {} on {} spaxels, {} edges ({} at S/N(0) {snr0}, seed {})",
+        opts.global_sbc,
+        spec.name,
+        sub.nodes.len(),
+        sub.edges.len(),
+        mcfg.name,
+        opts.global_first_seed
+    );
+    let r = velmap::global::sbc::sbc(&sub, &spec, &cfg, opts.global_sbc, 10, 20, 1)?;
+    let json = serde_json::json!({
+        "velmap_version": env!("CARGO_PKG_VERSION"),
+        "mock": mcfg.name,
+        "snr0": snr0,
+        "seed": opts.global_first_seed,
+        "radius_spaxels": opts.global_sbc_radius,
+        "n_nodes": sub.nodes.len(),
+        "n_edges": sub.edges.len(),
+        "method": opts.global_method,
+        "sbc": r,
+    });
+    let p = set.reserve("sbc.json")?;
+    let text = serde_json::to_string_pretty(&json)
+        .map_err(|e| Error::output(&p, format!("cannot serialise: {e}")))?;
+    std::fs::write(&p, text).map_err(|e| Error::output(&p, e.to_string()))?;
+    set.commit()?;
+    let show = |h: &[u64]| {
+        h.iter()
+            .map(|c| c.to_string())
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    println!(
+        "velocity ranks ({} bins): {}  p = {:.3}",
+        r.bins,
+        show(&r.hist_velocity),
+        r.p_velocity
+    );
+    if !r.hist_scale.is_empty() {
+        println!(
+            "scale s ranks:            {}  p = {:.3}",
+            show(&r.hist_scale),
+            r.p_scale
+        );
+    }
+    for f in &r.failures {
+        println!("failed: {f}");
+    }
+    println!(
+        "wrote {} ({:.0} s)",
+        out.join("sbc.json").display(),
+        r.time_s
+    );
+    let pass_v = r.p_velocity > 0.01;
+    let pass_s = r.hist_scale.is_empty() || r.p_scale > 0.01;
+    println!(
+        "{} SBC velocity ranks uniform (p > 0.01)\n{} SBC scale ranks uniform (p > 0.01)",
+        if pass_v { "PASS" } else { "FAIL" },
+        if pass_s { "PASS" } else { "FAIL" }
+    );
+    if !(pass_v && pass_s) || !r.failures.is_empty() {
+        eprintln!("velmap: validation: a requirement failed (see above)");
+        std::process::exit(1);
+    }
+    Ok(())
 }
 
 /// Runs the global validation on `mock` and writes its outputs into `out`. `quick`: one

@@ -418,6 +418,41 @@ pub struct GraphReport {
 }
 
 impl Graph {
+    /// The subgraph of the nodes within `radius` spaxels (centre distance) of the reference,
+    /// with every edge between them, renumbered in the original order: a small graph with the
+    /// structure and the edge errors of a real one (for SBC and cached test data).
+    pub fn within_radius(&self, radius: f64) -> Graph {
+        let r = self.nodes[self.reference];
+        let mut new_of = vec![usize::MAX; self.nodes.len()];
+        let mut nodes = Vec::new();
+        for (i, n) in self.nodes.iter().enumerate() {
+            if (n.x - r.x).hypot(n.y - r.y) <= radius {
+                new_of[i] = nodes.len();
+                nodes.push(*n);
+            }
+        }
+        let edges = self
+            .edges
+            .iter()
+            .filter(|e| {
+                e.a < new_of.len()
+                    && e.b < new_of.len()
+                    && new_of[e.a] != usize::MAX
+                    && new_of[e.b] != usize::MAX
+            })
+            .map(|e| Edge {
+                a: new_of[e.a],
+                b: new_of[e.b],
+                ..*e
+            })
+            .collect();
+        Graph {
+            nodes,
+            edges,
+            reference: new_of[self.reference],
+        }
+    }
+
     /// Component label of every node over usable edges (union–find).
     pub fn components(&self) -> Vec<usize> {
         let n = self.nodes.len();
