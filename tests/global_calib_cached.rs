@@ -59,6 +59,7 @@ fn coverage(g: &Graph, r: &velmap::global::FitResult, truth: &[f64]) -> (f64, f6
 }
 
 #[test]
+#[ignore = "needs tests/data/global-realistic (run make_cached_realistic_graph first)"]
 fn default_model_covers_the_truth_on_a_cached_realistic_graph() {
     let g = Graph::read_csv(&data_dir().join("edges.csv")).expect("cached edges");
     let truth = read_truth(&data_dir().join("truth.csv"), g.nodes.len());
