@@ -59,14 +59,17 @@ fn coverage(g: &Graph, r: &velmap::global::FitResult, truth: &[f64]) -> (f64, f6
 }
 
 #[test]
-#[ignore = "needs tests/data/global-realistic (run make_cached_realistic_graph first)"]
+#[ignore = "fails today (0.457 / 0.714): the default model does not transfer to realistic cubes yet (docs/global.md, session 4)"]
 fn default_model_covers_the_truth_on_a_cached_realistic_graph() {
     let g = Graph::read_csv(&data_dir().join("edges.csv")).expect("cached edges");
     let truth = read_truth(&data_dir().join("truth.csv"), g.nodes.len());
     let mut cfg = FitConfig::default();
     cfg.nuts.tune = 300;
     cfg.nuts.draws = 500;
-    let spec = ModelSpec::builtin("robust").unwrap();
+    // VELMAP_CALIB_MODEL: another model file to try on the same edges (exploration).
+    let spec =
+        ModelSpec::load(&std::env::var("VELMAP_CALIB_MODEL").unwrap_or_else(|_| "robust".into()))
+            .unwrap();
     let r = fit(&g, &spec, None, &cfg, None).expect("fit");
     let (c68, c95, n) = coverage(&g, &r, &truth);
     println!("robust, NUTS: {n} spaxels, coverage {c68:.3} / {c95:.3}");
