@@ -1,0 +1,64 @@
+//! `velmap fit MAPDIR` fits the same graph as `velmap fit CUBE` (issue 11 item 1), and a map
+//! directory whose cube is gone is refused in one sentence with exit status 2.
+
+use std::path::Path;
+use std::process::Command;
+
+fn velmap(args: &[&str], dir: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_velmap"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run velmap")
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(dir.join("fit_summary.json")).expect("fit_summary.json");
+    serde_json::from_str(&t).expect("json")
+}
+
+#[test]
+fn map_directory_fits_the_cube_graph_and_a_missing_cube_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let ok = |o: std::process::Output| {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    ok(velmap(
+        &[
+            "simulate", "--mock", "paper-2d", "--seed", "3", "--out", "m",
+        ],
+        d,
+    ));
+    ok(velmap(&["map", "m/cube.fits", "--out", "mm"], d));
+    ok(velmap(
+        &["fit", "mm", "--out", "f1", "--method", "laplace"],
+        d,
+    ));
+    ok(velmap(
+        &["fit", "m/cube.fits", "--out", "f2", "--method", "laplace"],
+        d,
+    ));
+    let (a, b) = (summary(&d.join("f1")), summary(&d.join("f2")));
+    assert_eq!(
+        a["graph"], b["graph"],
+        "same graph from the map directory and the cube"
+    );
+    let n_edges = a["graph"]["n_usable_edges"].as_u64().unwrap();
+    let n_nodes = a["graph"]["n_nodes"].as_u64().unwrap();
+    assert!(
+        n_edges > 3 * n_nodes,
+        "all edge sets, not pairs.csv alone: {n_edges} edges, {n_nodes} nodes"
+    );
+    let s = a["hypers"][0]["mean"].as_f64().unwrap();
+    assert!(s > 0.1 && s < 10.0, "learnt scale {s}");
+    std::fs::remove_file(d.join("m/cube.fits")).unwrap();
+    let o = velmap(&["fit", "mm", "--out", "f3", "--method", "laplace"], d);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("summary.json") && err.contains("velmap fit CUBE"),
+        "{err}"
+    );
+    assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
+}
