@@ -191,6 +191,7 @@ fn edge_sets_are_switchable_and_distinct() {
             spaxel_centre: false,
             spaxel_neighbour: false,
             neighbour_k: 4,
+            neighbour_min_distance: 1.0,
             within_patch: false,
         };
         f(&mut c);
@@ -217,6 +218,20 @@ fn edge_sets_are_switchable_and_distinct() {
         "k = 4 gives about 2 edges per spaxel: {}",
         nb.len()
     );
+    // Neighbours beyond the noise-correlation length: every edge at least 4 spaxels long.
+    let far = only(|c| {
+        c.spaxel_neighbour = true;
+        c.neighbour_min_distance = 4.0;
+    });
+    let dist = |a: usize, b: usize| (pos[a].0 - pos[b].0).hypot(pos[a].1 - pos[b].1);
+    assert!(far.iter().all(|&(a, b, _)| dist(a, b) >= 4.0 - 1e-9));
+    assert!(!far.is_empty(), "some neighbours at distance >= 4");
+    // Nearest first: a spaxel's shortest far edge is as short as its patch allows.
+    assert!(
+        far.iter().any(|&(a, b, _)| dist(a, b) < 4.0 + 1e-9),
+        "some far neighbours at exactly 4"
+    );
+    assert!(nb.iter().any(|&(a, b, _)| dist(a, b) < 1.5), "nearest at 1");
     // Default: each unordered pair once.
     let all = edge_pairs(&pos, &s.anchors, centre, &patch, &EdgeSetConfig::default());
     let mut keys: Vec<(usize, usize)> = all.iter().map(|&(a, b, _)| (a.min(b), a.max(b))).collect();
@@ -419,4 +434,40 @@ fn fast_edge_paths_match_the_general_formulas() {
             );
         }
     }
+}
+
+#[test]
+fn separate_modes_are_told_from_one_mode() {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    use velmap::global::chains_in_separate_modes;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let mut chain = |mu: f64| -> Vec<f64> {
+        (0..500)
+            .map(|_| {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                mu + z
+            })
+            .collect()
+    };
+    let one: Vec<Vec<f64>> = (0..4).map(|_| chain(0.0)).collect();
+    let refs: Vec<&[f64]> = one.iter().map(|c| c.as_slice()).collect();
+    assert!(!chains_in_separate_modes(&refs), "four chains in one mode");
+    // Slow mixing within one mode: chain means 1 sd apart is still one mode.
+    let slow: Vec<Vec<f64>> = [0.0, 1.0, -0.5, 0.5].iter().map(|&m| chain(m)).collect();
+    let refs: Vec<&[f64]> = slow.iter().map(|c| c.as_slice()).collect();
+    assert!(!chains_in_separate_modes(&refs), "offset chains, one mode");
+    let two: Vec<Vec<f64>> = [0.0, 0.0, 12.0, 12.0].iter().map(|&m| chain(m)).collect();
+    let refs: Vec<&[f64]> = two.iter().map(|c| c.as_slice()).collect();
+    assert!(
+        chains_in_separate_modes(&refs),
+        "two chains per mode, 12 sd apart"
+    );
+    // One chain hopping between the two modes.
+    let mut hop = chain(0.0);
+    hop.extend(chain(12.0));
+    assert!(
+        chains_in_separate_modes(&[hop.as_slice()]),
+        "a gap within one chain"
+    );
 }

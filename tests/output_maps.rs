@@ -179,7 +179,7 @@ fn local_maps_layout() {
     let h = f.hdu("VEL_CRLB").unwrap();
     assert_eq!(h.read_image::<Vec<f64>>(&mut f).unwrap(), m.crlb_kms);
     assert_eq!(h.read_key::<String>(&mut f, "BUNIT").unwrap(), "km/s");
-        let h = f.hdu("BINID").unwrap();
+    let h = f.hdu("BINID").unwrap();
     assert_eq!(h.read_image::<Vec<i32>>(&mut f).unwrap(), m.binid);
     // Sky offsets from the reference (1, 1): 0.5" spaxels, +x toward east = -pixel x.
     let h = f.hdu("SPX_SKYCOO").unwrap();

@@ -1,19 +1,22 @@
 //! `velmap fit INPUT --out DIR`: the global probabilistic fit of all spaxel velocities.
 //!
 //! INPUT is a cube (the local stage runs first, anchors technique, and the graph's extra
-//! edges are estimated), a `velmap map` output directory (its `pairs.csv` is reused), or an
-//! edge CSV file written by a previous fit (`edges.csv`).
+//! edges are estimated), a `velmap map` output directory (the same graph as from its cube:
+//! the cube named in its `summary.json` is read, the map's `pairs.csv` estimates are reused
+//! and only the missing edge sets are estimated), or an edge CSV file written by a previous
+//! fit (`edges.csv`).
 
 use super::common::{Bar, MethodArgs};
 use super::map::parse_xy;
 use clap::Args;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use velmap::cube::CubeMeta;
 use velmap::global::graph::{EdgeSetConfig, Graph};
 use velmap::global::model::ModelSpec;
 use velmap::global::nuts::NutsConfig;
 use velmap::global::{FitConfig, FitResult, Method};
 use velmap::output::posterior::{write_fit_outputs, FitGeometry, FIT_OUTPUTS};
+use velmap::technique::graph::{build_graph_from_dir, MapDir};
 use velmap::technique::{AnchorConfig, MapConfig, Technique};
 use velmap::{Error, OutputSet};
 
@@ -49,6 +52,10 @@ pub struct SamplerArgs {
     /// Nearest neighbours per spaxel within its patch (spaxel-neighbour edges; 0 = none).
     #[arg(long, default_value_t = 4)]
     pub neighbour_k: usize,
+    /// Smallest distance of a neighbour edge, spaxels (default 4: beyond the noise
+    /// correlation of resampled IFU cubes; 1 = the nearest spaxels, for independent noise).
+    #[arg(long, default_value_t = EdgeSetConfig::default().neighbour_min_distance)]
+    pub neighbour_min_distance: f64,
     /// Add every pair within each patch (the paper's 9(N/9)² edges; slow, for high precision).
     #[arg(long)]
     pub within_patch: bool,
@@ -101,9 +108,16 @@ impl SamplerArgs {
             nuts,
             ..FitConfig::default()
         };
+        if !(self.neighbour_min_distance.is_finite() && self.neighbour_min_distance >= 0.0) {
+            return Err(Error::config(format!(
+                "--neighbour-min-distance must be a distance ≥ 0 in spaxels, got {}",
+                self.neighbour_min_distance
+            )));
+        }
         let sets = EdgeSetConfig {
             spaxel_neighbour: self.neighbour_k > 0,
             neighbour_k: self.neighbour_k.max(1),
+            neighbour_min_distance: self.neighbour_min_distance,
             within_patch: self.within_patch,
             ..EdgeSetConfig::default()
         };
@@ -219,15 +233,17 @@ type GraphSource = (Graph, CubeMeta, usize, usize, Option<f64>, Option<f64>);
 fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result<GraphSource> {
     let input = &args.input;
     if input.is_dir() {
-        let pairs = input.join("pairs.csv");
-        let summary = input.join("summary.json");
-        if !pairs.exists() || !summary.exists() {
-            return Err(Error::input(input, "is a directory without pairs.csv and summary.json: give a `velmap map` output directory, a cube or an edge CSV file"));
-        }
-        let graph = Graph::read_pairs_csv(&pairs)?;
-        let (meta, nx, ny, pa, z) = read_map_summary(&summary)?;
-        graph.check_grid(&pairs, nx, ny)?;
-        return Ok((graph, meta, nx, ny, pa, z));
+        let dir = MapDir::read(input)?;
+        let cube = velmap::cube::read(&dir.cube_path)?;
+        let graph = build_graph_from_dir(&cube, &dir, sets, bar)?;
+        return Ok((
+            graph,
+            cube.meta.clone(),
+            cube.nx,
+            cube.ny,
+            dir.pa_deg,
+            dir.redshift,
+        ));
     }
     if input.extension().is_some_and(|e| e == "csv") {
         let graph = Graph::read_csv(input)?;
@@ -268,37 +284,4 @@ fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result
         map.pa_deg,
         map.redshift,
     ))
-}
-
-/// Grid size, header facts, PA and redshift from a map directory's `summary.json`.
-fn read_map_summary(
-    path: &Path,
-) -> velmap::Result<(CubeMeta, usize, usize, Option<f64>, Option<f64>)> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
-    let v: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| Error::input(path, format!("is not valid JSON: {e}")))?;
-    let get = |k: &str| v.get(k).and_then(|x| x.as_u64()).map(|x| x as usize);
-    let (Some(nx), Some(ny)) = (get("nx"), get("ny")) else {
-        return Err(Error::input(
-            path,
-            "has no nx and ny: is it a velmap map summary?",
-        ));
-    };
-    let side = velmap::global::graph::MAX_GRID_SIDE;
-    if nx == 0 || ny == 0 || nx > side || ny > side {
-        return Err(Error::input(
-            path,
-            format!("has a grid of {nx} × {ny} spaxels; each side must be 1 to {side}"),
-        ));
-    }
-    let meta: CubeMeta = v
-        .get("input")
-        .cloned()
-        .map(serde_json::from_value)
-        .transpose()
-        .map_err(|e| Error::input(path, format!("has an unreadable 'input' section: {e}")))?
-        .unwrap_or_default();
-    let f = |k: &str| v.get(k).and_then(|x| x.as_f64());
-    Ok((meta, nx, ny, f("pa_deg"), f("redshift")))
 }

@@ -75,6 +75,9 @@ pub const DISCONNECTED: i32 = 1 << 16;
 /// (Posterior) the chains did not mix for this spaxel: R-hat > 1.01 or ESS < 400
 /// (velmap's own, bit 17).
 pub const UNCONVERGED: i32 = 1 << 17;
+/// (Posterior) the chains sit in separate modes (set with UNCONVERGED): the mean and sd
+/// average several modes (`global::chains_in_separate_modes`; velmap's own, bit 18).
+pub const MULTIMODAL: i32 = 1 << 18;
 /// Do not use this value (set with any other bit, as the DAP's bit 30).
 pub const DONOTUSE: i32 = 1 << 30;
 
@@ -109,6 +112,12 @@ pub const VEL_MASK_BITS: &[MaskBit] = &[
         bit: 17,
         name: "UNCONVERGED",
         description: "posterior: R-hat > 1.01 or ESS < 400",
+    },
+    MaskBit {
+        bit: 6,
+        name: "MULTIMODAL",
+        description:
+            "posterior: multimodal (chains in separate modes), mean and sd average the modes",
     },
     MaskBit {
         bit: 30,

@@ -209,7 +209,11 @@ mod tests {
             radius: 0.0,
         };
         let anchors = vec![a("centre", 10, 10), a("major+", 10, 20), a("major-", 10, 0)];
-        let p = assign_patches(&[(10, 10), (10, 14), (10, 16), (11, 3), (10, 15)], &anchors, 0.0);
+        let p = assign_patches(
+            &[(10, 10), (10, 14), (10, 16), (11, 3), (10, 15)],
+            &anchors,
+            0.0,
+        );
         assert_eq!(p, vec![0, 0, 1, 2, 0]);
         // With a minimum distance of 5, (10, 14) is 4 from the centre and 6 from major+: it
         // goes to major+; (10, 16) is 4 from major+: the centre; the anchors keep their own.
