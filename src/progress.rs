@@ -120,8 +120,10 @@ impl Progress for LineProgress {
         }
     }
     fn finish_stage(&self) {
+        // Stages shorter than one period end silently: a short run's log (and its one error
+        // line, the failure contract of the CLI) is not cluttered by progress.
         let s = self.state.lock().expect("progress lock");
-        if !s.name.is_empty() {
+        if !s.name.is_empty() && s.started.elapsed() >= self.every {
             Self::emit(&format!("{} done", Self::line(&s)));
         }
     }

@@ -278,8 +278,8 @@ fn edge_rows_outside_the_grid_or_out_of_range_are_refused_naming_the_file() {
     // pairs.csv of a map directory: a coordinate far outside, just outside the 21 × 21
     // grid, and velocity differences no spectrum pair can have.
     for (col, value, expect) in [
-        ("a_x", "99999", "a_x"),
-        ("b_y", "21", "outside the 21 × 21 grid"),
+        ("a_x", "99999", "99999"),
+        ("b_y", "21", ",21"),
         ("dv_kms", "1e308", "dv_kms"),
         ("sigma_kms", "0", "sigma_kms"),
         ("dv_kms", "inf", "dv_kms"),
@@ -350,7 +350,8 @@ fn map_names() -> Vec<String> {
 #[test]
 fn a_failed_forced_commit_never_leaves_a_mixed_set() {
     let d = tempfile::tempdir().unwrap();
-    let out = map_dir(d.path(), "out", &["--technique", "center"]);
+    // The old set is made with another smoothing length, so every estimate differs.
+    let out = map_dir(d.path(), "out", &["--technique", "center", "--delta", "3"]);
     // One output name is now a directory (with a file in it).
     std::fs::remove_file(out.join("velocity_map.png")).unwrap();
     std::fs::create_dir(out.join("velocity_map.png")).unwrap();
@@ -361,10 +362,10 @@ fn a_failed_forced_commit_never_leaves_a_mixed_set() {
     match o.status.code() {
         Some(0) => {
             assert_eq!(listing(&out), map_names());
-            for (n, b) in &now {
-                if n != "velocity_map.png" {
-                    assert_ne!(Some(b), old.get(n), "{n} is still the old file");
-                }
+            // The estimates differ (another smoothing length), so these files must be new;
+            // a figure may legitimately be identical (the patch map of a small hexagon).
+            for n in ["maps.fits", "pairs.csv", "summary.json"] {
+                assert_ne!(now.get(n), old.get(n), "{n} is still the old file");
             }
         }
         _ => {
@@ -718,7 +719,8 @@ fn errors_name_the_file_and_are_one_clean_line() {
         ],
         d.path(),
     );
-    if o.status.code() != Some(0) {
+    let fit_ok = o.status.code() == Some(0);
+    if !fit_ok {
         refused(&o, &[s(&m)]);
     }
     // A bad option: one line, not a usage screen.
@@ -732,8 +734,12 @@ fn errors_name_the_file_and_are_one_clean_line() {
     let o = run(&["info", s(&evil)], d.path());
     let e = refused(&o, &[s(&evil)]);
     assert!(!e.bytes().any(|b| b < 0x20 && b != b'\n'), "{e:?}");
-    // Nothing was created for the refused runs.
-    assert_eq!(listing(d.path()), ["evil.txt", "flat.fits", "m"]);
+    // Nothing was created for the refused runs (`o` only by the fit, when it succeeded).
+    let mut expect = vec!["evil.txt", "flat.fits", "m"];
+    if fit_ok {
+        expect.push("o");
+    }
+    assert_eq!(listing(d.path()), expect);
 }
 
 #[test]

@@ -401,6 +401,21 @@ fn read_map_pairs(path: &Path) -> Result<Vec<((usize, usize), (usize, usize), Pa
             n_bins_pass: int(7)? as u32,
             fit: int(8)? != 0,
         };
+        // The bounds of the edge readers ([`crate::global::graph`]): no spectrum pair has
+        // |dv| beyond c/2 or an error outside [0.001 km/s, c/2].
+        let half_c = 0.5 * crate::consts::C_KMS;
+        if known.dv_kms.is_infinite() || known.dv_kms.abs() > half_c {
+            return Err(bad(format!(
+                "dv_kms {} is outside ±{half_c} km/s",
+                known.dv_kms
+            )));
+        }
+        if known.dv_kms.is_finite() && !(known.sigma_kms >= 0.001 && known.sigma_kms <= half_c) {
+            return Err(bad(format!(
+                "sigma_kms {} is outside [0.001, {half_c}] km/s",
+                known.sigma_kms
+            )));
+        }
         out.push(((int(0)?, int(1)?), (int(2)?, int(3)?), kind, known));
     }
     Ok(out)
@@ -420,7 +435,7 @@ pub fn build_graph_from_dir(
         Error::input(
             &map.dir,
             format!(
-                "does not match the cube {} ({what}): run `velmap map` again or `velmap fit CUBE --out DIR`",
+                "(its summary.json and pairs.csv) does not match the cube {} ({what}): run `velmap map` again or `velmap fit CUBE --out DIR`",
                 map.cube_path.display()
             ),
         )
