@@ -31,8 +31,21 @@ fn anchors_and_centre_maps_follow_the_truth() {
     let mock = small_hexagon(25.0, 3);
     let truth = &mock.truth.vel_kms;
     for technique in [Technique::Center, Technique::Anchors] {
+        // The paper's anchor technique on this small (21 × 21), independent-noise footprint:
+        // anchors from 2 spaxels out, nearest-anchor patches, direct reference → anchor links
+        // (velmap's defaults keep anchors 5 spaxels out for MaNGA's correlated noise, which
+        // leaves no room for them here).
         let cfg = MapConfig {
             technique,
+            anchors: velmap::technique::AnchorConfig {
+                min_radius: 2.0,
+                min_pair_distance: 0.0,
+                ..Default::default()
+            },
+            network: velmap::technique::network::NetworkConfig {
+                enabled: false,
+                ..Default::default()
+            },
             ..MapConfig::default()
         };
         let map = run_map(&mock.cube, &cfg, &NoProgress).unwrap();
