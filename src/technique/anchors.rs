@@ -49,7 +49,8 @@ pub struct AnchorConfig {
     /// the realistic mocks within 2-4 spaxels of the reference, where the noise it shares with
     /// the reference fakes the agreement).
     pub max_sigma_kms: f64,
-    /// Automatic anchors lie at least this far from the reference, spaxels. Default 5: MaNGA's
+    /// Automatic anchors lie at least this far from the reference, spaxels (on a footprint
+    /// too small for it, at least `max_radius_frac` of the ray's extent). Default 5: MaNGA's
     /// noise is correlated between spaxels as ρ(D) = exp(−(D/1.92)²/2) (Westfall et al. 2019,
     /// §6.2), 0.58 at 2 spaxels and 0.03 at 5, and a pair sharing its noise is pulled towards
     /// zero shift.

@@ -786,7 +786,7 @@ fn place_anchors(
                 // (its record index, anchor, spectrum).
                 let mut fallback: Option<(usize, Anchor, Prepared)> = None;
                 for &(rr, node) in cands.iter().rev() {
-                    if rr > acfg.max_radius_frac * extent || rr < acfg.min_radius || !(snr[node] >= snr_min) {
+                    if rr > acfg.max_radius_frac * extent || rr < acfg.min_radius.min(acfg.max_radius_frac * extent).floor() || !(snr[node] >= snr_min) {
                         continue;
                     }
                     let Ok(p) = prep(node) else { continue };
