@@ -34,7 +34,8 @@ def cli_options(command):
 def test_names_and_defaults_are_the_clis(command):
     py = velmap.options(command)
     cli = cli_options(command)
-    not_options = {"out", "force", "help", "threads", "json"}
+    # `--debug` (backtraces) and `--threads` are global CLI flags; Python has `threads=`.
+    not_options = {"out", "force", "help", "threads", "json", "debug"}
     assert set(py) == set(cli) - not_options
     for name, o in py.items():
         if not o["flag"]:
