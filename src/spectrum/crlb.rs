@@ -150,6 +150,12 @@ pub fn shift_information(
     let s = cfg.width_px.max(0.25);
     let half = (3.0 * s).ceil() as usize;
     let u: Vec<f64> = wave_aa.iter().map(|w| w.ln()).collect();
+    let taps: Vec<f64> = (0..=2 * half)
+        .map(|k| {
+            let d = (k as f64 - half as f64) / s;
+            (-0.5 * d * d).exp()
+        })
+        .collect();
     let ok = |j: usize| usable[j] && ivar[j] > 0.0 && ivar[j].is_finite() && flux[j].is_finite();
     let mut info = 0.0;
     let (mut sw, mut swf, mut nw) = (0.0, 0.0, 0usize);
@@ -161,23 +167,20 @@ pub fn shift_information(
         swf += flux[i];
         nw += 1;
         let (lo, hi) = (i.saturating_sub(half), (i + half + 1).min(n));
-        // Gaussian weights in pixel distance; the fit is over u.
+        // Gaussian weights in pixel distance (tabulated once); the fit is over u.
+        let g = |j: usize| taps[j + half - i];
         let (mut sg, mut sgu) = (0.0, 0.0);
         for j in lo..hi {
             if ok(j) {
-                let d = (j as f64 - i as f64) / s;
-                let g = (-0.5 * d * d).exp();
-                sg += g;
-                sgu += g * u[j];
+                sg += g(j);
+                sgu += g(j) * u[j];
             }
         }
         let ubar = sgu / sg;
         let (mut sxx, mut sxy, mut var_num) = (0.0, 0.0, 0.0);
         for j in lo..hi {
             if ok(j) {
-                let d = (j as f64 - i as f64) / s;
-                let g = (-0.5 * d * d).exp();
-                let dx = u[j] - ubar;
+                let (g, dx) = (g(j), u[j] - ubar);
                 sxx += g * dx * dx;
                 sxy += g * dx * flux[j];
                 var_num += g * g * dx * dx / ivar[j];
