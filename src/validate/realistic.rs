@@ -243,6 +243,16 @@ fn local_recs(map: &LocalMap, truth: &[f64]) -> Vec<Rec> {
         .collect()
 }
 
+/// One log line for one run of one method: fit count, rms and median |error|, seconds.
+fn run_line(mock: &str, seed: u64, method: &str, recs: &[Rec], seconds: f64) -> String {
+    let e: Vec<f64> = recs.iter().filter(|x| x.fit).map(|x| x.err).collect();
+    let acc = crate::validate::accuracy::summarise(&e, None);
+    format!(
+        "{mock} seed {seed} {method}: {} fit, rms {:.1} km/s, median |err| {:.1} km/s ({seconds:.1} s)",
+        acc.n, acc.rms_kms, acc.median_abs_kms
+    )
+}
+
 fn patch_offsets(map: &LocalMap, recs: &[Rec], seed: u64) -> Vec<PatchOffset> {
     let mut out = Vec::new();
     for (k, a) in map.anchors.iter().enumerate().skip(1) {
@@ -325,20 +335,12 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                 if tech == Technique::Anchors {
                     patches.extend(patch_offsets(&map, &r, seed));
                 }
-                let acc = crate::validate::accuracy::summarise(
-                    &r.iter()
-                        .filter(|x| x.fit)
-                        .map(|x| x.err)
-                        .collect::<Vec<_>>(),
-                    None,
-                );
-                log(&format!(
-                    "{} seed {seed} {name}: {} fit, rms {:.1} km/s, median |err| {:.1} km/s ({:.1} s)",
-                    mock.name,
-                    acc.n,
-                    acc.rms_kms,
-                    acc.median_abs_kms,
-                    t0.elapsed().as_secs_f64()
+                log(&run_line(
+                    &mock.name,
+                    seed,
+                    name,
+                    &r,
+                    t0.elapsed().as_secs_f64(),
                 ));
                 recs.entry(name).or_default().extend(r);
                 if tech == Technique::Anchors {
@@ -391,20 +393,12 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                         })
                     })
                     .collect();
-                let acc = crate::validate::accuracy::summarise(
-                    &r.iter()
-                        .filter(|x| x.fit)
-                        .map(|x| x.err)
-                        .collect::<Vec<_>>(),
-                    None,
-                );
-                log(&format!(
-                    "{} seed {seed} global: {} fit, rms {:.1} km/s, median |err| {:.1} km/s ({:.1} s)",
-                    mock.name,
-                    acc.n,
-                    acc.rms_kms,
-                    acc.median_abs_kms,
-                    t0.elapsed().as_secs_f64()
+                log(&run_line(
+                    &mock.name,
+                    seed,
+                    "global",
+                    &r,
+                    t0.elapsed().as_secs_f64(),
                 ));
                 recs.entry("global").or_default().extend(r);
             }
