@@ -71,6 +71,23 @@ impl MethodArgs {
             ..PairConfig::default()
         }
     }
+    /// The local map's settings these options describe, for `technique` (reference, PA and
+    /// anchor radii automatic: the subcommands that take them set them).
+    pub fn map_config(
+        &self,
+        technique: velmap::technique::Technique,
+    ) -> velmap::technique::MapConfig {
+        velmap::technique::MapConfig {
+            technique,
+            smooth: self.smooth(),
+            pair: self.pair(),
+            network: self.network(),
+            anchors: self.anchors(),
+            redshift: self.z,
+            line_mask: !self.no_line_mask,
+            ..Default::default()
+        }
+    }
     /// The anchor settings these options set (PA and radii stay automatic).
     pub fn anchors(&self) -> velmap::technique::AnchorConfig {
         velmap::technique::AnchorConfig {

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use velmap::mock::output::{write_mock, TemplateSource, MOCK_FILES};
 use velmap::output::local::{write_local_outputs, LOCAL_FIGURES, LOCAL_OUTPUTS};
 use velmap::output::posterior::{write_fit_outputs, FitGeometry, FIT_OUTPUTS};
-use velmap::technique::{MapConfig, Technique};
+use velmap::technique::Technique;
 use velmap::validate::accuracy::{local_accuracy, posterior_accuracy};
 use velmap::OutputSet;
 
@@ -59,16 +59,7 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
     let t_sim = t0.elapsed().as_secs_f64();
 
     let bar = Bar::new();
-    let map_cfg = MapConfig {
-        technique: Technique::Anchors,
-        smooth: args.method.smooth(),
-        pair: args.method.pair(),
-        network: args.method.network(),
-        anchors: args.method.anchors(),
-        redshift: args.method.z,
-        line_mask: !args.method.no_line_mask,
-        ..MapConfig::default()
-    };
+    let map_cfg = args.method.map_config(Technique::Anchors);
     let map = velmap::technique::run_map(&mock.cube, &map_cfg, &bar)?;
     write_local_outputs(&map, &mock.cube.meta, &mut out_map)?;
 

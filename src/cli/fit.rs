@@ -17,7 +17,7 @@ use velmap::global::nuts::NutsConfig;
 use velmap::global::{FitConfig, FitResult, Method};
 use velmap::output::posterior::{write_fit_outputs, FitGeometry, FIT_OUTPUTS};
 use velmap::technique::graph::{build_graph_from_dir, MapDir};
-use velmap::technique::{AnchorConfig, MapConfig, Technique};
+use velmap::technique::{MapConfig, Technique};
 use velmap::{Error, OutputSet};
 
 #[derive(Debug, Clone, Args)]
@@ -209,20 +209,10 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
 impl FitArgs {
     /// The local map's settings for a cube input (the anchors technique).
     pub fn map_config(&self) -> MapConfig {
-        MapConfig {
-            technique: Technique::Anchors,
-            smooth: self.method.smooth(),
-            pair: self.method.pair(),
-            network: self.method.network(),
-            redshift: self.method.z,
-            line_mask: !self.method.no_line_mask,
-            reference: self.reference,
-            anchors: AnchorConfig {
-                pa_deg: self.pa,
-                ..self.method.anchors()
-            },
-            ..MapConfig::default()
-        }
+        let mut cfg = self.method.map_config(Technique::Anchors);
+        cfg.reference = self.reference;
+        cfg.anchors.pa_deg = self.pa;
+        cfg
     }
 }
 

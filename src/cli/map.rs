@@ -4,7 +4,7 @@ use super::common::{Bar, MethodArgs};
 use clap::Args;
 use std::path::PathBuf;
 use velmap::output::local::{write_local_outputs, LOCAL_FIGURES, LOCAL_OUTPUTS};
-use velmap::technique::{AnchorConfig, MapConfig, Technique};
+use velmap::technique::{MapConfig, Technique};
 use velmap::OutputSet;
 
 #[derive(Debug, Args)]
@@ -71,21 +71,10 @@ impl MapArgs {
     pub fn config(&self) -> velmap::Result<MapConfig> {
         self.method.validate()?;
         super::common::check_pa(self.pa)?;
-        let mut cfg = MapConfig {
-            technique: self.technique,
-            smooth: self.method.smooth(),
-            pair: self.method.pair(),
-            network: self.method.network(),
-            redshift: self.method.z,
-            line_mask: !self.method.no_line_mask,
-            reference: self.reference,
-            anchors: AnchorConfig {
-                pa_deg: self.pa,
-                radii: self.anchor_radii,
-                ..self.method.anchors()
-            },
-            ..MapConfig::default()
-        };
+        let mut cfg = self.method.map_config(self.technique);
+        cfg.reference = self.reference;
+        cfg.anchors.pa_deg = self.pa;
+        cfg.anchors.radii = self.anchor_radii;
         if let Some(f) = self.min_good_fraction {
             cfg.selection.min_good_fraction = f;
         }
