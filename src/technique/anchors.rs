@@ -12,7 +12,7 @@ pub struct AnchorConfig {
     /// Default: measured (see `kinematic_pa`).
     pub pa_deg: Option<f64>,
     /// Measure the PA from the kinematics too (not in the paper): a first-pass velocity field
-    /// (every other spaxel in x and y against the reference) is fitted by point symmetry
+    /// (a coarse grid of spaxels against the reference, `technique::map::first_pass_stride`) is fitted by point symmetry
     /// ([`super::kinematics`]); the white-light PA is kept where it agrees within
     /// `pa_agree_deg` and the light is elongated (axis ratio < `round_axis_ratio`), the
     /// kinematic PA is used otherwise, unless the field shows no rotation (rotation S/N <

@@ -14,7 +14,8 @@
 //! mirrored values interpolated (bilinearly, on the grid of the measured field) and residuals
 //! clipped at 3 × the current fit's rms residual (a few wrong velocities must not turn the axis). The PA is
 //! scanned in 1° steps over [0°, 180°) and refined by a parabola through the best three; the
-//! centre on a 0.25-spaxel grid within `max_centre_offset` of the starting point. Its sense (which
+//! centre on a grid of step `centre_step` within `max_centre_offset` of the starting point (both
+//! in the field's grid units). Its sense (which
 //! side recedes) follows from the sign of Σ v·p.
 //!
 //! The amplitude of the symmetrised field against the residual scatter says whether there is
@@ -144,6 +145,7 @@ pub fn fit_kinematic_pa(
     x0: f64,
     y0: f64,
     max_centre_offset: f64,
+    centre_step: f64,
 ) -> Option<KinematicFit> {
     let pts: Vec<(f64, f64, f64)> = (0..field.ny)
         .flat_map(|y| (0..field.nx).map(move |x| (x, y)))
@@ -183,12 +185,12 @@ pub fn fit_kinematic_pa(
         let (s, _, n) = chi2(field, &pts, pa, cx, cy, f64::INFINITY);
         let rms = (s / n.max(1) as f64).sqrt();
         clip = 3.0 * rms.max(1.0);
-        // Centre on a 0.25-spaxel grid at this PA.
-        let steps = (max_centre_offset / 0.25).round() as i64;
+        // Centre on a grid of `centre_step` at this PA.
+        let steps = (max_centre_offset / centre_step).round() as i64;
         let mut best = (f64::INFINITY, cx, cy);
         for i in -steps..=steps {
             for j in -steps..=steps {
-                let (tx, ty) = (x0 + 0.25 * i as f64, y0 + 0.25 * j as f64);
+                let (tx, ty) = (x0 + centre_step * i as f64, y0 + centre_step * j as f64);
                 let c = chi2(field, &pts, pa, tx, ty, clip).0;
                 if c < best.0 {
                     best = (c, tx, ty);
@@ -252,7 +254,7 @@ mod tests {
     fn recovers_pa_and_an_off_grid_centre() {
         for &pa in &[20.0, 75.0, 140.0, 250.0, 330.0] {
             let f = disc(pa, 20.4, 19.7, 10.0);
-            let k = fit_kinematic_pa(&f, 20.0, 20.0, 2.0).unwrap();
+            let k = fit_kinematic_pa(&f, 20.0, 20.0, 2.0, 0.25).unwrap();
             let d = (k.pa_deg - pa).rem_euclid(360.0);
             assert!(d.min(360.0 - d) < 2.0, "pa {pa}: got {:.2}", k.pa_deg);
             assert!(
@@ -273,7 +275,7 @@ mod tests {
         for (a, b) in f.v_kms.iter_mut().zip(&g.v_kms) {
             *a -= b; // noise only
         }
-        let k = fit_kinematic_pa(&f, 20.0, 20.0, 1.0).unwrap();
+        let k = fit_kinematic_pa(&f, 20.0, 20.0, 1.0, 0.25).unwrap();
         assert!(k.rotation_snr < 1.5, "rotation S/N {}", k.rotation_snr);
     }
 }

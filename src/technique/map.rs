@@ -517,9 +517,31 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     })
 }
 
-/// The first-pass velocity field for the kinematic PA: every other selected spaxel in x and y
-/// (a quarter of them) with S/N ≥ the anchors' `min_snr`, against the reference, on a grid of
-/// half the resolution; its point-symmetry fit, with the centre scaled back to the cube's grid.
+/// Spaxels the first pass aims at: enough for the point-symmetry fit's PA and centre (their
+/// errors fall as 1/√n; a few hundred points of a rotating disc pin the PA to about a degree),
+/// few enough that the first pass costs a tenth of the map or less on a MaNGA cube and a fixed
+/// amount on a MUSE one.
+pub const FIRST_PASS_SPAXELS: usize = 250;
+
+/// The grid stride of the first pass over `n` eligible spaxels: the largest s ≥ 1 with
+/// n / s² ≥ [`FIRST_PASS_SPAXELS`] (every spaxel below 1000; 2 for 1000-2249; 3 for a MaNGA
+/// 127-fibre bundle of 2250-3999).
+pub fn first_pass_stride(n: usize) -> usize {
+    let s = ((n as f64 / FIRST_PASS_SPAXELS as f64).sqrt().floor() as usize).max(1);
+    // Guard the float root at exact squares.
+    if (s + 1) * (s + 1) * FIRST_PASS_SPAXELS <= n {
+        s + 1
+    } else if s > 1 && s * s * FIRST_PASS_SPAXELS > n {
+        s - 1
+    } else {
+        s
+    }
+}
+
+/// The first-pass velocity field for the kinematic PA: the selected spaxels with S/N ≥ the
+/// anchors' `min_snr` on every s-th column and row through the reference (s from
+/// [`first_pass_stride`]), each against the reference, on a grid coarser by s; its
+/// point-symmetry fit (centre free within 3 spaxels, in steps of 0.25 spaxel), scaled back to the cube's grid.
 fn first_pass_kinematics(
     cube: &Cube,
     positions: &[(usize, usize)],
@@ -530,12 +552,14 @@ fn first_pass_kinematics(
     prep: &(dyn Fn(usize) -> Result<Prepared> + Sync),
 ) -> Option<KinematicFit> {
     let (rx, ry) = positions[reference];
-    // The coarse grid keeps the reference's parity, so the reference is on it.
-    let on = |x: usize, y: usize| x % 2 == rx % 2 && y % 2 == ry % 2;
+    let eligible = |n: usize| n != reference && snr[n] >= cfg.anchors.min_snr;
+    let s = first_pass_stride((0..positions.len()).filter(|&n| eligible(n)).count());
+    // The coarse grid keeps the reference's residue mod s, so the reference is on it.
+    let on = |x: usize, y: usize| x % s == rx % s && y % s == ry % s;
     let nodes: Vec<usize> = (0..positions.len())
         .filter(|&n| {
             let (x, y) = positions[n];
-            n != reference && on(x, y) && snr[n] >= cfg.anchors.min_snr
+            eligible(n) && on(x, y)
         })
         .collect();
     let est: Vec<(usize, f64)> = nodes
@@ -546,8 +570,10 @@ fn first_pass_kinematics(
             e.fit.then_some((n, e.dv_kms))
         })
         .collect();
-    let (cnx, cny) = (cube.nx.div_ceil(2) + 1, cube.ny.div_ceil(2) + 1);
-    let coarse = |x: usize, y: usize| ((x + 1 - rx % 2) / 2, (y + 1 - ry % 2) / 2);
+    // Coarse cell of (x, y) on the grid: (x − rx mod s) / s.
+    let (ox, oy) = (rx % s, ry % s);
+    let (cnx, cny) = ((cube.nx - ox).div_ceil(s), (cube.ny - oy).div_ceil(s));
+    let coarse = |x: usize, y: usize| ((x - ox) / s, (y - oy) / s);
     let mut v = vec![f64::NAN; cnx * cny];
     for (n, dv) in est {
         let (cx, cy) = coarse(positions[n].0, positions[n].1);
@@ -560,12 +586,12 @@ fn first_pass_kinematics(
         ny: cny,
         v_kms: v,
     };
-    let fit = fit_kinematic_pa(&field, c0x as f64, c0y as f64, 1.5)?;
-    // Back to the cube's grid: x = 2 cx + rx % 2.
-    let back = |c: f64, r: usize| 2.0 * c + (r % 2) as f64;
+    let fit = fit_kinematic_pa(&field, c0x as f64, c0y as f64, 3.0 / s as f64, 0.25 / s as f64)?;
+    // Back to the cube's grid: x = s cx + rx mod s.
+    let back = |c: f64, o: usize| s as f64 * c + o as f64;
     Some(KinematicFit {
-        x0: back(fit.x0, rx),
-        y0: back(fit.y0, ry),
+        x0: back(fit.x0, ox),
+        y0: back(fit.y0, oy),
         ..fit
     })
 }
@@ -847,4 +873,23 @@ fn place_anchors(
         }
     }
     Ok((anchors, preps))
+}
+
+#[cfg(test)]
+mod first_pass_tests {
+    use super::{first_pass_stride, FIRST_PASS_SPAXELS};
+
+    #[test]
+    fn stride_leaves_at_least_the_target_and_is_the_largest_such() {
+        for n in [0, 1, 249, 250, 999, 1000, 1001, 2249, 2250, 2739, 3999, 4000, 90_000] {
+            let s = first_pass_stride(n);
+            assert!(s >= 1);
+            if s > 1 {
+                assert!(n / (s * s) >= FIRST_PASS_SPAXELS, "n {n} s {s}");
+            }
+            assert!(n < (s + 1) * (s + 1) * FIRST_PASS_SPAXELS, "n {n} s {s}: a larger stride fits");
+        }
+        assert_eq!(first_pass_stride(2739), 3);
+        assert_eq!(first_pass_stride(999), 1);
+    }
 }
