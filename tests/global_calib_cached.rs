@@ -4,8 +4,8 @@
 //! the reference, every edge between them) of the default edge graph of the
 //! `realistic-edge` mock (seed 101, a configuration and seed never used to tune the global
 //! model), estimated by the local method from the simulated cube; `truth.csv` has the true
-//! velocity of each node relative to the reference. The test fits it with the default model
-//! and method and asserts the coverage of the 68% and 95% intervals, so a model change that
+//! velocity of each node relative to the reference. The test fits it with the `realistic` model
+//! and the default method and asserts the coverage of the 68% and 95% intervals, so a model change that
 //! breaks the calibration fails CI. It also fits the `gaussian` model (local σ taken at face
 //! value), whose intervals must be far too narrow on the same edges: the data can tell.
 //!
@@ -58,9 +58,11 @@ fn coverage(g: &Graph, r: &velmap::global::FitResult, truth: &[f64]) -> (f64, f6
     (c68 as f64 / n as f64, c95 as f64 / n as f64, n)
 }
 
+/// The `realistic` model (σ_sys tuned on four other configurations, seed 1 each; see its
+/// file) on this held-out configuration. The default `robust` model (σ_sys 5 km/s, for
+/// spectra that differ only by noise) covers 0.457 / 0.714 here: too narrow, as expected.
 #[test]
-#[ignore = "fails today (0.457 / 0.714): the default model does not transfer to realistic cubes yet (docs/global.md, session 4)"]
-fn default_model_covers_the_truth_on_a_cached_realistic_graph() {
+fn realistic_model_covers_the_truth_on_a_cached_realistic_graph() {
     let g = Graph::read_csv(&data_dir().join("edges.csv")).expect("cached edges");
     let truth = read_truth(&data_dir().join("truth.csv"), g.nodes.len());
     let mut cfg = FitConfig::default();
@@ -68,11 +70,11 @@ fn default_model_covers_the_truth_on_a_cached_realistic_graph() {
     cfg.nuts.draws = 500;
     // VELMAP_CALIB_MODEL: another model file to try on the same edges (exploration).
     let spec =
-        ModelSpec::load(&std::env::var("VELMAP_CALIB_MODEL").unwrap_or_else(|_| "robust".into()))
+        ModelSpec::load(&std::env::var("VELMAP_CALIB_MODEL").unwrap_or_else(|_| "realistic".into()))
             .unwrap();
     let r = fit(&g, &spec, None, &cfg, None).expect("fit");
     let (c68, c95, n) = coverage(&g, &r, &truth);
-    println!("robust, NUTS: {n} spaxels, coverage {c68:.3} / {c95:.3}");
+    println!("NUTS: {n} spaxels, coverage {c68:.3} / {c95:.3}");
     assert!(n >= 300, "enough spaxels: {n}");
     // Binomial sd at n ≈ 400 is 0.023 / 0.011; neighbouring spaxels' errors are correlated,
     // so the bands are about twice the (0.68 ± 0.05, 0.95 ± 0.03).

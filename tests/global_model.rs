@@ -162,7 +162,7 @@ fn model_files_parse_and_bad_ones_are_named() {
         .to_string();
     assert!(e.contains("bad.toml"), "{e}");
     let e = ModelSpec::load("nonesuch").unwrap_err().to_string();
-    assert!(e.contains("gaussian, robust, smooth"), "{e}");
+    assert!(e.contains("gaussian, robust, realistic, smooth"), "{e}");
     // A user's copy of a built-in model loads from its path.
     let p2 = dir.path().join("mine.toml");
     std::fs::write(

@@ -22,7 +22,7 @@ use velmap::{Error, OutputSet};
 
 #[derive(Debug, Clone, Args)]
 pub struct SamplerArgs {
-    /// Probabilistic model: a name in models/global (`gaussian`, `robust`, `smooth`) or a TOML path.
+    /// Probabilistic model: a name in models/global (`gaussian`, `robust`, `realistic`, `smooth`; see each file for what it assumes and what its constants were tuned on) or a TOML path.
     #[arg(long, default_value = "robust")]
     pub model: String,
     /// `nuts` (Hamiltonian Monte Carlo around the Laplace approximation) or `laplace` (seconds).

@@ -107,7 +107,7 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
     for c in &v.configs {
         println!("\n{} ({} seeds)", c.name, v.seeds.len());
         println!(
-            "  {:<8} {:<9} {:>6} {:>6} {:>8} {:>9} {:>8} {:>7} {:>9} {:>13}",
+            "  {:<8} {:<9} {:>6} {:>6} {:>8} {:>9} {:>8} {:>7} {:>8} {:>9} {:>13}",
             "method",
             "S/N",
             "n",
@@ -116,6 +116,7 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
             "med|err|",
             "A%",
             "kappa%",
+            "kappa_m%",
             "rms/CRLB",
             "cover 68/95"
         );
@@ -132,7 +133,7 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
                     _ => "-".into(),
                 };
                 println!(
-                    "  {:<8} {:<9} {:>6} {:>6.1} {:>8.1} {:>9.1} {:>+8.2} {:>+7.2} {:>9.2} {:>13}",
+                    "  {:<8} {:<9} {:>6} {:>6.1} {:>8.1} {:>9.1} {:>+8.2} {:>+7.2} {:>+8.2} {:>9.2} {:>13}",
                     m.method,
                     bin,
                     b.n,
@@ -141,6 +142,7 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
                     b.median_abs_kms,
                     100.0 * b.bias_a,
                     100.0 * b.scale_bias,
+                    100.0 * b.scale_bias_mean,
                     b.rms_over_crlb,
                     cov
                 );

@@ -60,9 +60,11 @@ pub struct NutsConfig {
     pub max_depth: u64,
     /// Integrator. Default leapfrog.
     pub integrator: Integrator,
-    /// Step-size jitter: each draw's step is multiplied by a uniform factor in
+    /// Step-size jitter j: each draw's step is multiplied by a uniform factor in
     /// [1 − j, 1 + j] (0 ≤ j < 1; 0 = none). Breaks the periodicity of nearly exact
-    /// trajectories (the `exact-normal` integrator). Default 0.
+    /// trajectories (the `exact-normal` integrator). Default 0.1 (nuts-rs's own default, which
+    /// every fit so far has used: the recorded configurations that say 0 predate this field's
+    /// being passed through).
     pub step_jitter: f64,
 }
 
@@ -76,7 +78,7 @@ impl Default for NutsConfig {
             target_accept: 0.8,
             max_depth: 10,
             integrator: Integrator::Leapfrog,
-            step_jitter: 0.0,
+            step_jitter: 0.1,
         }
     }
 }
@@ -296,9 +298,8 @@ pub fn sample(
             cfg.step_jitter
         )));
     }
-    if cfg.step_jitter > 0.0 {
-        settings.adapt_options.step_size_settings.jitter = Some(cfg.step_jitter);
-    }
+    settings.adapt_options.step_size_settings.jitter =
+        (cfg.step_jitter > 0.0).then_some(cfg.step_jitter);
     settings.trajectory_kind = match cfg.integrator {
         Integrator::Leapfrog => KineticEnergyKind::Euclidean,
         Integrator::ExactNormal => KineticEnergyKind::ExactNormal,

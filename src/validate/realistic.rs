@@ -92,6 +92,9 @@ struct Rec {
     fit: bool,
     err: f64,
     truth: f64,
+    /// The LOSVD's mean velocity, relative to the reference's (km/s): `truth` plus the h3/h4
+    /// shift (`TRUE_VEL_MEAN`).
+    truth_mean: f64,
     crlb: f64,
     patch: usize,
     cover: Option<(bool, bool)>,
@@ -111,6 +114,10 @@ pub struct BinStats {
     pub bias_a: f64,
     /// Least-squares slope of v on v_t, minus 1.
     pub scale_bias: f64,
+    /// The same slope against the LOSVD's mean velocity (`TRUE_VEL_MEAN`) instead of the
+    /// Gauss-Hermite V: what a template-free cross-correlation measures to first order when
+    /// the LOSVD is skewed (docs/method.md, "Which velocity").
+    pub scale_bias_mean: f64,
     /// rms / sqrt(mean CRLB²) over the fit spaxels with a finite bound.
     pub rms_over_crlb: f64,
     pub cover68: Option<f64>,
@@ -190,6 +197,9 @@ fn bin_stats(recs: &[&Rec], lo: f64, hi: f64) -> BinStats {
     let (svt, stt) = fit.iter().fold((0.0, 0.0), |(a, b), r| {
         (a + (r.err + r.truth) * r.truth, b + r.truth * r.truth)
     });
+    let (svm, smm) = fit.iter().fold((0.0, 0.0), |(a, b), r| {
+        (a + (r.err + r.truth) * r.truth_mean, b + r.truth_mean * r.truth_mean)
+    });
     let crlb2 = mean(&|r| r.crlb * r.crlb, &|r| r.crlb.is_finite());
     let cov = |k: usize| -> Option<f64> {
         let c: Vec<bool> = fit
@@ -216,14 +226,16 @@ fn bin_stats(recs: &[&Rec], lo: f64, hi: f64) -> BinStats {
         },
         bias_a: mean(&|r| r.err / r.truth, &|r| r.truth.abs() >= A_MIN_TRUTH_KMS),
         scale_bias: if stt > 0.0 { svt / stt - 1.0 } else { f64::NAN },
+        scale_bias_mean: if smm > 0.0 { svm / smm - 1.0 } else { f64::NAN },
         rms_over_crlb: (ms / crlb2).sqrt(),
         cover68: cov(0),
         cover95: cov(1),
     }
 }
 
-fn local_recs(map: &LocalMap, truth: &[f64]) -> Vec<Rec> {
+fn local_recs(map: &LocalMap, truth: &[f64], truth_mean: &[f64]) -> Vec<Rec> {
     let vref = truth[map.spaxels[map.reference].index];
+    let mref = truth_mean[map.spaxels[map.reference].index];
     map.spaxels
         .iter()
         .enumerate()
@@ -235,6 +247,7 @@ fn local_recs(map: &LocalMap, truth: &[f64]) -> Vec<Rec> {
                 fit: s.fit,
                 err: if s.fit { s.v_kms - t } else { f64::NAN },
                 truth: t,
+                truth_mean: truth_mean[s.index] - mref,
                 crlb: s.crlb_kms,
                 patch: s.patch,
                 cover: None,
@@ -317,6 +330,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
         for &seed in &cfg.seeds {
             let m = crate::mock::simulate(mock, seed, None)?;
             let truth = &m.truth.vel_kms;
+            let truth_mean = &m.truth.vel_mean_kms;
             let mut anchors_map = None;
             for tech in [Technique::Center, Technique::Anchors] {
                 let mc = MapConfig {
@@ -331,7 +345,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                     "anchors"
                 };
                 *secs.entry(name).or_default() += t0.elapsed().as_secs_f64();
-                let r = local_recs(&map, truth);
+                let r = local_recs(&map, truth, truth_mean);
                 if tech == Technique::Anchors {
                     patches.extend(patch_offsets(&map, &r, seed));
                 }
@@ -355,8 +369,8 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                 let fit = crate::global::fit(&g, &cfg.model, None, &cfg.fit, None)?;
                 *secs.entry("global").or_default() += t0.elapsed().as_secs_f64();
                 let nx = m.cube.nx;
-                let tref =
-                    truth[g.nodes[g.reference].y as usize * nx + g.nodes[g.reference].x as usize];
+                let iref = g.nodes[g.reference].y as usize * nx + g.nodes[g.reference].x as usize;
+                let (tref, mref) = (truth[iref], truth_mean[iref]);
                 let ns = &fit.nodes;
                 let crlb_of: std::collections::HashMap<(usize, usize), f64> = map
                     .spaxels
@@ -369,7 +383,8 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                     .enumerate()
                     .filter(|(k, _)| *k != g.reference)
                     .filter_map(|(k, n)| {
-                        let t = truth[n.y as usize * nx + n.x as usize] - tref;
+                        let i = n.y as usize * nx + n.x as usize;
+                        let t = truth[i] - tref;
                         if !t.is_finite() || !n.snr.is_finite() {
                             return None;
                         }
@@ -379,6 +394,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                             fit: fit_k,
                             err: if fit_k { ns.mean[k] - t } else { f64::NAN },
                             truth: t,
+                            truth_mean: truth_mean[i] - mref,
                             crlb: crlb_of
                                 .get(&(n.x as usize, n.y as usize))
                                 .copied()
@@ -444,7 +460,12 @@ pub fn requirements(configs: &[ConfigResult], peer: Option<&PeerTable>) -> Vec<R
             push(
                 "global: |A| <= 3% at S/N >= 4".into(),
                 g.s4.bias_a.abs() <= 0.03,
-                format!("A = {:+.2}%", 100.0 * g.s4.bias_a),
+                format!(
+                    "A = {:+.2}% (kappa {:+.2}% against the Gauss-Hermite V, {:+.2}% against the LOSVD mean)",
+                    100.0 * g.s4.bias_a,
+                    100.0 * g.s4.scale_bias,
+                    100.0 * g.s4.scale_bias_mean
+                ),
             );
             push(
                 "global: fit fraction >= 90% of selected spaxels".into(),
@@ -461,7 +482,12 @@ pub fn requirements(configs: &[ConfigResult], peer: Option<&PeerTable>) -> Vec<R
             push(
                 "anchors: |A| <= 5% at S/N >= 4".into(),
                 a.s4.bias_a.abs() <= 0.05,
-                format!("A = {:+.2}%", 100.0 * a.s4.bias_a),
+                format!(
+                    "A = {:+.2}% (kappa {:+.2}% against the Gauss-Hermite V, {:+.2}% against the LOSVD mean)",
+                    100.0 * a.s4.bias_a,
+                    100.0 * a.s4.scale_bias,
+                    100.0 * a.s4.scale_bias_mean
+                ),
             );
             let bad: Vec<String> = a
                 .patches

@@ -151,12 +151,16 @@ pub struct ModelSpec {
     pub ppc: PpcSettings,
 }
 
-const BUILTIN: [(&str, &str); 3] = [
+const BUILTIN: [(&str, &str); 4] = [
     (
         "gaussian",
         include_str!("../../../models/global/gaussian.toml"),
     ),
     ("robust", include_str!("../../../models/global/robust.toml")),
+    (
+        "realistic",
+        include_str!("../../../models/global/realistic.toml"),
+    ),
     ("smooth", include_str!("../../../models/global/smooth.toml")),
 ];
 
@@ -166,7 +170,7 @@ impl ModelSpec {
         BUILTIN.iter().map(|b| b.0).collect()
     }
 
-    /// A built-in model by name (`gaussian`, `robust`, `smooth`).
+    /// A built-in model by name (`gaussian`, `robust`, `realistic`, `smooth`).
     pub fn builtin(name: &str) -> Result<ModelSpec> {
         let (_, text) = BUILTIN.iter().find(|b| b.0 == name).ok_or_else(|| {
             Error::config(format!(
