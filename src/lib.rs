@@ -32,6 +32,7 @@ extern crate self as velmap;
 
 pub mod bench;
 pub mod cli;
+pub mod compare;
 pub mod consts;
 pub mod cube;
 pub mod error;

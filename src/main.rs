@@ -24,6 +24,8 @@ enum Command {
     Bench(cli::bench::BenchArgs),
     /// Describe a cube or spectrum file: kind, grid, identity, spaxel selection, S/N.
     Info(cli::info::InfoArgs),
+    /// Compare a velmap map with a MaNGA DAP MAPS file's stellar velocities: compare.json, compare.csv, figures.
+    Compare(cli::compare::CompareArgs),
     /// Measure the local velocity map of a cube (the paper's method): maps.fits, pairs.csv, summary.json, figures.
     Map(cli::map::MapArgs),
     /// The built-in main job: simulate the paper-2d galaxy, map it, fit it, compare with the truth.
@@ -55,6 +57,7 @@ fn main() {
             .and_then(|()| match cli.command {
                 Command::Bench(a) => cli::bench::run(a),
                 Command::Info(a) => cli::info::run(a),
+                Command::Compare(a) => cli::compare::run(a),
                 Command::Map(a) => cli::map::run(a),
                 Command::Demo(a) => cli::demo::run(a),
                 Command::Fit(a) => cli::fit::run(a),

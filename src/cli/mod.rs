@@ -18,6 +18,7 @@ macro_rules! println {
 
 pub mod bench;
 pub mod common;
+pub mod compare;
 pub mod demo;
 pub mod fit;
 pub mod info;
