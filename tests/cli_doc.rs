@@ -53,7 +53,8 @@ reads like the file. A file that is not FITS is refused within its first 4096-by
 gzip-compressed FITS file once more than 16 MiB follow its last HDU, and a plain FITS file
 whose HDU declares more data than the file holds before anything is allocated.
 
-Output directories (`--out DIR` of `map`, `fit`, `simulate`, `validate`, and `DIR/mock`,
+Output directories (`--out DIR` of `map`, `fit`, `simulate`, `validate`, `compare` (default
+`MAPDIR/compare`), and `DIR/mock`,
 `DIR/map`, `DIR/fit` of `demo`, each a set of its own):
 
 1. Before any work, velmap takes an exclusive lock, the file `.DIR.velmap-lock` beside `DIR`;

@@ -79,7 +79,15 @@ fn setup() -> Setup {
     let d = dir.path();
     let toml = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/tests/data/small-2d.toml");
     ok(&velmap(
-        &["simulate", "--mock", toml.to_str().unwrap(), "--seed", "3", "--out", "mock"],
+        &[
+            "simulate",
+            "--mock",
+            toml.to_str().unwrap(),
+            "--seed",
+            "3",
+            "--out",
+            "mock",
+        ],
         d,
     ));
     ok(&velmap(&["map", "mock/cube.fits", "--out", "map"], d));
@@ -138,12 +146,18 @@ fn setup() -> Setup {
 
 /// Write a DAP MAPS file: `shape` (nx, ny), `dcrval1` arcsec added to CRVAL1, with or
 /// without SCINPVEL.
-fn write_dap(s: &Setup, name: &str, shape: (usize, usize), dcrval1: f64, scinpvel: bool) -> std::path::PathBuf {
+fn write_dap(
+    st: &Setup,
+    name: &str,
+    shape: (usize, usize),
+    dcrval1: f64,
+    scinpvel: bool,
+) -> std::path::PathBuf {
     let (nx, ny) = shape;
     let n = nx * ny;
     let at = |i: usize| -> Option<usize> {
         let (x, y) = (i % nx, i / nx);
-        (x < s.nx && y < s.ny).then_some(y * s.nx + x)
+        (x < st.nx && y < st.ny).then_some(y * st.nx + x)
     };
     let mut vel = vec![0f64; n];
     let mut ivar = vec![0f64; n];
@@ -155,14 +169,18 @@ fn write_dap(s: &Setup, name: &str, shape: (usize, usize), dcrval1: f64, scinpve
     let mut block_id = -1;
     for i in 0..n {
         let Some(j) = at(i) else { continue };
-        if !s.truth_dap[j].is_finite() {
+        if !st.truth_dap[j].is_finite() {
             continue;
         }
-        vel[i] = s.dap_vel[j];
-        let (x, y) = (j % s.nx, j / s.nx);
+        vel[i] = st.dap_vel[j];
+        let (x, y) = (j % st.nx, j / st.nx);
         ivar[i] = if in_bin(x, y) { 9.0 } else { 1.0 } / (DAP_SIGMA * DAP_SIGMA);
-        mask[i] = if MASKED.contains(&(x, y)) { DONOTUSE | 1 << 7 } else { 0 };
-        snr[i] = s.snr[j];
+        mask[i] = if MASKED.contains(&(x, y)) {
+            DONOTUSE | 1 << 7
+        } else {
+            0
+        };
+        snr[i] = st.snr[j];
         bin_spx[i] = next;
         if in_bin(x, y) {
             if block_id < 0 {
@@ -176,7 +194,7 @@ fn write_dap(s: &Setup, name: &str, shape: (usize, usize), dcrval1: f64, scinpve
         }
         bin_spx[i] = i as i32; // channel 1 (binned spectra): every spaxel its own
     }
-    let w = &s.wcs;
+    let w = &st.wcs;
     let wcs = vec![
         s("CTYPE1", &w.ctype[0]),
         s("CTYPE2", &w.ctype[1]),
@@ -194,15 +212,24 @@ fn write_dap(s: &Setup, name: &str, shape: (usize, usize), dcrval1: f64, scinpve
         c.extend(extra);
         c
     };
-    let mut prim = vec![s("DAPTYPE", "HYB10-MILESHC-MASTARHC2"), s("DAPFRMT", "MAPS")];
+    let mut prim = vec![
+        s("DAPTYPE", "HYB10-MILESHC-MASTARHC2"),
+        s("DAPFRMT", "MAPS"),
+    ];
     if scinpvel {
-        prim.push(f("SCINPVEL", s.cz_dap));
+        prim.push(f("SCINPVEL", st.cz_dap));
     }
     let mut binid = bin_spx.clone();
     for ch in 1..5 {
         binid.extend(if ch == 1 { &bin_st } else { &bin_spx });
     }
-    let names = ["Binned spectra", "Stellar continua", "Em. line moments", "Em. line models", "Spectral indices"];
+    let names = [
+        "Binned spectra",
+        "Stellar continua",
+        "Em. line moments",
+        "Em. line models",
+        "Spectral indices",
+    ];
     let bin_cards: Vec<_> = names
         .iter()
         .enumerate()
@@ -212,7 +239,12 @@ fn write_dap(s: &Setup, name: &str, shape: (usize, usize), dcrval1: f64, scinpve
         primary(prim),
         image("SPX_SNR", &[nx, ny], Data::F64(snr), with(vec![])),
         image("BINID", &[nx, ny, 5], Data::I32(binid), with(bin_cards)),
-        image("STELLAR_VEL", &[nx, ny], Data::F64(vel), with(vec![s("BUNIT", "km/s")])),
+        image(
+            "STELLAR_VEL",
+            &[nx, ny],
+            Data::F64(vel),
+            with(vec![s("BUNIT", "km/s")]),
+        ),
         image("STELLAR_VEL_IVAR", &[nx, ny], Data::F64(ivar), with(vec![])),
         image(
             "STELLAR_VEL_MASK",
@@ -221,7 +253,7 @@ fn write_dap(s: &Setup, name: &str, shape: (usize, usize), dcrval1: f64, scinpve
             with(vec![s("MASKNAME", "MANGA_DAPPIXMASK")]),
         ),
     ];
-    let p = s.dir.path().join(name);
+    let p = st.dir.path().join(name);
     write_fits(&p, &hdus);
     p
 }
@@ -248,7 +280,12 @@ fn compare_recovers_offset_and_scatter_and_refuses_other_grids() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("map/compare/compare.json")).unwrap())
             .unwrap();
-    for f in ["compare.csv", "compare_diff_map.png", "compare_scatter.png", "compare_rms_snr.png"] {
+    for f in [
+        "compare.csv",
+        "compare_diff_map.png",
+        "compare_scatter.png",
+        "compare_rms_snr.png",
+    ] {
         assert!(d.join("map/compare").join(f).is_file(), "{f} missing");
     }
     let num = |k: &str| j[k].as_f64().unwrap_or_else(|| panic!("{k}: {}", j[k]));
@@ -263,23 +300,43 @@ fn compare_recovers_offset_and_scatter_and_refuses_other_grids() {
     let truth_ref = st.truth_dap[ri] + DAP_OFFSET;
     let expect = u_refcz - truth_ref;
     let got = num("offset_robust_kms");
-    println!("robust offset {got:.2} km/s, expected {expect:.2} (REFCZ {:.2}, DAP frame {:.2})", st.refcz, st.cz_dap);
-    assert!((got - expect).abs() < 4.0, "robust offset {got} vs {expect}");
+    println!(
+        "robust offset {got:.2} km/s, expected {expect:.2} (REFCZ {:.2}, DAP frame {:.2})",
+        st.refcz, st.cz_dap
+    );
+    assert!(
+        (got - expect).abs() < 4.0,
+        "robust offset {got} vs {expect}"
+    );
     assert!((num("reference_dap_frame_kms") - u_refcz).abs() < 1e-6);
     // At the reference spaxel: exactly u_ref − the DAP value written there.
     let at_ref = num("offset_at_reference_kms");
-    assert!((at_ref - (u_refcz - st.dap_vel[ri])).abs() < 1e-6, "{at_ref}");
+    assert!(
+        (at_ref - (u_refcz - st.dap_vel[ri])).abs() < 1e-6,
+        "{at_ref}"
+    );
 
     // Counts: the 3×3 bin counts once, the two DONOTUSE spaxels not at all.
     let n = nx * ny;
     let compared: Vec<usize> = (0..n)
-        .filter(|&i| st.good[i] && st.truth_dap[i].is_finite() && !MASKED.contains(&(i % nx, i / nx)))
+        .filter(|&i| {
+            st.good[i] && st.truth_dap[i].is_finite() && !MASKED.contains(&(i % nx, i / nx))
+        })
         .collect();
     let in_block = compared.iter().filter(|&&i| in_bin(i % nx, i / nx)).count();
-    assert!(in_block >= 5, "the bin should hold velmap spaxels ({in_block})");
-    assert_eq!(j["n_units"].as_u64().unwrap() as usize, compared.len() - in_block + 1);
+    assert!(
+        in_block >= 5,
+        "the bin should hold velmap spaxels ({in_block})"
+    );
+    assert_eq!(
+        j["n_units"].as_u64().unwrap() as usize,
+        compared.len() - in_block + 1
+    );
     assert_eq!(j["n_units_binned"], 1);
-    assert_eq!(j["n_spaxels_compared"].as_u64().unwrap() as usize, compared.len());
+    assert_eq!(
+        j["n_spaxels_compared"].as_u64().unwrap() as usize,
+        compared.len()
+    );
     let csv = std::fs::read_to_string(d.join("map/compare/compare.csv")).unwrap();
     let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
@@ -310,40 +367,83 @@ fn compare_recovers_offset_and_scatter_and_refuses_other_grids() {
     let all = &j["all"];
     let rms = all["rms_diff_kms"].as_f64().unwrap();
     println!("rms {rms:.2} km/s, expected {expect_rms:.2} (velmap {rms_vm:.2} ⊕ DAP {DAP_SIGMA})");
-    assert!((rms / expect_rms - 1.0).abs() < 0.15, "rms {rms} vs {expect_rms}");
+    assert!(
+        (rms / expect_rms - 1.0).abs() < 0.15,
+        "rms {rms} vs {expect_rms}"
+    );
     assert!(all["median_diff_kms"].as_f64().unwrap().abs() < 1.0);
     assert!(all["chi_rms"].as_f64().unwrap().is_finite());
     let bins = j["snr_bins"].as_array().unwrap();
     assert_eq!(bins.len(), 7);
     let nsum: u64 = bins.iter().map(|b| b["n"].as_u64().unwrap()).sum();
-    assert_eq!(nsum + j["n_below_snr2"].as_u64().unwrap(), all["n"].as_u64().unwrap());
+    assert_eq!(
+        nsum + j["n_below_snr2"].as_u64().unwrap(),
+        all["n"].as_u64().unwrap()
+    );
     let slope = j["slope"]["slope"].as_f64().unwrap();
     assert!((slope - 1.0).abs() < 0.03, "slope {slope}");
 
     // A second run without --force refuses to overwrite; with it, replaces the set.
     let again = velmap(&["compare", "map", dap.to_str().unwrap()], d);
     assert_eq!(again.status.code(), Some(2));
-    ok(&velmap(&["compare", "map", dap.to_str().unwrap(), "--force", "--snr", "velmap"], d));
+    ok(&velmap(
+        &[
+            "compare",
+            "map",
+            dap.to_str().unwrap(),
+            "--force",
+            "--snr",
+            "velmap",
+        ],
+        d,
+    ));
 
     // Refusals: exit 2, one line naming the DAP file, nothing written.
     let refuse = |p: &Path, expect: &str| {
-        let out = velmap(&["compare", "map", p.to_str().unwrap(), "--out", "refused"], d);
+        let out = velmap(
+            &["compare", "map", p.to_str().unwrap(), "--out", "refused"],
+            d,
+        );
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{err}");
         assert_eq!(err.lines().count(), 1, "{err}");
-        assert!(err.contains(&p.display().to_string()) && err.contains(expect), "{err}");
+        assert!(
+            err.contains(&p.display().to_string()) && err.contains(expect),
+            "{err}"
+        );
         assert!(!d.join("refused").exists());
         println!("{}", err.trim());
     };
-    refuse(&write_dap(&st, "small-MAPS.fits", (nx - 1, ny), 0.0, true), "compare maps of the same cube");
-    refuse(&write_dap(&st, "shifted-MAPS.fits", (nx, ny), 2.0, true), "WCS");
-    refuse(&write_dap(&st, "noz-MAPS.fits", (nx, ny), 0.0, false), "--dap-cz");
+    refuse(
+        &write_dap(&st, "small-MAPS.fits", (nx - 1, ny), 0.0, true),
+        "compare maps of the same cube",
+    );
+    refuse(
+        &write_dap(&st, "shifted-MAPS.fits", (nx, ny), 2.0, true),
+        "WCS",
+    );
+    refuse(
+        &write_dap(&st, "noz-MAPS.fits", (nx, ny), 0.0, false),
+        "--dap-cz",
+    );
     // ...and --dap-cz supplies the frame.
     let noz = d.join("noz-MAPS.fits");
     let cz = format!("{}", st.cz_dap);
-    ok(&velmap(&["compare", "map", noz.to_str().unwrap(), "--dap-cz", &cz, "--out", "withcz"], d));
+    ok(&velmap(
+        &[
+            "compare",
+            "map",
+            noz.to_str().unwrap(),
+            "--dap-cz",
+            &cz,
+            "--out",
+            "withcz",
+        ],
+        d,
+    ));
     let j2: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("withcz/compare.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(d.join("withcz/compare.json")).unwrap())
+            .unwrap();
     assert!((j2["offset_robust_kms"].as_f64().unwrap() - got).abs() < 1e-9);
     let _ = Value::Int(0);
 }
@@ -364,7 +464,11 @@ fn two_d_binid_and_sign_of_frame() {
     let vm = VelmapMaps {
         path: "maps.fits".into(),
         grid: Grid { nx, ny, wcs: None },
-        vel: v.iter().enumerate().map(|(i, x)| if i == 7 { 0.0 } else { *x }).collect(),
+        vel: v
+            .iter()
+            .enumerate()
+            .map(|(i, x)| if i == 7 { 0.0 } else { *x })
+            .collect(),
         ivar: vec![1.0; n],
         mask: vec![0; n],
         snr: vec![10.0; n],
@@ -396,4 +500,20 @@ fn two_d_binid_and_sign_of_frame() {
     assert!((c.slope.slope_ols - 1.0).abs() < 1e-6);
     // The naive frame (REFCZ − c z, no division by 1 + z) would leave 300 − u = 8.7 km/s.
     assert!((300.0 - u - 8.7).abs() < 0.05, "{}", 300.0 - u);
+}
+
+/// The frame conversion against an analytic value: a spaxel at V = +300 km/s relative to a
+/// reference at c z = 9000 km/s, seen from a DAP frame at c z = 8700 km/s, is at
+/// c ((1 + 9000/c)(1 + 300/c) / (1 + 8700/c) − 1) = 591.83124 km/s (not 600).
+#[test]
+fn frame_conversion_matches_the_analytic_value() {
+    let u = relative(9000.0, 8700.0);
+    assert!((u - 291.539_501).abs() < 1e-5, "{u}");
+    let v = compose(u, 300.0);
+    assert!((v - 591.831_243).abs() < 1e-5, "{v}");
+    let exact =
+        C_KMS * ((1.0 + 9000.0 / C_KMS) * (1.0 + 300.0 / C_KMS) / (1.0 + 8700.0 / C_KMS) - 1.0);
+    assert!((v - exact).abs() < 1e-9);
+    // The other sign of the frame difference is 600 km/s away from this.
+    assert!((compose(relative(8700.0, 9000.0), 300.0) - v).abs() > 580.0);
 }

@@ -725,6 +725,62 @@ fn fit(
 }
 
 /// velmap's version.
+// ---------------------------------------------------------------- compare
+
+/// `velmap compare`: velmap's map (`map_dir` or its maps.fits) against a MaNGA DAP MAPS
+/// file. Returns (compare.json text, compare.csv text, written paths); with `out`, the set is
+/// also written there as the CLI writes it.
+#[pyfunction]
+#[pyo3(signature = (map_dir, dap_maps, dap_cz=None, snr="dap", out=None, force=false))]
+fn compare(
+    py: Python<'_>,
+    map_dir: PathBuf,
+    dap_maps: PathBuf,
+    dap_cz: Option<f64>,
+    snr: &str,
+    out: Option<PathBuf>,
+    force: bool,
+) -> PyResult<(String, String, Vec<PathBuf>)> {
+    use velmap::compare::{compare_files, output, CompareConfig, SnrSource};
+    let snr = match snr {
+        "dap" => SnrSource::Dap,
+        "velmap" => SnrSource::Velmap,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "velmap.compare: snr must be 'dap' or 'velmap', got '{other}'"
+            )))
+        }
+    };
+    let cfg = CompareConfig {
+        dap_cz_kms: dap_cz,
+        snr,
+        ..CompareConfig::default()
+    };
+    py.detach(|| {
+        let set = match &out {
+            Some(dir) => {
+                let set = OutputSet::new(dir, force)?;
+                set.check_free(output::COMPARE_OUTPUTS)?;
+                set.check_free(output::COMPARE_FIGURES)?;
+                Some(set)
+            }
+            None => None,
+        };
+        let c = compare_files(&map_dir, &dap_maps, &cfg)?;
+        let json = velmap::output::summary::to_json(&c)?;
+        let csv = output::compare_csv(&c);
+        let files = match set {
+            Some(mut set) => {
+                output::write_compare_outputs(&c, &mut set)?;
+                set.commit()?
+            }
+            None => Vec::new(),
+        };
+        Ok((json, csv, files))
+    })
+    .map_err(to_py)
+}
+
 #[pyfunction]
 fn version() -> &'static str {
     env!("CARGO_PKG_VERSION")
@@ -737,6 +793,7 @@ fn _velmap(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(map, m)?)?;
     m.add_function(wrap_pyfunction!(fit, m)?)?;
     m.add_function(wrap_pyfunction!(options, m)?)?;
+    m.add_function(wrap_pyfunction!(compare, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
     m.add_class::<CubeData>()?;
     m.add_class::<MapData>()?;

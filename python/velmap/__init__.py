@@ -6,7 +6,8 @@ A thin layer over the Rust library that the ``velmap`` command line uses:
 - :func:`pair` estimates v_B - v_A between spectra given as numpy arrays, one pair or
   thousands at once (in parallel, without the GIL);
 - :func:`map` measures the local velocity map of a cube (the paper's method);
-- :func:`fit` fits all spaxel velocities together (warm start, Laplace, NUTS).
+- :func:`fit` fits all spaxel velocities together (warm start, Laplace, NUTS);
+- :func:`compare` sets a map beside a MaNGA DAP MAPS file's stellar velocities.
 
 Options are those of the command line, with the same names (``search_kms`` for
 ``--search-kms``), defaults and documentation: :func:`options` lists them, and each
@@ -36,10 +37,12 @@ import numpy as np
 from . import _velmap
 
 __all__ = [
+    "CompareResult",
     "Cube",
     "FitResult",
     "MapResult",
     "PairResult",
+    "compare",
     "fit",
     "map",
     "options",
@@ -658,3 +661,83 @@ def fit(
 pair.__doc__ += "\n" + _options_doc("pair")
 map.__doc__ += "\n" + _options_doc("map")
 fit.__doc__ += "\n" + _options_doc("fit")
+
+
+# ------------------------------------------------------------------ compare
+
+
+class CompareResult:
+    """What :func:`compare` found: ``stats`` is compare.json as a dict (docs/data-model.md
+    §3.7), ``spaxels`` compare.csv as numpy columns; velocities km/s, velmap - DAP."""
+
+    def __init__(self, stats: Dict[str, Any], csv_text: str, files: Sequence[str]):
+        self.stats = stats
+        self.files = [str(f) for f in files]
+        self._csv = csv_text
+
+    @property
+    def offset_robust_kms(self) -> float:
+        return self.stats["offset_robust_kms"]
+
+    @property
+    def offset_at_reference_kms(self) -> Optional[float]:
+        return self.stats["offset_at_reference_kms"]
+
+    @property
+    def snr_bins(self) -> list:
+        return self.stats["snr_bins"]
+
+    @property
+    def all(self) -> Dict[str, Any]:
+        return self.stats["all"]
+
+    @property
+    def slope(self) -> Dict[str, Any]:
+        return self.stats["slope"]
+
+    @property
+    def spaxels(self) -> Dict[str, np.ndarray]:
+        lines = self._csv.splitlines()
+        names = lines[0].split(",")
+        rows = [line.split(",") for line in lines[1:]]
+        cols: Dict[str, np.ndarray] = {}
+        for k, name in enumerate(names):
+            vals = [r[k] for r in rows]
+            if name.endswith(("_kms", "_snr")) or name == "chi":
+                cols[name] = np.array([float(v) if v else math.nan for v in vals])
+            else:
+                cols[name] = np.array([int(v) for v in vals], dtype=np.int64)
+        return cols
+
+    def __repr__(self) -> str:
+        return (
+            f"CompareResult({self.stats['n_units']} units, offset {self.offset_robust_kms:+.1f} km/s, "
+            f"rms {self.all['rms_diff_kms']:.1f} km/s)"
+        )
+
+
+def compare(
+    map_dir,
+    dap_maps,
+    *,
+    dap_cz: Optional[float] = None,
+    snr: str = "dap",
+    out=None,
+    force: bool = False,
+) -> CompareResult:
+    """Compare velmap's map (``map_dir``, a ``velmap map`` directory, or its maps.fits) with a
+    MaNGA DAP MAPS file of the same cube, as ``velmap compare`` does (docs/compare.md): both
+    in the DAP's frame exactly, the robust offset removed, statistics per S/N bin. ``dap_cz``
+    (km/s) replaces the file's SCINPVEL; ``snr`` is ``"dap"`` or ``"velmap"``; with ``out``
+    the outputs (compare.json, compare.csv, figures) are written there as the CLI writes them.
+    """
+    text, csv_text, files = _velmap.compare(
+        os.fspath(map_dir),
+        os.fspath(dap_maps),
+        dap_cz,
+        snr,
+        None if out is None else os.fspath(out),
+        force,
+    )
+    return CompareResult(json.loads(text), csv_text, files)
+

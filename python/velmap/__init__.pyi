@@ -126,3 +126,29 @@ def fit(
     source: Union[MapResult, Cube, PathLike], *, threads: Optional[int] = None, progress: Progress = None, **opts: Any
 ) -> FitResult: ...
 def read_draws(source: Any) -> xarray.DataTree: ...
+
+class CompareResult:
+    stats: Dict[str, Any]  # compare.json (docs/data-model.md §3.7)
+    files: List[str]
+    @property
+    def offset_robust_kms(self) -> float: ...  # velmap - DAP, km/s
+    @property
+    def offset_at_reference_kms(self) -> Optional[float]: ...
+    @property
+    def snr_bins(self) -> List[Dict[str, Any]]: ...
+    @property
+    def all(self) -> Dict[str, Any]: ...
+    @property
+    def slope(self) -> Dict[str, Any]: ...
+    @property
+    def spaxels(self) -> Dict[str, np.ndarray]: ...  # compare.csv columns
+
+def compare(
+    map_dir: PathLike,
+    dap_maps: PathLike,
+    *,
+    dap_cz: Optional[float] = None,
+    snr: str = "dap",
+    out: Optional[PathLike] = None,
+    force: bool = False,
+) -> CompareResult: ...

@@ -55,7 +55,10 @@ pub fn run(args: CompareArgs) -> velmap::Result<()> {
     let c = compare_files(&args.map_dir, &args.dap_maps, &cfg)?;
     write_compare_outputs(&c, &mut out)?;
     let files = out.commit()?;
-    let opt = |v: Option<f64>| v.map(|v| format!("{v:+.1} km/s")).unwrap_or_else(|| "n/a".into());
+    let opt = |v: Option<f64>| {
+        v.map(|v| format!("{v:+.1} km/s"))
+            .unwrap_or_else(|| "n/a".into())
+    };
     println!(
         "{} vs {}: {} units compared ({} DAP bins of several spaxels, {} spaxels), DAP frame c z = {:.1} km/s ({}), REFCZ = {}",
         c.velmap_maps,
@@ -78,7 +81,13 @@ pub fn run(args: CompareArgs) -> velmap::Result<()> {
         "{:<9} {:>6} {:>10} {:>9} {:>10} {:>9} {:>8} {:>8}",
         "S/N", "N", "median", "rms", "robust_sd", "err_med", "chi_rms", "chi_rsd"
     );
-    let dash = |v: f64, p: usize| if v.is_finite() { format!("{v:.p$}") } else { "-".into() };
+    let dash = |v: f64, p: usize| {
+        if v.is_finite() {
+            format!("{v:.p$}")
+        } else {
+            "-".into()
+        }
+    };
     for b in c.snr_bins.iter().chain(std::iter::once(&c.all)) {
         println!(
             "{:<9} {:>6} {:>10} {:>9} {:>10} {:>9} {:>8} {:>8}",

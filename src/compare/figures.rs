@@ -42,7 +42,9 @@ pub fn difference_map(path: &Path, c: &Comparison) -> Result<()> {
         "velmap − DAP, offset {:+.1} km/s removed",
         c.offset_robust_kms
     );
-    save_png(path, size, |root| draw_map(root, nx, ny, &colour, &title, &key))
+    save_png(path, size, |root| {
+        draw_map(root, nx, ny, &colour, &title, &key)
+    })
 }
 
 /// velmap (û ⊕ V, DAP frame) against the DAP's velocity per compared unit, coloured by S/N bin,
@@ -82,7 +84,11 @@ pub fn scatter(path: &Path, c: &Comparison) -> Result<()> {
             .map_err(de)?
             .label("1:1")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], BLACK.stroke_width(1)));
-        let labels: Vec<String> = c.snr_bins.iter().map(|b| format!("S/N {}", b.label)).collect();
+        let labels: Vec<String> = c
+            .snr_bins
+            .iter()
+            .map(|b| format!("S/N {}", b.label))
+            .collect();
         for (k, label) in labels.iter().enumerate() {
             let pts: Vec<(f64, f64)> = c
                 .units
@@ -110,7 +116,11 @@ pub fn scatter(path: &Path, c: &Comparison) -> Result<()> {
             .collect();
         if !below.is_empty() {
             chart
-                .draw_series(below.iter().map(|p| Circle::new(*p, 2, RGBColor(160, 160, 160).filled())))
+                .draw_series(
+                    below
+                        .iter()
+                        .map(|p| Circle::new(*p, 2, RGBColor(160, 160, 160).filled())),
+                )
                 .map_err(de)?
                 .label("S/N < 2")
                 .legend(|(x, y)| Circle::new((x + 9, y), 3, RGBColor(160, 160, 160).filled()));
@@ -138,8 +148,14 @@ pub fn rms_vs_snr(path: &Path, c: &Comparison) -> Result<()> {
         .collect();
     let nb = c.snr_bins.len();
     let series: [(&str, Vec<f64>); 3] = [
-        ("rms of difference", bins.iter().map(|(_, b)| b.rms_diff_kms).collect()),
-        ("robust σ (1.4826 MAD)", bins.iter().map(|(_, b)| b.robust_sigma_kms).collect()),
+        (
+            "rms of difference",
+            bins.iter().map(|(_, b)| b.rms_diff_kms).collect(),
+        ),
+        (
+            "robust σ (1.4826 MAD)",
+            bins.iter().map(|(_, b)| b.robust_sigma_kms).collect(),
+        ),
         (
             "median quoted error √(σ_velmap² + σ_DAP²)",
             bins.iter().map(|(_, b)| b.median_error_kms).collect(),
@@ -160,10 +176,13 @@ pub fn rms_vs_snr(path: &Path, c: &Comparison) -> Result<()> {
         let n = nb;
         chart
             .configure_mesh()
-            .x_desc(format!("S/N ({})", match c.snr_source {
-                super::SnrSource::Dap => "DAP SPX_SNR",
-                super::SnrSource::Velmap => "velmap SPX_SNR",
-            }))
+            .x_desc(format!(
+                "S/N ({})",
+                match c.snr_source {
+                    super::SnrSource::Dap => "DAP SPX_SNR",
+                    super::SnrSource::Velmap => "velmap SPX_SNR",
+                }
+            ))
             .y_desc("km/s")
             .label_style(text(14.0))
             .axis_desc_style(text(15.0))

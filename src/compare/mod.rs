@@ -447,7 +447,17 @@ fn slope_fit(min_snr: f64, pts: &[(f64, f64, f64)]) -> SlopeStats {
     let (b, b_ols, a) = fit(m, sx, sy, sxx, sxy, see);
     let loo: Vec<f64> = pts
         .iter()
-        .map(|&(x, y, e)| fit(m - 1.0, sx - x, sy - y, sxx - x * x, sxy - x * y, see - e * e).0)
+        .map(|&(x, y, e)| {
+            fit(
+                m - 1.0,
+                sx - x,
+                sy - y,
+                sxx - x * x,
+                sxy - x * y,
+                see - e * e,
+            )
+            .0
+        })
         .collect();
     let mean = loo.iter().sum::<f64>() / m;
     let se = ((m - 1.0) / m * loo.iter().map(|v| (v - mean).powi(2)).sum::<f64>()).sqrt();
@@ -484,7 +494,13 @@ fn check_grid(vm: &VelmapMaps, dm: &DapMaps) -> Result<(bool, Option<f64>)> {
     let (mx, my) = ((a.nx - 1) as f64, (a.ny - 1) as f64);
     let mut worst: f64 = 0.0;
     let mut at = (0.0, 0.0);
-    for (x, y) in [(0.0, 0.0), (mx, 0.0), (0.0, my), (mx, my), (mx / 2.0, my / 2.0)] {
+    for (x, y) in [
+        (0.0, 0.0),
+        (mx, 0.0),
+        (0.0, my),
+        (mx, my),
+        (mx / 2.0, my / 2.0),
+    ] {
         let s = separation_arcsec(wa.world(x, y), wb.world(x, y));
         if !(s <= worst) {
             worst = s;
@@ -538,11 +554,16 @@ pub fn compare(vm: &VelmapMaps, dm: &DapMaps, cfg: &CompareConfig) -> Result<Com
     // it inverse variance 0): it counts as good with a negligible error (1e-6 km/s).
     let ref_i = vm.reference.1 * nx + vm.reference.0;
     let mut vm_ivar = vm.ivar.clone();
-    if vm.mask[ref_i] == 0 && vm.vel[ref_i].is_finite() && !(vm_ivar[ref_i] > 0.0 && vm_ivar[ref_i].is_finite()) {
+    if vm.mask[ref_i] == 0
+        && vm.vel[ref_i].is_finite()
+        && !(vm_ivar[ref_i] > 0.0 && vm_ivar[ref_i].is_finite())
+    {
         vm_ivar[ref_i] = 1e12;
     }
     let velmap_good: Vec<bool> = (0..n)
-        .map(|i| vm.mask[i] == 0 && vm.vel[i].is_finite() && vm_ivar[i] > 0.0 && vm_ivar[i].is_finite())
+        .map(|i| {
+            vm.mask[i] == 0 && vm.vel[i].is_finite() && vm_ivar[i] > 0.0 && vm_ivar[i].is_finite()
+        })
         .collect();
     let donotuse: Vec<bool> = (0..n).map(|i| dm.mask[i] & dnu != 0).collect();
     let binid: Vec<i64> = (0..n)
@@ -565,7 +586,11 @@ pub fn compare(vm: &VelmapMaps, dm: &DapMaps, cfg: &CompareConfig) -> Result<Com
     let mut groups: BTreeMap<i64, Vec<usize>> = BTreeMap::new();
     let mut order: Vec<i64> = Vec::new();
     for i in (0..n).filter(|&i| dap_good[i]) {
-        let key = if dm.binid.is_some() { binid[i] } else { -1 - i as i64 };
+        let key = if dm.binid.is_some() {
+            binid[i]
+        } else {
+            -1 - i as i64
+        };
         let g = groups.entry(key).or_default();
         if g.is_empty() {
             order.push(key);
@@ -587,8 +612,17 @@ pub fn compare(vm: &VelmapMaps, dm: &DapMaps, cfg: &CompareConfig) -> Result<Com
         if dvals.iter().any(|v| (v - dap_kms).abs() > 1e-3) {
             inconsistent += 1;
         }
-        let dap_err = median(&members.iter().map(|&i| dm.ivar[i].powf(-0.5)).collect::<Vec<_>>());
-        let good: Vec<usize> = members.iter().copied().filter(|&i| velmap_good[i]).collect();
+        let dap_err = median(
+            &members
+                .iter()
+                .map(|&i| dm.ivar[i].powf(-0.5))
+                .collect::<Vec<_>>(),
+        );
+        let good: Vec<usize> = members
+            .iter()
+            .copied()
+            .filter(|&i| velmap_good[i])
+            .collect();
         if good.is_empty() {
             continue;
         }

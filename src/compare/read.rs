@@ -144,7 +144,10 @@ pub fn read_velmap_maps(path: &Path) -> Result<VelmapMaps> {
     if rx < 0 || ry < 0 || rx as usize >= g.0 || ry as usize >= g.1 {
         return Err(Error::input(
             path,
-            format!("its reference spaxel REFX, REFY = {rx}, {ry} is outside the {}×{} grid", g.0, g.1),
+            format!(
+                "its reference spaxel REFX, REFY = {rx}, {ry} is outside the {}×{} grid",
+                g.0, g.1
+            ),
         ));
     }
     Ok(VelmapMaps {
@@ -197,7 +200,12 @@ pub fn read_dap_maps(path: &Path, cz_override: Option<f64>) -> Result<DapMaps> {
     let named = mask_img.hdu.cards.iter().find_map(|c| {
         let k = c.key.strip_prefix("BIT")?;
         let bit: u32 = k.parse().ok()?;
-        (c.value.as_ref()?.as_str()?.trim().eq_ignore_ascii_case("DONOTUSE") && bit < 63)
+        (c.value
+            .as_ref()?
+            .as_str()?
+            .trim()
+            .eq_ignore_ascii_case("DONOTUSE")
+            && bit < 63)
             .then_some(bit)
     });
     let maskname = mask_img
