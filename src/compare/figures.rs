@@ -163,7 +163,8 @@ pub fn rms_vs_snr(path: &Path, c: &Comparison) -> Result<()> {
     ];
     let all: Vec<f64> = series.iter().flat_map(|s| s.1.iter().copied()).collect();
     let (_, hi) = data_range([&all[..]]);
-    let hi = if hi > 0.0 { hi } else { 1.0 };
+    // Headroom above the data for the legend.
+    let hi = if hi > 0.0 { 1.45 * hi } else { 1.0 };
     save_png(path, (760, 520), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption("velmap − DAP per S/N bin", text(20.0))

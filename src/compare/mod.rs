@@ -344,6 +344,12 @@ pub fn compare_files(map: &Path, dap: &Path, cfg: &CompareConfig) -> Result<Comp
             cfg.slope_min_snr
         )));
     }
+    if map.is_dir() && !map.join("maps.fits").exists() {
+        return Err(Error::input(
+            map,
+            "has no maps.fits: give the directory `velmap map --out` wrote, or its maps.fits",
+        ));
+    }
     let vm = read::read_velmap_maps(&maps_path(map))?;
     let dm = read::read_dap_maps(dap, cfg.dap_cz_kms)?;
     compare(&vm, &dm, cfg)
