@@ -180,7 +180,9 @@ fn write_dap(
         } else {
             0
         };
-        snr[i] = st.snr[j];
+        // The mock is at S/N 35-50 everywhere; a tenth of it spreads the units over the
+        // S/N bins [3,4), [4,5), [5,7) (the DAP's noise stays 8 km/s in all).
+        snr[i] = st.snr[j] / 10.0;
         bin_spx[i] = next;
         if in_bin(x, y) {
             if block_id < 0 {
@@ -380,8 +382,25 @@ fn compare_recovers_offset_and_scatter_and_refuses_other_grids() {
         nsum + j["n_below_snr2"].as_u64().unwrap(),
         all["n"].as_u64().unwrap()
     );
+    let filled: Vec<&serde_json::Value> = bins
+        .iter()
+        .filter(|b| b["n"].as_u64().unwrap() >= 20)
+        .collect();
+    assert!(
+        filled.len() >= 2,
+        "units should spread over the S/N bins: {bins:?}"
+    );
+    for b in &filled {
+        let rs = b["robust_sigma_kms"].as_f64().unwrap();
+        assert!(
+            (4.0..14.0).contains(&rs),
+            "robust sigma {rs} in {}",
+            b["label"]
+        );
+    }
+    assert!(j["slope"]["n"].as_u64().unwrap() < all["n"].as_u64().unwrap());
     let slope = j["slope"]["slope"].as_f64().unwrap();
-    assert!((slope - 1.0).abs() < 0.03, "slope {slope}");
+    assert!((slope - 1.0).abs() < 0.1, "slope {slope}"); // 42 units, SE 0.033
 
     // A second run without --force refuses to overwrite; with it, replaces the set.
     let again = velmap(&["compare", "map", dap.to_str().unwrap()], d);
