@@ -9,7 +9,6 @@ use std::path::Path;
 use std::process::Command;
 use velmap::compare::{compose, relative};
 use velmap::consts::C_KMS;
-use velmap::cube::fits::Value;
 
 fn velmap(args: &[&str], cwd: &Path) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_velmap"))
@@ -464,7 +463,6 @@ fn compare_recovers_offset_and_scatter_and_refuses_other_grids() {
         serde_json::from_str(&std::fs::read_to_string(d.join("withcz/compare.json")).unwrap())
             .unwrap();
     assert!((j2["offset_robust_kms"].as_f64().unwrap() - got).abs() < 1e-9);
-    let _ = Value::Int(0);
 }
 
 /// A DAP file whose BINID is 2-D (one channel) and that has no WCS is still compared (shape only, with a warning).
