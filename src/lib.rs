@@ -35,6 +35,7 @@ pub mod cli;
 pub mod consts;
 pub mod cube;
 pub mod error;
+pub mod fits;
 pub mod global;
 pub mod mock;
 pub mod output;

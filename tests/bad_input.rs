@@ -5,7 +5,7 @@ mod common;
 use common::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use velmap::cube::fits::{Card, Value};
+use velmap::fits::{Card, Value};
 
 fn velmap(args: &[&str], cwd: &Path) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_velmap"))
@@ -347,7 +347,7 @@ fn zero_size_axes_and_huge_claims() {
     );
     // A header claiming a 200000 × 200000 × 4563 cube (1.6 PB of data), with no data behind it.
     let mut bytes = fits_bytes(&manga_hdus(NX, NY, NW)[..1]);
-    let mut w = velmap::cube::fits::FitsWriter::new(Vec::new());
+    let mut w = velmap::fits::FitsWriter::new(Vec::new());
     // Write only the header of a huge FLUX HDU by building its cards by hand.
     let cards: Vec<Card> = vec![s("EXTNAME", "FLUX")];
     let _ = &mut w;
@@ -365,7 +365,7 @@ fn zero_size_axes_and_huge_claims() {
     .iter()
     .chain(cards.iter())
     {
-        hdr.push_str(&velmap::cube::fits::format_card(c));
+        hdr.push_str(&velmap::fits::format_card(c));
     }
     hdr.push_str(&format!("{:<80}", "END"));
     while hdr.len() % 2880 != 0 {

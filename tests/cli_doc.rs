@@ -70,8 +70,6 @@ Output directories (`--out DIR` of `map`, `fit`, `simulate`, `validate`, and `DI
    either the complete old set or the complete new set, never a mixture, and never a
    temporary file. What a killed run leaves beside `DIR` (its staging directory and the lock
    file) is recognised by name and removed by the next run on `DIR`.
-5. A `DIR` whose path contains `[` or `(` (which cfitsio, the FITS writer, would read as a
-   filter) is refused before any work.
 "#;
 
 fn generate() -> String {

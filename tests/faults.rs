@@ -682,16 +682,13 @@ fn non_fits_input_is_read_in_bounded_memory() {
 }
 
 #[test]
-fn an_out_path_cfitsio_would_misread_is_refused_before_any_work() {
+fn an_out_path_with_brackets_or_parentheses_is_an_ordinary_path() {
+    // velmap writes FITS through its own writer, which takes any path as it is.
     let d = tempfile::tempdir().unwrap();
-    for name in ["a[1]", "b(2)"] {
-        let out = d.path().join(name);
-        let o = run(&["map", s(cube()), "--out", s(&out)], d.path());
-        let e = refused(&o, &[name]);
-        assert!(!e.contains(".tmp-") && !e.contains("staging"), "{e}");
-        assert!(o.stdout.is_empty());
-    }
-    assert!(listing(d.path()).is_empty(), "{:?}", listing(d.path()));
+    let out = d.path().join("a[1](2)");
+    let o = run(&["map", s(cube()), "--out", s(&out)], d.path());
+    ok(&o);
+    assert!(out.join("maps.fits").is_file(), "{:?}", listing(&out));
 }
 
 #[test]

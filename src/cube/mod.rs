@@ -9,7 +9,6 @@
 //! `[(y * nx + x) * nwave .. + nwave]` of `flux`, `ivar` and `good`. (FITS stores the
 //! wavelength axis slowest; the readers transpose.)
 
-pub mod fits;
 pub mod info;
 pub mod read;
 pub mod select;

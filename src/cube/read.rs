@@ -20,7 +20,7 @@
 //! straight into the spaxel-major arrays, so besides the [`Cube`] itself only a block of a
 //! few planes is held.
 
-use super::fits::{self, FitsReader, Hdu, Magic, Value};
+use crate::fits::{self, FitsReader, Hdu, Magic, Value};
 use super::{Cube, CubeKind, CubeMeta, HeaderValue, WaveMedium};
 use crate::consts::{MANGA_DONOTUSE_BIT, MANGA_FORESTAR_BIT};
 use crate::error::{Error, Result};

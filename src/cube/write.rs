@@ -18,7 +18,7 @@
 //! The file is written under a temporary name next to `path` and renamed into place only when
 //! complete, so a failure leaves nothing behind.
 
-use super::fits::{Bitpix, Card, FitsWriter, Value};
+use crate::fits::{Bitpix, Card, FitsWriter, Value};
 use super::{Cube, HeaderValue, WaveMedium};
 use crate::consts::MANGA_DONOTUSE_BIT;
 use crate::error::{Error, Result};
@@ -121,7 +121,7 @@ pub fn write_logcube(cube: &Cube, path: &Path) -> Result<()> {
         }),
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
-            Err(Error::output(path, super::fits::io_text(&e)))
+            Err(Error::output(path, crate::fits::io_text(&e)))
         }
     }
 }

@@ -93,13 +93,6 @@ impl OutputSet {
             }
         }
         let staging = parent.join(format!(".{name}{STAGING_TAG}{}", std::process::id()));
-        let s = staging.to_string_lossy();
-        if s.contains('[') || s.contains('(') {
-            return Err(Error::output(
-                given,
-                "the path contains '[' or '(', which cfitsio (the FITS writer) reads as a filter expression; choose a directory without them",
-            ));
-        }
         let lock = Lock::take(&parent.join(format!(".{name}{LOCK_SUFFIX}")), given)?;
         clean_stale(&parent, &name)?;
         if dir.is_dir() {
@@ -645,14 +638,14 @@ mod tests {
     }
 
     #[test]
-    fn paths_cfitsio_would_misread_are_refused_up_front() {
+    fn any_directory_name_is_accepted() {
+        // The FITS writer takes paths as they are: brackets and parentheses are ordinary.
         let d = tempfile::tempdir().unwrap();
-        for bad in ["run[1]", "run(1)"] {
-            let e = OutputSet::new(d.path().join(bad), false)
-                .unwrap_err()
-                .to_string();
-            assert!(e.contains(bad) && e.contains("cfitsio"), "{e}");
+        for name in ["run[1]", "run(1)"] {
+            let mut set = OutputSet::new(d.path().join(name), false).unwrap();
+            std::fs::write(set.reserve("a.txt").unwrap(), "x").unwrap();
+            set.commit().unwrap();
+            assert!(d.path().join(name).join("a.txt").is_file());
         }
-        assert!(listing(d.path()).is_empty());
     }
 }

@@ -3,7 +3,7 @@
 //!
 //! Every FITS product of velmap (`maps.fits`, `posterior.fits`, `draws.fits`, mock cubes)
 //! goes through [`write_fits`] (or [`write_images`] when there is no table), built on
-//! `fitsio` with its bundled cfitsio.
+//! velmap's own FITS writer [`crate::fits::FitsWriter`] (the one FITS path of the crate).
 //!
 //! Conventions:
 //! - **Shapes are in numpy order**: an image of `shape = [ny, nx]` (or `[nz, ny, nx]`)
@@ -26,18 +26,15 @@
 //!   caller's `EXTNAME` does not duplicate the one the writer sets), else appended.
 //! - Keys are 1-8 characters of `A-Z 0-9 _ -` (no HIERARCH).
 //!
-//! The path is written as given (an existing file there is replaced): callers handle the
-//! temporary-name-and-rename step with [`crate::OutputSet`]. cfitsio interprets some
-//! characters in file names (`[`, `(`, a leading `!`, a trailing `.gz`), so such paths
-//! are refused.
+//! The path is written as given (an existing file there is replaced; the file is never
+//! compressed, whatever its name): callers handle the temporary-name-and-rename step with
+//! [`crate::OutputSet`].
 
 use crate::cube::HeaderValue;
 use crate::error::{Error, Result};
-use fitsio::images::{ImageDescription, ImageType};
-use fitsio::tables::{ColumnDataDescription, ColumnDataType, ConcreteColumnDescription};
-use fitsio::FitsFile;
-use std::ffi::CString;
-use std::os::raw::c_int;
+use crate::fits::table::ColumnType;
+use crate::fits::{self, Bitpix, ColumnFormat, ColumnSpec, ColumnValues, FitsWriter, Value};
+use std::io::Write;
 use std::path::Path;
 
 /// One header card: `KEY = value / comment`.
@@ -47,7 +44,7 @@ pub struct Card {
     pub key: String,
     /// The value (float, integer or string).
     pub value: HeaderValue,
-    /// The comment after `/` (may be empty); truncated by cfitsio to fit the 80-column card.
+    /// The comment after `/` (may be empty); truncated to fit the 80-column card.
     pub comment: String,
 }
 
@@ -262,58 +259,18 @@ pub fn write_images(path: &Path, primary: &[Card], hdus: &[ImageHdu]) -> Result<
 pub fn write_fits(path: &Path, primary: &[Card], hdus: &[Hdu]) -> Result<()> {
     let err = |msg: String| Error::output(path, msg);
     validate(primary, hdus).map_err(err)?;
-    let s = path
-        .to_str()
-        .ok_or_else(|| err("the file name is not valid UTF-8".into()))?;
-    if s.contains('[')
-        || s.contains('(')
-        || s.starts_with('!')
-        || s.ends_with(".gz")
-        || s.ends_with(".Z")
-    {
-        return Err(err(
-            "cfitsio would interpret this file name ('[', '(', leading '!', or a .gz/.Z suffix); choose another".into(),
-        ));
-    }
-    if path.exists() {
-        std::fs::remove_file(path).map_err(|e| err(e.to_string()))?;
-    }
-    let mut f = FitsFile::create(path)
-        .open()
-        .map_err(|e| err(e.to_string()))?;
-    write_cards(&mut f, primary).map_err(err)?;
+    let mut w = FitsWriter::create(path)?;
+    let io = |e: std::io::Error| Error::output(path, fits::io_text(&e));
+    w.begin_image(Bitpix::U8, &[], &header(Vec::new(), primary))
+        .map_err(io)?;
     for h in hdus {
         match h {
-            Hdu::Image(im) => write_image_hdu(&mut f, im).map_err(err)?,
-            Hdu::Table(t) => write_table_hdu(&mut f, t).map_err(err)?,
+            Hdu::Image(im) => write_image_hdu(&mut w, im).map_err(io)?,
+            Hdu::Table(t) => write_table_hdu(&mut w, t).map_err(io)?,
         }
     }
-    // Closing flushes; surface any error by closing explicitly through cfitsio.
-    close(f).map_err(err)
-}
-
-fn close(f: FitsFile) -> std::result::Result<(), String> {
-    // `FitsFile`'s Drop closes without reporting errors; close here and forget it.
-    let mut f = std::mem::ManuallyDrop::new(f);
-    let mut status: c_int = 0;
-    unsafe {
-        fitsio::sys::ffclos(f.as_raw(), &mut status);
-    }
-    status_result(status)
-}
-
-fn status_result(status: c_int) -> std::result::Result<(), String> {
-    if status == 0 {
-        return Ok(());
-    }
-    let mut buf = [0 as std::os::raw::c_char; 32];
-    unsafe {
-        fitsio::sys::ffgerr(status, buf.as_mut_ptr());
-    }
-    let msg = unsafe { std::ffi::CStr::from_ptr(buf.as_ptr()) }
-        .to_string_lossy()
-        .into_owned();
-    Err(format!("cfitsio error {status}: {msg}"))
+    w.finish().map_err(io)?;
+    Ok(())
 }
 
 fn valid_key(k: &str) -> bool {
@@ -453,161 +410,135 @@ fn validate(primary: &[Card], hdus: &[Hdu]) -> std::result::Result<(), String> {
     Ok(())
 }
 
-/// The fewest significant digits (1..=17) that print `v` so that it parses back exactly.
-fn float_digits(v: f64) -> c_int {
-    for p in 1..=17usize {
-        let s = format!("{:.*e}", p - 1, v);
-        if s.parse::<f64>().ok() == Some(v) {
-            return p as c_int;
-        }
-    }
-    17
-}
+/// Text of a commentary card: at most 72 characters (columns 9-80) per card.
+const COMMENTARY: usize = 72;
 
-fn cstr(s: &str) -> std::result::Result<CString, String> {
-    CString::new(s).map_err(|_| format!("text {s:?} contains a NUL byte"))
-}
-
-fn write_cards(f: &mut FitsFile, cards: &[Card]) -> std::result::Result<(), String> {
-    let fp = unsafe { f.as_raw() };
-    let mut warned_long = false;
+/// The codec's cards for `cards`, appended to `head` (the cards the writer sets, such as
+/// EXTNAME): a key already present is updated in place (value and comment), commentary
+/// cards are appended (split over several cards when long), a non-finite float becomes an
+/// undefined value, and the first long string of the header is preceded by the `LONGSTRN`
+/// card of the HEASARC long-string convention.
+fn header(mut head: Vec<fits::Card>, cards: &[Card]) -> Vec<fits::Card> {
     for c in cards {
-        let key = cstr(&c.key)?;
-        let comm = cstr(&c.comment)?;
-        let mut status: c_int = 0;
-        unsafe {
-            match &c.value {
-                HeaderValue::Str(s) if c.key == "COMMENT" => {
-                    fitsio::sys::ffpcom(fp, cstr(s)?.as_ptr(), &mut status);
+        let value = match &c.value {
+            HeaderValue::Str(s) if c.key == "COMMENT" || c.key == "HISTORY" => {
+                let chars: Vec<char> = s.chars().collect();
+                for part in chars.chunks(COMMENTARY) {
+                    head.push(commentary(&c.key, &part.iter().collect::<String>()));
                 }
-                HeaderValue::Str(s) if c.key == "HISTORY" => {
-                    fitsio::sys::ffphis(fp, cstr(s)?.as_ptr(), &mut status);
+                if chars.is_empty() {
+                    head.push(commentary(&c.key, ""));
                 }
-                HeaderValue::Str(s) if s.len() > 68 => {
-                    if !warned_long {
-                        fitsio::sys::ffplsw(fp, &mut status);
-                        warned_long = true;
-                    }
-                    fitsio::sys::ffukls(
-                        fp,
-                        key.as_ptr(),
-                        cstr(s)?.as_ptr(),
-                        comm.as_ptr(),
-                        &mut status,
-                    );
-                }
-                HeaderValue::Str(s) => {
-                    fitsio::sys::ffukys(
-                        fp,
-                        key.as_ptr(),
-                        cstr(s)?.as_ptr(),
-                        comm.as_ptr(),
-                        &mut status,
-                    );
-                }
-                HeaderValue::Int(i) => {
-                    fitsio::sys::ffukyj(fp, key.as_ptr(), *i, comm.as_ptr(), &mut status);
-                }
-                HeaderValue::Float(v) if v.is_finite() => {
-                    fitsio::sys::ffukyd(
-                        fp,
-                        key.as_ptr(),
-                        *v,
-                        -float_digits(*v),
-                        comm.as_ptr(),
-                        &mut status,
-                    );
-                }
-                HeaderValue::Float(_) => {
-                    fitsio::sys::ffukyu(fp, key.as_ptr(), comm.as_ptr(), &mut status);
-                }
+                continue;
             }
+            HeaderValue::Str(s) => {
+                if s.replace('\'', "''").len() > 68 && !head.iter().any(|h| h.key == "LONGSTRN") {
+                    head.push(fits::Card::new(
+                        "LONGSTRN",
+                        Value::Str("OGIP 1.0".into()),
+                        "The HEASARC Long String Convention may be used.",
+                    ));
+                    for line in [
+                        "  This FITS file may contain long string keyword values that are",
+                        "  continued over multiple keywords.  The HEASARC convention uses the &",
+                        "  character at the end of each substring which is then continued",
+                        "  on the next keyword which has the name CONTINUE.",
+                    ] {
+                        head.push(commentary("COMMENT", line));
+                    }
+                }
+                Value::Str(s.clone())
+            }
+            HeaderValue::Int(i) => Value::Int(*i),
+            HeaderValue::Float(f) if f.is_finite() => Value::Float(*f),
+            HeaderValue::Float(_) => Value::Undefined,
+        };
+        let card = fits::Card::new(&c.key, value, &c.comment);
+        match head.iter_mut().find(|h| h.key == c.key && h.value.is_some()) {
+            Some(old) => *old = card,
+            None => head.push(card),
         }
-        status_result(status).map_err(|e| format!("card {}: {e}", c.key))?;
     }
-    Ok(())
+    head
 }
 
-fn write_image_hdu(f: &mut FitsFile, im: &ImageHdu) -> std::result::Result<(), String> {
-    let ctx = |e: fitsio::errors::Error| format!("{}: {e}", im.name);
-    let data_type = match im.data {
-        ImageData::F32(_) => ImageType::Float,
-        ImageData::F64(_) => ImageType::Double,
-        ImageData::I32(_) => ImageType::Long,
-    };
-    let desc = ImageDescription {
-        data_type,
-        dimensions: &im.shape,
-    };
-    let hdu = f.create_image(im.name.clone(), &desc).map_err(ctx)?;
-    write_cards(f, &im.cards).map_err(|e| format!("{}: {e}", im.name))?;
-    if !im.data.is_empty() {
-        match &im.data {
-            ImageData::F32(v) => hdu.write_image(f, v),
-            ImageData::F64(v) => hdu.write_image(f, v),
-            ImageData::I32(v) => hdu.write_image(f, v),
-        }
-        .map_err(ctx)?;
+fn commentary(key: &str, text: &str) -> fits::Card {
+    fits::Card {
+        key: key.to_string(),
+        value: None,
+        comment: text.to_string(),
     }
-    Ok(())
 }
 
-fn write_table_hdu(f: &mut FitsFile, t: &TableHdu) -> std::result::Result<(), String> {
-    let ctx = |e: fitsio::errors::Error| format!("{}: {e}", t.name);
-    let descs: Vec<ConcreteColumnDescription> = t
+fn extname(name: &str, comment: &str) -> fits::Card {
+    fits::Card::new("EXTNAME", Value::Str(name.to_string()), comment)
+}
+
+fn write_image_hdu<W: Write>(w: &mut FitsWriter<W>, im: &ImageHdu) -> std::io::Result<()> {
+    let bitpix = match im.data {
+        ImageData::F32(_) => Bitpix::F32,
+        ImageData::F64(_) => Bitpix::F64,
+        ImageData::I32(_) => Bitpix::I32,
+    };
+    // FITS lists the fastest axis first: NAXIS1 is numpy's last.
+    let naxes: Vec<usize> = im.shape.iter().rev().copied().collect();
+    w.begin_image(bitpix, &naxes, &header(vec![extname(&im.name, "")], &im.cards))?;
+    match &im.data {
+        ImageData::F32(v) => w.write_data(v),
+        ImageData::F64(v) => w.write_data(v),
+        ImageData::I32(v) => w.write_data(v),
+    }
+}
+
+fn write_table_hdu<W: Write>(w: &mut FitsWriter<W>, t: &TableHdu) -> std::io::Result<()> {
+    let values: Vec<ColumnValues> = t
+        .columns
+        .iter()
+        .map(|c| match &c.data {
+            ColumnData::F64(v) => ColumnValues::F64(v.clone()),
+            ColumnData::I64(v) => ColumnValues::I64(v.clone()),
+            ColumnData::Str(v) => ColumnValues::Str(v.clone()),
+        })
+        .collect();
+    let specs: Vec<ColumnSpec> = t
         .columns
         .iter()
         .map(|c| {
-            let data_type = match &c.data {
-                ColumnData::F64(_) => ColumnDataDescription::scalar(ColumnDataType::Double),
-                ColumnData::I64(_) => ColumnDataDescription::scalar(ColumnDataType::LongLong),
-                ColumnData::Str(v) => {
-                    let w = v.iter().map(String::len).max().unwrap_or(0).max(1);
-                    ColumnDataDescription::new(ColumnDataType::String, w, 1)
-                }
+            let (repeat, kind) = match &c.data {
+                ColumnData::F64(_) => (1, ColumnType::F64),
+                ColumnData::I64(_) => (1, ColumnType::I64),
+                ColumnData::Str(v) => (v.iter().map(String::len).max().unwrap_or(0).max(1), ColumnType::Char),
             };
-            ConcreteColumnDescription {
+            ColumnSpec {
                 name: c.name.clone(),
-                data_type,
+                format: ColumnFormat { repeat, kind },
+                unit: c.unit.clone(),
             }
         })
         .collect();
-    let hdu = f.create_table(t.name.clone(), &descs).map_err(ctx)?;
-    let mut units = Vec::new();
-    for (i, c) in t.columns.iter().enumerate() {
-        if let Some(u) = &c.unit {
-            units.push(Card::str(format!("TUNIT{}", i + 1), u.clone(), ""));
-        }
-    }
-    write_cards(f, &units).map_err(|e| format!("{}: {e}", t.name))?;
-    write_cards(f, &t.cards).map_err(|e| format!("{}: {e}", t.name))?;
-    if t.nrows() > 0 {
-        for c in &t.columns {
-            match &c.data {
-                ColumnData::F64(v) => hdu.write_col(f, c.name.clone(), v),
-                ColumnData::I64(v) => hdu.write_col(f, c.name.clone(), v),
-                ColumnData::Str(v) => hdu.write_col(f, c.name.clone(), v),
-            }
-            .map_err(ctx)?;
-        }
-    }
-    Ok(())
+    let units: Vec<Card> = t
+        .columns
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| {
+            c.unit
+                .as_ref()
+                .map(|u| Card::str(format!("TUNIT{}", i + 1), u.clone(), ""))
+        })
+        .collect();
+    let head = header(
+        vec![extname(&t.name, "name of this binary table extension")],
+        &units,
+    );
+    let nrows = t.nrows();
+    w.begin_table(&specs, nrows, &header(head, &t.cards))?;
+    let refs: Vec<&ColumnValues> = values.iter().collect();
+    w.write_rows(&specs, &refs, nrows)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn float_digits_shortest_exact() {
-        assert_eq!(float_digits(0.1), 1);
-        assert_eq!(float_digits(-0.000138888888888889), 15);
-        assert_eq!(float_digits(1.0 / 3.0), 16);
-        for v in [std::f64::consts::PI, 1e-300, 123456.789, -2.5e20, 0.0] {
-            let s = format!("{:.*e}", float_digits(v) as usize - 1, v);
-            assert_eq!(s.parse::<f64>().unwrap(), v);
-        }
-    }
 
     #[test]
     fn keys_are_checked() {

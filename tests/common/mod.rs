@@ -1,7 +1,7 @@
 //! Helpers shared by the I/O tests: building FITS files HDU by HDU.
 #![allow(dead_code)]
 use std::path::Path;
-use velmap::cube::fits::{Bitpix, Card, FitsWriter, Value};
+use velmap::fits::{Bitpix, Card, FitsWriter, Value};
 
 pub mod mocks;
 

@@ -1,104 +1,27 @@
-//! A small, strict FITS reader and writer for image HDUs, written for velmap's needs.
+//! Reading FITS files sequentially: [`Input`] (detect FITS and gzip by content),
+//! [`FitsReader`] (headers one HDU at a time as [`Hdu`], image data in chunks, binary
+//! tables as columns) and [`read_file`] (a whole small file in memory, for products and tests).
 //!
-//! Why not cfitsio here: reading sequentially from a (possibly gzip-compressed) stream lets
+//! Why not cfitsio: reading sequentially from a (possibly gzip-compressed) stream lets
 //! the cube readers scatter a cube plane by plane into spaxel-major storage without ever
-//! holding a second copy of it (cfitsio inflates a whole `.fits.gz` into memory first), lets
-//! every failure be reported as one sentence naming the file, HDU and problem, and lets the
-//! writer produce byte-identical files run after run (no DATE or CHECKSUM cards).
+//! holding a second copy of it, and lets every failure be reported as one sentence naming
+//! the file, HDU and problem.
 //!
-//! What is supported (FITS 4.0 standard, <https://fits.gsfc.nasa.gov/fits_standard.html>):
-//! - headers: 2880-byte blocks of 80-character cards, values logical / integer / real
-//!   (`E` or `D` exponent) / string (with `''` escapes and `CONTINUE` long strings);
-//! - data: any BITPIX (8, 16, 32, 64, -32, -64), big-endian, with BSCALE/BZERO and BLANK;
-//!   HDUs that are not images (tables, random groups) are skipped by their declared size;
-//! - compression: whole-file gzip (`.fits.gz`, detected by its magic bytes, not the name).
-//!   Tile-compressed images (`ZIMAGE = T`) are refused with a message saying so.
+//! Supported: headers of 2880-byte blocks of 80-character cards; image data of any BITPIX
+//! (8, 16, 32, 64, -32, -64), big-endian, with BSCALE/BZERO and BLANK; binary tables of
+//! scalar or fixed-repeat columns (`L X B I J K E D A`, see [`super::table`]); other HDUs
+//! (ASCII tables, random groups) are skipped by their declared size; whole-file gzip
+//! (`.fits.gz`, detected by its magic bytes, not the name). Tile-compressed images
+//! (`ZIMAGE = T`) are refused by the cube reader with a message saying so.
 
+use super::card::{merge_continue, parse_card, Card, Value};
+use super::table::{decode_cell, empty_values, Column, ColumnFormat};
+use super::{BLOCK, CARD, MAX_HEADER_BLOCKS, MAX_TRAILING_BYTES};
 use crate::error::{Error, Result};
 use std::fs::File;
-use std::io::{BufRead, BufReader, BufWriter, Read, Seek, SeekFrom, Write};
+use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
-/// FITS block size, bytes.
-pub const BLOCK: usize = 2880;
-/// Card length, bytes.
-const CARD: usize = 80;
-/// The largest header velmap accepts, in blocks (36 cards each): 1000 blocks = 36000 cards.
-/// Real MaNGA and MUSE headers have a few hundred cards; a header without END within this
-/// limit is treated as corrupt rather than read forever.
-pub const MAX_HEADER_BLOCKS: usize = 1000;
-/// The most bytes a gzip-compressed FITS file may inflate to after its last HDU (blank or
-/// zero fill) before it is refused as corrupt: 16 MiB. Real files have at most a block.
-pub const MAX_TRAILING_BYTES: u64 = 16 << 20;
-
-/// A header value.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Value {
-    Logical(bool),
-    Int(i64),
-    Float(f64),
-    Str(String),
-    /// A card with a value indicator but no value (or a value velmap does not parse,
-    /// such as a complex number).
-    Undefined,
-}
-
-impl Value {
-    /// The value as a float, when it is a number.
-    pub fn as_f64(&self) -> Option<f64> {
-        match self {
-            Value::Int(i) => Some(*i as f64),
-            Value::Float(f) => Some(*f),
-            _ => None,
-        }
-    }
-    /// The value as an integer, when it is an integer (or a float with integer value).
-    pub fn as_i64(&self) -> Option<i64> {
-        match self {
-            Value::Int(i) => Some(*i),
-            Value::Float(f) if f.fract() == 0.0 && f.abs() < 9.0e15 => Some(*f as i64),
-            _ => None,
-        }
-    }
-    /// The value as a string, when it is one (trailing blanks removed, as FITS specifies).
-    pub fn as_str(&self) -> Option<&str> {
-        match self {
-            Value::Str(s) => Some(s.as_str()),
-            _ => None,
-        }
-    }
-    /// The value as a logical.
-    pub fn as_bool(&self) -> Option<bool> {
-        match self {
-            Value::Logical(b) => Some(*b),
-            _ => None,
-        }
-    }
-}
-
-/// One header card.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Card {
-    /// Keyword, upper case, without padding (`""` for a blank card).
-    pub key: String,
-    /// The value (`None` for commentary cards: COMMENT, HISTORY, blank).
-    pub value: Option<Value>,
-    /// The comment after `/`, trimmed (or the text of a commentary card).
-    pub comment: String,
-}
-
-impl Card {
-    /// A card with a value and a comment.
-    pub fn new(key: &str, value: Value, comment: &str) -> Self {
-        Card {
-            key: key.to_string(),
-            value: Some(value),
-            comment: comment.to_string(),
-        }
-    }
-}
-
-/// The header of one HDU, with the structural keywords decoded.
 #[derive(Debug, Clone)]
 pub struct Hdu {
     /// Zero-based position in the file (0 = primary).
@@ -793,377 +716,152 @@ enum Raw {
     F(f64),
 }
 
-/// Parse one 80-character card.
-fn parse_card(s: &str) -> Card {
-    let key = s[..8].trim_end().to_uppercase();
-    let rest = &s[8..];
-    if key == "COMMENT" || key == "HISTORY" || key.is_empty() || !rest.starts_with("= ") {
-        if key == "CONTINUE" {
-            // Long-string continuation: value without the indicator.
-            let (v, c) = parse_value(rest.trim_start());
-            return Card {
-                key,
-                value: Some(v),
-                comment: c,
-            };
-        }
-        return Card {
-            key,
-            value: None,
-            comment: rest.trim().to_string(),
-        };
-    }
-    let (value, comment) = parse_value(&rest[2..]);
-    Card {
-        key,
-        value: Some(value),
-        comment,
-    }
+
+/// The raw values of an image HDU in its own type (no BSCALE/BZERO applied), FITS order
+/// (NAXIS1 fastest).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Pixels {
+    U8(Vec<u8>),
+    I16(Vec<i16>),
+    I32(Vec<i32>),
+    I64(Vec<i64>),
+    F32(Vec<f32>),
+    F64(Vec<f64>),
 }
 
-/// Parse a value field (after `= `): returns the value and the comment.
-fn parse_value(field: &str) -> (Value, String) {
-    let t = field.trim_start();
-    if let Some(body) = t.strip_prefix('\'') {
-        let mut out = String::new();
-        let mut chars = body.chars().peekable();
-        let mut closed = false;
-        while let Some(c) = chars.next() {
-            if c == '\'' {
-                if chars.peek() == Some(&'\'') {
-                    out.push('\'');
-                    chars.next();
-                } else {
-                    closed = true;
-                    break;
-                }
-            } else {
-                out.push(c);
-            }
-        }
-        let after: String = chars.collect();
-        let comment = after
-            .find('/')
-            .map(|i| after[i + 1..].trim().to_string())
-            .unwrap_or_default();
-        if !closed {
-            return (Value::Undefined, comment);
-        }
-        return (Value::Str(out.trim_end().to_string()), comment);
-    }
-    let (v, comment) = match t.find('/') {
-        Some(i) => (t[..i].trim(), t[i + 1..].trim().to_string()),
-        None => (t.trim(), String::new()),
-    };
-    let value = if v.is_empty() {
-        Value::Undefined
-    } else if v == "T" {
-        Value::Logical(true)
-    } else if v == "F" {
-        Value::Logical(false)
-    } else if let Ok(i) = v.parse::<i64>() {
-        Value::Int(i)
-    } else if let Ok(f) = v.replace(['D', 'd'], "E").parse::<f64>() {
-        Value::Float(f)
-    } else {
-        Value::Undefined
-    };
-    (value, comment)
-}
-
-/// Join `CONTINUE` cards onto the preceding long string (OGIP long-string convention).
-fn merge_continue(cards: &mut Vec<Card>) {
-    let mut out: Vec<Card> = Vec::with_capacity(cards.len());
-    for c in cards.drain(..) {
-        if c.key == "CONTINUE" {
-            if let Some(Card {
-                value: Some(Value::Str(prev)),
-                ..
-            }) = out.last_mut()
-            {
-                if prev.ends_with('&') {
-                    prev.pop();
-                    if let Some(Value::Str(s)) = &c.value {
-                        prev.push_str(s);
-                    }
-                    continue;
-                }
-            }
-        }
-        out.push(c);
-    }
-    *cards = out;
-}
-
-// ---------------------------------------------------------------------------------------
-// Writing
-// ---------------------------------------------------------------------------------------
-
-/// Format a card as exactly 80 characters (fixed format: values right-justified to
-/// column 30, strings left-justified from column 11 and padded to 8 characters).
-pub fn format_card(c: &Card) -> String {
-    let mut s = String::with_capacity(CARD);
-    let key: String = c.key.chars().take(8).collect();
-    match &c.value {
-        None => {
-            s.push_str(&format!("{key:<8}"));
-            s.push_str(&c.comment);
-        }
-        Some(v) => {
-            s.push_str(&format!("{key:<8}= "));
-            let text = match v {
-                Value::Logical(b) => format!("{:>20}", if *b { "T" } else { "F" }),
-                Value::Int(i) => format!("{i:>20}"),
-                Value::Float(f) => format!("{:>20}", format_float(*f)),
-                Value::Str(st) => {
-                    let esc = st.replace('\'', "''");
-                    format!("'{esc:<8}'")
-                }
-                Value::Undefined => " ".repeat(20),
-            };
-            s.push_str(&text);
-            if !c.comment.is_empty() {
-                s.push_str(" / ");
-                s.push_str(&c.comment);
-            }
-        }
-    }
-    let mut s: String = s
-        .chars()
-        .filter(|ch| (' '..='~').contains(ch))
-        .take(CARD)
-        .collect();
-    while s.len() < CARD {
-        s.push(' ');
-    }
-    s
-}
-
-/// The shortest text that reads back as exactly `f` (FITS real: mantissa with a decimal
-/// point, upper-case `E` exponent). Non-finite values cannot be written to headers; callers
-/// skip them.
-pub fn format_float(f: f64) -> String {
-    let plain = format!("{f:?}");
-    if plain.len() <= 20 && !plain.contains('e') && plain.contains('.') {
-        return plain;
-    }
-    let e = format!("{f:E}");
-    let (m, x) = e.split_once('E').unwrap_or((&e, "0"));
-    let m = if m.contains('.') {
-        m.to_string()
-    } else {
-        format!("{m}.0")
-    };
-    format!("{m}E{x}")
-}
-
-/// Writes FITS HDUs sequentially. Data are written big-endian and padded to full blocks.
-pub struct FitsWriter<W: Write> {
-    w: W,
-    /// Bytes of the current HDU's data still expected.
-    expect: u64,
-    written: u64,
-    hdus: usize,
-}
-
-/// Element type of an image to write.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Bitpix {
-    I32,
-    F32,
-    F64,
-}
-
-impl Bitpix {
-    fn code(self) -> i64 {
+impl Pixels {
+    /// Number of values.
+    pub fn len(&self) -> usize {
         match self {
-            Bitpix::I32 => 32,
-            Bitpix::F32 => -32,
-            Bitpix::F64 => -64,
+            Pixels::U8(v) => v.len(),
+            Pixels::I16(v) => v.len(),
+            Pixels::I32(v) => v.len(),
+            Pixels::I64(v) => v.len(),
+            Pixels::F32(v) => v.len(),
+            Pixels::F64(v) => v.len(),
         }
     }
-    fn bytes(self) -> u64 {
-        match self {
-            Bitpix::I32 | Bitpix::F32 => 4,
-            Bitpix::F64 => 8,
-        }
-    }
-}
-
-impl FitsWriter<BufWriter<File>> {
-    /// Create (truncate) `path` for writing.
-    pub fn create(path: &Path) -> Result<Self> {
-        let f = File::create(path).map_err(|e| Error::output(path, io_text(&e)))?;
-        Ok(FitsWriter::new(BufWriter::with_capacity(1 << 20, f)))
+    /// True when there is no value.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 }
 
-impl<W: Write> FitsWriter<W> {
-    pub fn new(w: W) -> Self {
-        FitsWriter {
-            w,
-            expect: 0,
-            written: 0,
-            hdus: 0,
-        }
-    }
+/// The data of one HDU read by [`read_file`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum HduData {
+    /// A header-only HDU (NAXIS = 0).
+    None,
+    /// An image (primary or IMAGE extension).
+    Image(Pixels),
+    /// A binary table, column by column.
+    Table(Vec<Column>),
+    /// Another kind of HDU (ASCII table, random groups), skipped.
+    Skipped,
+}
 
-    /// Start an image HDU: writes the mandatory cards (SIMPLE or XTENSION, BITPIX, NAXIS,
-    /// NAXISn, EXTEND / PCOUNT, GCOUNT), then `extra`, then END. `naxes` in FITS order
-    /// (NAXIS1 first); empty for a header-only HDU. The data must follow with
-    /// [`Self::write_f32`] etc. totalling the product of `naxes` values.
-    pub fn begin_image(
-        &mut self,
-        bitpix: Bitpix,
-        naxes: &[usize],
-        extra: &[Card],
-    ) -> std::io::Result<()> {
-        if self.expect != 0 {
-            return Err(std::io::Error::other("previous HDU's data incomplete"));
-        }
-        self.pad_data()?;
-        let mut cards = Vec::new();
-        if self.hdus == 0 {
-            cards.push(Card::new(
-                "SIMPLE",
-                Value::Logical(true),
-                "conforms to FITS standard",
-            ));
-        } else {
-            cards.push(Card::new(
-                "XTENSION",
-                Value::Str("IMAGE".into()),
-                "Image extension",
-            ));
-        }
-        cards.push(Card::new(
-            "BITPIX",
-            Value::Int(bitpix.code()),
-            "array data type",
-        ));
-        cards.push(Card::new(
-            "NAXIS",
-            Value::Int(naxes.len() as i64),
-            "number of array dimensions",
-        ));
-        for (i, &n) in naxes.iter().enumerate() {
-            cards.push(Card::new(
-                &format!("NAXIS{}", i + 1),
-                Value::Int(n as i64),
-                "",
-            ));
-        }
-        if self.hdus == 0 {
-            cards.push(Card::new("EXTEND", Value::Logical(true), ""));
-        } else {
-            cards.push(Card::new("PCOUNT", Value::Int(0), "number of parameters"));
-            cards.push(Card::new("GCOUNT", Value::Int(1), "number of groups"));
-        }
-        cards.extend(extra.iter().cloned());
-        let mut text = String::new();
-        for c in &cards {
-            if let Some(Value::Float(f)) = c.value {
-                if !f.is_finite() {
-                    continue;
-                }
-            }
-            text.push_str(&format_card(c));
-        }
-        text.push_str(&format!("{:<80}", "END"));
-        while text.len() % BLOCK != 0 {
-            text.push(' ');
-        }
-        self.w.write_all(text.as_bytes())?;
-        self.hdus += 1;
-        self.expect = if naxes.is_empty() {
-            0
-        } else {
-            naxes.iter().map(|&n| n as u64).product::<u64>() * bitpix.bytes()
+/// Read a whole (small) FITS file into memory: every HDU's header and data. For velmap's
+/// own products and for tests; the cube readers stream instead.
+pub fn read_file(path: &Path) -> Result<Vec<(Hdu, HduData)>> {
+    let mut r = FitsReader::open(path)?;
+    let mut out = Vec::new();
+    while let Some(h) = r.next_hdu()? {
+        let data = match h.xtension.as_deref() {
+            Some("BINTABLE") => HduData::Table(r.read_table(&h)?),
+            None | Some("IMAGE") if h.n_elements() == 0 => HduData::None,
+            None | Some("IMAGE") => HduData::Image(r.read_pixels(&h)?),
+            _ => HduData::Skipped,
         };
-        self.written = 0;
-        Ok(())
+        out.push((h, data));
     }
-
-    fn take(&mut self, bytes: u64) -> std::io::Result<()> {
-        if bytes > self.expect {
-            return Err(std::io::Error::other("more data than the HDU declares"));
-        }
-        self.expect -= bytes;
-        self.written += bytes;
-        Ok(())
-    }
-
-    pub fn write_f32(&mut self, data: &[f32]) -> std::io::Result<()> {
-        self.take(data.len() as u64 * 4)?;
-        let mut buf = Vec::with_capacity(data.len() * 4);
-        for v in data {
-            buf.extend_from_slice(&v.to_be_bytes());
-        }
-        self.w.write_all(&buf)
-    }
-
-    pub fn write_f64(&mut self, data: &[f64]) -> std::io::Result<()> {
-        self.take(data.len() as u64 * 8)?;
-        let mut buf = Vec::with_capacity(data.len() * 8);
-        for v in data {
-            buf.extend_from_slice(&v.to_be_bytes());
-        }
-        self.w.write_all(&buf)
-    }
-
-    pub fn write_i32(&mut self, data: &[i32]) -> std::io::Result<()> {
-        self.take(data.len() as u64 * 4)?;
-        let mut buf = Vec::with_capacity(data.len() * 4);
-        for v in data {
-            buf.extend_from_slice(&v.to_be_bytes());
-        }
-        self.w.write_all(&buf)
-    }
-
-    fn pad_data(&mut self) -> std::io::Result<()> {
-        let pad = (BLOCK as u64 - self.written % BLOCK as u64) % BLOCK as u64;
-        if pad > 0 {
-            self.w.write_all(&vec![0u8; pad as usize])?;
-        }
-        self.written = 0;
-        Ok(())
-    }
-
-    /// Pad the last HDU, flush, and return the inner writer.
-    pub fn finish(mut self) -> std::io::Result<W> {
-        if self.expect != 0 {
-            return Err(std::io::Error::other("last HDU's data incomplete"));
-        }
-        self.pad_data()?;
-        self.w.flush()?;
-        Ok(self.w)
-    }
+    Ok(out)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn cards_parse_and_format_round_trip() {
-        let c = parse_card(&format!(
-            "{:<80}",
-            "EXTNAME = 'FLUX    '           / extension name"
-        ));
-        assert_eq!(c.key, "EXTNAME");
-        assert_eq!(c.value, Some(Value::Str("FLUX".into())));
-        assert_eq!(c.comment, "extension name");
-        let c = parse_card(&format!("{:<80}", "CRVAL1  =   3.5595000044968375D0"));
-        assert_eq!(c.value, Some(Value::Float(3.5595000044968375)));
-        let c = parse_card(&format!("{:<80}", "OBJECT  = 'it''s / here'  / c"));
-        assert_eq!(c.value, Some(Value::Str("it's / here".into())));
-        for f in [1e-17, 3621.59598486, 0.0001, -2.5, 1.0, 6.02e23, 5e-324] {
-            let s = format_card(&Card::new("X", Value::Float(f), ""));
-            assert_eq!(s.len(), 80);
-            assert_eq!(parse_card(&s).value, Some(Value::Float(f)), "{s}");
+impl FitsReader {
+    /// Read the next `n` bytes of the current HDU's data.
+    fn read_bytes(&mut self, hdu: &Hdu, n: u64) -> Result<Vec<u8>> {
+        if n > self.cur_remaining {
+            return Err(self.err(format!(
+                "{}: attempt to read past the end of its data",
+                hdu.label()
+            )));
         }
-        let s = format_card(&Card::new("N", Value::Int(-42), "x"));
-        assert_eq!(&s[..30], "N       =                  -42");
-        assert_eq!(parse_card(&s).value, Some(Value::Int(-42)));
+        let mut buf = vec![0u8; n as usize];
+        let r: &mut dyn Read = match &mut self.src {
+            Source::Plain { r, .. } => r,
+            Source::Stream(r) => r.as_mut(),
+        };
+        if let Err(e) = r.read_exact(&mut buf) {
+            return Err(self.io_err(e, &format!("the data of {}", hdu.label())));
+        }
+        self.pos += n;
+        self.cur_remaining -= n;
+        Ok(buf)
+    }
+
+    /// Read the whole data of the current image HDU in its own type (no scaling).
+    pub fn read_pixels(&mut self, hdu: &Hdu) -> Result<Pixels> {
+        if !hdu.is_image() {
+            return Err(self.err(format!("{} is not an image", hdu.label())));
+        }
+        let n = hdu.n_elements();
+        let b = self.read_bytes(hdu, n * (hdu.bitpix.unsigned_abs() / 8))?;
+        fn be<const K: usize, T>(b: &[u8], f: fn([u8; K]) -> T) -> Vec<T> {
+            b.chunks_exact(K).map(|c| f(c.try_into().unwrap())).collect()
+        }
+        Ok(match hdu.bitpix {
+            8 => Pixels::U8(b),
+            16 => Pixels::I16(be(&b, i16::from_be_bytes)),
+            32 => Pixels::I32(be(&b, i32::from_be_bytes)),
+            64 => Pixels::I64(be(&b, i64::from_be_bytes)),
+            -32 => Pixels::F32(be(&b, f32::from_be_bytes)),
+            -64 => Pixels::F64(be(&b, f64::from_be_bytes)),
+            _ => unreachable!("BITPIX validated in decode_header"),
+        })
+    }
+
+    /// Read the current HDU as a binary table: every column (`TTYPEn`, `TUNITn`,
+    /// `TFORMn`) with its values. Refuses formats it does not support and a row width
+    /// (`NAXIS1`) that disagrees with the columns.
+    pub fn read_table(&mut self, hdu: &Hdu) -> Result<Vec<Column>> {
+        let lab = hdu.label();
+        if hdu.xtension.as_deref() != Some("BINTABLE") || hdu.naxes.len() != 2 || hdu.bitpix != 8 {
+            return Err(self.err(format!("{lab} is not a binary table")));
+        }
+        let (row_bytes, nrows) = (hdu.naxes[0], hdu.naxes[1]);
+        let nfields = hdu
+            .get_i64("TFIELDS")
+            .filter(|&n| (0..=999).contains(&n))
+            .ok_or_else(|| self.err(format!("{lab} has no valid TFIELDS keyword")))?;
+        let mut cols = Vec::with_capacity(nfields as usize);
+        let mut width = 0usize;
+        for k in 1..=nfields {
+            let tform = hdu.get_str(&format!("TFORM{k}")).unwrap_or("");
+            let format = ColumnFormat::parse(tform).ok_or_else(|| {
+                self.err(format!("{lab}: column {k} has an unsupported TFORM{k} = '{tform}'"))
+            })?;
+            width += format.width();
+            cols.push(Column {
+                name: hdu.get_str(&format!("TTYPE{k}")).unwrap_or("").to_string(),
+                unit: hdu.get_str(&format!("TUNIT{k}")).map(str::to_string),
+                format,
+                values: empty_values(&format),
+            });
+        }
+        if width != row_bytes {
+            return Err(self.err(format!(
+                "{lab}: its columns take {width} bytes a row but NAXIS1 = {row_bytes}"
+            )));
+        }
+        let bytes = self.read_bytes(hdu, (row_bytes * nrows) as u64)?;
+        for row in bytes.chunks_exact(row_bytes.max(1)).take(nrows) {
+            let mut at = 0;
+            for c in cols.iter_mut() {
+                let w = c.format.width();
+                decode_cell(&c.format, &row[at..at + w], &mut c.values);
+                at += w;
+            }
+        }
+        Ok(cols)
     }
 }
