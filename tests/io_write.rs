@@ -1,5 +1,7 @@
 //! The MaNGA LOGCUBE writer: exact round trip, deterministic bytes, and a cross-check that
-//! an independent FITS library (cfitsio, through the `fitsio` crate) reads what we write.
+//! the generic FITS reader (`velmap::fits::read_file`, not the cube reader) reads what we write.
+#[path = "common/fits_file.rs"]
+mod fits_file;
 use std::path::Path;
 use velmap::cube::{read, write_logcube, Cube, CubeKind, CubeMeta, HeaderValue, WaveMedium};
 
@@ -119,14 +121,14 @@ fn bytes_are_deterministic() {
 }
 
 #[test]
-fn cfitsio_reads_what_we_write() {
-    use fitsio::hdu::HduInfo;
+fn the_fits_reader_reads_what_we_write() {
+    use fits_file::FitsFile;
     let d = tempfile::tempdir().unwrap();
     let c = synthetic(5, 4, 120);
     for name in ["x.fits", "x.fits.gz"] {
         let p = d.path().join(name);
         write_logcube(&c, &p).unwrap();
-        let mut f = fitsio::FitsFile::open(&p).unwrap();
+        let mut f = FitsFile::open(&p).unwrap();
         let prim = f.primary_hdu().unwrap();
         let id: String = prim.read_key(&mut f, "PLATEIFU").unwrap();
         assert_eq!(id, "7991-12701");
@@ -134,10 +136,7 @@ fn cfitsio_reads_what_we_write() {
         assert_eq!(ra, 258.15865);
         for ext in ["FLUX", "IVAR", "MASK"] {
             let h = f.hdu(ext).unwrap();
-            match &h.info {
-                HduInfo::ImageInfo { shape, .. } => assert_eq!(shape, &vec![120, 4, 5], "{ext}"),
-                other => panic!("{ext}: {other:?}"),
-            }
+            assert_eq!(h.shape(&f), vec![120, 4, 5], "{ext}");
         }
         let h = f.hdu("FLUX").unwrap();
         let bunit: String = h.read_key(&mut f, "BUNIT").unwrap();

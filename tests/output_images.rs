@@ -1,55 +1,22 @@
-//! The generic FITS writer: write, read back with fitsio (cfitsio), compare exactly.
+//! The generic FITS writer: write, read back with velmap's own reader, compare exactly
+//! (values, dtypes, keywords, block alignment); astropy reads the products in python/tests.
 
-use fitsio::hdu::HduInfo;
-use fitsio::FitsFile;
+#[path = "common/fits_file.rs"]
+mod fits_file;
+use fits_file::FitsFile;
 use velmap::cube::HeaderValue;
 use velmap::output::images::{
     write_fits, write_images, Card, ColumnData, Hdu, ImageData, ImageHdu, TableColumn, TableHdu,
 };
 
-/// Read a (possibly long, CONTINUE-convention) string keyword with cfitsio's ffgkls.
+/// A (possibly long, CONTINUE-convention) string keyword of the primary header.
 fn read_long_string(f: &mut FitsFile, key: &str) -> String {
-    let k = std::ffi::CString::new(key).unwrap();
-    let mut status = 0;
-    let mut ptr: *mut std::os::raw::c_char = std::ptr::null_mut();
-    unsafe {
-        fitsio::sys::ffgkls(
-            f.as_raw(),
-            k.as_ptr(),
-            &mut ptr,
-            std::ptr::null_mut(),
-            &mut status,
-        );
-    }
-    assert_eq!(status, 0, "reading {key}");
-    let s = unsafe { std::ffi::CStr::from_ptr(ptr) }
-        .to_string_lossy()
-        .into_owned();
-    unsafe {
-        fitsio::sys::fffree(ptr as *mut _, &mut status);
-    }
-    s
+    f.primary_hdu().unwrap().read_key::<String>(f, key).unwrap()
 }
 
-/// The raw 80-column header cards of the current HDU.
-fn raw_cards(f: &mut FitsFile) -> Vec<String> {
-    let mut status = 0;
-    let mut nkeys = 0;
-    let mut more = 0;
-    unsafe {
-        fitsio::sys::ffghsp(f.as_raw(), &mut nkeys, &mut more, &mut status);
-    }
-    (1..=nkeys)
-        .map(|i| {
-            let mut buf = [0 as std::os::raw::c_char; 81];
-            unsafe {
-                fitsio::sys::ffgrec(f.as_raw(), i, buf.as_mut_ptr(), &mut status);
-            }
-            unsafe { std::ffi::CStr::from_ptr(buf.as_ptr()) }
-                .to_string_lossy()
-                .into_owned()
-        })
-        .collect()
+/// The raw 80-column header cards of the HDU last asked for.
+fn raw_cards(f: &mut FitsFile, h: fits_file::H) -> Vec<String> {
+    f.records(h)
 }
 
 fn sample(long: &str) -> (Vec<Card>, Vec<Hdu>) {
@@ -127,7 +94,7 @@ fn round_trip_exact_and_deterministic() {
     write_fits(&p, &primary, &hdus).unwrap();
 
     let mut f = FitsFile::open(&p).unwrap();
-    assert_eq!(f.num_hdus().unwrap(), 5);
+    assert_eq!(f.num_hdus(), 5);
     let ph = f.primary_hdu().unwrap();
     assert_eq!(ph.read_key::<String>(&mut f, "VELMAPV").unwrap(), "0.1.0");
     assert_eq!(ph.read_key::<f64>(&mut f, "CRVAL1").unwrap(), 205.4384);
@@ -138,7 +105,7 @@ fn round_trip_exact_and_deterministic() {
     assert_eq!(ph.read_key::<f64>(&mut f, "THIRD").unwrap(), 1.0 / 3.0);
     assert_eq!(ph.read_key::<i64>(&mut f, "NSPAX").unwrap(), -42);
     assert_eq!(read_long_string(&mut f, "CONFIG"), long);
-    let cards = raw_cards(&mut f);
+    let cards = raw_cards(&mut f, ph);
     assert!(cards
         .iter()
         .any(|c| c.starts_with("UNDEF   =")
@@ -155,10 +122,7 @@ fn round_trip_exact_and_deterministic() {
         unreachable!()
     };
     let h = f.hdu("VEL").unwrap();
-    match &h.info {
-        HduInfo::ImageInfo { shape, .. } => assert_eq!(shape, &vec![3, 5]),
-        _ => panic!("VEL is not an image"),
-    }
+    assert_eq!(h.shape(&f), vec![3, 5]);
     let got: Vec<f64> = h.read_image(&mut f).unwrap();
     let ImageData::F64(want) = &vel.data else {
         unreachable!()
@@ -170,7 +134,7 @@ fn round_trip_exact_and_deterministic() {
     assert_eq!(h.read_key::<String>(&mut f, "BUNIT").unwrap(), "km/s");
     assert_eq!(h.read_key::<String>(&mut f, "ERRDATA").unwrap(), "VEL_IVAR");
     assert_eq!(
-        raw_cards(&mut f)
+        raw_cards(&mut f, h)
             .iter()
             .filter(|c| c.starts_with("EXTNAME"))
             .count(),
@@ -181,10 +145,7 @@ fn round_trip_exact_and_deterministic() {
         unreachable!()
     };
     let h = f.hdu("CUBE").unwrap();
-    match &h.info {
-        HduInfo::ImageInfo { shape, .. } => assert_eq!(shape, &vec![2, 3, 5]),
-        _ => panic!("CUBE is not an image"),
-    }
+    assert_eq!(h.shape(&f), vec![2, 3, 5]);
     assert_eq!(h.read_key::<i64>(&mut f, "NAXIS1").unwrap(), 5);
     assert_eq!(h.read_key::<i64>(&mut f, "NAXIS3").unwrap(), 2);
     assert_eq!(h.read_key::<i64>(&mut f, "BITPIX").unwrap(), -32);
@@ -294,9 +255,9 @@ fn bad_input_is_refused_before_writing() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("column 'b'"), "{e}");
-    let e = write_images(&dir.path().join("x.fits.gz"), &[], &[ok])
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("cfitsio"), "{e}");
     assert!(!p.exists());
+    // Any file name is written as it is (no cfitsio-style filters or compression by suffix).
+    let odd = dir.path().join("x[1](2).fits");
+    write_images(&odd, &[], &[ok]).unwrap();
+    assert_eq!(FitsFile::open(&odd).unwrap().names(), ["PRIMARY", "VEL"]);
 }

@@ -1,6 +1,9 @@
-//! maps.fits, posterior.fits and draws.fits: written, then read back with fitsio.
+//! maps.fits, posterior.fits and draws.fits: written, then read back with velmap's own FITS
+//! reader (exact dtypes); astropy reads them in python/tests.
 
-use fitsio::FitsFile;
+#[path = "common/fits_file.rs"]
+mod fits_file;
+use fits_file::FitsFile;
 use velmap::cube::{CubeMeta, HeaderValue};
 use velmap::output::maps::{
     mask_names, write_draws, write_local_maps, write_posterior, DiscGeometry, Draws, HyperSummary,
@@ -8,23 +11,7 @@ use velmap::output::maps::{
 };
 
 fn long_key(f: &mut FitsFile, key: &str) -> String {
-    let k = std::ffi::CString::new(key).unwrap();
-    let (mut status, mut ptr) = (0, std::ptr::null_mut());
-    unsafe {
-        fitsio::sys::ffgkls(
-            f.as_raw(),
-            k.as_ptr(),
-            &mut ptr,
-            std::ptr::null_mut(),
-            &mut status,
-        )
-    };
-    assert_eq!(status, 0);
-    let s = unsafe { std::ffi::CStr::from_ptr(ptr) }
-        .to_string_lossy()
-        .into_owned();
-    unsafe { fitsio::sys::fffree(ptr as *mut _, &mut status) };
-    s
+    f.primary_hdu().unwrap().read_key::<String>(f, key).unwrap()
 }
 
 fn meta() -> CubeMeta {
@@ -98,6 +85,24 @@ fn local_maps_layout() {
     let m = local(&meta);
     write_local_maps(&p, &m).unwrap();
     let mut f = FitsFile::open(&p).unwrap();
+    // Block structure, HDU order, kinds, dtypes and shapes (FITS order).
+    assert_eq!(
+        f.layout().unwrap(),
+        [
+            "PRIMARY PRIMARY 8 ",
+            "STELLAR_VEL IMAGE -64 4x3",
+            "STELLAR_VEL_IVAR IMAGE -64 4x3",
+            "STELLAR_VEL_MASK IMAGE 32 4x3",
+            "SPX_SNR IMAGE -64 4x3",
+            "BINID IMAGE 32 4x3",
+            "SPX_SKYCOO IMAGE -64 4x3x2",
+            "SPX_ELLCOO IMAGE -64 4x3x2",
+            "NBINS_PASS IMAGE 32 4x3",
+            "CMIN IMAGE -64 4x3",
+            "PATCH IMAGE 32 4x3",
+            "VEL_CRLB IMAGE -64 4x3"
+        ]
+    );
     let ph = f.primary_hdu().unwrap();
     assert_eq!(
         ph.read_key::<String>(&mut f, "VELMAPV").unwrap(),
@@ -201,7 +206,7 @@ fn local_maps_layout() {
         (r - 1.0).abs() < 1e-9 && (th - 180.0).abs() < 1e-9,
         "{r} {th}"
     );
-    assert_eq!(f.num_hdus().unwrap(), 12);
+    assert_eq!(f.num_hdus(), 12);
     if let Some(d) = std::env::var_os("VELMAP_KEEP_FITS") {
         std::fs::copy(&p, std::path::Path::new(&d).join("maps_sample.fits")).unwrap();
     }
@@ -291,6 +296,27 @@ fn posterior_and_draws() {
     let p = dir.path().join("posterior.fits");
     write_posterior(&p, &post).unwrap();
     let mut f = FitsFile::open(&p).unwrap();
+    let mut want = vec!["PRIMARY PRIMARY 8 "];
+    want.extend([
+        "STELLAR_VEL IMAGE -64 4x3",
+        "STELLAR_VEL_IVAR IMAGE -64 4x3",
+        "STELLAR_VEL_MASK IMAGE 32 4x3",
+        "STELLAR_VEL_SD IMAGE -64 4x3",
+        "STELLAR_VEL_Q025 IMAGE -64 4x3",
+        "STELLAR_VEL_Q160 IMAGE -64 4x3",
+        "STELLAR_VEL_Q500 IMAGE -64 4x3",
+        "STELLAR_VEL_Q840 IMAGE -64 4x3",
+        "STELLAR_VEL_Q975 IMAGE -64 4x3",
+        "RHAT IMAGE -64 4x3",
+        "ESS_BULK IMAGE -64 4x3",
+        "ESS_TAIL IMAGE -64 4x3",
+        "HYPER BINTABLE 8 91x1",
+    ]);
+    assert_eq!(f.layout().unwrap(), want);
+    let cols = f.hdu("HYPER").unwrap().columns(&f);
+    assert_eq!(&cols[..3], ["NAME 7A", "UNIT 4A", "MEAN 1D"], "{cols:?}");
+    assert_eq!(cols.len(), 12, "{cols:?}");
+    assert!(cols[2..].iter().all(|c| c.contains(" 1D")), "{cols:?}");
     for name in [
         "STELLAR_VEL",
         "STELLAR_VEL_IVAR",
@@ -370,6 +396,24 @@ fn posterior_and_draws() {
     let q = dir.path().join("draws.fits");
     write_draws(&q, &draws).unwrap();
     let mut f = FitsFile::open(&q).unwrap();
+    assert_eq!(
+        f.layout().unwrap(),
+        [
+            "PRIMARY PRIMARY 8 ",
+            "DRAWS IMAGE -32 4x3x2",
+            "NODES BINTABLE 8 24x4",
+            "HYPER_DRAWS IMAGE -64 2x3x2",
+            "HYPER_NAMES BINTABLE 8 19x2",
+            "SAMPLE_STATS BINTABLE 8 32x6"
+        ]
+    );
+    let cols = |name: &str| f.hdu(name).unwrap().columns(&f);
+    assert_eq!(cols("NODES"), ["NODE 1K", "X 1K spaxel", "Y 1K spaxel"]);
+    assert_eq!(cols("HYPER_NAMES"), ["INDEX 1K", "NAME 7A", "UNIT 4A"]);
+    assert_eq!(
+        cols("SAMPLE_STATS"),
+        ["CHAIN 1K", "DRAW 1K", "diverging 1D", "tree_depth 1D"]
+    );
     let h = f.hdu("DRAWS").unwrap();
     assert_eq!(h.read_key::<i64>(&mut f, "NAXIS1").unwrap(), nn as i64);
     assert_eq!(h.read_key::<i64>(&mut f, "NAXIS3").unwrap(), nc as i64);
@@ -402,8 +446,8 @@ fn posterior_and_draws() {
     };
     let r = dir.path().join("bare.fits");
     write_draws(&r, &bare).unwrap();
-    let mut f = FitsFile::open(&r).unwrap();
-    assert_eq!(f.num_hdus().unwrap(), 3);
+    let f = FitsFile::open(&r).unwrap();
+    assert_eq!(f.num_hdus(), 3);
     assert!(f.hdu("HYPER_DRAWS").is_err());
     let r = dir.path().join("bare_post.fits");
     write_posterior(
@@ -424,4 +468,76 @@ fn posterior_and_draws() {
         .unwrap_err()
         .to_string()
         .contains("chains x draws x nodes"));
+}
+
+#[test]
+fn survey_table_layout_and_values() {
+    use velmap::survey::table::{collect, COLUMNS};
+    use velmap::survey::Galaxy;
+    let dir = tempfile::tempdir().unwrap();
+    let galaxy = |id: &str| Galaxy {
+        id: id.into(),
+        path: format!("/data/{id}.fits").into(),
+        z: None,
+        pa_deg: None,
+        reference: None,
+        re_spaxels: None,
+    };
+    let (files, _) = collect(&[galaxy("g0"), galaxy("a-longer-id")], dir.path()).unwrap();
+    assert!(
+        files.iter().any(|p| p.ends_with("table/survey.fits")),
+        "{files:?}"
+    );
+    let f = FitsFile::open(dir.path().join("table/survey.fits")).unwrap();
+    let lay = f.layout().unwrap();
+    assert_eq!(lay.len(), 2);
+    assert_eq!(lay[0], "PRIMARY PRIMARY 8 ");
+    assert!(
+        lay[1].starts_with("GALAXIES BINTABLE 8 ") && lay[1].ends_with("x2"),
+        "{lay:?}"
+    );
+    let ph = f.primary_hdu().unwrap();
+    assert_eq!(ph.read_key::<i64>(&f, "NGAL").unwrap(), 2);
+    assert_eq!(
+        ph.read_key::<String>(&f, "ORIGIN").unwrap(),
+        "velmap survey collect"
+    );
+    let h = f.hdu("GALAXIES").unwrap();
+    let cols = h.columns(&f);
+    assert_eq!(cols.len(), COLUMNS.len());
+    for (k, ((name, unit, meaning), col)) in COLUMNS.iter().zip(&cols).enumerate() {
+        assert!(col.starts_with(&format!("{name} ")), "{col}");
+        assert_eq!(
+            col.ends_with(&format!(" {unit}")),
+            !unit.is_empty(),
+            "{col}"
+        );
+        assert_eq!(
+            h.read_key::<String>(&f, &format!("TCOMM{}", k + 1))
+                .unwrap(),
+            *meaning
+        );
+    }
+    assert!(cols.contains(&"ID 11A".to_string()), "{cols:?}");
+    assert!(cols.contains(&"RA 1D deg".to_string()), "{cols:?}");
+    assert!(cols.contains(&"NX 1K spaxel".to_string()), "{cols:?}");
+    assert_eq!(
+        h.read_col::<String>(&f, "ID").unwrap(),
+        ["g0", "a-longer-id"]
+    );
+    assert_eq!(
+        h.read_col::<String>(&f, "STATUS").unwrap(),
+        ["pending", "pending"]
+    );
+    assert_eq!(
+        h.read_col::<String>(&f, "INPUT").unwrap(),
+        ["/data/g0.fits", "/data/a-longer-id.fits"]
+    );
+    assert!(h
+        .read_col::<f64>(&f, "RA")
+        .unwrap()
+        .iter()
+        .all(|v| v.is_nan()));
+    assert_eq!(h.read_col::<i64>(&f, "NX").unwrap(), [-1, -1]);
+    assert_eq!(h.read_col::<String>(&f, "REASON").unwrap(), ["", ""]);
 }

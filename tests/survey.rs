@@ -1,6 +1,8 @@
 //! `velmap survey`: a run over small mocks (one corrupt), its records and table, a second
 //! run that does no work, a task killed midway and resumed (no duplicate or partial
 //! outputs), shards that partition the sample, and the Slurm script.
+#[path = "common/fits_file.rs"]
+mod fits_file;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant, SystemTime};
@@ -191,7 +193,7 @@ fn run_records_every_galaxy_skips_on_rerun_and_collects_one_table() {
     assert!(!cells(1)[col("MAX_RHAT")].is_empty());
     assert!(cells(3)[col("MAX_RHAT")].is_empty());
     // the FITS table has the same rows and values
-    let mut f = fitsio::FitsFile::open(out.join("table/survey.fits")).unwrap();
+    let mut f = fits_file::FitsFile::open(out.join("table/survey.fits")).unwrap();
     let hdu = f.hdu("GALAXIES").unwrap();
     let ids: Vec<String> = hdu.read_col(&mut f, "ID").unwrap();
     let status: Vec<String> = hdu.read_col(&mut f, "STATUS").unwrap();

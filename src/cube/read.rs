@@ -20,10 +20,10 @@
 //! straight into the spaxel-major arrays, so besides the [`Cube`] itself only a block of a
 //! few planes is held.
 
-use crate::fits::{self, FitsReader, Hdu, Magic, Value};
 use super::{Cube, CubeKind, CubeMeta, HeaderValue, WaveMedium};
 use crate::consts::{MANGA_DONOTUSE_BIT, MANGA_FORESTAR_BIT};
 use crate::error::{Error, Result};
+use crate::fits::{self, FitsReader, Hdu, Magic, Value};
 use std::io::{BufRead, Read};
 use std::path::Path;
 

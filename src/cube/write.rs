@@ -18,10 +18,10 @@
 //! The file is written under a temporary name next to `path` and renamed into place only when
 //! complete, so a failure leaves nothing behind.
 
-use crate::fits::{Bitpix, Card, FitsWriter, Value};
 use super::{Cube, HeaderValue, WaveMedium};
 use crate::consts::MANGA_DONOTUSE_BIT;
 use crate::error::{Error, Result};
+use crate::fits::{Bitpix, Card, FitsWriter, Value};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 

@@ -7,7 +7,6 @@
 
 use super::CARD;
 
-
 /// A header value.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Value {
@@ -184,7 +183,6 @@ pub(crate) fn merge_continue(cards: &mut Vec<Card>) {
     *cards = out;
 }
 
-
 /// Format a card as exactly 80 characters (fixed format: values right-justified to
 /// column 30, strings left-justified from column 11 and padded to 8 characters).
 pub fn format_card(c: &Card) -> String {
@@ -243,14 +241,14 @@ pub fn format_float(f: f64) -> String {
     format!("{m}E{x}")
 }
 
-
 /// Longest string, in characters between the quotes (escaped `''` counting two), that fits
 /// on one card starting at column 11.
 const MAX_STR: usize = 68;
 
 /// The 80-column records of one card: one record, or for a string longer than fits on a
 /// card the OGIP long-string convention (the value split over the card and `CONTINUE`
-/// cards, every part but the last ending in `&`; the comment on the last part). A string
+/// cards, every part but the last ending in `&`; the comment on the last part, or on an
+/// empty last part of its own when it does not fit). A string
 /// that fits gives exactly [`format_card`]'s record.
 pub fn card_records(c: &Card) -> Vec<String> {
     let Some(Value::Str(s)) = &c.value else {
@@ -276,6 +274,12 @@ pub fn card_records(c: &Card) -> Vec<String> {
         i = end;
     }
     parts.push(chars[i..].iter().collect());
+    // The comment goes on the last part; when it does not fit there, on a part of its own
+    // (`CONTINUE  '' / comment`), as cfitsio does.
+    let room = CARD - 12 - parts.last().map_or(0, String::len);
+    if !c.comment.is_empty() && c.comment.len() + 3 > room {
+        parts.push(String::new());
+    }
     let last = parts.len() - 1;
     let mut out = Vec::with_capacity(parts.len());
     for (k, p) in parts.iter().enumerate() {
@@ -332,18 +336,32 @@ mod tests {
 
     #[test]
     fn long_strings_split_and_merge_back() {
-        for n in [60, 68, 69, 140, 300] {
+        for n in [60, 68, 69, 120, 134, 135, 140, 300] {
             // Quotes at varied places, so that some fall on a part boundary.
             let long: String = (0..n)
-                .map(|i| if i % 23 == 22 || i % 67 == 66 { '\'' } else { (b'a' + (i % 26) as u8) as char })
+                .map(|i| {
+                    if i % 23 == 22 || i % 67 == 66 {
+                        '\''
+                    } else {
+                        (b'a' + (i % 26) as u8) as char
+                    }
+                })
                 .collect();
-            let recs = card_records(&Card::new("CONFIG", Value::Str(long.clone()), "the comment"));
+            let recs = card_records(&Card::new(
+                "CONFIG",
+                Value::Str(long.clone()),
+                "the comment",
+            ));
             assert!(recs.iter().all(|r| r.len() == 80));
             assert_eq!(recs.len() > 1, long.replace('\'', "''").len() > 68, "{n}");
             let mut cards: Vec<Card> = recs.iter().map(|r| parse_card(r)).collect();
             merge_continue(&mut cards);
             assert_eq!(cards.len(), 1);
-            assert_eq!(cards[0].value, Some(Value::Str(long.clone())), "{n}: {recs:?}");
+            assert_eq!(
+                cards[0].value,
+                Some(Value::Str(long.clone())),
+                "{n}: {recs:?}"
+            );
             assert_eq!(cards[0].comment, "the comment");
         }
         let short = Card::new("OBJECT", Value::Str("7991-12701".into()), "c");

@@ -716,7 +716,6 @@ enum Raw {
     F(f64),
 }
 
-
 /// The raw values of an image HDU in its own type (no BSCALE/BZERO applied), FITS order
 /// (NAXIS1 fastest).
 #[derive(Debug, Clone, PartialEq)]
@@ -807,7 +806,9 @@ impl FitsReader {
         let n = hdu.n_elements();
         let b = self.read_bytes(hdu, n * (hdu.bitpix.unsigned_abs() / 8))?;
         fn be<const K: usize, T>(b: &[u8], f: fn([u8; K]) -> T) -> Vec<T> {
-            b.chunks_exact(K).map(|c| f(c.try_into().unwrap())).collect()
+            b.chunks_exact(K)
+                .map(|c| f(c.try_into().unwrap()))
+                .collect()
         }
         Ok(match hdu.bitpix {
             8 => Pixels::U8(b),
@@ -838,7 +839,9 @@ impl FitsReader {
         for k in 1..=nfields {
             let tform = hdu.get_str(&format!("TFORM{k}")).unwrap_or("");
             let format = ColumnFormat::parse(tform).ok_or_else(|| {
-                self.err(format!("{lab}: column {k} has an unsupported TFORM{k} = '{tform}'"))
+                self.err(format!(
+                    "{lab}: column {k} has an unsupported TFORM{k} = '{tform}'"
+                ))
             })?;
             width += format.width();
             cols.push(Column {

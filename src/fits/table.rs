@@ -176,17 +176,32 @@ pub(crate) fn empty_values(format: &ColumnFormat) -> ColumnValues {
 /// Encode row `row` of `values` (a column of format `format`) into `out` (big-endian;
 /// strings padded with blanks to the width). Panics if `values` is shorter than the table;
 /// the writer checks lengths first.
-pub(crate) fn encode_cell(format: &ColumnFormat, values: &ColumnValues, row: usize, out: &mut Vec<u8>) {
+pub(crate) fn encode_cell(
+    format: &ColumnFormat,
+    values: &ColumnValues,
+    row: usize,
+    out: &mut Vec<u8>,
+) {
     let n = format.repeat;
     let r = row * n..(row + 1) * n;
     match values {
         ColumnValues::Logical(v) => out.extend(v[r].iter().map(|&b| if b { b'T' } else { b'F' })),
         ColumnValues::U8(v) => out.extend_from_slice(&v[r]),
-        ColumnValues::I16(v) => v[r].iter().for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
-        ColumnValues::I32(v) => v[r].iter().for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
-        ColumnValues::I64(v) => v[r].iter().for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
-        ColumnValues::F32(v) => v[r].iter().for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
-        ColumnValues::F64(v) => v[r].iter().for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
+        ColumnValues::I16(v) => v[r]
+            .iter()
+            .for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
+        ColumnValues::I32(v) => v[r]
+            .iter()
+            .for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
+        ColumnValues::I64(v) => v[r]
+            .iter()
+            .for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
+        ColumnValues::F32(v) => v[r]
+            .iter()
+            .for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
+        ColumnValues::F64(v) => v[r]
+            .iter()
+            .for_each(|x| out.extend_from_slice(&x.to_be_bytes())),
         ColumnValues::Str(v) => {
             let b = v[row].as_bytes();
             let k = b.len().min(n);
@@ -243,10 +258,34 @@ mod tests {
     #[test]
     fn cells_round_trip() {
         let cols = [
-            (ColumnFormat { repeat: 1, kind: ColumnType::F64 }, ColumnValues::F64(vec![1.5, f64::NAN])),
-            (ColumnFormat { repeat: 2, kind: ColumnType::I32 }, ColumnValues::I32(vec![1, -2, 3, i32::MIN])),
-            (ColumnFormat { repeat: 5, kind: ColumnType::Char }, ColumnValues::Str(vec!["ab".into(), "abcde".into()])),
-            (ColumnFormat { repeat: 1, kind: ColumnType::Logical }, ColumnValues::Logical(vec![true, false])),
+            (
+                ColumnFormat {
+                    repeat: 1,
+                    kind: ColumnType::F64,
+                },
+                ColumnValues::F64(vec![1.5, f64::NAN]),
+            ),
+            (
+                ColumnFormat {
+                    repeat: 2,
+                    kind: ColumnType::I32,
+                },
+                ColumnValues::I32(vec![1, -2, 3, i32::MIN]),
+            ),
+            (
+                ColumnFormat {
+                    repeat: 5,
+                    kind: ColumnType::Char,
+                },
+                ColumnValues::Str(vec!["ab".into(), "abcde".into()]),
+            ),
+            (
+                ColumnFormat {
+                    repeat: 1,
+                    kind: ColumnType::Logical,
+                },
+                ColumnValues::Logical(vec![true, false]),
+            ),
         ];
         for (f, v) in &cols {
             let mut bytes = Vec::new();

@@ -201,14 +201,30 @@ impl<W: Write> FitsWriter<W> {
         }
         let row_bytes: usize = columns.iter().map(|c| c.format.width()).sum();
         let mut cards = vec![
-            Card::new("XTENSION", Value::Str("BINTABLE".into()), "binary table extension"),
+            Card::new(
+                "XTENSION",
+                Value::Str("BINTABLE".into()),
+                "binary table extension",
+            ),
             Card::new("BITPIX", Value::Int(8), "8-bit bytes"),
             Card::new("NAXIS", Value::Int(2), "2-dimensional binary table"),
-            Card::new("NAXIS1", Value::Int(row_bytes as i64), "width of table in bytes"),
-            Card::new("NAXIS2", Value::Int(nrows as i64), "number of rows in table"),
+            Card::new(
+                "NAXIS1",
+                Value::Int(row_bytes as i64),
+                "width of table in bytes",
+            ),
+            Card::new(
+                "NAXIS2",
+                Value::Int(nrows as i64),
+                "number of rows in table",
+            ),
             Card::new("PCOUNT", Value::Int(0), "size of special data area"),
             Card::new("GCOUNT", Value::Int(1), "one data group"),
-            Card::new("TFIELDS", Value::Int(columns.len() as i64), "number of fields in each row"),
+            Card::new(
+                "TFIELDS",
+                Value::Int(columns.len() as i64),
+                "number of fields in each row",
+            ),
         ];
         for (i, c) in columns.iter().enumerate() {
             let k = i + 1;
@@ -238,7 +254,9 @@ impl<W: Write> FitsWriter<W> {
         nrows: usize,
     ) -> std::io::Result<()> {
         if values.len() != columns.len() {
-            return Err(std::io::Error::other("one value vector per column is needed"));
+            return Err(std::io::Error::other(
+                "one value vector per column is needed",
+            ));
         }
         for (c, v) in columns.iter().zip(values) {
             if v.kind() != c.format.kind || v.rows(c.format.repeat) != nrows {

@@ -454,7 +454,10 @@ fn header(mut head: Vec<fits::Card>, cards: &[Card]) -> Vec<fits::Card> {
             HeaderValue::Float(_) => Value::Undefined,
         };
         let card = fits::Card::new(&c.key, value, &c.comment);
-        match head.iter_mut().find(|h| h.key == c.key && h.value.is_some()) {
+        match head
+            .iter_mut()
+            .find(|h| h.key == c.key && h.value.is_some())
+        {
             Some(old) => *old = card,
             None => head.push(card),
         }
@@ -482,7 +485,11 @@ fn write_image_hdu<W: Write>(w: &mut FitsWriter<W>, im: &ImageHdu) -> std::io::R
     };
     // FITS lists the fastest axis first: NAXIS1 is numpy's last.
     let naxes: Vec<usize> = im.shape.iter().rev().copied().collect();
-    w.begin_image(bitpix, &naxes, &header(vec![extname(&im.name, "")], &im.cards))?;
+    w.begin_image(
+        bitpix,
+        &naxes,
+        &header(vec![extname(&im.name, "")], &im.cards),
+    )?;
     match &im.data {
         ImageData::F32(v) => w.write_data(v),
         ImageData::F64(v) => w.write_data(v),
@@ -507,7 +514,10 @@ fn write_table_hdu<W: Write>(w: &mut FitsWriter<W>, t: &TableHdu) -> std::io::Re
             let (repeat, kind) = match &c.data {
                 ColumnData::F64(_) => (1, ColumnType::F64),
                 ColumnData::I64(_) => (1, ColumnType::I64),
-                ColumnData::Str(v) => (v.iter().map(String::len).max().unwrap_or(0).max(1), ColumnType::Char),
+                ColumnData::Str(v) => (
+                    v.iter().map(String::len).max().unwrap_or(0).max(1),
+                    ColumnType::Char,
+                ),
             };
             ColumnSpec {
                 name: c.name.clone(),
