@@ -1,6 +1,7 @@
 //! `velmap survey collect`: one table of the sample, a row per galaxy, as a FITS binary
-//! table (`OUT/table/survey.fits`, extension `GALAXIES`, written through cfitsio by
-//! [`crate::output::images::write_fits`], as every velmap FITS product) and as CSV
+//! table (`OUT/table/survey.fits`, extension `GALAXIES`, written by
+//! [`crate::output::images::write_fits`] on velmap's own FITS writer, as every velmap FITS
+//! product) and as CSV
 //! (`OUT/table/survey.csv`, the same columns; an empty cell is a missing value), with the
 //! sample figure `OUT/table/survey.png` ([`super::figure`]).
 //!
