@@ -9,7 +9,7 @@
 //!
 //! Supported: headers of 2880-byte blocks of 80-character cards; image data of any BITPIX
 //! (8, 16, 32, 64, -32, -64), big-endian, with BSCALE/BZERO and BLANK; binary tables of
-//! scalar or fixed-repeat columns (`L X B I J K E D A`, see [`super::table`]); other HDUs
+//! scalar or fixed-repeat columns (`L B I J K E D A`, see [`super::table`]); other HDUs
 //! (ASCII tables, random groups) are skipped by their declared size; whole-file gzip
 //! (`.fits.gz`, detected by its magic bytes, not the name). Tile-compressed images
 //! (`ZIMAGE = T`) are refused by the cube reader with a message saying so.
