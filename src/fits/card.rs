@@ -362,7 +362,11 @@ mod tests {
                 Some(Value::Str(long.clone())),
                 "{n}: {recs:?}"
             );
-            assert_eq!(cards[0].comment, "the comment");
+            // A long string keeps its whole comment (on a part of its own if need be); on a
+            // single card the comment is cut at column 80.
+            if recs.len() > 1 {
+                assert_eq!(cards[0].comment, "the comment", "{n}: {recs:?}");
+            }
         }
         let short = Card::new("OBJECT", Value::Str("7991-12701".into()), "c");
         assert_eq!(card_records(&short), vec![format_card(&short)]);
