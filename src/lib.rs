@@ -36,6 +36,7 @@ pub mod compare;
 pub mod consts;
 pub mod cube;
 pub mod error;
+pub mod fits;
 pub mod global;
 pub mod mock;
 pub mod output;
