@@ -208,7 +208,7 @@ fn write_dap(
         f("CD2_1", w.cd[1][0]),
         f("CD2_2", w.cd[1][1]),
     ];
-    let with = |extra: Vec<velmap::cube::fits::Card>| {
+    let with = |extra: Vec<velmap::fits::Card>| {
         let mut c = wcs.clone();
         c.extend(extra);
         c

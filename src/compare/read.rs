@@ -3,7 +3,7 @@
 //! is a change of the one `use` line below.
 
 use super::{DapMaps, Grid, VelmapMaps, Wcs};
-use crate::cube::fits::{FitsReader, Hdu};
+use crate::fits::{FitsReader, Hdu};
 use crate::error::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::Path;
