@@ -184,7 +184,12 @@ pub fn map_end_to_end(cube_path: &Path, smooth: SmoothingKind) -> Result<(LocalM
     let map = run_map(&cube, &cfg, &NoProgress)?;
     let dir = TempDir::new("bench-map")?;
     let mut out = OutputSet::new(dir.path().join("out"), true)?;
-    write_local_outputs(&map, &cube.meta, &mut out)?;
+    write_local_outputs(
+        &map,
+        &cube.meta,
+        &crate::output::figures::FigureOptions::default(),
+        &mut out,
+    )?;
     out.commit()?;
     Ok((map, cube, t.elapsed().as_secs_f64()))
 }

@@ -495,15 +495,39 @@ impl MapData {
         })
         .map_err(to_py)
     }
-    /// Write everything `velmap map` writes into `dir`; returns the paths.
-    #[pyo3(signature = (dir, force=false))]
-    fn write(&self, py: Python<'_>, dir: PathBuf, force: bool) -> PyResult<Vec<PathBuf>> {
+    /// Write everything `velmap map` writes into `dir` (figures as `figure_format`: png,
+    /// svg or pdf); returns the paths.
+    #[pyo3(signature = (dir, force=false, figure_format="png"))]
+    fn write(
+        &self,
+        py: Python<'_>,
+        dir: PathBuf,
+        force: bool,
+        figure_format: &str,
+    ) -> PyResult<Vec<PathBuf>> {
+        let format = figure_format.parse().map_err(PyValueError::new_err)?;
         py.detach(|| {
             let mut out = OutputSet::new(&dir, force)?;
-            velmap::output::local::write_local_outputs(&self.map, &self.cube.meta, &mut out)?;
+            velmap::output::local::write_local_outputs(
+                &self.map,
+                &self.cube.meta,
+                &velmap::output::figures::FigureOptions::new(format),
+                &mut out,
+            )?;
             out.commit()
         })
         .map_err(to_py)
+    }
+    /// Position angle of the major axis used for the rotation curves, degrees east of
+    /// north (given, else measured from the white-light image), or None.
+    #[getter]
+    fn pa_deg(&self) -> Option<f64> {
+        self.map.pa_deg.or(self.map.moments.map(|m| m.pa_deg))
+    }
+    /// The redshift the map used, or None.
+    #[getter]
+    fn redshift(&self) -> Option<f64> {
+        self.map.redshift
     }
     /// The run's summary (`summary.json`) as a JSON string.
     fn summary_json(&self) -> PyResult<String> {
@@ -562,6 +586,9 @@ struct FitData {
 
 impl FitData {
     fn geometry(&self) -> FitGeometry<'_> {
+        self.geometry_as(velmap::output::plot::FigureFormat::Png)
+    }
+    fn geometry_as(&self, format: velmap::output::plot::FigureFormat) -> FitGeometry<'_> {
         FitGeometry {
             meta: &self.meta,
             nx: self.nx,
@@ -570,12 +597,24 @@ impl FitData {
             config_json: self.config_json.clone(),
             thin: self.thin,
             ref_cz_kms: self.ref_cz_kms,
+            figures: velmap::output::figures::FigureOptions::new(format),
         }
     }
 }
 
 #[pymethods]
 impl FitData {
+    /// Position angle of the major axis used for the rotation curves, degrees east of
+    /// north, or None.
+    #[getter]
+    fn pa_deg(&self) -> Option<f64> {
+        self.pa_deg
+    }
+    /// The redshift of the reference spaxel (REFCZ / c), or None.
+    #[getter]
+    fn redshift(&self) -> Option<f64> {
+        self.ref_cz_kms.map(|cz| cz / velmap::consts::C_KMS)
+    }
     /// Write `posterior.fits` alone to `path`.
     fn write_posterior_fits(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
         py.detach(|| {
@@ -596,12 +635,20 @@ impl FitData {
         })
         .map_err(to_py)
     }
-    /// Write everything `velmap fit` writes into `dir`; returns the paths.
-    #[pyo3(signature = (dir, force=false))]
-    fn write(&self, py: Python<'_>, dir: PathBuf, force: bool) -> PyResult<Vec<PathBuf>> {
+    /// Write everything `velmap fit` writes into `dir` (figures as `figure_format`: png,
+    /// svg or pdf); returns the paths.
+    #[pyo3(signature = (dir, force=false, figure_format="png"))]
+    fn write(
+        &self,
+        py: Python<'_>,
+        dir: PathBuf,
+        force: bool,
+        figure_format: &str,
+    ) -> PyResult<Vec<PathBuf>> {
+        let format = figure_format.parse().map_err(PyValueError::new_err)?;
         py.detach(|| {
             let mut out = OutputSet::new(&dir, force)?;
-            write_fit_outputs(&self.graph, &self.fit, &self.geometry(), &mut out)?;
+            write_fit_outputs(&self.graph, &self.fit, &self.geometry_as(format), &mut out)?;
             out.commit()
         })
         .map_err(to_py)

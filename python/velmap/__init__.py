@@ -412,10 +412,13 @@ class MapResult:
             self._hdul = _hdulist(self._data.write_maps_fits, "maps.fits")
         return self._hdul
 
-    def write(self, directory: "os.PathLike[str] | str", force: bool = False) -> list:
-        """Write what ``velmap map`` writes (maps.fits, pairs.csv, summary.json, figures)
-        into ``directory``; returns the paths. Existing files need ``force=True``."""
-        return [str(p) for p in self._data.write(os.fspath(directory), force)]
+    def write(
+        self, directory: "os.PathLike[str] | str", force: bool = False, figure_format: str = "png"
+    ) -> list:
+        """Write what ``velmap map`` writes (maps.fits, pairs.csv, summary.json, figures as
+        ``figure_format``: ``"png"``, ``"svg"`` or ``"pdf"``) into ``directory``; returns the
+        paths. Existing files need ``force=True``."""
+        return [str(p) for p in self._data.write(os.fspath(directory), force, figure_format)]
 
     def _img(self, name: str) -> np.ndarray:
         return self.to_hdulist()[name].data
@@ -452,6 +455,60 @@ class MapResult:
     @property
     def cube(self) -> Cube:
         return Cube(self._data.cube)
+
+    @property
+    def pa(self) -> Optional[float]:
+        """Major-axis position angle of the rotation curves, degrees east of north, or None."""
+        return self._data.pa_deg
+
+    @property
+    def redshift(self) -> Optional[float]:
+        """The redshift the map used, or None."""
+        return self._data.redshift
+
+    def _title(self, what: str) -> str:
+        name = self.to_hdulist()[0].header.get("OBJECT")
+        return f"{name}: {what}" if name else what
+
+    def plot_velocity(self, **kwargs: Any):
+        """The velocity map on the sky (matplotlib ``Figure``, WCSAxes in RA/Dec, colour bar
+        in km/s, N/E compass, reference cross, PSF circle). ``kwargs`` go to the map
+        drawing (``vmin``, ``vmax``, ``cmap``, ``figsize``). Needs matplotlib."""
+        from . import _plot
+
+        return _plot.map_figure(
+            self.velocity, self.wcs, title=self._title("stellar velocity"),
+            label="velocity relative to the reference (km/s)", reference=self.reference,
+            header=self.to_hdulist()[0].header, diverging=True, **kwargs,
+        )
+
+    def plot_uncertainty(self, **kwargs: Any):
+        """The 1-sigma velocity uncertainty map (``1/sqrt(ivar)``, km/s) on the sky, as
+        :meth:`plot_velocity`. Needs matplotlib."""
+        from . import _plot
+
+        with np.errstate(divide="ignore", invalid="ignore"):
+            err = np.where(self.ivar > 0, 1.0 / np.sqrt(self.ivar), np.nan)
+        return _plot.map_figure(
+            err, self.wcs, title=self._title("velocity uncertainty (1σ)"),
+            label="1σ uncertainty (km/s)", reference=self.reference,
+            header=self.to_hdulist()[0].header, diverging=False, **kwargs,
+        )
+
+    def plot_rotation_curve(self, pa: Optional[float] = None, **kwargs: Any):
+        """The velocity along the major axis through the reference spaxel (PA ``pa``, degrees
+        east of north; default :attr:`pa`), radius in arcsec, 1-sigma error bars, a kpc axis
+        on top when the redshift is known. Needs matplotlib."""
+        from . import _plot
+
+        pa = self.pa if pa is None else pa
+        with np.errstate(divide="ignore", invalid="ignore"):
+            err = np.where(self.ivar > 0, 1.0 / np.sqrt(self.ivar), np.nan)
+        return _plot.rotation_curve_figure(
+            self.velocity, self.wcs, self.reference, 0.0 if pa is None else pa,
+            title=self._title("rotation curve"), error=err, redshift=self.redshift,
+            label="local map", **kwargs,
+        )
 
     def __repr__(self) -> str:
         s = self.summary
@@ -553,10 +610,13 @@ class FitResult:
             self._draws = _hdulist(self._data.write_draws_fits, "draws.fits")
         return self._draws
 
-    def write(self, directory: "os.PathLike[str] | str", force: bool = False) -> list:
+    def write(
+        self, directory: "os.PathLike[str] | str", force: bool = False, figure_format: str = "png"
+    ) -> list:
         """Write what ``velmap fit`` writes (posterior.fits, draws.fits, edges.csv,
-        fit_summary.json, figures) into ``directory``; returns the paths."""
-        return [str(p) for p in self._data.write(os.fspath(directory), force)]
+        fit_summary.json, figures as ``figure_format``: ``"png"``, ``"svg"`` or ``"pdf"``)
+        into ``directory``; returns the paths."""
+        return [str(p) for p in self._data.write(os.fspath(directory), force, figure_format)]
 
     def _img(self, name: str) -> np.ndarray:
         return self.to_hdulist()[name].data
@@ -597,6 +657,60 @@ class FitResult:
     @property
     def summary(self) -> dict:
         return json.loads(self._data.summary_json())
+
+    @property
+    def pa(self) -> Optional[float]:
+        """Major-axis position angle of the rotation curves, degrees east of north, or None."""
+        return self._data.pa_deg
+
+    @property
+    def redshift(self) -> Optional[float]:
+        """The reference spaxel's redshift (REFCZ / c), or None."""
+        return self._data.redshift
+
+    @property
+    def reference(self) -> Tuple[int, int]:
+        h = self.to_hdulist()[0].header
+        return int(h["REFX"]), int(h["REFY"])
+
+    def _title(self, what: str) -> str:
+        name = self.to_hdulist()[0].header.get("OBJECT")
+        return f"{name}: {what}" if name else what
+
+    def plot_velocity(self, **kwargs: Any):
+        """The posterior mean velocity map on the sky (matplotlib ``Figure``; as
+        :meth:`MapResult.plot_velocity`). Needs matplotlib."""
+        from . import _plot
+
+        return _plot.map_figure(
+            self.mean, self.wcs, title=self._title("posterior mean velocity"),
+            label="velocity relative to the reference (km/s)", reference=self.reference,
+            header=self.to_hdulist()[0].header, diverging=True, **kwargs,
+        )
+
+    def plot_uncertainty(self, **kwargs: Any):
+        """The posterior sd map (km/s) on the sky. Needs matplotlib."""
+        from . import _plot
+
+        return _plot.map_figure(
+            self.sd, self.wcs, title=self._title("posterior sd of the velocity"),
+            label="posterior sd (km/s)", reference=self.reference,
+            header=self.to_hdulist()[0].header, diverging=False, **kwargs,
+        )
+
+    def plot_rotation_curve(self, pa: Optional[float] = None, **kwargs: Any):
+        """The posterior mean along the major axis through the reference spaxel (PA ``pa``,
+        default :attr:`pa`) with 68% and 95% credible bands, radius in arcsec, kpc on top
+        when the redshift is known. Needs matplotlib."""
+        from . import _plot
+
+        pa = self.pa if pa is None else pa
+        return _plot.rotation_curve_figure(
+            self.mean, self.wcs, self.reference, 0.0 if pa is None else pa,
+            title=self._title("rotation curve (posterior)"), band68=(self.q160, self.q840),
+            band95=(self.q025, self.q975), redshift=self.redshift, label="posterior mean",
+            **kwargs,
+        )
 
     def to_datatree(self):
         """The fit as an ArviZ-1.x ``xarray.DataTree``: ``posterior`` (``velocity`` with dims

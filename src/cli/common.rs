@@ -145,6 +145,22 @@ pub fn name_input(e: velmap::Error, path: &std::path::Path) -> velmap::Error {
     }
 }
 
+/// `--figure-format`, an option of every command that writes figures.
+#[derive(Debug, Clone, Args)]
+pub struct FigureArgs {
+    /// File format of the figures: `png` (8-bit RGB raster at 96 pixels per inch), `svg`
+    /// (vector; text as SVG text in the sans-serif family) or `pdf` (vector, one page per
+    /// figure, text as DejaVu Sans outlines; for a journal). Each figure is written as
+    /// NAME.png, NAME.svg or NAME.pdf.
+    #[arg(long, value_name = "FORMAT", default_value_t = velmap::output::plot::FigureFormat::Png)]
+    pub figure_format: velmap::output::plot::FigureFormat,
+}
+
+/// `names` as the `&str` slice `OutputSet::check_free` takes.
+pub fn strs(names: &[String]) -> Vec<&str> {
+    names.iter().map(String::as_str).collect()
+}
+
 /// `--threads N`, an option of every command: the size of rayon's thread pool.
 #[derive(Debug, Clone, Args)]
 pub struct ThreadArgs {

@@ -2,13 +2,14 @@
 //! bundled MaStar templates, maps it with the anchor technique, fits it globally with the
 //! default model, and compares both with the truth.
 
-use super::common::{Bar, MethodArgs};
+use super::common::{strs, Bar, FigureArgs, MethodArgs};
 use super::fit::{report_fit, SamplerArgs};
 use clap::Args;
 use std::path::PathBuf;
 use velmap::mock::output::{write_mock, TemplateSource, MOCK_FILES};
-use velmap::output::local::{write_local_outputs, LOCAL_FIGURES, LOCAL_OUTPUTS};
-use velmap::output::posterior::{write_fit_outputs, FitGeometry, FIT_OUTPUTS};
+use velmap::output::figures::FigureOptions;
+use velmap::output::local::{local_figures, write_local_outputs, LOCAL_OUTPUTS};
+use velmap::output::posterior::{fit_outputs, write_fit_outputs, FitGeometry};
 use velmap::technique::Technique;
 use velmap::validate::accuracy::{local_accuracy, posterior_accuracy};
 use velmap::OutputSet;
@@ -31,6 +32,8 @@ pub struct DemoArgs {
     pub sampler: SamplerArgs,
     #[command(flatten)]
     pub method: MethodArgs,
+    #[command(flatten)]
+    pub figures: FigureArgs,
 }
 
 pub fn run(args: DemoArgs) -> velmap::Result<()> {
@@ -40,9 +43,14 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
     out_mock.check_free(&MOCK_FILES)?;
     let mut out_map = OutputSet::new(args.out.join("map"), args.force)?;
     out_map.check_free(LOCAL_OUTPUTS)?;
-    out_map.check_free(LOCAL_FIGURES)?;
+    // The truth is only known after the simulation; the names only depend on there being one.
+    let with_truth = FigureOptions {
+        format: args.figures.figure_format,
+        truth: Some(&[]),
+    };
+    out_map.check_free(&strs(&local_figures(&with_truth)))?;
     let mut out_fit = OutputSet::new(args.out.join("fit"), args.force)?;
-    out_fit.check_free(FIT_OUTPUTS)?;
+    out_fit.check_free(&strs(&fit_outputs(&with_truth)))?;
     let t0 = std::time::Instant::now();
 
     let mut mcfg = velmap::mock::load_mock("paper-2d")?;
@@ -61,7 +69,11 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
     let bar = Bar::new();
     let map_cfg = args.method.map_config(Technique::Anchors);
     let map = velmap::technique::run_map(&mock.cube, &map_cfg, &bar)?;
-    write_local_outputs(&map, &mock.cube.meta, &mut out_map)?;
+    let figures = FigureOptions {
+        format: args.figures.figure_format,
+        truth: Some(&mock.truth.vel_kms),
+    };
+    write_local_outputs(&map, &mock.cube.meta, &figures, &mut out_map)?;
 
     let t1 = std::time::Instant::now();
     let graph = velmap::technique::graph::build_graph(&mock.cube, &map, &sets, &bar)?;
@@ -82,6 +94,7 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
         config_json,
         thin: args.sampler.thin,
         ref_cz_kms: map.redshift.map(|z| z * velmap::consts::C_KMS),
+        figures,
     };
     write_fit_outputs(&graph, &fit, &geo, &mut out_fit)?;
     out_mock.commit()?;

@@ -6,7 +6,7 @@
 //! and only the missing edge sets are estimated), or an edge CSV file written by a previous
 //! fit (`edges.csv`).
 
-use super::common::{Bar, MethodArgs};
+use super::common::{strs, Bar, FigureArgs, MethodArgs};
 use super::map::parse_xy;
 use clap::Args;
 use std::path::PathBuf;
@@ -15,7 +15,8 @@ use velmap::global::graph::{EdgeSetConfig, Graph};
 use velmap::global::model::ModelSpec;
 use velmap::global::nuts::NutsConfig;
 use velmap::global::{FitConfig, FitResult, Method};
-use velmap::output::posterior::{write_fit_outputs, FitGeometry, FIT_OUTPUTS};
+use velmap::output::figures::FigureOptions;
+use velmap::output::posterior::{fit_outputs, write_fit_outputs, FitGeometry};
 use velmap::technique::graph::{build_graph_from_dir, MapDir};
 use velmap::technique::{MapConfig, Technique};
 use velmap::{Error, OutputSet};
@@ -139,6 +140,8 @@ pub struct FitArgs {
     pub sampler: SamplerArgs,
     #[command(flatten)]
     pub method: MethodArgs,
+    #[command(flatten)]
+    pub figures: FigureArgs,
     /// Reference spaxel `X,Y` (cube input only).
     #[arg(long, value_parser = parse_xy)]
     pub reference: Option<(usize, usize)>,
@@ -175,7 +178,8 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     args.method.validate()?;
     super::common::check_pa(args.pa)?;
     let out = OutputSet::new(&args.out, args.force)?;
-    out.check_free(FIT_OUTPUTS)?;
+    let figures = FigureOptions::new(args.figures.figure_format);
+    out.check_free(&strs(&fit_outputs(&figures)))?;
     let bar = Bar::new();
     let (graph, meta, nx, ny, pa, z) = load_graph(&args, &sets, &bar)?;
     let progress = velmap::global::nuts::progress_callback(
@@ -195,6 +199,7 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
         config_json,
         thin: args.sampler.thin,
         ref_cz_kms: z.map(|z| z * velmap::consts::C_KMS),
+        figures,
     };
     let mut out = out;
     write_fit_outputs(&graph, &fit, &geo, &mut out)?;

@@ -1,9 +1,10 @@
 //! `velmap map CUBE --out DIR`: the paper's local method on a cube.
 
-use super::common::{Bar, MethodArgs};
+use super::common::{strs, Bar, FigureArgs, MethodArgs};
 use clap::Args;
 use std::path::PathBuf;
-use velmap::output::local::{write_local_outputs, LOCAL_FIGURES, LOCAL_OUTPUTS};
+use velmap::output::figures::FigureOptions;
+use velmap::output::local::{local_figures, write_local_outputs, LOCAL_OUTPUTS};
 use velmap::technique::{MapConfig, Technique};
 use velmap::OutputSet;
 
@@ -22,6 +23,8 @@ pub struct MapArgs {
     pub technique: Technique,
     #[command(flatten)]
     pub method: MethodArgs,
+    #[command(flatten)]
+    pub figures: FigureArgs,
     /// Reference spaxel `X,Y` (zero-based). Default: highest S/N within 5 spaxels of the footprint centre.
     #[arg(long, value_parser = parse_xy)]
     pub reference: Option<(usize, usize)>,
@@ -87,12 +90,13 @@ pub fn run(args: MapArgs) -> velmap::Result<()> {
     let cfg = args.config()?;
     let out = OutputSet::new(&args.out, args.force)?;
     out.check_free(LOCAL_OUTPUTS)?;
-    out.check_free(LOCAL_FIGURES)?;
+    let figures = FigureOptions::new(args.figures.figure_format);
+    out.check_free(&strs(&local_figures(&figures)))?;
     let cube = velmap::cube::read(&args.cube)?;
     let map = velmap::technique::run_map(&cube, &cfg, &Bar::new())
         .map_err(|e| super::common::name_input(e, &args.cube))?;
     let mut out = out;
-    write_local_outputs(&map, &cube.meta, &mut out)?;
+    write_local_outputs(&map, &cube.meta, &figures, &mut out)?;
     let files = out.commit()?;
     let stats = velmap::output::summary::pass_stats(&map);
     let r = &map.spaxels[map.reference];

@@ -53,6 +53,8 @@ pub struct RunArgs {
     pub method: MethodArgs,
     #[command(flatten)]
     pub sampler: SamplerArgs,
+    #[command(flatten)]
+    pub figures: super::common::FigureArgs,
 }
 
 impl RunArgs {
@@ -85,6 +87,7 @@ impl RunArgs {
             map,
             fit,
             retry_failed: self.retry_failed,
+            figure_format: self.figures.figure_format,
         })
     }
 }
@@ -141,6 +144,8 @@ pub struct StatusArgs {
 pub struct CollectArgs {
     /// Survey directory.
     pub out: PathBuf,
+    #[command(flatten)]
+    pub figures: super::common::FigureArgs,
 }
 
 pub fn run(args: SurveyArgs) -> velmap::Result<()> {
@@ -148,7 +153,7 @@ pub fn run(args: SurveyArgs) -> velmap::Result<()> {
         SurveyCommand::Run(a) => run_survey(a),
         SurveyCommand::Slurm(a) => slurm(a),
         SurveyCommand::Status(a) => status(&a.out),
-        SurveyCommand::Collect(a) => collect(&a.out),
+        SurveyCommand::Collect(a) => collect(&a.out, a.figures.figure_format),
     }
 }
 
@@ -339,9 +344,9 @@ fn status(out: &Path) -> velmap::Result<()> {
     Ok(())
 }
 
-fn collect(out: &Path) -> velmap::Result<()> {
+fn collect(out: &Path, format: velmap::output::plot::FigureFormat) -> velmap::Result<()> {
     let galaxies = sample::load(out)?;
-    let (files, states) = table::collect(&galaxies, out)?;
+    let (files, states) = table::collect(&galaxies, out, format)?;
     let count = |n: &str| states.iter().filter(|s| s.name() == n).count();
     println!(
         "{} galaxies: {} done, {} failed, {} running, {} pending",

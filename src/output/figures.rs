@@ -1,4 +1,5 @@
-//! The figures velmap draws (PNG), each a function of plain data and an output path.
+//! The figures velmap draws (PNG, SVG or PDF by the path's extension, see
+//! [`super::plot::save_figure`]), each a function of plain data and an output path.
 //!
 //! They redraw the paper's figures from a run's products: the velocity map
 //! ([`velocity_map`]), the c-scan map (Fig. cv, [`category_map`] with [`cscan_classes`]),
@@ -8,15 +9,40 @@
 //! rcstdev, [`error_bar_plot`]); and for the global fit the posterior sd map ([`sd_map`]),
 //! the edge-residual histogram ([`histogram`]) and rank plots ([`rank_plot`]).
 //!
-//! Maps put spaxel `(x, y)` (index `y * nx + x`) with x to the right and y up, as DS9 and
-//! `imshow(origin='lower')` do. Non-finite values are left blank (white). Curves are
+//! Maps are drawn on the sky in a [`MapFrame`] (spaxel `(x, y)` is value `y * nx + x`):
+//! ΔRA (east to the left) and ΔDec in arcsec from the cube's WCS, with a compass, the
+//! reference spaxel and the PSF (see [`super::plot::draw_map`]). Non-finite values are
+//! left blank (white). Curves are
 //! broken at non-finite points. Sizes are fixed per figure kind and stated on each
 //! function. The primitives (font, colour maps, PNG encoding) are in [`super::plot`].
 
 use super::plot::{
     category_colour, data_range, de, diverging, draw_map, key_width, legend_corner, map_layout,
-    quantile, save_png, sequential, text, tick_format, Area, MapKey, FONT,
+    quantile, save_figure, sequential, text, tick_format, Area, Canvas, MapKey, FONT,
 };
+pub use super::plot::FigureFormat;
+pub use super::sky::MapFrame;
+
+/// How a run's figures are written: the file format, and for a mock the truth to overlay.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FigureOptions<'a> {
+    /// PNG, SVG or PDF (`--figure-format`).
+    pub format: FigureFormat,
+    /// The true line-of-sight velocity of a mock, km/s relative to the reference spaxel,
+    /// `nx * ny` values (NaN outside the footprint): adds the truth map, the error map and
+    /// the truth curve on the rotation curves (`velmap demo`).
+    pub truth: Option<&'a [f64]>,
+}
+
+impl FigureOptions<'_> {
+    /// Figures in `format`, without a truth.
+    pub fn new(format: FigureFormat) -> Self {
+        Self {
+            format,
+            truth: None,
+        }
+    }
+}
 use crate::error::{Error, Result};
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
@@ -147,7 +173,8 @@ pub struct Panel {
     pub series: Vec<Series>,
 }
 
-fn check_map(path: &Path, nx: usize, ny: usize, n: usize) -> Result<()> {
+fn check_map(path: &Path, frame: &MapFrame, n: usize) -> Result<()> {
+    let (nx, ny) = (frame.nx, frame.ny);
     if nx == 0 || ny == 0 {
         return Err(Error::output(path, "a map needs at least one spaxel"));
     }
@@ -180,14 +207,13 @@ pub fn nice_ceil(x: f64) -> f64 {
 /// |v| rounded up to a nice number. Size: about 720 × 700 pixels for a square map.
 pub fn velocity_map(
     path: &Path,
-    nx: usize,
-    ny: usize,
+    frame: &MapFrame,
     values: &[f64],
     title: &str,
     unit: &str,
     limit: Option<f64>,
 ) -> Result<()> {
-    check_map(path, nx, ny, values.len())?;
+    check_map(path, frame, values.len())?;
     let abs: Vec<f64> = values.iter().map(|v| v.abs()).collect();
     let lim = limit
         .filter(|l| l.is_finite() && *l > 0.0)
@@ -199,13 +225,13 @@ pub fn velocity_map(
         unit,
         cmap: &cmap,
     };
-    let (_, size) = map_layout(nx, ny, key_width(&key));
+    let (size, _) = map_layout(frame, key_width(&key));
     let colour = |i: usize| {
         let v = values[i];
         v.is_finite().then(|| diverging(v / lim))
     };
-    save_png(path, size, |root| {
-        draw_map(root, nx, ny, &colour, title, &key)
+    save_figure(path, size, |root| {
+        draw_map(root, frame, &colour, title, &key)
     })
 }
 
@@ -213,14 +239,13 @@ pub fn velocity_map(
 /// (viridis) from 0 to `max` (default: the 98th percentile, rounded up). NaN = blank.
 pub fn sd_map(
     path: &Path,
-    nx: usize,
-    ny: usize,
+    frame: &MapFrame,
     values: &[f64],
     title: &str,
     unit: &str,
     max: Option<f64>,
 ) -> Result<()> {
-    check_map(path, nx, ny, values.len())?;
+    check_map(path, frame, values.len())?;
     let hi = max
         .filter(|m| m.is_finite() && *m > 0.0)
         .unwrap_or_else(|| nice_ceil(quantile(values, 0.98)));
@@ -230,13 +255,13 @@ pub fn sd_map(
         unit,
         cmap: &sequential,
     };
-    let (_, size) = map_layout(nx, ny, key_width(&key));
+    let (size, _) = map_layout(frame, key_width(&key));
     let colour = |i: usize| {
         let v = values[i];
         v.is_finite().then(|| sequential(v / hi))
     };
-    save_png(path, size, |root| {
-        draw_map(root, nx, ny, &colour, title, &key)
+    save_figure(path, size, |root| {
+        draw_map(root, frame, &colour, title, &key)
     })
 }
 
@@ -274,14 +299,13 @@ pub fn cscan_classes(cmin: &[f64]) -> (Vec<i32>, Vec<String>, Vec<(u8, u8, u8)>)
 /// map and for the patch (anchor) map.
 pub fn category_map(
     path: &Path,
-    nx: usize,
-    ny: usize,
+    frame: &MapFrame,
     class: &[i32],
     labels: &[String],
     colours: &[(u8, u8, u8)],
     title: &str,
 ) -> Result<()> {
-    check_map(path, nx, ny, class.len())?;
+    check_map(path, frame, class.len())?;
     if let Some(c) = class.iter().find(|&&c| c >= labels.len() as i32) {
         return Err(Error::output(
             path,
@@ -300,10 +324,10 @@ pub fn category_map(
         labels,
         colours: &palette,
     };
-    let (_, size) = map_layout(nx, ny, key_width(&key));
+    let (size, _) = map_layout(frame, key_width(&key));
     let colour = |i: usize| usize::try_from(class[i]).ok().map(|k| palette[k]);
-    save_png(path, size, |root| {
-        draw_map(root, nx, ny, &colour, title, &key)
+    save_figure(path, size, |root| {
+        draw_map(root, frame, &colour, title, &key)
     })
 }
 
@@ -373,7 +397,7 @@ pub fn stacked_histogram(
         .unwrap_or(0)
         .max(1) as f64
         * (1.12 + 0.05 * ng as f64);
-    save_png(path, (820, 560), |root| {
+    save_figure(path, (820, 560), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, text(20.0))
             .margin(15)
@@ -459,7 +483,7 @@ pub fn pass_fraction_curves(
 ) -> Result<()> {
     check_series(path, curves)?;
     let (x0, x1) = data_range(curves.iter().map(|s| s.x.as_slice()));
-    save_png(path, (820, 560), |root| {
+    save_figure(path, (820, 560), |root| {
         draw_xy(
             root,
             curves,
@@ -470,19 +494,23 @@ pub fn pass_fraction_curves(
             (0.0, 1.05),
             None,
             true,
+            None,
         )
     })
 }
 
 /// Side-by-side panels of curves sharing one y range (Fig. rcs: rotation-curve slices
 /// along the major axis and both diagonals, with 68%/95% bands and error bars as each
-/// [`Series`] has them). The legend is drawn in the first panel. Size (460·panels + 40) × 520.
+/// [`Series`] has them). The legend is drawn in the first panel. `top_axis` = `(factor,
+/// label)` adds a second x axis on top showing `factor × x` (e.g. kpc for a radius in
+/// arcsec). Size (460·panels + 40) × 520 (+ 40 with a top axis).
 pub fn curves_with_bands(
     path: &Path,
     panels: &[Panel],
     title: &str,
     x_label: &str,
     y_label: &str,
+    top_axis: Option<(f64, &str)>,
 ) -> Result<()> {
     if panels.is_empty() {
         return Err(Error::output(path, "no panel to draw"));
@@ -496,7 +524,8 @@ pub fn curves_with_bands(
     let xr = data_range(xs);
     let yr = data_range(ys.iter().map(|v| v.as_slice()));
     let w = 460 * panels.len() as u32 + 40;
-    save_png(path, (w, 520), |root| {
+    let h = if top_axis.is_some() { 560 } else { 520 };
+    save_figure(path, (w, h), |root| {
         let root = root.titled(title, text(22.0)).map_err(de)?;
         let areas = root.split_evenly((1, panels.len()));
         for (k, (a, p)) in areas.iter().zip(panels).enumerate() {
@@ -510,6 +539,7 @@ pub fn curves_with_bands(
                 yr,
                 Some(0.0),
                 k == 0,
+                top_axis,
             )?;
         }
         Ok(())
@@ -534,9 +564,9 @@ pub fn error_bar_plot(
         ys.push(vec![r]);
     }
     let yr = data_range(ys.iter().map(|v| v.as_slice()));
-    save_png(path, (820, 560), |root| {
+    save_figure(path, (820, 560), |root| {
         draw_xy(
-            root, series, title, x_label, y_label, xr, yr, reference, true,
+            root, series, title, x_label, y_label, xr, yr, reference, true, None,
         )
     })
 }
@@ -564,7 +594,7 @@ fn runs(x: &[f64], y: &[f64]) -> Vec<Vec<(f64, f64)>> {
 
 type Chart2<'a, 'b> = ChartContext<
     'a,
-    BitMapBackend<'b>,
+    Canvas<'b>,
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
 >;
 
@@ -610,14 +640,31 @@ fn draw_xy(
     (y0, y1): (f64, f64),
     hline: Option<f64>,
     show_legend: bool,
+    top_axis: Option<(f64, &str)>,
 ) -> std::result::Result<(), String> {
     let mut chart = ChartBuilder::on(area)
         .caption(title, text(18.0))
         .margin(15)
         .x_label_area_size(50)
+        .top_x_label_area_size(if top_axis.is_some() { 45 } else { 0 })
         .y_label_area_size(70)
         .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(de)?;
+        .map_err(de)?
+        .set_secondary_coord(
+            top_axis.map_or(x0, |t| x0 * t.0)..top_axis.map_or(x1, |t| x1 * t.0),
+            y0..y1,
+        );
+    if let Some((f, label)) = top_axis {
+        let fmt = tick_format(x0 * f, x1 * f);
+        chart
+            .configure_secondary_axes()
+            .x_desc(label)
+            .x_label_formatter(&|v| fmt(v))
+            .label_style(text(13.0))
+            .axis_desc_style(text(14.0))
+            .draw()
+            .map_err(de)?;
+    }
     chart
         .configure_mesh()
         .light_line_style(BLACK.mix(0.04))
@@ -783,7 +830,7 @@ pub fn histogram(
         .max(peak)
         .max(1.0)
         * 1.25;
-    save_png(path, (820, 560), |root| {
+    save_figure(path, (820, 560), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, text(20.0))
             .margin(15)
@@ -870,7 +917,7 @@ pub fn rank_plot(
     let ncol = params.len().min(3);
     let nrow = params.len().div_ceil(ncol);
     let (w, h) = (420 * ncol as u32, 320 * nrow as u32 + 40);
-    save_png(path, (w, h), |root| {
+    save_figure(path, (w, h), |root| {
         let root = root.titled(title, text(20.0)).map_err(de)?;
         let areas = root.split_evenly((nrow, ncol));
         for (k, ((a, (name, chains)), (hist, expected))) in
@@ -1001,39 +1048,117 @@ mod tests {
             .collect()
     }
 
+    /// Backend pixel of the centre of spaxel `(x, y)` in a map figure of `frame`.
+    fn spaxel_px(frame: &MapFrame, x: usize, y: usize) -> (u32, u32) {
+        let ((u0, u1), (v0, v1), (w, h)) = crate::output::plot::sky_panel(frame);
+        let (_, (left, top)) = map_layout(frame, 120);
+        let (e, n) = frame.offset(x as f64, y as f64);
+        (
+            left + ((-e - u0) / (u1 - u0) * w as f64) as u32,
+            top + ((v1 - n) / (v1 - v0) * h as f64) as u32,
+        )
+    }
+
+    fn frame(nx: usize, ny: usize) -> MapFrame {
+        let mut f = MapFrame::assumed(nx, ny);
+        f.reference = Some((nx / 2, ny / 2));
+        f.origin = ((nx / 2) as f64, (ny / 2) as f64);
+        f.origin_name = "reference spaxel".into();
+        f.psf = Some(crate::output::sky::Psf {
+            fwhm_arcsec: 2.5,
+            source: "assumed".into(),
+        });
+        f.object = "7991-12701".into();
+        f
+    }
+
     #[test]
     fn velocity_map_png() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join(".velocity_map.png.tmp-1");
         let (nx, ny) = (34, 34);
         let v = disc(nx, ny);
-        velocity_map(&p, nx, ny, &v, "7991-12701: velocity", "km/s", None).unwrap();
+        let fr = frame(nx, ny);
+        velocity_map(&p, &fr, &v, "7991-12701: velocity", "km/s", None).unwrap();
         let (w, h, buf) = read_png(&p);
-        let (_, size) = map_layout(nx, ny, 120);
+        let (size, _) = map_layout(&fr, 120);
         assert_eq!((w, h), size);
         let (frac, colours) = ink(&buf);
         assert!(frac > 0.3 && colours > 50, "ink {frac}, colours {colours}");
         // the title row has text
         assert!(dark_in_rows(&buf, w, 5, 40) > 50);
-        // a receding spaxel (x = 30, right side) is red-ish, an approaching one blue-ish
-        let cell = map_layout(nx, ny, 120).0;
+        // +x is west: a receding spaxel (x = 30) is on the right and red-ish, an
+        // approaching one (x = 4) on the left and blue-ish
         let px = |x: usize, y: usize| {
-            let (xp, yp) = (
-                70 + x as u32 * cell + cell / 2,
-                50 + (ny - 1 - y) as u32 * cell + cell / 2,
-            );
+            let (xp, yp) = spaxel_px(&fr, x, y);
             let i = ((yp * w + xp) * 3) as usize;
             (buf[i], buf[i + 1], buf[i + 2])
         };
-        let (r, _, b) = px(30, 17);
+        let (r, _, b) = px(30, 12);
         assert!(r > b + 50, "receding side not red: {r} {b}");
-        let (r, _, b) = px(4, 17);
+        let (r, _, b) = px(4, 12);
         assert!(b > r + 50, "approaching side not blue: {r} {b}");
-        assert_eq!(px(0, 0), (255, 255, 255), "masked corner not blank");
-        velocity_map(&p, nx, ny, &v[1..], "x", "km/s", None).unwrap_err();
+        assert!(spaxel_px(&fr, 30, 12).0 > spaxel_px(&fr, 4, 12).0);
+        assert_eq!(px(33, 0), (255, 255, 255), "masked corner not blank");
+        velocity_map(&p, &fr, &v[1..], "x", "km/s", None).unwrap_err();
         if let Some(d) = std::env::var_os("VELMAP_KEEP_PNG") {
             std::fs::copy(&p, Path::new(&d).join("velocity_map.png")).unwrap();
         }
+    }
+
+    #[test]
+    fn every_format_is_valid() {
+        let dir = tempfile::tempdir().unwrap();
+        let (nx, ny) = (20, 20);
+        let v = disc(nx, ny);
+        let fr = frame(nx, ny);
+        for f in [FigureFormat::Png, FigureFormat::Svg, FigureFormat::Pdf] {
+            let p = dir.path().join(f.file("velocity_map"));
+            velocity_map(&p, &fr, &v, "7991-12701: velocity σ ≤ 5″", "km/s", None).unwrap();
+            let r = dir.path().join(f.file("rc"));
+            let x: Vec<f64> = (-8..=8).map(|i| i as f64 * 0.5).collect();
+            let y: Vec<f64> = x.iter().map(|r| 100.0 * (r / 2.0).tanh()).collect();
+            curves_with_bands(
+                &r,
+                &[Panel {
+                    title: "major axis".into(),
+                    series: vec![Series::line("v", x, y).points()],
+                }],
+                "rc",
+                "radius (arcsec)",
+                "v (km/s)",
+                Some((0.73, "radius (kpc)")),
+            )
+            .unwrap();
+            for path in [&p, &r] {
+                let b = std::fs::read(path).unwrap();
+                match f {
+                    FigureFormat::Png => {
+                        assert!(b.starts_with(b"\x89PNG\r\n\x1a\n"));
+                        read_png(path);
+                    }
+                    FigureFormat::Svg => {
+                        let s = String::from_utf8(b).unwrap();
+                        assert!(s.contains("<svg") && s.trim_end().ends_with("</svg>"));
+                        // well-formed enough: every opened element is closed
+                        assert_eq!(s.matches("<text").count(), s.matches("</text>").count());
+                        if path == &p {
+                            assert!(s.contains("ΔRA") && s.contains("east left"));
+                        } else {
+                            assert!(s.contains("radius (kpc)"));
+                        }
+                    }
+                    FigureFormat::Pdf => {
+                        assert!(b.starts_with(b"%PDF-"));
+                        assert!(b.ends_with(b"%%EOF\n"));
+                        assert!(b.len() > 2000);
+                    }
+                }
+            }
+        }
+        assert_eq!(FigureFormat::of_path(Path::new("a/b.SVG")), FigureFormat::Svg);
+        assert_eq!("pdf".parse::<FigureFormat>().unwrap(), FigureFormat::Pdf);
+        assert!("jpg".parse::<FigureFormat>().is_err());
     }
 
     #[test]
@@ -1041,6 +1166,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let (nx, ny) = (20, 30);
         let v = disc(nx, ny);
+        let fr = frame(nx, ny);
         // NaN outside the disc, 0..12 km/s inside
         let sd: Vec<f64> = v
             .iter()
@@ -1054,10 +1180,10 @@ mod tests {
             })
             .collect();
         let p = dir.path().join("sd.png");
-        sd_map(&p, nx, ny, &sd, "posterior sd", "km/s", None).unwrap();
+        sd_map(&p, &fr, &sd, "posterior sd", "km/s", None).unwrap();
         let (w, h, buf) = read_png(&p);
-        assert_eq!((w, h), map_layout(nx, ny, 120).1);
-        assert!(ink(&buf).0 > 0.2);
+        assert_eq!((w, h), map_layout(&fr, 120).0);
+        assert!(ink(&buf).0 > 0.15);
 
         let cmin: Vec<f64> = v
             .iter()
@@ -1075,15 +1201,15 @@ mod tests {
             cmin.iter().filter(|&&c| c >= 2.0).count()
         );
         let p = dir.path().join("cscan.png");
-        category_map(&p, nx, ny, &class, &labels, &colours, "c-scan").unwrap();
+        category_map(&p, &fr, &class, &labels, &colours, "c-scan").unwrap();
         let (w, h, buf) = read_png(&p);
         let kw = key_width(&MapKey::Legend {
             labels: &labels,
             colours: &[],
         });
-        assert_eq!((w, h), map_layout(nx, ny, kw).1);
+        assert_eq!((w, h), map_layout(&fr, kw).0);
         let (frac, ncol) = ink(&buf);
-        assert!(frac > 0.2 && ncol > 5);
+        assert!(frac > 0.15 && ncol > 5);
         // legend text is drawn in the key area
         let key_dark: usize = (60..180)
             .flat_map(|y| ((w - kw + 30)..w).map(move |x| ((y * w + x) * 3) as usize))
@@ -1091,7 +1217,7 @@ mod tests {
             .count();
         assert!(key_dark > 50, "legend text missing ({key_dark})");
         let bad = vec![7; nx * ny];
-        assert!(category_map(&p, nx, ny, &bad, &labels, &[], "x").is_err());
+        assert!(category_map(&p, &fr, &bad, &labels, &[], "x").is_err());
         if let Some(d) = std::env::var_os("VELMAP_KEEP_PNG") {
             std::fs::copy(&p, Path::new(&d).join("cscan.png")).unwrap();
         }
@@ -1180,6 +1306,7 @@ mod tests {
             "slices",
             "r (spaxel)",
             "v (km/s)",
+            None,
         )
         .unwrap();
         let (w, h, buf) = read_png(&p);
@@ -1280,11 +1407,12 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("x.png");
         let nan = vec![f64::NAN; 12];
-        velocity_map(&p, 4, 3, &nan, "nothing fit", "km/s", None).unwrap();
-        sd_map(&p, 4, 3, &nan, "nothing", "km/s", None).unwrap();
-        velocity_map(&p, 1, 1, &[0.0], "one spaxel", "km/s", None).unwrap();
+        let f43 = MapFrame::assumed(4, 3);
+        velocity_map(&p, &f43, &nan, "nothing fit", "km/s", None).unwrap();
+        sd_map(&p, &f43, &nan, "nothing", "km/s", None).unwrap();
+        velocity_map(&p, &frame(1, 1), &[0.0], "one spaxel", "km/s", None).unwrap();
         let (class, labels, colours) = cscan_classes(&nan);
-        category_map(&p, 4, 3, &class, &labels, &colours, "empty").unwrap();
+        category_map(&p, &f43, &class, &labels, &colours, "empty").unwrap();
         stacked_histogram(
             &p,
             &[],
@@ -1313,6 +1441,7 @@ mod tests {
             "t",
             "r",
             "v",
+            None,
         )
         .unwrap();
         error_bar_plot(
@@ -1332,7 +1461,7 @@ mod tests {
             "ties",
         )
         .unwrap();
-        assert!(velocity_map(&p, 0, 3, &[], "t", "u", None).is_err());
+        assert!(velocity_map(&p, &MapFrame::assumed(0, 3), &[], "t", "u", None).is_err());
         assert!(rank_plot(&p, &[("a".into(), vec![vec![]])], 4, "t").is_err());
     }
 

@@ -4,6 +4,7 @@
 use crate::consts::C_KMS;
 use crate::cube::select::RejectReason;
 use crate::cube::CubeMeta;
+use crate::output::figures::FigureOptions;
 use crate::output::images::Card;
 use crate::output::maps::{
     write_local_maps, DiscGeometry, LocalMapImages, DISCONNECTED, FITFAILED, NEARBOUND, NOCOV,
@@ -111,9 +112,14 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
     })
 }
 
-/// Write `maps.fits`, `pairs.csv`, `summary.json` and the figures ([`LOCAL_FIGURES`]) of `map` into `out`
-/// (under temporary names until `out` is committed).
-pub fn write_local_outputs(map: &LocalMap, meta: &CubeMeta, out: &mut OutputSet) -> Result<()> {
+/// Write `maps.fits`, `pairs.csv`, `summary.json` and the figures ([`local_figures`]) of
+/// `map` into `out` (under temporary names until `out` is committed).
+pub fn write_local_outputs(
+    map: &LocalMap,
+    meta: &CubeMeta,
+    figures: &FigureOptions,
+    out: &mut OutputSet,
+) -> Result<()> {
     let images = map_images(map, meta)?;
     write_local_maps(&out.reserve("maps.fits")?, &images)?;
     let p = out.reserve("pairs.csv")?;
@@ -122,18 +128,37 @@ pub fn write_local_outputs(map: &LocalMap, meta: &CubeMeta, out: &mut OutputSet)
     let p = out.reserve("summary.json")?;
     std::fs::write(&p, to_json(&map_summary(map, meta))?)
         .map_err(|e| crate::Error::output(&p, e.to_string()))?;
-    write_local_figures(map, out)
+    write_local_figures(map, meta, figures, out)
 }
 
-/// The figures of a local map, by file name.
+/// The figures of a local map as PNG, by file name ([`local_figures`] for another format
+/// or with a truth).
 pub const LOCAL_FIGURES: &[&str] = &[
     "velocity_map.png",
+    "velocity_uncertainty.png",
     "cscan_map.png",
     "patches.png",
     "bins_pass_vs_snr.png",
     "pass_fraction.png",
     "rotation_curves.png",
 ];
+
+/// The figures a mock's truth adds (see [`FigureOptions::truth`]).
+pub const LOCAL_TRUTH_FIGURES: &[&str] = &["truth_velocity_map.png", "velocity_error_map.png"];
+
+/// The file names of the figures [`write_local_outputs`] writes with `figures`.
+pub fn local_figures(figures: &FigureOptions) -> Vec<String> {
+    let truth: &[&str] = if figures.truth.is_some() {
+        LOCAL_TRUTH_FIGURES
+    } else {
+        &[]
+    };
+    LOCAL_FIGURES
+        .iter()
+        .chain(truth)
+        .map(|n| figures.format.file(n.trim_end_matches(".png")))
+        .collect()
+}
 
 /// Per-spaxel values of `map` scattered onto its `nx * ny` grid (NaN elsewhere).
 pub fn on_grid(map: &LocalMap, value: impl Fn(&crate::technique::SpaxelResult) -> f64) -> Vec<f64> {
@@ -158,34 +183,108 @@ pub fn rotation_slices(map: &LocalMap) -> Vec<(String, Vec<(f64, usize)>)> {
     )
 }
 
-/// Draw the paper's figures for `map` into `out`: the velocity map, the c-scan map
-/// (Fig. cv), the patch map, bins passed vs S/N (Fig. gapsv2), pass fractions vs S/N
-/// (Fig. dfxb) and the rotation-curve slices (Fig. rcs).
-pub fn write_local_figures(map: &LocalMap, out: &mut OutputSet) -> Result<()> {
+/// The sky frame of `map`'s figures: offsets from its reference spaxel.
+pub fn map_frame(map: &LocalMap, meta: &CubeMeta) -> crate::output::sky::MapFrame {
+    let r = &map.spaxels[map.reference];
+    crate::output::sky::MapFrame::of_cube(meta, map.nx, map.ny, (r.x, r.y))
+}
+
+/// The radius axes of the rotation-curve figures for a map with `frame` at redshift `z`:
+/// arcsec per spaxel, the x label, and the top kpc axis when `z` is known.
+pub fn radius_axes(
+    frame: &crate::output::sky::MapFrame,
+    z: Option<f64>,
+) -> (f64, String, Option<(f64, String)>) {
+    let s = frame.spaxel_arcsec();
+    let kpc = z
+        .map(crate::output::sky::kpc_per_arcsec)
+        .filter(|k| k.is_finite() && *k > 0.0)
+        .map(|k| {
+            (
+                k,
+                format!(
+                    "radius (kpc; z = {:.4}, flat ΛCDM H0 = {}, Ωm = {})",
+                    z.unwrap_or(0.0),
+                    crate::output::sky::H0_KMS_MPC,
+                    crate::output::sky::OMEGA_M
+                ),
+            )
+        });
+    (
+        s,
+        "radius along the slice (arcsec; + toward the slice's PA)".to_string(),
+        kpc,
+    )
+}
+
+/// Draw the paper's figures for `map` into `out`: the velocity map and its uncertainty,
+/// the c-scan map (Fig. cv), the patch map, bins passed vs S/N (Fig. gapsv2), pass
+/// fractions vs S/N (Fig. dfxb) and the rotation-curve slices (Fig. rcs); with a truth
+/// (a mock), also the truth map, the error map (measured − truth) and the truth on the
+/// rotation curves. Maps are on the sky ([`map_frame`]); radii in arcsec (and kpc when the
+/// map's redshift is known).
+pub fn write_local_figures(
+    map: &LocalMap,
+    meta: &CubeMeta,
+    figures: &FigureOptions,
+    out: &mut OutputSet,
+) -> Result<()> {
     use crate::output::figures as fig;
     let (nx, ny) = (map.nx, map.ny);
+    let frame = map_frame(map, meta);
+    let name = |stem: &str| figures.format.file(stem);
     let label = format!("{} + {}", map.config.smooth.kind, map.config.technique);
     let vel = on_grid(map, |s| if s.fit { s.v_kms } else { f64::NAN });
     fig::velocity_map(
-        &out.reserve("velocity_map.png")?,
-        nx,
-        ny,
+        &out.reserve(&name("velocity_map"))?,
+        &frame,
         &vel,
-        &format!("velocity ({label})"),
-        "km/s",
+        &frame.title(&format!("velocity ({label})")),
+        "velocity relative to the reference (km/s)",
         None,
     )?;
+    let sig = on_grid(map, |s| if s.fit { s.sigma_kms } else { f64::NAN });
+    fig::sd_map(
+        &out.reserve(&name("velocity_uncertainty"))?,
+        &frame,
+        &sig,
+        &frame.title(&format!("velocity uncertainty, 1σ ({label})")),
+        "1σ uncertainty (km/s)",
+        None,
+    )?;
+    let lim = fig::nice_ceil(crate::output::plot::quantile(
+        &vel.iter().map(|v| v.abs()).collect::<Vec<_>>(),
+        0.98,
+    ));
+    if let Some(truth) = figures.truth.filter(|t| t.len() == nx * ny) {
+        fig::velocity_map(
+            &out.reserve(&name("truth_velocity_map"))?,
+            &frame,
+            truth,
+            &frame.title("true velocity (the mock's input)"),
+            "velocity relative to the reference (km/s)",
+            Some(lim),
+        )?;
+        let err: Vec<f64> = vel.iter().zip(truth).map(|(v, t)| v - t).collect();
+        fig::velocity_map(
+            &out.reserve(&name("velocity_error_map"))?,
+            &frame,
+            &err,
+            &frame.title(&format!("error: measured − true velocity ({label})")),
+            "measured − true (km/s)",
+            None,
+        )?;
+    }
 
     let cmin = on_grid(map, |s| s.c_min);
     let (class, labels, colours) = fig::cscan_classes(&cmin);
     fig::category_map(
-        &out.reserve("cscan_map.png")?,
-        nx,
-        ny,
+        &out.reserve(&name("cscan_map"))?,
+        &frame,
         &class,
         &labels,
         &colours,
-        &format!("c-scan: smallest c with ≥ 2 bins passing ({label})"),
+        &frame.title(&format!("c-scan: smallest c with ≥ 2 bins passing ({label})")),
     )?;
 
     let patch: Vec<i32> = on_grid(map, |s| s.patch as f64)
@@ -194,15 +293,13 @@ pub fn write_local_figures(map: &LocalMap, out: &mut OutputSet) -> Result<()> {
         .collect();
     let names: Vec<String> = map.anchors.iter().map(|a| a.name.clone()).collect();
     fig::category_map(
-        &out.reserve("patches.png")?,
-        nx,
-        ny,
+        &out.reserve(&name("patches"))?,
+        &frame,
         &patch,
         &names,
         &[],
-        "anchor patches",
+        &frame.title("anchor patches"),
     )?;
-
     let others: Vec<&crate::technique::SpaxelResult> = map
         .spaxels
         .iter()
@@ -215,16 +312,16 @@ pub fn write_local_figures(map: &LocalMap, out: &mut OutputSet) -> Result<()> {
     let group: Vec<usize> = others.iter().map(|s| s.n_bins_pass.min(nb)).collect();
     let glabels: Vec<String> = (0..=nb).map(|k| format!("{k} bins pass")).collect();
     fig::stacked_histogram(
-        &out.reserve("bins_pass_vs_snr.png")?,
+        &out.reserve(&name("bins_pass_vs_snr"))?,
         &snr,
         &group,
         &glabels,
         1.0,
         None,
-        &format!(
+        &frame.title(&format!(
             "bins passing the criterion (c = {}) vs S/N ({label})",
             map.config.pair.crit_scale
-        ),
+        )),
         "S/N (DER_SNR)",
         "spaxels",
     )?;
@@ -234,40 +331,54 @@ pub fn write_local_figures(map: &LocalMap, out: &mut OutputSet) -> Result<()> {
     let cum: Vec<f64> = stats.cumulative.iter().map(|c| c.fit_fraction).collect();
     let diff: Vec<f64> = stats.per_snr_bin.iter().map(|b| b.fit_fraction).collect();
     fig::pass_fraction_curves(
-        &out.reserve("pass_fraction.png")?,
+        &out.reserve(&name("pass_fraction"))?,
         &[
             fig::Series::line(format!("S/N ≥ T ({label})"), t.clone(), cum).colour(0),
             fig::Series::line(format!("T ≤ S/N < T+1 ({label})"), t, diff)
                 .dashed()
                 .colour(1),
         ],
-        "fraction of spaxels fit (≥ 2 bins pass)",
+        &frame.title("fraction of spaxels fit (≥ 2 bins pass)"),
         "S/N threshold T",
     )?;
 
+    let (arcsec, x_label, kpc) = radius_axes(&frame, map.redshift);
     let panels: Vec<fig::Panel> = rotation_slices(map)
         .into_iter()
         .map(|(title, nodes)| {
             let fit: Vec<&(f64, usize)> =
                 nodes.iter().filter(|(_, n)| map.spaxels[*n].fit).collect();
-            let x = fit.iter().map(|(r, _)| *r).collect();
+            let x = fit.iter().map(|(r, _)| r * arcsec).collect();
             let y = fit.iter().map(|(_, n)| map.spaxels[*n].v_kms).collect();
             let e = fit.iter().map(|(_, n)| map.spaxels[*n].sigma_kms).collect();
-            fig::Panel {
-                title,
-                series: vec![fig::Series::line(label.clone(), x, y)
-                    .with_errors(e)
-                    .points()
-                    .colour(0)],
+            let mut series = vec![fig::Series::line(format!("{label} (1σ)"), x, y)
+                .with_errors(e)
+                .points()
+                .colour(0)];
+            if let Some(truth) = figures.truth.filter(|t| t.len() == nx * ny) {
+                series.push(
+                    fig::Series::line(
+                        "truth",
+                        nodes.iter().map(|(r, _)| r * arcsec).collect(),
+                        nodes
+                            .iter()
+                            .map(|(_, n)| truth[map.spaxels[*n].index])
+                            .collect(),
+                    )
+                    .dashed()
+                    .colour(3),
+                );
             }
+            fig::Panel { title, series }
         })
         .collect();
     fig::curves_with_bands(
-        &out.reserve("rotation_curves.png")?,
+        &out.reserve(&name("rotation_curves"))?,
         &panels,
-        "rotation-curve slices",
-        "radius (spaxels)",
-        "velocity (km/s)",
+        &frame.title("rotation-curve slices through the reference spaxel"),
+        &x_label,
+        "velocity relative to the reference (km/s)",
+        kpc.as_ref().map(|(k, l)| (*k, l.as_str())),
     )?;
     Ok(())
 }

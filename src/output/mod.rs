@@ -5,7 +5,9 @@ pub mod images;
 pub mod local;
 pub mod maps;
 pub mod pairs;
+pub mod pdf;
 pub mod plot;
+pub mod sky;
 pub mod posterior;
 pub mod summary;
 

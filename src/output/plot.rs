@@ -1,24 +1,206 @@
-//! Plot primitives shared by the figures: the bundled font, colour maps, PNG encoding, a
-//! spaxel-map painter with its colour bar or legend, and axis-range helpers.
+//! Plot primitives shared by the figures: the bundled font, colour maps, the output formats
+//! (PNG, SVG, PDF), a sky-map painter with its colour bar or legend, and axis-range helpers.
 //!
 //! Text uses DejaVu Sans from the `dejavu` crate, registered with plotters' `ab_glyph`
 //! font table under the family name [`FONT`] on first use, so no system font is needed.
-//! Figures are drawn into an RGB buffer and encoded with the `png` crate, so the output
-//! path may have any name (the temporary names of [`crate::OutputSet`] included) and the
-//! bytes are deterministic (no time chunk).
+//! Every figure is drawn on a [`Canvas`], a plotters backend that is the bitmap, the SVG or
+//! velmap's own PDF backend ([`super::pdf`]); [`save_figure`] picks it from the file name's
+//! extension (`.svg`, `.pdf`, anything else PNG). PNGs are drawn into an RGB buffer and
+//! encoded with the `png` crate, so the bytes are deterministic (no time chunk); SVG text
+//! names the font family `sans-serif`; PDF text is filled DejaVu outlines.
 
 use crate::error::{Error, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters_backend::{BackendColor, BackendCoord, DrawingErrorKind};
 use std::path::Path;
 use std::sync::OnceLock;
 
 /// The font family every figure uses (DejaVu Sans, bundled).
 pub const FONT: &str = "sans-serif";
 
-/// A drawing area of the in-memory bitmap backend.
-pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+/// The file format of the figures (`--figure-format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FigureFormat {
+    /// 8-bit RGB PNG (the default).
+    #[default]
+    Png,
+    /// SVG 1.1 (text as `<text>` in the `sans-serif` family).
+    Svg,
+    /// PDF 1.4, vector, one page (text as filled DejaVu Sans outlines).
+    Pdf,
+}
+
+impl FigureFormat {
+    /// The file-name extension, without the dot.
+    pub fn ext(self) -> &'static str {
+        match self {
+            FigureFormat::Png => "png",
+            FigureFormat::Svg => "svg",
+            FigureFormat::Pdf => "pdf",
+        }
+    }
+    /// `stem.<ext>`.
+    pub fn file(self, stem: &str) -> String {
+        format!("{stem}.{}", self.ext())
+    }
+    /// The format a file name's extension implies (`.svg`, `.pdf`; anything else PNG).
+    pub fn of_path(path: &Path) -> Self {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some(e) if e.eq_ignore_ascii_case("svg") => FigureFormat::Svg,
+            Some(e) if e.eq_ignore_ascii_case("pdf") => FigureFormat::Pdf,
+            _ => FigureFormat::Png,
+        }
+    }
+}
+
+impl std::fmt::Display for FigureFormat {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.ext())
+    }
+}
+
+impl std::str::FromStr for FigureFormat {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "png" => Ok(FigureFormat::Png),
+            "svg" => Ok(FigureFormat::Svg),
+            "pdf" => Ok(FigureFormat::Pdf),
+            _ => Err(format!("'{s}' is not a figure format: png, svg or pdf")),
+        }
+    }
+}
+
+/// The error of a [`Canvas`] (the wrapped backend's, as text).
+#[derive(Debug)]
+pub struct CanvasError(pub String);
+
+impl std::fmt::Display for CanvasError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for CanvasError {}
+
+/// The backend every figure draws on: one of plotters' bitmap and SVG backends or
+/// velmap's PDF backend, chosen at run time.
+pub enum Canvas<'a> {
+    Bitmap(BitMapBackend<'a>),
+    Svg(SVGBackend<'a>),
+    Pdf(super::pdf::PdfBackend<'a>),
+}
+
+fn conv<T, E: std::error::Error + Send + Sync>(
+    r: std::result::Result<T, DrawingErrorKind<E>>,
+) -> std::result::Result<T, DrawingErrorKind<CanvasError>> {
+    r.map_err(|e| match e {
+        DrawingErrorKind::DrawingError(e) => DrawingErrorKind::DrawingError(CanvasError(e.to_string())),
+        DrawingErrorKind::FontError(f) => DrawingErrorKind::FontError(f),
+    })
+}
+
+macro_rules! each {
+    ($self:ident, $b:ident => $e:expr) => {
+        match $self {
+            Canvas::Bitmap($b) => conv($e),
+            Canvas::Svg($b) => conv($e),
+            Canvas::Pdf($b) => conv($e),
+        }
+    };
+}
+
+impl DrawingBackend for Canvas<'_> {
+    type ErrorType = CanvasError;
+    fn get_size(&self) -> (u32, u32) {
+        match self {
+            Canvas::Bitmap(b) => b.get_size(),
+            Canvas::Svg(b) => b.get_size(),
+            Canvas::Pdf(b) => b.get_size(),
+        }
+    }
+    fn ensure_prepared(&mut self) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.ensure_prepared())
+    }
+    fn present(&mut self) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.present())
+    }
+    fn draw_pixel(
+        &mut self,
+        p: BackendCoord,
+        c: BackendColor,
+    ) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.draw_pixel(p, c))
+    }
+    fn draw_line<S: plotters_backend::BackendStyle>(
+        &mut self,
+        from: BackendCoord,
+        to: BackendCoord,
+        style: &S,
+    ) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.draw_line(from, to, style))
+    }
+    fn draw_rect<S: plotters_backend::BackendStyle>(
+        &mut self,
+        ul: BackendCoord,
+        br: BackendCoord,
+        style: &S,
+        fill: bool,
+    ) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.draw_rect(ul, br, style, fill))
+    }
+    fn draw_path<S: plotters_backend::BackendStyle, I: IntoIterator<Item = BackendCoord>>(
+        &mut self,
+        path: I,
+        style: &S,
+    ) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.draw_path(path, style))
+    }
+    fn draw_circle<S: plotters_backend::BackendStyle>(
+        &mut self,
+        c: BackendCoord,
+        r: u32,
+        style: &S,
+        fill: bool,
+    ) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.draw_circle(c, r, style, fill))
+    }
+    fn fill_polygon<S: plotters_backend::BackendStyle, I: IntoIterator<Item = BackendCoord>>(
+        &mut self,
+        vert: I,
+        style: &S,
+    ) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.fill_polygon(vert, style))
+    }
+    fn draw_text<T: plotters_backend::BackendTextStyle>(
+        &mut self,
+        text: &str,
+        style: &T,
+        pos: BackendCoord,
+    ) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.draw_text(text, style, pos))
+    }
+    fn estimate_text_size<T: plotters_backend::BackendTextStyle>(
+        &self,
+        text: &str,
+        style: &T,
+    ) -> std::result::Result<(u32, u32), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.estimate_text_size(text, style))
+    }
+    fn blit_bitmap(
+        &mut self,
+        pos: BackendCoord,
+        size: (u32, u32),
+        src: &[u8],
+    ) -> std::result::Result<(), DrawingErrorKind<CanvasError>> {
+        each!(self, b => b.blit_bitmap(pos, size, src))
+    }
+}
+
+/// A drawing area of a figure's [`Canvas`].
+pub type Area<'a> = DrawingArea<Canvas<'a>, Shift>;
 
 /// Register the bundled DejaVu Sans (regular, bold, oblique) as [`FONT`]; idempotent.
 pub fn ensure_font() -> Result<()> {
@@ -37,35 +219,47 @@ pub fn ensure_font() -> Result<()> {
     .map_err(Error::data)
 }
 
-/// Draw with `draw` on a white `w × h` canvas and write it as an 8-bit RGB PNG to `path`.
-pub fn save_png(
+/// Draw with `draw` on a white `w × h` canvas (pixels) and write it to `path` in the
+/// format of its extension ([`FigureFormat::of_path`]): PNG (8-bit RGB), SVG or PDF.
+pub fn save_figure(
     path: &Path,
     (w, h): (u32, u32),
     draw: impl FnOnce(&Area) -> std::result::Result<(), String>,
 ) -> Result<()> {
     ensure_font()?;
-    let mut buf = vec![255u8; w as usize * h as usize * 3];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        root.fill(&WHITE)
-            .map_err(|e| Error::output(path, e.to_string()))?;
+    let oe = |e: &dyn std::fmt::Display| Error::output(path, e.to_string());
+    let paint = |canvas: Canvas| -> Result<()> {
+        let root = canvas.into_drawing_area();
+        root.fill(&WHITE).map_err(|e| oe(&e))?;
         draw(&root).map_err(|e| Error::output(path, format!("drawing failed: {e}")))?;
-        root.present()
-            .map_err(|e| Error::output(path, e.to_string()))?;
+        root.present().map_err(|e| oe(&e))
+    };
+    match FigureFormat::of_path(path) {
+        FigureFormat::Png => {
+            let mut buf = vec![255u8; w as usize * h as usize * 3];
+            paint(Canvas::Bitmap(BitMapBackend::with_buffer(&mut buf, (w, h))))?;
+            let file = std::fs::File::create(path).map_err(|e| oe(&e))?;
+            let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut wr = enc.write_header().map_err(|e| oe(&e))?;
+            wr.write_image_data(&buf).map_err(|e| oe(&e))?;
+            wr.finish().map_err(|e| oe(&e))
+        }
+        FigureFormat::Svg => {
+            let mut s = String::new();
+            paint(Canvas::Svg(SVGBackend::with_string(&mut s, (w, h))))?;
+            std::fs::write(path, s).map_err(|e| oe(&e))
+        }
+        FigureFormat::Pdf => {
+            let mut b = Vec::new();
+            paint(Canvas::Pdf(super::pdf::PdfBackend::new(&mut b, (w, h))))?;
+            std::fs::write(path, b).map_err(|e| oe(&e))
+        }
     }
-    let file = std::fs::File::create(path).map_err(|e| Error::output(path, e.to_string()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut wr = enc
-        .write_header()
-        .map_err(|e| Error::output(path, e.to_string()))?;
-    wr.write_image_data(&buf)
-        .map_err(|e| Error::output(path, e.to_string()))?;
-    wr.finish().map_err(|e| Error::output(path, e.to_string()))
 }
 
-/// Turn any drawing error into the `String` [`save_png`]'s closure returns.
+/// Turn any drawing error into the `String` [`save_figure`]'s closure returns.
 pub fn de<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
@@ -248,12 +442,35 @@ pub enum MapKey<'a> {
     },
 }
 
-/// Pixel size of one spaxel and the figure size for an `nx × ny` map with a key.
-pub fn map_layout(nx: usize, ny: usize, key_width: u32) -> (u32, (u32, u32)) {
-    let cell = (600 / nx.max(ny).max(1) as u32).clamp(3, 40);
-    let (mw, mh) = (cell * nx as u32, cell * ny as u32);
-    // left axis area 70, right gap 10, key, top caption 50, bottom axis 55
-    (cell, (70 + mw + 10 + key_width, 50 + mh + 55))
+/// Margins of a map figure around the sky panel, pixels: title band, left (tick labels
+/// and axis description), right gap, bottom (tick labels and axis description).
+const MAP_TOP: u32 = 60;
+const MAP_LEFT: u32 = 80;
+const MAP_RIGHT: u32 = 15;
+const MAP_BOTTOM: u32 = 60;
+
+/// The sky panel of a map figure: its data ranges (x = −ΔRA so that east is left, y = ΔDec,
+/// arcsec) and its size in pixels (same scale on both axes, about 600 pixels on the longer).
+pub fn sky_panel(frame: &super::sky::MapFrame) -> ((f64, f64), (f64, f64), (u32, u32)) {
+    let (e0, e1, n0, n1) = frame.extent();
+    let pad = 0.02 * (e1 - e0).max(n1 - n0);
+    let (u0, u1) = (-e1 - pad, -e0 + pad);
+    let (v0, v1) = (n0 - pad, n1 + pad);
+    let scale = 600.0 / (u1 - u0).max(v1 - v0);
+    let scale = scale.min(40.0 / frame.spaxel_arcsec());
+    let w = ((u1 - u0) * scale).round().max(60.0) as u32;
+    let h = ((v1 - v0) * scale).round().max(60.0) as u32;
+    ((u0, u1), (v0, v1), (w, h))
+}
+
+/// The figure size for a map in `frame` with a key `key_width` pixels wide, and the pixel
+/// position of the sky panel's upper-left corner.
+pub fn map_layout(frame: &super::sky::MapFrame, key_width: u32) -> ((u32, u32), (u32, u32)) {
+    let (_, _, (w, h)) = sky_panel(frame);
+    (
+        (MAP_LEFT + w + MAP_RIGHT + key_width, MAP_TOP + h + MAP_BOTTOM),
+        (MAP_LEFT, MAP_TOP),
+    )
 }
 
 /// Width of the key area for a map.
@@ -267,13 +484,15 @@ pub fn key_width(key: &MapKey) -> u32 {
     }
 }
 
-/// Paint an `nx × ny` spaxel map (x right, y up, origin at the lower left, as DS9 and
-/// `imshow(origin='lower')` show it): `colour(i)` gives the colour of spaxel `i = y*nx+x`,
-/// or `None` to leave it blank. Draws the title, axes and the key.
+/// Paint a spaxel map on the sky: each spaxel `i = y*nx + x` of `frame`'s grid is the
+/// quadrilateral its WCS maps it to, coloured `colour(i)` (`None` = blank), with ΔRA (east
+/// to the left) and ΔDec axes in arcsec from the frame's origin, the reference spaxel
+/// marked with a cross, a compass (N and E arrows, and the directions of the cube's +x and
+/// +y pixel axes from the WCS matrix) in the upper right, the PSF's FWHM as a circle in the
+/// lower left, the title and the key (colour bar with its unit, or legend).
 pub fn draw_map(
     root: &Area,
-    nx: usize,
-    ny: usize,
+    frame: &super::sky::MapFrame,
     colour: &dyn Fn(usize) -> Option<RGBColor>,
     title: &str,
     key: &MapKey,
@@ -281,36 +500,135 @@ pub fn draw_map(
     let kw = key_width(key);
     let (w, _) = root.dim_in_pixel();
     let (map_area, key_area) = root.split_horizontally(w - kw);
-    let mut chart = ChartBuilder::on(&map_area)
-        .caption(title, text(20.0))
-        .margin_right(10)
-        .x_label_area_size(55)
-        .y_label_area_size(70)
-        .build_cartesian_2d(-0.5f64..nx as f64 - 0.5, -0.5f64..ny as f64 - 0.5)
+    let (title_area, map_area) = map_area.split_vertically(MAP_TOP - 10);
+    title_area
+        .draw(&Text::new(
+            title.to_string(),
+            ((w - kw) as i32 / 2, 16),
+            text(20.0).pos(Pos::new(HPos::Center, VPos::Top)),
+        ))
         .map_err(de)?;
+    let ((u0, u1), (v0, v1), _) = sky_panel(frame);
+    let mut chart = ChartBuilder::on(&map_area)
+        .margin_top(10)
+        .margin_right(MAP_RIGHT)
+        .x_label_area_size(MAP_BOTTOM)
+        .y_label_area_size(MAP_LEFT)
+        .build_cartesian_2d(u0..u1, v0..v1)
+        .map_err(de)?;
+    let (xl, yl) = frame.axis_labels();
+    let xfmt = tick_format(u0, u1);
+    let yfmt = tick_format(v0, v1);
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_desc("x (spaxel)")
-        .y_desc("y (spaxel)")
+        .x_desc(xl)
+        .y_desc(yl)
         .label_style(text(14.0))
         .axis_desc_style(text(15.0))
-        .x_label_formatter(&|v| format!("{v:.0}"))
-        .y_label_formatter(&|v| format!("{v:.0}"))
+        .x_label_formatter(&|v| xfmt(&-v))
+        .y_label_formatter(&|v| yfmt(v))
         .draw()
         .map_err(de)?;
+    let (nx, ny) = (frame.nx, frame.ny);
+    let sky = |(e, n): (f64, f64)| (-e, n);
     let cells = (0..nx * ny).filter_map(|i| {
-        let (x, y) = ((i % nx) as f64, (i / nx) as f64);
-        colour(i).map(|c| Rectangle::new([(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)], c.filled()))
+        colour(i).map(|c| {
+            let pts: Vec<(f64, f64)> = frame
+                .spaxel_corners(i % nx, i / nx)
+                .into_iter()
+                .map(sky)
+                .collect();
+            Polygon::new(pts, c.filled())
+        })
     });
     chart.draw_series(cells).map_err(de)?;
-    // Frame on top of the cells.
+    // Outline of the cube's grid on top of the cells.
+    let xm = nx.max(1) as f64 - 0.5;
+    let ym = ny.max(1) as f64 - 0.5;
+    let outline: Vec<(f64, f64)> = [(-0.5, -0.5), (xm, -0.5), (xm, ym), (-0.5, ym), (-0.5, -0.5)]
+        .into_iter()
+        .map(|(x, y)| sky(frame.offset(x, y)))
+        .collect();
     chart
-        .draw_series(std::iter::once(Rectangle::new(
-            [(-0.5, -0.5), (nx as f64 - 0.5, ny as f64 - 0.5)],
-            BLACK.stroke_width(1),
+        .draw_series(std::iter::once(PathElement::new(
+            outline,
+            BLACK.mix(0.6).stroke_width(1),
         )))
         .map_err(de)?;
+    let (pw, ph) = chart.plotting_area().dim_in_pixel();
+    let px_per_arcsec = pw as f64 / (u1 - u0);
+    // The reference spaxel: a black cross with a white halo.
+    if let Some((rx, ry)) = frame.reference {
+        let at = sky(frame.offset(rx as f64, ry as f64));
+        for (c, wdt, len) in [(WHITE, 5, 10), (BLACK, 2, 9)] {
+            let cross = EmptyElement::at(at)
+                + PathElement::new(vec![(-len, 0), (len, 0)], c.stroke_width(wdt))
+                + PathElement::new(vec![(0, -len), (0, len)], c.stroke_width(wdt));
+            chart.draw_series(std::iter::once(cross)).map_err(de)?;
+        }
+    }
+    // Compass in the upper right: N and E on the sky, and the cube's +x and +y axes.
+    let arm = 38.0f64;
+    let corner = (u1 - (arm + 28.0) / px_per_arcsec, v1 - (arm + 26.0) / px_per_arcsec);
+    let dir_px = |pa_deg: f64| {
+        // a sky direction at PA (east of north) on the panel: east left, north up
+        let t = pa_deg.to_radians();
+        (-t.sin(), -t.cos()) // backend y grows downwards
+    };
+    let (pax, pay) = frame.pixel_axes_pa();
+    for (pa, label, c, wdt) in [
+        (pax, "x", RGBColor(110, 110, 110), 1),
+        (pay, "y", RGBColor(110, 110, 110), 1),
+        (0.0, "N", BLACK, 2),
+        (90.0, "E", BLACK, 2),
+    ] {
+        let (dx, dy) = dir_px(pa);
+        let len = if wdt == 2 { arm } else { 0.7 * arm };
+        let tip = ((dx * len).round() as i32, (dy * len).round() as i32);
+        // arrow head: two short strokes back from the tip at ±25°
+        let head = |s: f64| {
+            let (c25, s25) = (25f64.to_radians().cos(), s * 25f64.to_radians().sin());
+            let (bx, by) = (-dx * c25 + dy * s25, -dy * c25 - dx * s25);
+            (tip.0 + (bx * 9.0).round() as i32, tip.1 + (by * 9.0).round() as i32)
+        };
+        let lab = (
+            (dx * (len + 11.0)).round() as i32,
+            (dy * (len + 11.0)).round() as i32,
+        );
+        let size = if wdt == 2 { 15.0 } else { 12.0 };
+        let e = EmptyElement::at(corner)
+            + PathElement::new(vec![(0, 0), tip], c.stroke_width(wdt))
+            + PathElement::new(vec![head(1.0), tip, head(-1.0)], c.stroke_width(wdt))
+            + Text::new(
+                label.to_string(),
+                lab,
+                text(size).color(&c).pos(Pos::new(HPos::Center, VPos::Center)),
+            );
+        chart.draw_series(std::iter::once(e)).map_err(de)?;
+    }
+    // The PSF in the lower left: a circle of diameter FWHM.
+    if let Some(psf) = &frame.psf {
+        let r_px = (0.5 * psf.fwhm_arcsec * px_per_arcsec).round().max(2.0);
+        let r = r_px / px_per_arcsec;
+        let pad = 10.0 / px_per_arcsec;
+        let at = (u0 + pad + r, v0 + pad + r);
+        let label = if psf.source == "assumed" {
+            format!("PSF {:.1}″ FWHM (assumed)", psf.fwhm_arcsec)
+        } else {
+            format!("PSF {:.2}″ FWHM ({})", psf.fwhm_arcsec, psf.source)
+        };
+        let e = EmptyElement::at(at)
+            + Circle::new((0, 0), r_px as i32, RGBColor(120, 120, 120).mix(0.35).filled())
+            + Circle::new((0, 0), r_px as i32, BLACK.stroke_width(1))
+            + Text::new(
+                label,
+                (r_px as i32 + 6, 0),
+                text(12.0).pos(Pos::new(HPos::Left, VPos::Center)),
+            );
+        chart.draw_series(std::iter::once(e)).map_err(de)?;
+    }
+    let _ = ph;
     match key {
         MapKey::Bar { lo, hi, unit, cmap } => draw_colour_bar(&key_area, *lo, *hi, unit, cmap),
         MapKey::Legend { labels, colours } => draw_square_legend(&key_area, labels, colours),
@@ -330,8 +648,8 @@ fn draw_colour_bar(
         (lo - 0.5, lo + 0.5)
     };
     let mut chart = ChartBuilder::on(area)
-        .margin_top(50)
-        .margin_bottom(55)
+        .margin_top(MAP_TOP)
+        .margin_bottom(MAP_BOTTOM)
         .margin_right(5)
         .y_label_area_size(70)
         .right_y_label_area_size(0)
@@ -375,7 +693,7 @@ fn draw_square_legend(
 ) -> std::result::Result<(), String> {
     let style = text(14.0).pos(Pos::new(HPos::Left, VPos::Center));
     for (i, (l, c)) in labels.iter().zip(colours).enumerate() {
-        let y = 70 + 26 * i as i32;
+        let y = MAP_TOP as i32 + 20 + 26 * i as i32;
         area.draw(&Rectangle::new([(8, y - 8), (24, y + 8)], c.filled()))
             .map_err(de)?;
         area.draw(&Rectangle::new(
@@ -443,7 +761,8 @@ mod tests {
         ensure_font().unwrap();
         let mut buf = vec![255u8; 200 * 60 * 3];
         {
-            let root = BitMapBackend::with_buffer(&mut buf, (200, 60)).into_drawing_area();
+            let root = Canvas::Bitmap(BitMapBackend::with_buffer(&mut buf, (200, 60)))
+                .into_drawing_area();
             root.draw(&Text::new("km/s 0123", (10, 20), text(24.0)))
                 .unwrap();
             root.present().unwrap();

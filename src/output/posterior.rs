@@ -13,7 +13,8 @@ use crate::output::summary::to_json;
 use crate::output::OutputSet;
 use crate::{Error, Result};
 
-/// The files a fit writes, relative to its output directory.
+/// The files a fit writes with PNG figures and no truth, relative to its output directory
+/// ([`fit_outputs`] in general).
 pub const FIT_OUTPUTS: &[&str] = &[
     "posterior.fits",
     "draws.fits",
@@ -25,6 +26,26 @@ pub const FIT_OUTPUTS: &[&str] = &[
     "edge_residuals.png",
     "rank_plot.png",
 ];
+
+/// The figures a mock's truth adds (see [`fig::FigureOptions::truth`]).
+pub const FIT_TRUTH_FIGURES: &[&str] = &["truth_velocity_map.png", "posterior_error_map.png"];
+
+/// The files [`write_fit_outputs`] writes with `figures`.
+pub fn fit_outputs(figures: &fig::FigureOptions) -> Vec<String> {
+    let truth: &[&str] = if figures.truth.is_some() {
+        FIT_TRUTH_FIGURES
+    } else {
+        &[]
+    };
+    FIT_OUTPUTS
+        .iter()
+        .chain(truth)
+        .map(|n| match n.strip_suffix(".png") {
+            Some(stem) => figures.format.file(stem),
+            None => n.to_string(),
+        })
+        .collect()
+}
 
 /// Where the fit's spaxels sit: the grid, the header facts, and the geometry of the
 /// rotation-curve slices.
@@ -39,8 +60,11 @@ pub struct FitGeometry<'a> {
     pub config_json: String,
     /// Keep every `thin`-th draw in `draws.fits` (1 = all).
     pub thin: usize,
-    /// c·z of the reference spaxel, km/s (`REFCZ`), when known.
+    /// c·z of the reference spaxel, km/s (`REFCZ`), when known (also gives the figures'
+    /// kpc scale).
     pub ref_cz_kms: Option<f64>,
+    /// Format of the figures, and a mock's truth to overlay.
+    pub figures: fig::FigureOptions<'a>,
 }
 
 fn units(name: &str) -> String {
@@ -211,24 +235,51 @@ fn write_fit_figures(
     let (nx, ny) = (geo.nx, geo.ny);
     let ns = &fit.nodes;
     let model = &fit.summary.model.name;
+    let r = &graph.nodes[graph.reference];
+    let frame = fig::MapFrame::of_cube(geo.meta, nx, ny, (r.x as usize, r.y as usize));
+    let figs = &geo.figures;
+    let name = |stem: &str| figs.format.file(stem);
+    let mean = graph.node_grid(&ns.mean, nx, ny);
     fig::velocity_map(
-        &out.reserve("posterior_mean.png")?,
-        nx,
-        ny,
-        &graph.node_grid(&ns.mean, nx, ny),
-        &format!("posterior mean velocity ({model})"),
-        "km/s",
+        &out.reserve(&name("posterior_mean"))?,
+        &frame,
+        &mean,
+        &frame.title(&format!("posterior mean velocity ({model})")),
+        "velocity relative to the reference (km/s)",
         None,
     )?;
     fig::sd_map(
-        &out.reserve("posterior_sd.png")?,
-        nx,
-        ny,
+        &out.reserve(&name("posterior_sd"))?,
+        &frame,
         &graph.node_grid(&ns.sd, nx, ny),
-        &format!("posterior sd ({model})"),
-        "km/s",
+        &frame.title(&format!("posterior sd of the velocity ({model})")),
+        "posterior sd (km/s)",
         None,
     )?;
+    let truth = figs.truth.filter(|t| t.len() == nx * ny);
+    if let Some(truth) = truth {
+        let lim = fig::nice_ceil(crate::output::plot::quantile(
+            &mean.iter().map(|v| v.abs()).collect::<Vec<_>>(),
+            0.98,
+        ));
+        fig::velocity_map(
+            &out.reserve(&name("truth_velocity_map"))?,
+            &frame,
+            truth,
+            &frame.title("true velocity (the mock's input)"),
+            "velocity relative to the reference (km/s)",
+            Some(lim),
+        )?;
+        let err: Vec<f64> = mean.iter().zip(truth).map(|(m, t)| m - t).collect();
+        fig::velocity_map(
+            &out.reserve(&name("posterior_error_map"))?,
+            &frame,
+            &err,
+            &frame.title(&format!("error: posterior mean − true velocity ({model})")),
+            "posterior mean − true (km/s)",
+            None,
+        )?;
+    }
 
     // Rotation-curve slices through the reference.
     let positions: Vec<(usize, usize)> = graph
@@ -243,40 +294,57 @@ fn write_fit_figures(
         nx,
         ny,
     );
+    let z = geo.ref_cz_kms.map(|cz| cz / crate::consts::C_KMS);
+    let (arcsec, x_label, kpc) = crate::output::local::radius_axes(&frame, z);
     let panels: Vec<fig::Panel> = slices
         .into_iter()
         .map(|(title, nodes)| {
             let keep: Vec<&(f64, usize)> = nodes.iter().filter(|(_, k)| ns.fitted[*k]).collect();
             let col = |v: &[f64]| keep.iter().map(|(_, k)| v[*k]).collect::<Vec<f64>>();
-            let x: Vec<f64> = keep.iter().map(|(r, _)| *r).collect();
-            let series = fig::Series::line(format!("posterior mean ({model})"), x, col(&ns.mean))
-                .with_bands(
-                    (col(&ns.q160), col(&ns.q840)),
-                    Some((col(&ns.q025), col(&ns.q975))),
-                )
-                .line_points()
-                .colour(0);
-            fig::Panel {
-                title,
-                series: vec![series],
+            let x: Vec<f64> = keep.iter().map(|(r, _)| r * arcsec).collect();
+            let mut series = vec![fig::Series::line(
+                format!("posterior mean ({model})"),
+                x.clone(),
+                col(&ns.mean),
+            )
+            .with_bands(
+                (col(&ns.q160), col(&ns.q840)),
+                Some((col(&ns.q025), col(&ns.q975))),
+            )
+            .line_points()
+            .colour(0)];
+            if let Some(truth) = truth {
+                let tv = keep
+                    .iter()
+                    .map(|(_, k)| {
+                        let n = &graph.nodes[*k];
+                        truth
+                            .get(n.y as usize * nx + n.x as usize)
+                            .copied()
+                            .unwrap_or(f64::NAN)
+                    })
+                    .collect();
+                series.push(fig::Series::line("truth", x, tv).dashed().colour(3));
             }
+            fig::Panel { title, series }
         })
         .collect();
     fig::curves_with_bands(
-        &out.reserve("posterior_rotation_curves.png")?,
+        &out.reserve(&name("posterior_rotation_curves"))?,
         &panels,
-        "rotation-curve slices, 68% and 95% credible bands",
-        "radius (spaxels)",
-        "velocity (km/s)",
+        &frame.title("rotation-curve slices, 68% and 95% credible bands"),
+        &x_label,
+        "velocity relative to the reference (km/s)",
+        kpc.as_ref().map(|(k, l)| (*k, l.as_str())),
     )?;
 
     let z: Vec<f64> = fit.summary.ppc.residuals.iter().map(|r| r.1).collect();
     fig::histogram(
-        &out.reserve("edge_residuals.png")?,
+        &out.reserve(&name("edge_residuals"))?,
         &z,
         50,
         None,
-        "standardised edge residuals",
+        &frame.title("standardised edge residuals"),
         "z = (dv − (v_b − v_a)) / σ_edge",
         true,
     )?;
@@ -309,7 +377,7 @@ fn write_fit_figures(
             )
         })
         .collect();
-    let rank_path = out.reserve("rank_plot.png")?;
+    let rank_path = out.reserve(&name("rank_plot"))?;
     if params.is_empty() || d.n_chains < 2 {
         // Laplace draws or a single chain: no between-chain ranks; say so in the figure.
         fig::histogram(

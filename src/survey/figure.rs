@@ -58,5 +58,6 @@ pub fn sample_figure(path: &Path, galaxies: &[Galaxy], states: &[State]) -> Resu
         ),
         "R / R_e",
         "projected rotation speed (km/s)",
+        None,
     )
 }

@@ -10,8 +10,9 @@ use super::shard::Shard;
 use crate::global::graph::EdgeSetConfig;
 use crate::global::model::ModelSpec;
 use crate::global::FitConfig;
-use crate::output::local::{write_local_outputs, LOCAL_FIGURES, LOCAL_OUTPUTS};
-use crate::output::posterior::{write_fit_outputs, FitGeometry, FIT_OUTPUTS};
+use crate::output::figures::FigureOptions;
+use crate::output::local::{local_figures, write_local_outputs, LOCAL_OUTPUTS};
+use crate::output::posterior::{fit_outputs, write_fit_outputs, FitGeometry};
 use crate::progress::NoProgress;
 use crate::technique::MapConfig;
 use crate::{Error, OutputSet, Result};
@@ -43,6 +44,8 @@ pub struct RunConfig {
     pub fit: Option<FitSettings>,
     /// Run failed galaxies again (default: a failure is final until asked).
     pub retry_failed: bool,
+    /// Format of every galaxy's figures.
+    pub figure_format: crate::output::plot::FigureFormat,
 }
 
 /// What happened to one galaxy in this run.
@@ -117,8 +120,10 @@ fn process(g: &Galaxy, cfg: &RunConfig, dir: &Path, rec: &mut GalaxyRecord) -> R
     let map_dir = dir.join(MAP_DIR);
     let mut out = OutputSet::new(&map_dir, false)?;
     out.check_free(LOCAL_OUTPUTS)?;
-    out.check_free(LOCAL_FIGURES)?;
-    write_local_outputs(&map, &cube.meta, &mut out)?;
+    let figures = FigureOptions::new(cfg.figure_format);
+    let names = local_figures(&figures);
+    out.check_free(&names.iter().map(String::as_str).collect::<Vec<_>>())?;
+    write_local_outputs(&map, &cube.meta, &figures, &mut out)?;
     let mut files = relative(out.commit()?, dir);
     rec.times.map_s = t1.elapsed().as_secs_f64();
 
@@ -190,10 +195,12 @@ fn process(g: &Galaxy, cfg: &RunConfig, dir: &Path, rec: &mut GalaxyRecord) -> R
             ref_cz_kms: map.redshift.map(|z| z * velmap::consts::C_KMS),
             config_json,
             thin: fs.thin,
+            figures,
         };
         rec.stage = "write".into();
         let mut out = OutputSet::new(dir.join(FIT_DIR), false)?;
-        out.check_free(FIT_OUTPUTS)?;
+        let names = fit_outputs(&figures);
+        out.check_free(&names.iter().map(String::as_str).collect::<Vec<_>>())?;
         write_fit_outputs(&graph, &fit, &geo, &mut out)?;
         files.extend(relative(out.commit()?, dir));
         rec.times.fit_s = t2.elapsed().as_secs_f64();

@@ -296,9 +296,14 @@ impl SurveyTable {
     }
 }
 
-/// Write the table (FITS and CSV) and the sample figure of `galaxies` into `out/table/`,
-/// replacing an earlier collection. Returns the files written and the states.
-pub fn collect(galaxies: &[Galaxy], out: &Path) -> Result<(Vec<PathBuf>, Vec<State>)> {
+/// Write the table (FITS and CSV) and the sample figure of `galaxies` into `out/table/`
+/// (the figure as `survey.<format>`), replacing an earlier collection. Returns the files
+/// written and the states.
+pub fn collect(
+    galaxies: &[Galaxy],
+    out: &Path,
+    format: crate::output::plot::FigureFormat,
+) -> Result<(Vec<PathBuf>, Vec<State>)> {
     let (table, states) = SurveyTable::build(galaxies, out);
     let mut set = OutputSet::new(out.join(TABLE_DIR), true)?;
     let primary = vec![
@@ -314,6 +319,7 @@ pub fn collect(galaxies: &[Galaxy], out: &Path) -> Result<(Vec<PathBuf>, Vec<Sta
     write_fits(&set.reserve(TABLE_FITS)?, &primary, &[Hdu::Table(hdu)])?;
     let p = set.reserve(TABLE_CSV)?;
     std::fs::write(&p, table.csv()).map_err(|e| crate::Error::output(&p, e.to_string()))?;
-    super::figure::sample_figure(&set.reserve(TABLE_PNG)?, galaxies, &states)?;
+    let fig_name = format.file(TABLE_PNG.trim_end_matches(".png"));
+    super::figure::sample_figure(&set.reserve(&fig_name)?, galaxies, &states)?;
     Ok((set.commit()?, states))
 }
