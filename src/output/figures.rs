@@ -1101,6 +1101,18 @@ mod tests {
         assert!(spaxel_px(&fr, 30, 12).0 > spaxel_px(&fr, 4, 12).0);
         assert_eq!(px(33, 0), (255, 255, 255), "masked corner not blank");
         velocity_map(&p, &fr, &v[1..], "x", "km/s", None).unwrap_err();
+        // a cube rotated by 30°: the spaxels and the pixel axes turn, N stays up
+        let mut rot = fr.clone();
+        let (c, s) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
+        rot.cd_arcsec = [[-0.5 * c, 0.5 * s], [0.5 * s, 0.5 * c]];
+        rot.from_wcs = true;
+        let pr = dir.path().join("rotated.png");
+        velocity_map(&pr, &rot, &v, "rotated by 30°", "km/s", None).unwrap();
+        let (_, _, rbuf) = read_png(&pr);
+        assert!(ink(&rbuf).0 > 0.2);
+        if let Some(d) = std::env::var_os("VELMAP_KEEP_PNG") {
+            std::fs::copy(&pr, Path::new(&d).join("rotated.png")).unwrap();
+        }
         if let Some(d) = std::env::var_os("VELMAP_KEEP_PNG") {
             std::fs::copy(&p, Path::new(&d).join("velocity_map.png")).unwrap();
         }

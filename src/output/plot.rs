@@ -445,7 +445,7 @@ pub enum MapKey<'a> {
 /// Margins of a map figure around the sky panel, pixels: title band, left (tick labels
 /// and axis description), right gap, bottom (tick labels and axis description).
 const MAP_TOP: u32 = 60;
-const MAP_LEFT: u32 = 80;
+const MAP_LEFT: u32 = 92;
 const MAP_RIGHT: u32 = 15;
 const MAP_BOTTOM: u32 = 60;
 
@@ -468,8 +468,8 @@ pub fn sky_panel(frame: &super::sky::MapFrame) -> ((f64, f64), (f64, f64), (u32,
 pub fn map_layout(frame: &super::sky::MapFrame, key_width: u32) -> ((u32, u32), (u32, u32)) {
     let (_, _, (w, h)) = sky_panel(frame);
     (
-        (MAP_LEFT + w + MAP_RIGHT + key_width, MAP_TOP + h + MAP_BOTTOM),
-        (MAP_LEFT, MAP_TOP),
+        (6 + MAP_LEFT + w + MAP_RIGHT + key_width, MAP_TOP + h + MAP_BOTTOM),
+        (6 + MAP_LEFT, MAP_TOP),
     )
 }
 
@@ -511,6 +511,7 @@ pub fn draw_map(
     let ((u0, u1), (v0, v1), _) = sky_panel(frame);
     let mut chart = ChartBuilder::on(&map_area)
         .margin_top(10)
+        .margin_left(6)
         .margin_right(MAP_RIGHT)
         .x_label_area_size(MAP_BOTTOM)
         .y_label_area_size(MAP_LEFT)
@@ -577,12 +578,15 @@ pub fn draw_map(
         (-t.sin(), -t.cos()) // backend y grows downwards
     };
     let (pax, pay) = frame.pixel_axes_pa();
-    for (pa, label, c, wdt) in [
-        (pax, "x", RGBColor(110, 110, 110), 1),
-        (pay, "y", RGBColor(110, 110, 110), 1),
-        (0.0, "N", BLACK, 2),
-        (90.0, "E", BLACK, 2),
-    ] {
+    // The pixel axes only when the grid is not north-up, east-left (they would hide N, E).
+    let off = |a: f64, b: f64| ((a - b + 540.0).rem_euclid(360.0) - 180.0).abs() > 0.5;
+    let grey = RGBColor(110, 110, 110);
+    let mut arrows = vec![(0.0, "N", BLACK, 2), (90.0, "E", BLACK, 2)];
+    if off(pax, 270.0) || off(pay, 0.0) {
+        arrows.insert(0, (pay, "+y", grey, 1));
+        arrows.insert(0, (pax, "+x", grey, 1));
+    }
+    for (pa, label, c, wdt) in arrows {
         let (dx, dy) = dir_px(pa);
         let len = if wdt == 2 { arm } else { 0.7 * arm };
         let tip = ((dx * len).round() as i32, (dy * len).round() as i32);
