@@ -175,7 +175,12 @@ fn a_closed_stdout_ends_quietly_and_a_full_one_is_one_error() {
         .output()
         .unwrap();
     refused(&o, &["standard output"]);
-    assert_eq!(listing(&out).len(), 9, "{:?}", listing(&out));
+    assert_eq!(
+        listing(&out).len(),
+        velmap::output::local::LOCAL_OUTPUTS.len() + velmap::output::local::LOCAL_FIGURES.len(),
+        "{:?}",
+        listing(&out)
+    );
     assert_eq!(listing(d.path()), ["m"]);
 }
 

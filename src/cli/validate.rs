@@ -31,6 +31,8 @@ pub struct ValidateArgs {
     /// Overwrite existing output files.
     #[arg(long)]
     pub force: bool,
+    #[command(flatten)]
+    pub figures: super::common::FigureArgs,
     /// S/N(0) levels, comma separated. Default: 1-D, the paper's 50,35,25,18,12.3,10,7,5.5,4.5,4;
     /// 2-D, the mock's own S/N(0) (50 for paper-2d).
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
@@ -167,24 +169,22 @@ fn run_2d(args: &ValidateArgs, mock: MockConfig) -> velmap::Result<()> {
         cfg.first_seed = s;
     }
     cfg.map = map_settings(args, cfg.map);
+    let fmt = args.figures.figure_format;
     let combos: Vec<String> = cfg
         .techniques
         .iter()
         .flat_map(|t| {
             cfg.smoothings
                 .iter()
-                .map(move |k| format!("bins_passed_{t}_{k}.png"))
+                .map(move |k| fmt.file(&format!("bins_passed_{t}_{k}")))
         })
         .collect();
-    let mut names: Vec<String> = [
-        "validation.json",
-        "pass_fraction_vs_snr.png",
-        "cumulative_pass_vs_snr.png",
-        "rms_vs_snr.png",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect();
+    let mut names: Vec<String> = vec![
+        "validation.json".to_string(),
+        fmt.file("pass_fraction_vs_snr"),
+        fmt.file("cumulative_pass_vs_snr"),
+        fmt.file("rms_vs_snr"),
+    ];
     names.extend(combos);
     let name_refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
     let mut out = velmap::OutputSet::new(&args.out, args.force)?;
@@ -201,11 +201,11 @@ fn run_2d(args: &ValidateArgs, mock: MockConfig) -> velmap::Result<()> {
         "threads": rayon::current_num_threads(),
     });
     write_json(&mut out, &json)?;
-    figures::pass_fraction_2d(&v, &out.reserve("pass_fraction_vs_snr.png")?)?;
-    figures::cumulative_pass_2d(&v, &out.reserve("cumulative_pass_vs_snr.png")?)?;
-    figures::rms_2d(&v, &out.reserve("rms_vs_snr.png")?)?;
+    figures::pass_fraction_2d(&v, &out.reserve(&fmt.file("pass_fraction_vs_snr"))?)?;
+    figures::cumulative_pass_2d(&v, &out.reserve(&fmt.file("cumulative_pass_vs_snr"))?)?;
+    figures::rms_2d(&v, &out.reserve(&fmt.file("rms_vs_snr"))?)?;
     for c in &v.combinations {
-        let name = format!("bins_passed_{}_{}.png", c.technique, c.smoothing);
+        let name = fmt.file(&format!("bins_passed_{}_{}", c.technique, c.smoothing));
         figures::bins_passed_2d(&v, c, &out.reserve(&name)?)?;
     }
     for f in out.commit()? {
@@ -289,6 +289,7 @@ fn run_realistic(args: &ValidateArgs) -> velmap::Result<()> {
         mocks,
         seeds: (first..first + n as u64).collect(),
         map: map_settings(args, MapConfig::default()),
+        figure_format: args.figures.figure_format,
         global: !args.local_only,
         model,
         method: &args.global_opts.global_method,
@@ -341,6 +342,7 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
             &args.global_opts,
             map,
             args.quick,
+            args.figures.figure_format,
         );
     }
     if matches!(mock.layout, Layout::Hexagon { .. }) {
@@ -374,7 +376,9 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
         cfg.min_seeds = args.seeds.unwrap_or(10);
         cfg.max_seeds = cfg.min_seeds;
     }
-    let names = ["validation.json", "bias_vs_snr.png", "rms_vs_snr.png"];
+    let fmt = args.figures.figure_format;
+    let (bias_name, rms_name) = (fmt.file("bias_vs_snr"), fmt.file("rms_vs_snr"));
+    let names = ["validation.json", bias_name.as_str(), rms_name.as_str()];
     let mut out = velmap::OutputSet::new(&args.out, args.force)?;
     out.check_free(&names)?;
     let t0 = std::time::Instant::now();
@@ -410,9 +414,9 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
         "threads": rayon::current_num_threads(),
     });
     write_json(&mut out, &json)?;
-    let p = out.reserve("bias_vs_snr.png")?;
+    let p = out.reserve(&bias_name)?;
     figures::bias_vs_snr(&v, &p)?;
-    let p = out.reserve("rms_vs_snr.png")?;
+    let p = out.reserve(&rms_name)?;
     figures::rms_vs_snr(&v, &p)?;
     for f in out.commit()? {
         println!("wrote {}", f.display());

@@ -187,6 +187,7 @@ pub fn run(
     opts: &GlobalOpts,
     map: MapConfig,
     quick: bool,
+    fmt: velmap::output::plot::FigureFormat,
 ) -> velmap::Result<()> {
     let cache = opts
         .global_cache
@@ -227,10 +228,11 @@ pub fn run(
     cfg.corrupt_fraction = opts.global_corrupt_frac;
     cfg.corrupt_kms = opts.global_corrupt_kms;
     cfg.map = map;
+    let (cov_name, ratio_name) = (fmt.file("coverage_vs_snr"), fmt.file("rms_ratio_vs_snr"));
     let names = [
         "validation-global.json",
-        "coverage_vs_snr.png",
-        "rms_ratio_vs_snr.png",
+        cov_name.as_str(),
+        ratio_name.as_str(),
     ];
     let mut set = velmap::OutputSet::new(out, force)?;
     set.check_free(&names)?;
@@ -247,8 +249,8 @@ pub fn run(
     let text = serde_json::to_string_pretty(&json)
         .map_err(|e| Error::output(&p, format!("cannot serialise: {e}")))?;
     std::fs::write(&p, text).map_err(|e| Error::output(&p, e.to_string()))?;
-    let pc = set.reserve("coverage_vs_snr.png")?;
-    let pr = set.reserve("rms_ratio_vs_snr.png")?;
+    let pc = set.reserve(&cov_name)?;
+    let pr = set.reserve(&ratio_name)?;
     global_figures(&v, &pc, &pr)?;
     set.commit()?;
     println!(

@@ -30,6 +30,8 @@ pub struct RealisticRun<'a> {
     pub mocks: Vec<MockConfig>,
     pub seeds: Vec<u64>,
     pub map: MapConfig,
+    /// Format of the figures.
+    pub figure_format: velmap::output::plot::FigureFormat,
     pub global: bool,
     pub model: &'a str,
     pub method: &'a str,
@@ -65,7 +67,11 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
         }
     };
     let mut names = vec!["validation-realistic.json".to_string()];
-    names.extend(r.mocks.iter().map(|m| format!("rms_{}.png", m.name)));
+    names.extend(
+        r.mocks
+            .iter()
+            .map(|m| r.figure_format.file(&format!("rms_{}", m.name))),
+    );
     let refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
     let mut out = velmap::OutputSet::new(r.out, r.force)?;
     out.check_free(&refs)?;
@@ -99,7 +105,8 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
             .peer
             .as_ref()
             .and_then(|t| t.configs.get(&c.name).map(|row| (t.name.as_str(), row)));
-        rms_realistic(c, peer, &out.reserve(&format!("rms_{}.png", c.name))?)?;
+        let name = r.figure_format.file(&format!("rms_{}", c.name));
+        rms_realistic(c, peer, &out.reserve(&name)?)?;
     }
     for f in out.commit()? {
         println!("wrote {}", f.display());

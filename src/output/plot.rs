@@ -557,7 +557,7 @@ pub fn draw_map(
             BLACK.mix(0.6).stroke_width(1),
         )))
         .map_err(de)?;
-    let (pw, ph) = chart.plotting_area().dim_in_pixel();
+    let (pw, _) = chart.plotting_area().dim_in_pixel();
     let px_per_arcsec = pw as f64 / (u1 - u0);
     // The reference spaxel: a black cross with a white halo.
     if let Some((rx, ry)) = frame.reference {
@@ -632,7 +632,6 @@ pub fn draw_map(
             );
         chart.draw_series(std::iter::once(e)).map_err(de)?;
     }
-    let _ = ph;
     match key {
         MapKey::Bar { lo, hi, unit, cmap } => draw_colour_bar(&key_area, *lo, *hi, unit, cmap),
         MapKey::Legend { labels, colours } => draw_square_legend(&key_area, labels, colours),
