@@ -16,11 +16,11 @@
 //! broken at non-finite points. Sizes are fixed per figure kind and stated on each
 //! function. The primitives (font, colour maps, PNG encoding) are in [`super::plot`].
 
+pub use super::plot::FigureFormat;
 use super::plot::{
     category_colour, data_range, de, diverging, draw_map, key_width, legend_corner, map_layout,
     quantile, save_figure, sequential, text, tick_format, Area, Canvas, MapKey, FONT,
 };
-pub use super::plot::FigureFormat;
 pub use super::sky::MapFrame;
 
 /// How a run's figures are written: the file format, and for a mock the truth to overlay.
@@ -204,7 +204,8 @@ pub fn nice_ceil(x: f64) -> f64 {
 /// A velocity map (diverging colour map symmetric about 0, blue approaching, red
 /// receding), with a colour bar in `unit` and `title`. `values` has `nx * ny` entries
 /// (NaN = blank). The colour range is ±`limit`, or by default ± the 98th percentile of
-/// |v| rounded up to a nice number. Size: about 720 × 700 pixels for a square map.
+/// |v| rounded up to a nice number. Drawn on the sky of `frame` (its `nx * ny` grid); size
+/// about 830 × 720 pixels for a square map ([`super::plot::map_layout`]).
 pub fn velocity_map(
     path: &Path,
     frame: &MapFrame,
@@ -1168,7 +1169,10 @@ mod tests {
                 }
             }
         }
-        assert_eq!(FigureFormat::of_path(Path::new("a/b.SVG")), FigureFormat::Svg);
+        assert_eq!(
+            FigureFormat::of_path(Path::new("a/b.SVG")),
+            FigureFormat::Svg
+        );
         assert_eq!("pdf".parse::<FigureFormat>().unwrap(), FigureFormat::Pdf);
         assert!("jpg".parse::<FigureFormat>().is_err());
     }

@@ -284,7 +284,9 @@ pub fn write_local_figures(
         &class,
         &labels,
         &colours,
-        &frame.title(&format!("c-scan: smallest c with ≥ 2 bins passing ({label})")),
+        &frame.title(&format!(
+            "c-scan: smallest c with ≥ 2 bins passing ({label})"
+        )),
     )?;
 
     let patch: Vec<i32> = on_grid(map, |s| s.patch as f64)

@@ -7,8 +7,8 @@ pub mod maps;
 pub mod pairs;
 pub mod pdf;
 pub mod plot;
-pub mod sky;
 pub mod posterior;
+pub mod sky;
 pub mod summary;
 
 pub use files::OutputSet;

@@ -99,7 +99,12 @@ impl<'a> PdfBackend<'a> {
             self.size.0 as f64 * PT_PER_PX,
             self.size.1 as f64 * PT_PER_PX,
         );
-        let content = format!("q\n{} 0 0 {} 0 0 cm\n{}Q\n", num(PT_PER_PX), num(PT_PER_PX), self.ops);
+        let content = format!(
+            "q\n{} 0 0 {} 0 0 cm\n{}Q\n",
+            num(PT_PER_PX),
+            num(PT_PER_PX),
+            self.ops
+        );
         let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
         z.write_all(content.as_bytes()).expect("writing to memory");
         let stream = z.finish().expect("writing to memory");
@@ -217,7 +222,12 @@ impl DrawingBackend for PdfBackend<'_> {
         if fill {
             // Pixel rectangles include both corners, as the bitmap backend fills them.
             let p = self.pt(x0, y1 + 1.0);
-            let _ = writeln!(self.ops, "{p} {} {} re f", num(x1 - x0 + 1.0), num(y1 - y0 + 1.0));
+            let _ = writeln!(
+                self.ops,
+                "{p} {} {} re f",
+                num(x1 - x0 + 1.0),
+                num(y1 - y0 + 1.0)
+            );
         } else {
             let _ = writeln!(self.ops, "{} w", num(style.stroke_width() as f64));
             let p = self.pt(x0, y1);
@@ -363,8 +373,7 @@ impl DrawingBackend for PdfBackend<'_> {
                         OutlineCurve::Quad(a, _, b) => (*a, *b),
                         OutlineCurve::Cubic(a, _, _, b) => (*a, *b),
                     };
-                    if last.is_none_or(|l| (l.x - start.x).abs() + (l.y - start.y).abs() > 1e-3)
-                    {
+                    if last.is_none_or(|l| (l.x - start.x).abs() + (l.y - start.y).abs() > 1e-3) {
                         if last.is_some() {
                             path.push_str("h\n");
                         }
@@ -427,8 +436,11 @@ mod tests {
             root.fill(&WHITE).unwrap();
             root.draw(&Circle::new((50, 50), 20, RED.mix(0.5).filled()))
                 .unwrap();
-            root.draw(&PathElement::new(vec![(0, 0), (200, 100)], BLUE.stroke_width(2)))
-                .unwrap();
+            root.draw(&PathElement::new(
+                vec![(0, 0), (200, 100)],
+                BLUE.stroke_width(2),
+            ))
+            .unwrap();
             root.draw(&Text::new(
                 "σ ≤ 5″ km/s",
                 (10, 10),
@@ -444,7 +456,11 @@ mod tests {
         assert!(find(b"/ca 0.5").is_some());
         // startxref points at the xref table
         let sx = find(b"startxref\n").unwrap() + 10;
-        let line: Vec<u8> = out[sx..].iter().take_while(|&&b| b != b'\n').copied().collect();
+        let line: Vec<u8> = out[sx..]
+            .iter()
+            .take_while(|&&b| b != b'\n')
+            .copied()
+            .collect();
         let at: usize = String::from_utf8(line).unwrap().parse().unwrap();
         assert!(out[at..].starts_with(b"xref"));
         // and each object offset at its "n 0 obj"

@@ -97,7 +97,9 @@ fn conv<T, E: std::error::Error + Send + Sync>(
     r: std::result::Result<T, DrawingErrorKind<E>>,
 ) -> std::result::Result<T, DrawingErrorKind<CanvasError>> {
     r.map_err(|e| match e {
-        DrawingErrorKind::DrawingError(e) => DrawingErrorKind::DrawingError(CanvasError(e.to_string())),
+        DrawingErrorKind::DrawingError(e) => {
+            DrawingErrorKind::DrawingError(CanvasError(e.to_string()))
+        }
         DrawingErrorKind::FontError(f) => DrawingErrorKind::FontError(f),
     })
 }
@@ -468,7 +470,10 @@ pub fn sky_panel(frame: &super::sky::MapFrame) -> ((f64, f64), (f64, f64), (u32,
 pub fn map_layout(frame: &super::sky::MapFrame, key_width: u32) -> ((u32, u32), (u32, u32)) {
     let (_, _, (w, h)) = sky_panel(frame);
     (
-        (6 + MAP_LEFT + w + MAP_RIGHT + key_width, MAP_TOP + h + MAP_BOTTOM),
+        (
+            6 + MAP_LEFT + w + MAP_RIGHT + key_width,
+            MAP_TOP + h + MAP_BOTTOM,
+        ),
         (6 + MAP_LEFT, MAP_TOP),
     )
 }
@@ -571,7 +576,10 @@ pub fn draw_map(
     }
     // Compass in the upper right: N and E on the sky, and the cube's +x and +y axes.
     let arm = 38.0f64;
-    let corner = (u1 - (arm + 28.0) / px_per_arcsec, v1 - (arm + 26.0) / px_per_arcsec);
+    let corner = (
+        u1 - (arm + 28.0) / px_per_arcsec,
+        v1 - (arm + 26.0) / px_per_arcsec,
+    );
     let dir_px = |pa_deg: f64| {
         // a sky direction at PA (east of north) on the panel: east left, north up
         let t = pa_deg.to_radians();
@@ -594,7 +602,10 @@ pub fn draw_map(
         let head = |s: f64| {
             let (c25, s25) = (25f64.to_radians().cos(), s * 25f64.to_radians().sin());
             let (bx, by) = (-dx * c25 + dy * s25, -dy * c25 - dx * s25);
-            (tip.0 + (bx * 9.0).round() as i32, tip.1 + (by * 9.0).round() as i32)
+            (
+                tip.0 + (bx * 9.0).round() as i32,
+                tip.1 + (by * 9.0).round() as i32,
+            )
         };
         let lab = (
             (dx * (len + 11.0)).round() as i32,
@@ -607,7 +618,9 @@ pub fn draw_map(
             + Text::new(
                 label.to_string(),
                 lab,
-                text(size).color(&c).pos(Pos::new(HPos::Center, VPos::Center)),
+                text(size)
+                    .color(&c)
+                    .pos(Pos::new(HPos::Center, VPos::Center)),
             );
         chart.draw_series(std::iter::once(e)).map_err(de)?;
     }
@@ -623,7 +636,11 @@ pub fn draw_map(
             format!("PSF {:.2}″ FWHM ({})", psf.fwhm_arcsec, psf.source)
         };
         let e = EmptyElement::at(at)
-            + Circle::new((0, 0), r_px as i32, RGBColor(120, 120, 120).mix(0.35).filled())
+            + Circle::new(
+                (0, 0),
+                r_px as i32,
+                RGBColor(120, 120, 120).mix(0.35).filled(),
+            )
             + Circle::new((0, 0), r_px as i32, BLACK.stroke_width(1))
             + Text::new(
                 label,
@@ -764,8 +781,8 @@ mod tests {
         ensure_font().unwrap();
         let mut buf = vec![255u8; 200 * 60 * 3];
         {
-            let root = Canvas::Bitmap(BitMapBackend::with_buffer(&mut buf, (200, 60)))
-                .into_drawing_area();
+            let root =
+                Canvas::Bitmap(BitMapBackend::with_buffer(&mut buf, (200, 60))).into_drawing_area();
             root.draw(&Text::new("km/s 0123", (10, 20), text(24.0)))
                 .unwrap();
             root.present().unwrap();

@@ -65,12 +65,20 @@ fn card_f64(v: &HeaderValue) -> Option<f64> {
 /// step, `[[dE/dx, dE/dy], [dN/dx, dN/dy]]`; `None` unless CTYPE1 is a right ascension
 /// (`RA--…`) and CTYPE2 a declination, or the matrix is singular.
 pub fn wcs_matrix_deg(cards: &[(String, HeaderValue)]) -> Option<[[f64; 2]; 2]> {
-    let get = |k: &str| cards.iter().find(|(key, _)| key == k).and_then(|(_, v)| card_f64(v));
+    let get = |k: &str| {
+        cards
+            .iter()
+            .find(|(key, _)| key == k)
+            .and_then(|(_, v)| card_f64(v))
+    };
     let s = |k: &str| {
-        cards.iter().find(|(key, _)| key == k).and_then(|(_, v)| match v {
-            HeaderValue::Str(s) => Some(s.trim().to_ascii_uppercase()),
-            _ => None,
-        })
+        cards
+            .iter()
+            .find(|(key, _)| key == k)
+            .and_then(|(_, v)| match v {
+                HeaderValue::Str(s) => Some(s.trim().to_ascii_uppercase()),
+                _ => None,
+            })
     };
     let (c1, c2) = (s("CTYPE1")?, s("CTYPE2")?);
     if !(c1.starts_with("RA") && c2.starts_with("DEC")) {
@@ -107,7 +115,9 @@ pub fn wcs_matrix_deg(cards: &[(String, HeaderValue)]) -> Option<[[f64; 2]; 2]> 
 /// The PSF FWHM from a primary header, arcsec: MaNGA's `RFWHM` (r band), else `GFWHM`,
 /// `IFWHM`, `ZFWHM`, else a generic `PSFFWHM`/`FWHM`/`SEEING`; with the keyword used.
 pub fn header_psf(primary: &[(String, HeaderValue, String)]) -> Option<Psf> {
-    for k in ["RFWHM", "GFWHM", "IFWHM", "ZFWHM", "PSFFWHM", "FWHM", "SEEING"] {
+    for k in [
+        "RFWHM", "GFWHM", "IFWHM", "ZFWHM", "PSFFWHM", "FWHM", "SEEING",
+    ] {
         if let Some(v) = primary
             .iter()
             .find(|(key, _, _)| key == k)
@@ -132,7 +142,9 @@ pub fn object_name(meta: &CubeMeta) -> String {
         return o.trim().to_string();
     }
     for k in ["PLATEIFU", "MANGAID", "OBJECT"] {
-        if let Some((_, HeaderValue::Str(s), _)) = meta.primary_header.iter().find(|(key, _, _)| key == k) {
+        if let Some((_, HeaderValue::Str(s), _)) =
+            meta.primary_header.iter().find(|(key, _, _)| key == k)
+        {
             if !s.trim().is_empty() {
                 return s.trim().to_string();
             }
@@ -220,7 +232,12 @@ impl MapFrame {
 
     /// `(east_min, east_max, north_min, north_max)` covered by the grid, arcsec.
     pub fn extent(&self) -> (f64, f64, f64, f64) {
-        let mut e = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        let mut e = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
         let (xm, ym) = (self.nx.max(1) - 1, self.ny.max(1) - 1);
         for (x, y) in [(0, 0), (xm, 0), (0, ym), (xm, ym)] {
             for (a, b) in self.spaxel_corners(x, y) {
@@ -261,7 +278,10 @@ impl MapFrame {
             format!(", no WCS: {DEFAULT_SPAXEL_ARCSEC}″ spaxels assumed")
         };
         (
-            format!("ΔRA (arcsec from the {}; east left{what})", self.origin_name),
+            format!(
+                "ΔRA (arcsec from the {}; east left{what})",
+                self.origin_name
+            ),
             format!("ΔDec (arcsec from the {})", self.origin_name),
         )
     }
@@ -372,7 +392,10 @@ mod tests {
         let (e, n) = fr.offset(1.0, 0.0);
         assert!((e + 0.5 * th.cos()).abs() < 1e-9 && (n - 0.5 * th.sin()).abs() < 1e-9);
         let (pax, pay) = fr.pixel_axes_pa();
-        assert!((pay - 30.0).abs() < 1e-9 && (pax - 300.0).abs() < 1e-9, "{pax} {pay}");
+        assert!(
+            (pay - 30.0).abs() < 1e-9 && (pax - 300.0).abs() < 1e-9,
+            "{pax} {pay}"
+        );
         // north in pixels: (sin θ, cos θ) rotated back, i.e. (sin θ, cos θ) = (0.5, 0.866)
         let (north, east) = fr.north_east_in_pixels();
         assert!((north.0 - th.sin()).abs() < 1e-9 && (north.1 - th.cos()).abs() < 1e-9);
