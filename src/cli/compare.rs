@@ -1,7 +1,7 @@
 //! `velmap compare MAPDIR DAP_MAPS.fits`: velmap's map against a MaNGA DAP MAPS file's
 //! stellar velocities (the library's `velmap::compare` does the work).
 use std::path::PathBuf;
-use velmap::compare::output::{write_compare_outputs, COMPARE_FIGURES, COMPARE_OUTPUTS};
+use velmap::compare::output::{compare_figure_files, write_compare_outputs, COMPARE_OUTPUTS};
 use velmap::compare::{compare_files, CompareConfig, SnrSource};
 use velmap::OutputSet;
 
@@ -31,6 +31,8 @@ pub struct CompareArgs {
     /// Whose S/N places a spaxel (or DAP bin) in the S/N bins: the DAP's SPX_SNR or velmap's.
     #[arg(long, value_enum, default_value = "dap")]
     pub snr: SnrSource,
+    #[command(flatten)]
+    pub figures: super::common::FigureArgs,
 }
 
 pub fn run(args: CompareArgs) -> velmap::Result<()> {
@@ -51,9 +53,10 @@ pub fn run(args: CompareArgs) -> velmap::Result<()> {
     });
     let mut out = OutputSet::new(&out_dir, args.force)?;
     out.check_free(COMPARE_OUTPUTS)?;
-    out.check_free(COMPARE_FIGURES)?;
+    let figure_files = compare_figure_files(args.figures.figure_format);
+    out.check_free(&super::common::strs(&figure_files))?;
     let c = compare_files(&args.map_dir, &args.dap_maps, &cfg)?;
-    write_compare_outputs(&c, &mut out)?;
+    write_compare_outputs(&c, args.figures.figure_format, &mut out)?;
     let files = out.commit()?;
     let opt = |v: Option<f64>| {
         v.map(|v| format!("{v:+.1} km/s"))

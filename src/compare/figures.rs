@@ -6,8 +6,9 @@ use super::{Comparison, SNR_EDGES};
 use crate::error::Result;
 use crate::output::plot::{
     category_colour, data_range, de, diverging, draw_map, key_width, legend_corner, map_layout,
-    quantile, save_png, text, tick_format, MapKey,
+    quantile, save_figure, text, tick_format, MapKey,
 };
+use crate::output::sky::MapFrame;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -33,7 +34,13 @@ pub fn difference_map(path: &Path, c: &Comparison) -> Result<()> {
         unit: "velmap − DAP (km/s)",
         cmap: &cmap,
     };
-    let (_, size) = map_layout(nx, ny, key_width(&key));
+    // No cube header here: 0.5-arcsec spaxels assumed (said on the axes), offsets from
+    // velmap's reference spaxel.
+    let mut frame = MapFrame::assumed(nx, ny);
+    frame.origin = (c.reference_x as f64, c.reference_y as f64);
+    frame.origin_name = "reference spaxel".into();
+    frame.reference = Some((c.reference_x, c.reference_y));
+    let (size, _) = map_layout(&frame, key_width(&key));
     let colour = |i: usize| {
         let d = grid[i];
         d.is_finite().then(|| diverging((d / lim).clamp(-1.0, 1.0)))
@@ -42,8 +49,8 @@ pub fn difference_map(path: &Path, c: &Comparison) -> Result<()> {
         "velmap − DAP, offset {:+.1} km/s removed",
         c.offset_robust_kms
     );
-    save_png(path, size, |root| {
-        draw_map(root, nx, ny, &colour, &title, &key)
+    save_figure(path, size, |root| {
+        draw_map(root, &frame, &colour, &title, &key)
     })
 }
 
@@ -54,7 +61,7 @@ pub fn scatter(path: &Path, c: &Comparison) -> Result<()> {
     let ys: Vec<f64> = c.units.iter().map(|u| u.dap_kms + u.diff_kms).collect();
     let (lo, hi) = data_range([&xs[..], &ys[..]]);
     let size = (760u32, 640u32);
-    save_png(path, size, |root| {
+    save_figure(path, size, |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(
                 format!(
@@ -165,7 +172,7 @@ pub fn rms_vs_snr(path: &Path, c: &Comparison) -> Result<()> {
     let (_, hi) = data_range([&all[..]]);
     // Headroom above the data for the legend.
     let hi = if hi > 0.0 { 1.45 * hi } else { 1.0 };
-    save_png(path, (760, 520), |root| {
+    save_figure(path, (760, 520), |root| {
         let mut chart = ChartBuilder::on(root)
             .caption("velmap − DAP per S/N bin", text(20.0))
             .margin(15)

@@ -9,6 +9,7 @@
 //! `dap_vel_kms, dap_err_kms, dap_snr`, `diff_kms` ((û ⊕ V) − the DAP value of its bin, the
 //! robust offset removed) and `chi`. Empty fields: no value.
 
+use crate::output::plot::FigureFormat;
 use super::Comparison;
 use crate::error::Result;
 use crate::OutputSet;
@@ -16,12 +17,13 @@ use std::fmt::Write;
 
 /// The data files of a comparison.
 pub const COMPARE_OUTPUTS: &[&str] = &["compare.json", "compare.csv"];
-/// Its figures.
-pub const COMPARE_FIGURES: &[&str] = &[
-    "compare_diff_map.png",
-    "compare_scatter.png",
-    "compare_rms_snr.png",
-];
+/// Its figures (stems; the file is STEM.png, .svg or .pdf by `--figure-format`).
+pub const COMPARE_FIGURES: &[&str] = &["compare_diff_map", "compare_scatter", "compare_rms_snr"];
+
+/// The figure file names in `format`.
+pub fn compare_figure_files(format: FigureFormat) -> Vec<String> {
+    COMPARE_FIGURES.iter().map(|s| format.file(s)).collect()
+}
 
 fn num(v: f64) -> String {
     if v.is_finite() {
@@ -68,14 +70,18 @@ fn write(path: &std::path::Path, text: &str) -> Result<()> {
 }
 
 /// Write compare.json, compare.csv and the figures into `out` (commit is the caller's).
-pub fn write_compare_outputs(c: &Comparison, out: &mut OutputSet) -> Result<()> {
+pub fn write_compare_outputs(
+    c: &Comparison,
+    format: FigureFormat,
+    out: &mut OutputSet,
+) -> Result<()> {
     write(
         &out.reserve("compare.json")?,
         &(crate::output::summary::to_json(c)? + "\n"),
     )?;
     write(&out.reserve("compare.csv")?, &compare_csv(c))?;
-    super::figures::difference_map(&out.reserve("compare_diff_map.png")?, c)?;
-    super::figures::scatter(&out.reserve("compare_scatter.png")?, c)?;
-    super::figures::rms_vs_snr(&out.reserve("compare_rms_snr.png")?, c)?;
+    super::figures::difference_map(&out.reserve(&format.file(COMPARE_FIGURES[0]))?, c)?;
+    super::figures::scatter(&out.reserve(&format.file(COMPARE_FIGURES[1]))?, c)?;
+    super::figures::rms_vs_snr(&out.reserve(&format.file(COMPARE_FIGURES[2]))?, c)?;
     Ok(())
 }

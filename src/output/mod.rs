@@ -5,8 +5,10 @@ pub mod images;
 pub mod local;
 pub mod maps;
 pub mod pairs;
+pub mod pdf;
 pub mod plot;
 pub mod posterior;
+pub mod sky;
 pub mod summary;
 
 pub use files::OutputSet;
