@@ -45,6 +45,12 @@ const NOT_RUN: &[(&str, &str)] = &[
         "the whole test suite, this test included: running it here would recurse",
     ),
     (
+        "velmap validate --mock realistic --out valr",
+        "even with --quick (one seed) it maps and fits five realistic mocks: 155 s of CPU, \
+         18 min on the loaded 2-core machine where it was measured, beyond this test's budget \
+         of about 4 minutes; the quick validations of paper-1d, paper-2d and --global do run",
+    ),
+    (
         "velmap COMMAND --help",
         "COMMAND is a placeholder; tests/cli_doc.rs runs `--help` of every subcommand",
     ),
@@ -160,7 +166,7 @@ fn inline_commands(prose: &[(usize, &str)], cmds: &mut Vec<Cmd>) {
 /// inside quotes).
 fn split_comment(text: &str) -> (&str, &str) {
     match text.find(" #") {
-        Some(i) => (text[..i].trim_end(), &text[i..]),
+        Some(i) => (text[..i].trim_end(), &text[text[..i].trim_end().len()..]),
         None => (text, ""),
     }
 }
@@ -171,16 +177,13 @@ fn to_run(text: &str) -> Option<String> {
     if NOT_RUN.iter().any(|(n, _)| *n == cmd) {
         return None;
     }
-    let cmd = match cmd.strip_prefix("cargo run --release -- ") {
-        Some(args) => format!("velmap {args}"),
-        None => cmd.to_string(),
-    };
-    let cmd = if is_validate(&cmd) && !cmd.split_whitespace().any(|w| w == "--quick") {
-        format!("{cmd} --quick")
-    } else {
-        cmd
-    };
-    Some(format!("{cmd}{comment}"))
+    if let Some(args) = cmd.strip_prefix("cargo run --release -- ") {
+        return Some(format!("velmap {args}{comment}"));
+    }
+    if is_validate(cmd) && !cmd.split_whitespace().any(|w| w == "--quick") {
+        return Some(format!("{cmd} --quick{comment}"));
+    }
+    Some(text.to_string()) // as written
 }
 
 fn is_validate(cmd: &str) -> bool {
