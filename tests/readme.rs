@@ -46,9 +46,10 @@ const NOT_RUN: &[(&str, &str)] = &[
     ),
     (
         "velmap validate --mock realistic --out valr",
-        "even with --quick (one seed) it maps and fits five realistic mocks: 155 s of CPU, \
-         18 min on the loaded 2-core machine where it was measured, beyond this test's budget \
-         of about 4 minutes; the quick validations of paper-1d, paper-2d and --global do run",
+        "even with --quick (one seed) it maps and fits five realistic mocks: 155 s of CPU \
+         (18 min wall on a loaded 2-core machine), while this whole test, without it, already \
+         takes about 5 min on 2 cores; the quick validations of paper-1d, paper-2d and --global \
+         do run",
     ),
     (
         "velmap COMMAND --help",
@@ -60,8 +61,8 @@ const NOT_RUN: &[(&str, &str)] = &[
     ),
 ];
 
-/// Longest a single README command may take (the slowest, `velmap fit` or a quick validation,
-/// takes about a minute on two cores).
+/// Longest a single README command may take (the slowest, the quick `--global` validation,
+/// takes about 100 s on two cores; the whole test about 5 min).
 const TIMEOUT: Duration = Duration::from_secs(900);
 
 #[derive(Debug, Clone, Copy, PartialEq)]
