@@ -156,6 +156,19 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
             }
         }
     }
+    for c in &v.configs {
+        for m in c.methods.iter().filter(|m| !m.coverage.is_empty()) {
+            println!("\n{} {}: 68% / 95% coverage", c.name, m.method);
+            for b in &m.coverage {
+                let band = if b.hi.is_finite() {
+                    format!("{} [{}, {})", b.by, b.lo, b.hi)
+                } else {
+                    format!("{} >= {}", b.by, b.lo)
+                };
+                println!("  {band:<20} {:>6} spaxels  {:.3} / {:.3}", b.n, b.cover68, b.cover95);
+            }
+        }
+    }
     println!();
     if !r.check {
         println!(

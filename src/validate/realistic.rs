@@ -20,6 +20,10 @@
 //!
 //! Requirements (issue "Realistic galaxies (1 of 2)"), each printed PASS/FAIL:
 //! - global fit: |A| ≤ 3% over S/N ≥ 4 and fit fraction ≥ 90% of the selected spaxels;
+//! - global fit (issue "Realistic galaxies (2 of 2)"): 68% and 95% coverage within 0.68 ± 0.05
+//!   and 0.95 ± 0.03 in every S/N bin of [`COVERAGE_SNR_BINS`] holding ≥
+//!   [`COVERAGE_MIN_SPAXELS`] spaxels (the coverage per radius band, [`COVERAGE_RADIUS_BANDS`],
+//!   is reported, not checked);
 //! - anchors map: |A| ≤ 5% over S/N ≥ 4 and no patch more than 3 SE from zero;
 //! - with a peer table: global rms ≤ 1.5 × the peer's in every S/N bin ≥ 3 holding ≥ 30
 //!   spaxels, anchors rms ≤ 3 × the peer's in every such bin at S/N ≥ 4.
@@ -97,6 +101,8 @@ struct Rec {
     truth_mean: f64,
     crlb: f64,
     patch: usize,
+    /// Distance from the reference spaxel, spaxels.
+    radius: f64,
     cover: Option<(bool, bool)>,
 }
 
@@ -124,6 +130,61 @@ pub struct BinStats {
     pub cover95: Option<f64>,
 }
 
+/// Interval coverage of the global fit in one band (S/N or radius), pooled over seeds.
+#[derive(Debug, Clone, Serialize)]
+pub struct CoverageBand {
+    /// The band: `snr` or `radius` (spaxels from the reference).
+    pub by: String,
+    pub lo: f64,
+    pub hi: f64,
+    /// Fit spaxels in the band with an interval.
+    pub n: usize,
+    pub cover68: f64,
+    pub cover95: f64,
+}
+
+/// The S/N bins of the coverage requirements (issue 11: [2,4), [4,7), [7,15), ≥ 15).
+pub const COVERAGE_SNR_BINS: [(f64, f64); 4] =
+    [(2.0, 4.0), (4.0, 7.0), (7.0, 15.0), (15.0, f64::INFINITY)];
+/// The radius bands of the coverage report, spaxels from the reference.
+pub const COVERAGE_RADIUS_BANDS: [(f64, f64); 5] = [
+    (0.0, 5.0),
+    (5.0, 10.0),
+    (10.0, 15.0),
+    (15.0, 25.0),
+    (25.0, f64::INFINITY),
+];
+/// Bands with fewer spaxels than this are reported but not checked.
+pub const COVERAGE_MIN_SPAXELS: usize = 100;
+
+fn coverage_band(recs: &[&Rec], by: &str, lo: f64, hi: f64) -> CoverageBand {
+    let c: Vec<(bool, bool)> = recs
+        .iter()
+        .filter(|r| r.snr >= 2.0 && r.fit)
+        .filter(|r| {
+            let x = if by == "snr" { r.snr } else { r.radius };
+            x >= lo && x < hi
+        })
+        .filter_map(|r| r.cover)
+        .collect();
+    let n = c.len();
+    let frac = |k: usize| {
+        if n == 0 {
+            f64::NAN
+        } else {
+            c.iter().filter(|v| if k == 0 { v.0 } else { v.1 }).count() as f64 / n as f64
+        }
+    };
+    CoverageBand {
+        by: by.into(),
+        lo,
+        hi,
+        n,
+        cover68: frac(0),
+        cover95: frac(1),
+    }
+}
+
 /// One anchor patch's offset (pooled over seeds: one entry per run and patch).
 #[derive(Debug, Clone, Serialize)]
 pub struct PatchOffset {
@@ -145,6 +206,8 @@ pub struct MethodStats {
     pub bins: Vec<BinStats>,
     /// Anchors only: every patch of every run.
     pub patches: Vec<PatchOffset>,
+    /// Global only: coverage per [`COVERAGE_SNR_BINS`] and per [`COVERAGE_RADIUS_BANDS`].
+    pub coverage: Vec<CoverageBand>,
     pub seconds: f64,
 }
 
@@ -236,6 +299,10 @@ fn bin_stats(recs: &[&Rec], lo: f64, hi: f64) -> BinStats {
 fn local_recs(map: &LocalMap, truth: &[f64], truth_mean: &[f64]) -> Vec<Rec> {
     let vref = truth[map.spaxels[map.reference].index];
     let mref = truth_mean[map.spaxels[map.reference].index];
+    let (rx, ry) = (
+        map.spaxels[map.reference].x as f64,
+        map.spaxels[map.reference].y as f64,
+    );
     map.spaxels
         .iter()
         .enumerate()
@@ -250,6 +317,7 @@ fn local_recs(map: &LocalMap, truth: &[f64], truth_mean: &[f64]) -> Vec<Rec> {
                 truth_mean: truth_mean[s.index] - mref,
                 crlb: s.crlb_kms,
                 patch: s.patch,
+                radius: (s.x as f64 - rx).hypot(s.y as f64 - ry),
                 cover: None,
             }
         })
@@ -309,6 +377,19 @@ fn method_stats(
             .map(|&(lo, hi)| bin_stats(&r, lo, hi))
             .collect(),
         patches,
+        coverage: if recs.iter().any(|x| x.cover.is_some()) {
+            COVERAGE_SNR_BINS
+                .iter()
+                .map(|&(lo, hi)| coverage_band(&r, "snr", lo, hi))
+                .chain(
+                    COVERAGE_RADIUS_BANDS
+                        .iter()
+                        .map(|&(lo, hi)| coverage_band(&r, "radius", lo, hi)),
+                )
+                .collect()
+        } else {
+            Vec::new()
+        },
         seconds,
     }
 }
@@ -400,6 +481,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                                 .copied()
                                 .unwrap_or(f64::NAN),
                             patch: n.patch.unwrap_or(0),
+                            radius: (n.x - g.nodes[g.reference].x).hypot(n.y - g.nodes[g.reference].y),
                             cover: fit_k.then(|| {
                                 (
                                     ns.q160[k] <= t && t <= ns.q840[k],
@@ -467,6 +549,18 @@ pub fn requirements(configs: &[ConfigResult], peer: Option<&PeerTable>) -> Vec<R
                     100.0 * g.s4.scale_bias_mean
                 ),
             );
+            for b in g.coverage.iter().filter(|b| b.by == "snr" && b.n >= COVERAGE_MIN_SPAXELS) {
+                let bin = if b.hi.is_finite() {
+                    format!("[{}, {})", b.lo, b.hi)
+                } else {
+                    format!(">= {}", b.lo)
+                };
+                push(
+                    format!("global: coverage 0.68 ± 0.05 / 0.95 ± 0.03 at S/N {bin}"),
+                    (b.cover68 - 0.68).abs() <= 0.05 && (b.cover95 - 0.95).abs() <= 0.03,
+                    format!("{:.3} / {:.3} over {} spaxels", b.cover68, b.cover95, b.n),
+                );
+            }
             push(
                 "global: fit fraction >= 90% of selected spaxels".into(),
                 g.all.fit_fraction >= 0.9,
@@ -547,4 +641,61 @@ pub fn requirements(configs: &[ConfigResult], peer: Option<&PeerTable>) -> Vec<R
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `n` global records at S/N `snr`, radius `radius`, of which the first `in68` fall in
+    /// their 68% interval and the first `in95` in their 95% interval.
+    fn recs(n: usize, snr: f64, radius: f64, in68: usize, in95: usize) -> Vec<Rec> {
+        (0..n)
+            .map(|i| Rec {
+                snr,
+                fit: true,
+                err: 1.0,
+                truth: 50.0,
+                truth_mean: 50.0,
+                crlb: 1.0,
+                patch: 0,
+                radius,
+                cover: Some((i < in68, i < in95)),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn coverage_bands_count_and_the_requirement_uses_only_full_bins() {
+        // [2,4): 200 spaxels at 0.68 / 0.95 (pass); [4,7): 120 at 0.50 / 0.95 (fail);
+        // [7,15): 50 at 0.10 / 0.10 (too few: reported, not checked).
+        let mut r = recs(200, 3.0, 2.0, 136, 190);
+        r.extend(recs(120, 5.0, 12.0, 60, 114));
+        r.extend(recs(50, 9.0, 30.0, 5, 5));
+        let m = method_stats("global", &r, Vec::new(), 0.0);
+        let snr: Vec<&CoverageBand> = m.coverage.iter().filter(|b| b.by == "snr").collect();
+        assert_eq!(snr.iter().map(|b| b.n).collect::<Vec<_>>(), vec![200, 120, 50, 0]);
+        assert!((snr[0].cover68 - 0.68).abs() < 1e-12 && (snr[0].cover95 - 0.95).abs() < 1e-12);
+        let rad: Vec<usize> = m.coverage.iter().filter(|b| b.by == "radius").map(|b| b.n).collect();
+        assert_eq!(rad, vec![200, 0, 120, 0, 50]);
+        let cfg = ConfigResult {
+            name: "x".into(),
+            methods: vec![m],
+        };
+        let req = requirements(&[cfg], None);
+        let cov: Vec<&Requirement> =
+            req.iter().filter(|q| q.requirement.contains("coverage")).collect();
+        assert_eq!(cov.len(), 2, "{cov:?}");
+        assert!(cov[0].pass && cov[0].requirement.contains("[2, 4)"));
+        assert!(!cov[1].pass && cov[1].requirement.contains("[4, 7)"));
+    }
+
+    #[test]
+    fn local_methods_have_no_coverage() {
+        let mut r = recs(10, 3.0, 1.0, 0, 0);
+        for x in &mut r {
+            x.cover = None;
+        }
+        assert!(method_stats("anchors", &r, Vec::new(), 0.0).coverage.is_empty());
+    }
 }
