@@ -69,9 +69,10 @@ fn realistic_model_covers_the_truth_on_a_cached_realistic_graph() {
     cfg.nuts.tune = 300;
     cfg.nuts.draws = 500;
     // VELMAP_CALIB_MODEL: another model file to try on the same edges (exploration).
-    let spec =
-        ModelSpec::load(&std::env::var("VELMAP_CALIB_MODEL").unwrap_or_else(|_| "realistic".into()))
-            .unwrap();
+    let spec = ModelSpec::load(
+        &std::env::var("VELMAP_CALIB_MODEL").unwrap_or_else(|_| "realistic".into()),
+    )
+    .unwrap();
     let r = fit(&g, &spec, None, &cfg, None).expect("fit");
     let (c68, c95, n) = coverage(&g, &r, &truth);
     println!("NUTS: {n} spaxels, coverage {c68:.3} / {c95:.3}");

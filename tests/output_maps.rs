@@ -483,7 +483,12 @@ fn survey_table_layout_and_values() {
         reference: None,
         re_spaxels: None,
     };
-    let (files, _) = collect(&[galaxy("g0"), galaxy("a-longer-id")], dir.path(), velmap::output::plot::FigureFormat::Png).unwrap();
+    let (files, _) = collect(
+        &[galaxy("g0"), galaxy("a-longer-id")],
+        dir.path(),
+        velmap::output::plot::FigureFormat::Png,
+    )
+    .unwrap();
     assert!(
         files.iter().any(|p| p.ends_with("table/survey.fits")),
         "{files:?}"

@@ -124,16 +124,29 @@ fn extract(readme: &str) -> Vec<Cmd> {
             }
             Some("sh" | "bash" | "shell") => {
                 if !t.is_empty() && !t.starts_with('#') {
-                    cmds.push(Cmd { line, kind: Kind::Sh, text: t.to_string(), shown: vec![] });
+                    cmds.push(Cmd {
+                        line,
+                        kind: Kind::Sh,
+                        text: t.to_string(),
+                        shown: vec![],
+                    });
                 }
             }
             Some("" | "text" | "console") => {
                 if let Some(c) = t.strip_prefix("$ ") {
-                    cmds.push(Cmd { line, kind: Kind::Session, text: c.trim().to_string(), shown: vec![] });
+                    cmds.push(Cmd {
+                        line,
+                        kind: Kind::Session,
+                        text: c.trim().to_string(),
+                        shown: vec![],
+                    });
                     session = true;
                 } else if session {
                     // What the `$` line above, in this block, prints.
-                    cmds.last_mut().unwrap().shown.push(raw.trim_end().to_string());
+                    cmds.last_mut()
+                        .unwrap()
+                        .shown
+                        .push(raw.trim_end().to_string());
                 }
             }
             Some(_) => {} // python etc.: tests of their own (python/tests/test_readme.py)
@@ -164,7 +177,12 @@ fn inline_commands(prose: &[(usize, &str)], cmds: &mut Vec<Cmd>) {
             // The line of the span: count the newlines before it.
             let before: usize = text.split('`').take(k).map(|s| s.len() + 1).sum();
             let line = prose[0].0 + text[..before.min(text.len())].matches('\n').count();
-            cmds.push(Cmd { line, kind: Kind::Inline, text: span, shown: vec![] });
+            cmds.push(Cmd {
+                line,
+                kind: Kind::Inline,
+                text: span,
+                shown: vec![],
+            });
         }
     }
 }
@@ -213,7 +231,10 @@ fn outs(cmds: &[Cmd]) -> Vec<String> {
 
 /// A temporary directory that looks like a clone of the repository (see the module docs).
 fn clone_view(repo: &Path, skip: &[String]) -> tempfile::TempDir {
-    let dir = tempfile::Builder::new().prefix("velmap-readme.").tempdir().unwrap();
+    let dir = tempfile::Builder::new()
+        .prefix("velmap-readme.")
+        .tempdir()
+        .unwrap();
     for e in fs::read_dir(repo).unwrap() {
         let name = e.unwrap().file_name().into_string().unwrap();
         if name == "target" || name.starts_with('.') || skip.contains(&name) {
@@ -233,7 +254,11 @@ struct Run {
 
 /// `bash -c text` in `cwd` with `bin` first on the PATH; output to files (no pipe to fill).
 fn run(text: &str, cwd: &Path, bin: &Path, logs: &Path, n: usize) -> Run {
-    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let path = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
     let (so, se) = (logs.join(format!("{n}.out")), logs.join(format!("{n}.err")));
     let t0 = Instant::now();
     let mut child = Command::new("bash")
@@ -300,8 +325,14 @@ fn shown_output_matching() {
     assert!(check_shown(&v(&["b", "c"]), real).is_ok());
     assert!(check_shown(&v(&["b", "c", "..."]), real).is_ok());
     assert!(check_shown(&v(&["a", "...", "d", "e"]), real).is_ok());
-    assert!(check_shown(&v(&["b", "d"]), real).is_err(), "not consecutive");
-    assert!(check_shown(&v(&["d", "...", "b"]), real).is_err(), "out of order");
+    assert!(
+        check_shown(&v(&["b", "d"]), real).is_err(),
+        "not consecutive"
+    );
+    assert!(
+        check_shown(&v(&["d", "...", "b"]), real).is_err(),
+        "out of order"
+    );
     assert!(check_shown(&v(&["e", "f"]), real).is_err(), "past the end");
     assert!(check_shown(&v(&["x..."]), "xyz\n").is_ok());
     assert!(check_shown(&v(&["xz..."]), "xyz\n").is_err());
@@ -311,7 +342,10 @@ fn shown_output_matching() {
 fn extraction() {
     let md = "Run `velmap info a.fits` or `velmap\nbench`, see `velmap map`.\n\n```sh\nvelmap simulate --out m   # c\n# note\n\n```\n\n```\n$ velmap pair a b\nx\n...\n$ velmap info b\ny\n```\n\n```python\nimport velmap\n```\n";
     let c = extract(md);
-    let t: Vec<(&str, Kind, usize)> = c.iter().map(|c| (c.text.as_str(), c.kind, c.line)).collect();
+    let t: Vec<(&str, Kind, usize)> = c
+        .iter()
+        .map(|c| (c.text.as_str(), c.kind, c.line))
+        .collect();
     assert_eq!(
         t,
         [
@@ -327,7 +361,10 @@ fn extraction() {
         to_run("velmap validate --mock paper-1d --out val   # about 50 min").unwrap(),
         "velmap validate --mock paper-1d --out val --quick   # about 50 min"
     );
-    assert_eq!(to_run("cargo run --release -- demo --out d").unwrap(), "velmap demo --out d");
+    assert_eq!(
+        to_run("cargo run --release -- demo --out d").unwrap(),
+        "velmap demo --out d"
+    );
     assert_eq!(to_run("tests/all.sh"), None);
 }
 
@@ -340,8 +377,15 @@ fn every_readme_command_works_as_written() {
     let cmds = extract(&readme);
 
     // The parser found the README's commands (a broken parser would find none and pass).
-    assert!(cmds.len() >= 10, "only {} commands found in README.md: {cmds:?}", cmds.len());
-    assert!(cmds.iter().any(|c| !c.shown.is_empty()), "no command with shown output found");
+    assert!(
+        cmds.len() >= 10,
+        "only {} commands found in README.md: {cmds:?}",
+        cmds.len()
+    );
+    assert!(
+        cmds.iter().any(|c| !c.shown.is_empty()),
+        "no command with shown output found"
+    );
     for (text, why) in NOT_RUN {
         assert!(
             cmds.iter().any(|c| split_comment(&c.text).0 == *text),
@@ -355,14 +399,27 @@ fn every_readme_command_works_as_written() {
     let t_all = Instant::now();
     for (n, c) in cmds.iter().enumerate() {
         let Some(text) = to_run(&c.text) else {
-            let why = NOT_RUN.iter().find(|(t, _)| *t == split_comment(&c.text).0).unwrap().1;
+            let why = NOT_RUN
+                .iter()
+                .find(|(t, _)| *t == split_comment(&c.text).0)
+                .unwrap()
+                .1;
             println!("README.md:{}: not run: {}: {why}", c.line, c.text);
             continue;
         };
         let r = run(&text, dir.path(), bin_dir, logs.path(), n);
         println!("README.md:{}: {:6.1} s  {text}", c.line, r.secs);
         let all = format!("{}{}", r.stdout, r.stderr);
-        let tail = |s: &str| s.lines().rev().take(15).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n");
+        let tail = |s: &str| {
+            s.lines()
+                .rev()
+                .take(15)
+                .collect::<Vec<_>>()
+                .into_iter()
+                .rev()
+                .collect::<Vec<_>>()
+                .join("\n")
+        };
         if r.code != Some(0) {
             failures.push(format!(
                 "README.md:{}: `{text}`: exit {:?} after {:.0} s\n--- stdout (end)\n{}\n--- stderr (end)\n{}",
@@ -377,7 +434,9 @@ fn every_readme_command_works_as_written() {
             ));
         }
         if is_validate(split_comment(&text).0)
-            && !all.lines().any(|l| l.starts_with("quick run") && l.contains("no requirement is checked"))
+            && !all
+                .lines()
+                .any(|l| l.starts_with("quick run") && l.contains("no requirement is checked"))
         {
             failures.push(format!(
                 "README.md:{}: `{text}`: no 'quick run ... no requirement is checked' line\n{}",
@@ -386,6 +445,14 @@ fn every_readme_command_works_as_written() {
             ));
         }
     }
-    println!("all README commands: {:.1} s", t_all.elapsed().as_secs_f64());
-    assert!(failures.is_empty(), "{} README command(s) failed:\n\n{}", failures.len(), failures.join("\n\n"));
+    println!(
+        "all README commands: {:.1} s",
+        t_all.elapsed().as_secs_f64()
+    );
+    assert!(
+        failures.is_empty(),
+        "{} README command(s) failed:\n\n{}",
+        failures.len(),
+        failures.join("\n\n")
+    );
 }

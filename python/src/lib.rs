@@ -819,7 +819,11 @@ fn compare(
         let csv = output::compare_csv(&c);
         let files = match set {
             Some(mut set) => {
-                output::write_compare_outputs(&c, velmap::output::plot::FigureFormat::Png, &mut set)?;
+                output::write_compare_outputs(
+                    &c,
+                    velmap::output::plot::FigureFormat::Png,
+                    &mut set,
+                )?;
                 set.commit()?
             }
             None => Vec::new(),

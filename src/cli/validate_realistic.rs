@@ -165,7 +165,10 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
                 } else {
                     format!("{} >= {}", b.by, b.lo)
                 };
-                println!("  {band:<20} {:>6} spaxels  {:.3} / {:.3}", b.n, b.cover68, b.cover95);
+                println!(
+                    "  {band:<20} {:>6} spaxels  {:.3} / {:.3}",
+                    b.n, b.cover68, b.cover95
+                );
             }
         }
     }

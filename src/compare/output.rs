@@ -9,9 +9,9 @@
 //! `dap_vel_kms, dap_err_kms, dap_snr`, `diff_kms` ((û ⊕ V) − the DAP value of its bin, the
 //! robust offset removed) and `chi`. Empty fields: no value.
 
-use crate::output::plot::FigureFormat;
 use super::Comparison;
 use crate::error::Result;
+use crate::output::plot::FigureFormat;
 use crate::OutputSet;
 use std::fmt::Write;
 

@@ -3,8 +3,8 @@
 //! is a change of the one `use` line below.
 
 use super::{DapMaps, Grid, VelmapMaps, Wcs};
-use crate::fits::{FitsReader, Hdu};
 use crate::error::{Error, Result};
+use crate::fits::{FitsReader, Hdu};
 use std::collections::BTreeMap;
 use std::path::Path;
 

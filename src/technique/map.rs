@@ -586,7 +586,13 @@ fn first_pass_kinematics(
         ny: cny,
         v_kms: v,
     };
-    let fit = fit_kinematic_pa(&field, c0x as f64, c0y as f64, 3.0 / s as f64, 0.25 / s as f64)?;
+    let fit = fit_kinematic_pa(
+        &field,
+        c0x as f64,
+        c0y as f64,
+        3.0 / s as f64,
+        0.25 / s as f64,
+    )?;
     // Back to the cube's grid: x = s cx + rx mod s.
     let back = |c: f64, o: usize| s as f64 * c + o as f64;
     Some(KinematicFit {
@@ -881,13 +887,18 @@ mod first_pass_tests {
 
     #[test]
     fn stride_leaves_at_least_the_target_and_is_the_largest_such() {
-        for n in [0, 1, 249, 250, 999, 1000, 1001, 2249, 2250, 2739, 3999, 4000, 90_000] {
+        for n in [
+            0, 1, 249, 250, 999, 1000, 1001, 2249, 2250, 2739, 3999, 4000, 90_000,
+        ] {
             let s = first_pass_stride(n);
             assert!(s >= 1);
             if s > 1 {
                 assert!(n / (s * s) >= FIRST_PASS_SPAXELS, "n {n} s {s}");
             }
-            assert!(n < (s + 1) * (s + 1) * FIRST_PASS_SPAXELS, "n {n} s {s}: a larger stride fits");
+            assert!(
+                n < (s + 1) * (s + 1) * FIRST_PASS_SPAXELS,
+                "n {n} s {s}: a larger stride fits"
+            );
         }
         assert_eq!(first_pass_stride(2739), 3);
         assert_eq!(first_pass_stride(999), 1);

@@ -261,7 +261,10 @@ fn bin_stats(recs: &[&Rec], lo: f64, hi: f64) -> BinStats {
         (a + (r.err + r.truth) * r.truth, b + r.truth * r.truth)
     });
     let (svm, smm) = fit.iter().fold((0.0, 0.0), |(a, b), r| {
-        (a + (r.err + r.truth) * r.truth_mean, b + r.truth_mean * r.truth_mean)
+        (
+            a + (r.err + r.truth) * r.truth_mean,
+            b + r.truth_mean * r.truth_mean,
+        )
     });
     let crlb2 = mean(&|r| r.crlb * r.crlb, &|r| r.crlb.is_finite());
     let cov = |k: usize| -> Option<f64> {
@@ -481,7 +484,8 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                                 .copied()
                                 .unwrap_or(f64::NAN),
                             patch: n.patch.unwrap_or(0),
-                            radius: (n.x - g.nodes[g.reference].x).hypot(n.y - g.nodes[g.reference].y),
+                            radius: (n.x - g.nodes[g.reference].x)
+                                .hypot(n.y - g.nodes[g.reference].y),
                             cover: fit_k.then(|| {
                                 (
                                     ns.q160[k] <= t && t <= ns.q840[k],
@@ -549,7 +553,11 @@ pub fn requirements(configs: &[ConfigResult], peer: Option<&PeerTable>) -> Vec<R
                     100.0 * g.s4.scale_bias_mean
                 ),
             );
-            for b in g.coverage.iter().filter(|b| b.by == "snr" && b.n >= COVERAGE_MIN_SPAXELS) {
+            for b in g
+                .coverage
+                .iter()
+                .filter(|b| b.by == "snr" && b.n >= COVERAGE_MIN_SPAXELS)
+            {
                 let bin = if b.hi.is_finite() {
                     format!("[{}, {})", b.lo, b.hi)
                 } else {
@@ -674,17 +682,27 @@ mod tests {
         r.extend(recs(50, 9.0, 30.0, 5, 5));
         let m = method_stats("global", &r, Vec::new(), 0.0);
         let snr: Vec<&CoverageBand> = m.coverage.iter().filter(|b| b.by == "snr").collect();
-        assert_eq!(snr.iter().map(|b| b.n).collect::<Vec<_>>(), vec![200, 120, 50, 0]);
+        assert_eq!(
+            snr.iter().map(|b| b.n).collect::<Vec<_>>(),
+            vec![200, 120, 50, 0]
+        );
         assert!((snr[0].cover68 - 0.68).abs() < 1e-12 && (snr[0].cover95 - 0.95).abs() < 1e-12);
-        let rad: Vec<usize> = m.coverage.iter().filter(|b| b.by == "radius").map(|b| b.n).collect();
+        let rad: Vec<usize> = m
+            .coverage
+            .iter()
+            .filter(|b| b.by == "radius")
+            .map(|b| b.n)
+            .collect();
         assert_eq!(rad, vec![200, 0, 120, 0, 50]);
         let cfg = ConfigResult {
             name: "x".into(),
             methods: vec![m],
         };
         let req = requirements(&[cfg], None);
-        let cov: Vec<&Requirement> =
-            req.iter().filter(|q| q.requirement.contains("coverage")).collect();
+        let cov: Vec<&Requirement> = req
+            .iter()
+            .filter(|q| q.requirement.contains("coverage"))
+            .collect();
         assert_eq!(cov.len(), 2, "{cov:?}");
         assert!(cov[0].pass && cov[0].requirement.contains("[2, 4)"));
         assert!(!cov[1].pass && cov[1].requirement.contains("[4, 7)"));
@@ -696,6 +714,8 @@ mod tests {
         for x in &mut r {
             x.cover = None;
         }
-        assert!(method_stats("anchors", &r, Vec::new(), 0.0).coverage.is_empty());
+        assert!(method_stats("anchors", &r, Vec::new(), 0.0)
+            .coverage
+            .is_empty());
     }
 }
