@@ -237,6 +237,21 @@ struct CubeData {
     cube: Arc<Cube>,
 }
 
+impl CubeData {
+    /// A per-pixel array of the cube (spaxel-major, as `Cube` stores it) as a numpy array of
+    /// shape `(ny, nx, nwave)`.
+    fn per_pixel<'py, T: numpy::Element + Copy>(
+        &self,
+        py: Python<'py>,
+        values: &[T],
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let c = &self.cube;
+        Ok(PyArray1::from_slice(py, values)
+            .reshape([c.ny, c.nx, c.nwave()])?
+            .into_any())
+    }
+}
+
 #[pymethods]
 impl CubeData {
     /// Spaxels along FITS NAXIS1 (numpy's last spatial axis).
@@ -287,26 +302,17 @@ impl CubeData {
     /// Flux, shape `(ny, nx, nwave)`, float32, in the file's unit.
     #[getter]
     fn flux<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let c = &self.cube;
-        Ok(PyArray1::from_slice(py, &c.flux)
-            .reshape([c.ny, c.nx, c.nwave()])?
-            .into_any())
+        self.per_pixel(py, &self.cube.flux)
     }
     /// Inverse variance of the flux, shape `(ny, nx, nwave)`, float32, (flux unit)^-2.
     #[getter]
     fn ivar<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let c = &self.cube;
-        Ok(PyArray1::from_slice(py, &c.ivar)
-            .reshape([c.ny, c.nx, c.nwave()])?
-            .into_any())
+        self.per_pixel(py, &self.cube.ivar)
     }
     /// Good pixels (the file's mask and ivar > 0), shape `(ny, nx, nwave)`, bool.
     #[getter]
     fn good<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let c = &self.cube;
-        Ok(PyArray1::from_slice(py, &c.good)
-            .reshape([c.ny, c.nx, c.nwave()])?
-            .into_any())
+        self.per_pixel(py, &self.cube.good)
     }
     /// The cube's spatial WCS header cards, `{keyword: value}` (for `astropy.wcs.WCS`).
     #[getter]

@@ -395,7 +395,47 @@ def pair(
 # ------------------------------------------------------------------ maps
 
 
-class MapResult:
+class _VelocityFile:
+    """What :class:`MapResult` and :class:`FitResult` share: images of one FITS file in the
+    DAP's layout (``STELLAR_VEL`` and its mask), its header's reference spaxel and object
+    name, and the run's summary JSON. A subclass gives ``to_hdulist()`` and ``_data``."""
+
+    def _img(self, name: str) -> np.ndarray:
+        return self.to_hdulist()[name].data
+
+    mask = property(lambda self: self._img("STELLAR_VEL_MASK"), doc="Mask bits, 0 = good.")
+
+    @property
+    def mask_bits(self) -> Dict[str, int]:
+        """``{name: bit}`` of :attr:`mask`, from the file's ``BITn`` cards."""
+        return _mask_bits(self.to_hdulist()["STELLAR_VEL_MASK"].header)
+
+    @property
+    def wcs(self):
+        """The spatial astropy WCS of the maps, or None."""
+        return _wcs(self.to_hdulist()["STELLAR_VEL"].header)
+
+    @property
+    def reference(self) -> Tuple[int, int]:
+        """The reference spaxel (x, y), zero-based."""
+        h = self.to_hdulist()[0].header
+        return int(h["REFX"]), int(h["REFY"])
+
+    @property
+    def summary(self) -> dict:
+        return json.loads(self._data.summary_json())
+
+    @property
+    def pa(self) -> Optional[float]:
+        """Major-axis position angle of the rotation curves, degrees east of north, or None."""
+        return self._data.pa_deg
+
+    def _title(self, what: str) -> str:
+        name = self.to_hdulist()[0].header.get("OBJECT")
+        return f"{name}: {what}" if name else what
+
+
+class MapResult(_VelocityFile):
     """A local velocity map (from :func:`map`).
 
     The arrays are those of ``maps.fits`` (``[y, x]`` on the cube's grid): ``velocity``
@@ -423,28 +463,9 @@ class MapResult:
         paths. Existing files need ``force=True``."""
         return [str(p) for p in self._data.write(os.fspath(directory), force, figure_format)]
 
-    def _img(self, name: str) -> np.ndarray:
-        return self.to_hdulist()[name].data
-
     velocity = property(lambda self: self._img("STELLAR_VEL"), doc="km/s rel. to the reference, [y, x].")
     ivar = property(lambda self: self._img("STELLAR_VEL_IVAR"), doc="Inverse variance, (km/s)^-2.")
-    mask = property(lambda self: self._img("STELLAR_VEL_MASK"), doc="Mask bits, 0 = good.")
     snr = property(lambda self: self._img("SPX_SNR"), doc="DER_SNR per pixel.")
-
-    @property
-    def mask_bits(self) -> Dict[str, int]:
-        """``{name: bit}`` of :attr:`mask`, from the file's ``BITn`` cards."""
-        return _mask_bits(self.to_hdulist()["STELLAR_VEL_MASK"].header)
-
-    @property
-    def wcs(self):
-        """The spatial astropy WCS of the maps, or None."""
-        return _wcs(self.to_hdulist()["STELLAR_VEL"].header)
-
-    @property
-    def reference(self) -> Tuple[int, int]:
-        h = self.to_hdulist()[0].header
-        return int(h["REFX"]), int(h["REFY"])
 
     @property
     def refcz(self) -> Optional[float]:
@@ -452,26 +473,13 @@ class MapResult:
         return self.to_hdulist()[0].header.get("REFCZ")
 
     @property
-    def summary(self) -> dict:
-        return json.loads(self._data.summary_json())
-
-    @property
     def cube(self) -> Cube:
         return Cube(self._data.cube)
-
-    @property
-    def pa(self) -> Optional[float]:
-        """Major-axis position angle of the rotation curves, degrees east of north, or None."""
-        return self._data.pa_deg
 
     @property
     def redshift(self) -> Optional[float]:
         """The redshift the map used, or None."""
         return self._data.redshift
-
-    def _title(self, what: str) -> str:
-        name = self.to_hdulist()[0].header.get("OBJECT")
-        return f"{name}: {what}" if name else what
 
     def plot_velocity(self, **kwargs: Any):
         """The velocity map on the sky (matplotlib ``Figure``, WCSAxes in RA/Dec, colour bar
@@ -584,7 +592,7 @@ def read_draws(source) -> Any:
     return xr.DataTree.from_dict(groups)
 
 
-class FitResult:
+class FitResult(_VelocityFile):
     """A global fit (from :func:`fit`).
 
     Posterior summary images (``[y, x]``, from ``posterior.fits``): ``mean``, ``sd``,
@@ -621,9 +629,6 @@ class FitResult:
         into ``directory``; returns the paths."""
         return [str(p) for p in self._data.write(os.fspath(directory), force, figure_format)]
 
-    def _img(self, name: str) -> np.ndarray:
-        return self.to_hdulist()[name].data
-
     mean = property(lambda self: self._img("STELLAR_VEL"), doc="Posterior mean, km/s, [y, x].")
     sd = property(lambda self: self._img("STELLAR_VEL_SD"), doc="Posterior sd, km/s.")
     q025 = property(lambda self: self._img("STELLAR_VEL_Q025"), doc="2.5% quantile, km/s.")
@@ -634,15 +639,6 @@ class FitResult:
     rhat = property(lambda self: self._img("RHAT"), doc="Rank-normalised split R-hat.")
     ess_bulk = property(lambda self: self._img("ESS_BULK"), doc="Bulk ESS.")
     ess_tail = property(lambda self: self._img("ESS_TAIL"), doc="Tail ESS (5% and 95% quantiles).")
-    mask = property(lambda self: self._img("STELLAR_VEL_MASK"), doc="Mask bits, 0 = good.")
-
-    @property
-    def mask_bits(self) -> Dict[str, int]:
-        return _mask_bits(self.to_hdulist()["STELLAR_VEL_MASK"].header)
-
-    @property
-    def wcs(self):
-        return _wcs(self.to_hdulist()["STELLAR_VEL"].header)
 
     @property
     def draws(self) -> np.ndarray:
@@ -658,27 +654,9 @@ class FitResult:
         return self._data.edges()
 
     @property
-    def summary(self) -> dict:
-        return json.loads(self._data.summary_json())
-
-    @property
-    def pa(self) -> Optional[float]:
-        """Major-axis position angle of the rotation curves, degrees east of north, or None."""
-        return self._data.pa_deg
-
-    @property
     def redshift(self) -> Optional[float]:
         """The reference spaxel's redshift (REFCZ / c), or None."""
         return self._data.redshift
-
-    @property
-    def reference(self) -> Tuple[int, int]:
-        h = self.to_hdulist()[0].header
-        return int(h["REFX"]), int(h["REFY"])
-
-    def _title(self, what: str) -> str:
-        name = self.to_hdulist()[0].header.get("OBJECT")
-        return f"{name}: {what}" if name else what
 
     def plot_velocity(self, **kwargs: Any):
         """The posterior mean velocity map on the sky (matplotlib ``Figure``; as

@@ -201,6 +201,32 @@ pub fn nice_ceil(x: f64) -> f64 {
     10.0 * p
 }
 
+/// The truth beside a measured velocity map (a mock's): the true map `truth` on the colour
+/// range of `measured` (so the two read alike), to `truth_path`, and the error
+/// `measured − truth` to `error_path` with its own title and unit label.
+#[allow(clippy::too_many_arguments)]
+pub fn truth_and_error_maps(
+    truth_path: &Path,
+    error_path: &Path,
+    frame: &MapFrame,
+    measured: &[f64],
+    truth: &[f64],
+    error_title: &str,
+    error_unit: &str,
+) -> Result<()> {
+    let abs: Vec<f64> = measured.iter().map(|v| v.abs()).collect();
+    velocity_map(
+        truth_path,
+        frame,
+        truth,
+        &frame.title("true velocity (the mock's input)"),
+        "velocity relative to the reference (km/s)",
+        Some(nice_ceil(quantile(&abs, 0.98))),
+    )?;
+    let err: Vec<f64> = measured.iter().zip(truth).map(|(m, t)| m - t).collect();
+    velocity_map(error_path, frame, &err, error_title, error_unit, None)
+}
+
 /// A velocity map (diverging colour map symmetric about 0, blue approaching, red
 /// receding), with a colour bar in `unit` and `title`. `values` has `nx * ny` entries
 /// (NaN = blank). The colour range is ±`limit`, or by default ± the 98th percentile of

@@ -252,27 +252,15 @@ pub fn write_local_figures(
         "1σ uncertainty (km/s)",
         None,
     )?;
-    let lim = fig::nice_ceil(crate::output::plot::quantile(
-        &vel.iter().map(|v| v.abs()).collect::<Vec<_>>(),
-        0.98,
-    ));
     if let Some(truth) = figures.truth.filter(|t| t.len() == nx * ny) {
-        fig::velocity_map(
+        fig::truth_and_error_maps(
             &out.reserve(&name("truth_velocity_map"))?,
-            &frame,
-            truth,
-            &frame.title("true velocity (the mock's input)"),
-            "velocity relative to the reference (km/s)",
-            Some(lim),
-        )?;
-        let err: Vec<f64> = vel.iter().zip(truth).map(|(v, t)| v - t).collect();
-        fig::velocity_map(
             &out.reserve(&name("velocity_error_map"))?,
             &frame,
-            &err,
+            &vel,
+            truth,
             &frame.title(&format!("error: measured − true velocity ({label})")),
             "measured − true (km/s)",
-            None,
         )?;
     }
 

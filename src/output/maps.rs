@@ -497,45 +497,6 @@ fn channels(
     })
 }
 
-/// The linear part of the spatial WCS: degrees on the sky per pixel step, as the matrix
-/// `[[dξ/dx, dξ/dy], [dη/dx, dη/dy]]` (ξ toward +RA, η toward +DEC); from `CDi_j`, else
-/// `PCi_j × CDELTi`, else `CDELTi`. `None` without a celestial (RA/DEC) WCS.
-fn pixel_to_sky(meta: &CubeMeta) -> Option<[[f64; 2]; 2]> {
-    use crate::cube::HeaderValue;
-    let get = |k: &str| {
-        meta.spatial_wcs
-            .iter()
-            .find(|(key, _)| key == k)
-            .and_then(|(_, v)| match v {
-                HeaderValue::Float(f) => Some(*f),
-                HeaderValue::Int(i) => Some(*i as f64),
-                HeaderValue::Str(_) => None,
-            })
-    };
-    let ctype1 = meta.spatial_wcs.iter().find(|(k, _)| k == "CTYPE1");
-    let celestial = matches!(ctype1, Some((_, HeaderValue::Str(s))) if s.starts_with("RA"));
-    if !celestial {
-        return None;
-    }
-    let cd = |i: usize, j: usize| get(&format!("CD{i}_{j}"));
-    let m = if cd(1, 1).is_some() || cd(2, 2).is_some() {
-        [
-            [cd(1, 1).unwrap_or(0.0), cd(1, 2).unwrap_or(0.0)],
-            [cd(2, 1).unwrap_or(0.0), cd(2, 2).unwrap_or(0.0)],
-        ]
-    } else {
-        let (d1, d2) = (get("CDELT1")?, get("CDELT2")?);
-        let pc =
-            |i: usize, j: usize| get(&format!("PC{i}_{j}")).unwrap_or(f64::from(u8::from(i == j)));
-        [
-            [d1 * pc(1, 1), d1 * pc(1, 2)],
-            [d2 * pc(2, 1), d2 * pc(2, 2)],
-        ]
-    };
-    (m.iter().flatten().all(|v| v.is_finite()) && m[0][0] * m[1][1] - m[0][1] * m[1][0] != 0.0)
-        .then_some(m)
-}
-
 /// Sky-right offsets (east, north) of every spaxel from `centre`, arcsec, `[y * nx + x]`
 /// (the tangent-plane offsets of the WCS's linear part: exact to ~1e-8 over an IFU's 30″).
 pub fn sky_offsets(
@@ -544,7 +505,7 @@ pub fn sky_offsets(
     ny: usize,
     centre: (usize, usize),
 ) -> Option<(Vec<f64>, Vec<f64>)> {
-    let m = pixel_to_sky(meta)?;
+    let m = crate::output::sky::wcs_matrix_deg(&meta.spatial_wcs)?;
     let (mut e, mut n) = (Vec::with_capacity(nx * ny), Vec::with_capacity(nx * ny));
     for y in 0..ny {
         for x in 0..nx {

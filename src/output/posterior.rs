@@ -258,26 +258,14 @@ fn write_fit_figures(
     )?;
     let truth = figs.truth.filter(|t| t.len() == nx * ny);
     if let Some(truth) = truth {
-        let lim = fig::nice_ceil(crate::output::plot::quantile(
-            &mean.iter().map(|v| v.abs()).collect::<Vec<_>>(),
-            0.98,
-        ));
-        fig::velocity_map(
+        fig::truth_and_error_maps(
             &out.reserve(&name("truth_velocity_map"))?,
-            &frame,
-            truth,
-            &frame.title("true velocity (the mock's input)"),
-            "velocity relative to the reference (km/s)",
-            Some(lim),
-        )?;
-        let err: Vec<f64> = mean.iter().zip(truth).map(|(m, t)| m - t).collect();
-        fig::velocity_map(
             &out.reserve(&name("posterior_error_map"))?,
             &frame,
-            &err,
+            &mean,
+            truth,
             &frame.title(&format!("error: posterior mean − true velocity ({model})")),
             "posterior mean − true (km/s)",
-            None,
         )?;
     }
 
