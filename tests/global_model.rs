@@ -91,6 +91,142 @@ fn gradient_smooth_with_systematic_offsets_matches_finite_differences() {
     }
 }
 
+/// `robust` with the error-scale modulation by edge kind and S/N switched on.
+fn modulated(likelihood: Option<velmap::global::model::Likelihood>) -> ModelSpec {
+    let mut spec = ModelSpec::builtin("robust").unwrap();
+    spec.error_model.modulation.by_kind = true;
+    spec.error_model.modulation.by_snr = true;
+    if let Some(l) = likelihood {
+        spec.likelihood = l;
+    }
+    spec
+}
+
+#[test]
+fn gradient_with_scale_modulation_matches_finite_differences() {
+    check_gradient_of("robust + modulation", &modulated(None));
+    check_gradient_of(
+        "gaussian edges + modulation",
+        &modulated(Some(velmap::global::model::Likelihood::Gaussian)),
+    );
+}
+
+/// The modulation adds three log ratios and one slope after ln s, and is refused where its
+/// likelihood would not be the precomputed one (a learnt or non-zero floor, a fixed scale)
+/// or with the spatial prior.
+#[test]
+fn scale_modulation_layout_and_refusals() {
+    let s = small();
+    let r = Model::new(&ModelSpec::builtin("robust").unwrap(), &s.graph).unwrap();
+    let m = Model::new(&modulated(None), &s.graph).unwrap();
+    assert_eq!(m.dim(), r.dim() + 4);
+    let names: Vec<&str> = m
+        .hyper_values(&vec![0.0; m.dim()])
+        .iter()
+        .map(|h| h.0)
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "scale",
+            "scale_ratio_centre",
+            "scale_ratio_neighbour",
+            "scale_ratio_network",
+            "scale_snr_slope"
+        ]
+    );
+    let text = include_str!("../models/global/robust.toml").replacen(
+        "[shared_noise]",
+        "[error_model.modulation]\nby_snr = true\n\n[shared_noise]",
+        1,
+    );
+    let ok = ModelSpec::parse(&text, std::path::Path::new("mod.toml")).unwrap();
+    assert!(ok.error_model.modulation.by_snr && !ok.error_model.modulation.by_kind);
+    assert_eq!(ok.error_model.modulation.prior_sd, 0.5);
+    for bad in [
+        text.replace("by_snr = true", "by_snr = true\nprior_sd = 0.0"),
+        text.replace(
+            "floor_kms = { prior = \"fixed\", value = 0.0 }",
+            "floor_kms = { prior = \"fixed\", value = 2.0 }",
+        ),
+        text.replace(
+            "scale = { prior = \"lognormal\", mu = 0.0, sigma = 0.5 }",
+            "scale = { prior = \"fixed\", value = 1.0 }",
+        ),
+    ] {
+        assert_ne!(bad, text, "the test's replacement must apply");
+        let e = ModelSpec::parse(&bad, std::path::Path::new("bad.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bad.toml") && e.contains("modulation"), "{e}");
+    }
+}
+
+/// Cycle closures identify the modulation: edges simulated with known per-group ratios and
+/// S/N slope (Gaussian errors, the model exactly right) give them back within a few
+/// posterior sds, and a model without modulation cannot describe them (its single s is a
+/// compromise between the groups).
+#[test]
+fn scale_modulation_recovers_known_ratios_and_slope() {
+    use velmap::global::model::modulation::{group, snr_covariate};
+    let mut syn = synthetic_graph(
+        &SynthConfig {
+            radius_spaxels: 16.0,
+            snr_scale_spaxels: 12.0,
+            ..Default::default()
+        },
+        5,
+    );
+    let (s_true, gamma, beta) = (0.9f64, [1.5f64.ln(), 0.7f64.ln(), 1.2f64.ln()], -0.4f64);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(17);
+    let g = &mut syn.graph;
+    for e in g.edges.iter_mut() {
+        if !(e.sigma_kms.is_finite() && e.dv_kms.is_finite()) {
+            continue;
+        }
+        let k = group(e.kind) as usize;
+        let x = snr_covariate(g.nodes[e.a].snr, g.nodes[e.b].snr);
+        let lg = if k > 0 { gamma[k - 1] } else { 0.0 } + beta * x;
+        let z: f64 = StandardNormal.sample(&mut rng);
+        e.dv_kms = syn.v_true[e.b] - syn.v_true[e.a] + s_true * e.sigma_kms * lg.exp() * z;
+    }
+    let mut spec = modulated(Some(velmap::global::model::Likelihood::Gaussian));
+    spec.shared_noise.fraction = 0.0;
+    spec.shared_noise.sys_kms = 0.0;
+    spec.error_model.sigma_prior_dof = 0.0;
+    let cfg = velmap::global::FitConfig {
+        method: velmap::global::Method::Laplace,
+        ..Default::default()
+    };
+    let fit = velmap::global::fit(&syn.graph, &spec, None, &cfg, None).unwrap();
+    let h = |name: &str| {
+        fit.summary
+            .hypers
+            .iter()
+            .find(|h| h.name == name)
+            .unwrap()
+            .clone()
+    };
+    let truth = [
+        ("scale", s_true),
+        ("scale_ratio_centre", gamma[0].exp()),
+        ("scale_ratio_neighbour", gamma[1].exp()),
+        ("scale_ratio_network", gamma[2].exp()),
+        ("scale_snr_slope", beta),
+    ];
+    for (name, t) in truth {
+        let hs = h(name);
+        assert!(
+            (hs.mean - t).abs() < 4.0 * hs.sd + 0.02,
+            "{name}: {} ± {} against the true {t}",
+            hs.mean,
+            hs.sd
+        );
+    }
+    // The slope is measured, not left at its prior: its sd is well below the prior's 0.5.
+    assert!(h("scale_snr_slope").sd < 0.15, "{:?}", h("scale_snr_slope"));
+}
+
 #[test]
 fn systematic_offset_enters_omega_in_quadrature_unscaled_by_s() {
     let s = small();

@@ -417,10 +417,21 @@ fn check_mode(
     }
     let spec = &model.spec;
     for (name, i, f) in model.hyper_slots() {
-        let x = f(theta[i]);
+        let x = if name == model::modulation::SLOPE_NAME {
+            f(theta[i]).exp()
+        } else {
+            f(theta[i])
+        };
+        let mod_prior = HyperPrior::Lognormal {
+            mu: 0.0,
+            sigma: spec.error_model.modulation.prior_sd,
+        };
         let (prior, what) = match name {
             "scale" => (spec.error_model.scale, "edge-error scale s"),
             "floor_kms" => (spec.error_model.floor_kms, "edge-error floor tau (km/s)"),
+            n if n.starts_with("scale_ratio_") => (mod_prior, "edge-error scale ratio"),
+            // β enters as g = exp(β x): checked as the ratio exp(β).
+            model::modulation::SLOPE_NAME => (mod_prior, "edge-error S/N slope (as exp)"),
             _ => (
                 HyperPrior::Halfnormal {
                     scale: spec.smoothness.sd_prior_scale_kms,
@@ -534,8 +545,8 @@ pub fn fit(
     let (draws, sampler, hypers, theta_point) = match cfg.method {
         Method::Laplace => {
             // Analytic Gaussian summaries; draws from the approximation for the outputs.
-            let (s, _) = model.scale_floor(&lap.mode);
             let vmode = model.node_velocities(&lap.mode, None);
+            let omega = model.omegas(&lap.mode);
             let zq = [
                 -1.959963984540054,
                 -0.994457883209753,
@@ -543,11 +554,11 @@ pub fn fit(
                 0.994457883209753,
                 1.959963984540054,
             ];
-            let cref = model.omega(model.ref_active, s).0;
+            let cref = omega[model.ref_active];
             for (k, &node) in model.active.iter().enumerate() {
                 let var_w = model.layout.vel[k].map_or(0.0, |i| lap.sd[i].powi(2));
                 let var = if model.eta_posthoc() && k != model.ref_active {
-                    var_w + model.omega(k, s).0.powi(2) + cref * cref
+                    var_w + omega[k].powi(2) + cref * cref
                 } else {
                     var_w
                 };

@@ -94,7 +94,8 @@ pub fn ppc(model: &Model, graph: &Graph, theta: &[f64]) -> PpcSummary {
     let sig: Vec<f64> = model
         .edges
         .iter()
-        .map(|e| model.edge_sigma(theta, e))
+        .enumerate()
+        .map(|(k, _)| model.edge_sigma(theta, k))
         .collect();
     let z: Vec<f64> = model
         .edges

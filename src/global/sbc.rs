@@ -21,6 +21,7 @@ use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use super::graph::Graph;
+use super::model::modulation::N_GROUPS;
 use super::model::{HyperPrior, Likelihood, Model, ModelSpec};
 use super::{fit, FitConfig};
 use crate::{Error, Result};
@@ -107,15 +108,35 @@ pub fn sbc(
     for rep in 0..replicates {
         let s = draw_prior(spec.error_model.scale, &mut rng);
         let tau = draw_prior(spec.error_model.floor_kms, &mut rng);
+        // θ of the drawn hyperparameters (the velocities are 0, see above).
+        let mut theta = vec![0.0; model.dim()];
+        if let Some(i) = model.layout.log_s {
+            theta[i] = s.ln();
+        }
+        if let Some(i) = model.layout.log_tau {
+            theta[i] = tau.ln();
+        }
+        let n_mod = model.layout.log_ratio.map_or(0, |_| N_GROUPS - 1);
+        let mod_slots = model
+            .layout
+            .log_ratio
+            .map(|i| i..i + n_mod)
+            .into_iter()
+            .flatten();
+        for i in mod_slots.chain(model.layout.snr_slope) {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            theta[i] = spec.error_model.modulation.prior_sd * z;
+        }
+        let omega = model.omegas(&theta);
         let eta: Vec<f64> = (0..m)
             .map(|k| {
                 let z: f64 = StandardNormal.sample(&mut rng);
-                model.omega(k, s).0 * z
+                omega[k] * z
             })
             .collect();
         let mut g = graph.clone();
-        for e in &model.edges {
-            let sd = (s * s * e.sl2 + tau * tau).sqrt();
+        for (k, e) in model.edges.iter().enumerate() {
+            let sd = model.edge_sigma(&theta, k);
             let xi = match spec.likelihood {
                 Likelihood::Gaussian => {
                     let z: f64 = StandardNormal.sample(&mut rng);

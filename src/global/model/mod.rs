@@ -23,6 +23,7 @@
 //! (`smooth`) the prior is on v, so η_i = ω_i ζ_i, ζ_i ~ N(0, 1), are sampled too.
 
 pub mod gaussian;
+pub mod modulation;
 pub mod robust;
 pub mod smooth;
 
@@ -32,6 +33,7 @@ use serde::{Deserialize, Serialize};
 
 use super::graph::Graph;
 use crate::{Error, Result};
+use modulation::{EdgeCovariates, ScaleModulation, N_GROUPS};
 
 /// The edge likelihood family.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -93,6 +95,10 @@ pub struct ErrorModel {
     /// per-bin variance).
     #[serde(default)]
     pub error_of_mean: bool,
+    /// Learnt modulation of s by edge kind and S/N (`[error_model.modulation]`; see
+    /// [`modulation`]). Default: none (one s for every edge).
+    #[serde(default)]
+    pub modulation: ScaleModulation,
 }
 
 /// The noise shared by the edges of a spaxel.
@@ -251,6 +257,21 @@ impl ModelSpec {
         if !(self.ppc.outlier_z > 0.0) {
             return Err("ppc.outlier_z must be positive".into());
         }
+        let md = &self.error_model.modulation;
+        if !(md.prior_sd > 0.0 && md.prior_sd.is_finite()) {
+            return Err(format!(
+                "error_model.modulation.prior_sd must be positive, got {}",
+                md.prior_sd
+            ));
+        }
+        if md.any() {
+            let floor_zero =
+                matches!(self.error_model.floor_kms, HyperPrior::Fixed { value } if value == 0.0);
+            let scale_learnt = !matches!(self.error_model.scale, HyperPrior::Fixed { .. });
+            if !floor_zero || !scale_learnt || self.smoothness.enabled {
+                return Err("error_model.modulation needs a learnt scale, floor_kms fixed at 0 and no spatial prior (smoothness.enabled = false)".into());
+            }
+        }
         Ok(())
     }
 }
@@ -281,6 +302,10 @@ pub struct Layout {
     pub log_s: Option<usize>,
     /// Index of ln τ if learnt.
     pub log_tau: Option<usize>,
+    /// Index of γ_1, the first of the N_GROUPS − 1 log scale ratios (modulation by kind).
+    pub log_ratio: Option<usize>,
+    /// Index of β, the S/N slope of the scale (modulation by S/N).
+    pub snr_slope: Option<usize>,
     /// Index of ln λ (smooth model).
     pub log_lambda: Option<usize>,
     /// Total dimension.
@@ -306,6 +331,12 @@ pub struct Model {
     pub omega_base2: Vec<f64>,
     /// How σ_e² is evaluated (precomputed per edge where the hyperparameters allow).
     pub edge_scale: EdgeScale,
+    /// Per-edge group, S/N covariate and node share of the scale modulation (empty without
+    /// modulation).
+    pub cov: EdgeCovariates,
+    /// Share of edge e's local variance attributed to its first node (by inverse S/N², see
+    /// [`Model::omega`]), aligned with `edges`; kept only with modulation.
+    pub share_a: Vec<f64>,
     /// Spatial neighbour pairs (active indices) for the CAR prior.
     pub car_pairs: Vec<(usize, usize)>,
     /// Rank m − k of the CAR precision.
@@ -369,6 +400,15 @@ impl LnProduct {
     }
 }
 
+/// Where [`Model::precomputed_edges`] accumulates: the log density, its gradient in w, in
+/// ln s, and in the modulation's γ (per group) and β (last entry).
+struct PrecomputedSums<'a> {
+    lp: &'a mut f64,
+    gw: &'a mut [f64],
+    g_ls: &'a mut f64,
+    g_mod: &'a mut [f64; N_GROUPS + 1],
+}
+
 /// Reusable work buffers of [`Model::logp_grad_with`] (one per chain or thread), so that
 /// repeated evaluations allocate nothing.
 #[derive(Debug, Clone, Default)]
@@ -425,6 +465,15 @@ fn shrink_local_sigma(edges: &mut [ModelEdge], graph: &Graph, active: &[usize], 
             let k = (graph.edges[e.graph_edge].n_bins_pass as f64 - 1.0).max(0.0);
             e.sl2 = (k * e.sl2 + nu0 * a2 * g) / (k + nu0);
         }
+    }
+}
+
+/// ξ's sd per unit of its scale: 1 (Gaussian), sqrt(ν/(ν−2)) (Student-t, ν > 2; 1 for
+/// ν ≤ 2, whose variance is infinite).
+fn k_nu(lik: Likelihood) -> f64 {
+    match lik {
+        Likelihood::StudentT { nu } if nu > 2.0 => (nu / (nu - 2.0)).sqrt(),
+        _ => 1.0,
     }
 }
 
@@ -485,6 +534,8 @@ impl Model {
         // Shared-noise unit sd per node.
         let mut share_sum = vec![0.0; m];
         let mut share_n = vec![0usize; m];
+        let modulated = spec.error_model.modulation.any();
+        let mut share_a = Vec::new();
         let inv2 = |snr: f64| {
             if snr.is_finite() && snr > 0.0 {
                 1.0 / (snr * snr)
@@ -502,17 +553,15 @@ impl Model {
             } else {
                 0.5
             };
+            if modulated {
+                share_a.push(qa);
+            }
             share_sum[e.a] += qa * e.sl2;
             share_sum[e.b] += (1.0 - qa) * e.sl2;
             share_n[e.a] += 1;
             share_n[e.b] += 1;
         }
-        // ξ's sd per unit of its scale: 1 (Gaussian), sqrt(ν/(ν−2)) (Student-t, ν > 2; 1 for
-        // ν ≤ 2, whose variance is infinite).
-        let k_nu = match spec.likelihood {
-            Likelihood::StudentT { nu } if nu > 2.0 => (nu / (nu - 2.0)).sqrt(),
-            _ => 1.0,
-        };
+        let k_nu = k_nu(spec.likelihood);
         let omega_base2: Vec<f64> = (0..m)
             .map(|k| {
                 if share_n[k] == 0 {
@@ -562,7 +611,32 @@ impl Model {
             spec.error_model.floor_kms,
             HyperPrior::Fixed { .. }
         ));
+        let cov = if modulated {
+            EdgeCovariates {
+                group: edges
+                    .iter()
+                    .map(|e| modulation::group(graph.edges[e.graph_edge].kind))
+                    .collect(),
+                x: edges
+                    .iter()
+                    .map(|e| {
+                        modulation::snr_covariate(
+                            graph.nodes[active[e.a]].snr,
+                            graph.nodes[active[e.b]].snr,
+                        )
+                    })
+                    .collect(),
+            }
+        } else {
+            EdgeCovariates::default()
+        };
         let log_lambda = next(spec.smoothness.enabled);
+        let md = spec.error_model.modulation;
+        let log_ratio = next(md.by_kind);
+        for _ in 1..N_GROUPS - 1 {
+            next(md.by_kind);
+        }
+        let snr_slope = next(md.by_snr);
         let precomputed = |b: Vec<f64>, learnt_scale: bool| EdgeScale::Precomputed {
             sum_ln_b: b.iter().map(|x| x.ln()).sum(),
             inv_b: b.iter().map(|x| 1.0 / x).collect(),
@@ -580,6 +654,8 @@ impl Model {
         };
         Ok(Model {
             edge_scale,
+            cov,
+            share_a,
             spec: spec.clone(),
             n_nodes: n,
             active,
@@ -594,6 +670,8 @@ impl Model {
                 zeta,
                 log_s,
                 log_tau,
+                log_ratio,
+                snr_slope,
                 log_lambda,
                 dim,
             },
@@ -695,6 +773,9 @@ impl Model {
         gw.clear();
         gw.resize(m, 0.0);
         let (mut g_ls, mut g_lt) = (0.0, 0.0);
+        // ∂ℓ/∂γ_g per group (index 0 unused) and ∂ℓ/∂β (last).
+        let mut g_mod = [0.0f64; N_GROUPS + 1];
+        let modulation = self.modulation_params(theta);
         let mut lp = 0.0;
         let tau2 = tau * tau;
         let s2 = s * s;
@@ -713,34 +794,17 @@ impl Model {
                 let c = if *learnt_scale { s2 } else { 1.0 };
                 let ic = 1.0 / c;
                 lp -= 0.5 * (self.edges.len() as f64 * c.ln() + sum_ln_b);
-                match lik {
-                    Likelihood::Gaussian => {
-                        for (e, &ib) in self.edges.iter().zip(inv_b) {
-                            let r = e.d - (w[e.b] - w[e.a]);
-                            let ivar = ib * ic;
-                            let q = r * r * ivar;
-                            lp -= 0.5 * q;
-                            let dr = -r * ivar;
-                            gw[e.b] -= dr;
-                            gw[e.a] += dr;
-                            g_ls += q - 1.0;
-                        }
+                let sums = PrecomputedSums {
+                    lp: &mut lp,
+                    gw,
+                    g_ls: &mut g_ls,
+                    g_mod: &mut g_mod,
+                };
+                match modulation {
+                    (None, None) => {
+                        self.precomputed_edges::<false>(lik, w, inv_b, ic, modulation, sums)
                     }
-                    Likelihood::StudentT { nu } => {
-                        let mut ln1p = LnProduct::default();
-                        for (e, &ib) in self.edges.iter().zip(inv_b) {
-                            let r = e.d - (w[e.b] - w[e.a]);
-                            let ivar = ib * ic;
-                            let q = r * r * ivar / nu;
-                            let h = 1.0 / (1.0 + q);
-                            ln1p.push(1.0 + q);
-                            let dr = -(nu + 1.0) * r * ivar * h / nu;
-                            gw[e.b] -= dr;
-                            gw[e.a] += dr;
-                            g_ls += (nu + 1.0) * q * h - 1.0;
-                        }
-                        lp -= 0.5 * (nu + 1.0) * ln1p.total();
-                    }
+                    _ => self.precomputed_edges::<true>(lik, w, inv_b, ic, modulation, sums),
                 }
             }
             (EdgeScale::General, lik) => {
@@ -798,7 +862,107 @@ impl Model {
             lp += lpp;
             grad[i] = g_lt + d;
         }
+        let md = &self.spec.error_model.modulation;
+        if let Some(i) = l.log_ratio {
+            for g in 1..N_GROUPS {
+                let (lpp, d, _) = md.prior(theta[i + g - 1]);
+                lp += lpp;
+                grad[i + g - 1] = g_mod[g] + d;
+            }
+        }
+        if let Some(i) = l.snr_slope {
+            let (lpp, d, _) = md.prior(theta[i]);
+            lp += lpp;
+            grad[i] = g_mod[N_GROUPS] + d;
+        }
         lp
+    }
+
+    /// The modulation's log ratios γ_1.. and slope β at θ (`None` where not learnt).
+    pub fn modulation_params<'a>(&self, theta: &'a [f64]) -> (Option<&'a [f64]>, Option<f64>) {
+        (
+            self.layout.log_ratio.map(|i| &theta[i..i + N_GROUPS - 1]),
+            self.layout.snr_slope.map(|i| theta[i]),
+        )
+    }
+
+    /// ln g_e of model edge `k` at θ (0 without modulation).
+    pub fn log_g(&self, theta: &[f64], k: usize) -> f64 {
+        match self.modulation_params(theta) {
+            (None, None) => 0.0,
+            (gamma, beta) => self.cov.log_g(k, gamma, beta),
+        }
+    }
+
+    /// The edge terms of the precomputed-scale likelihood (σ_e² = c b_e g_e², see
+    /// [`EdgeScale::Precomputed`]), accumulated into `sums` in edge order. `MOD`: with the
+    /// modulation g_e (then ∂ℓ/∂ln σ_e is also summed per group and weighted by x_e);
+    /// without it the loop is the unmodulated one, operation for operation.
+    #[inline(always)]
+    fn precomputed_edges<const MOD: bool>(
+        &self,
+        lik: Likelihood,
+        w: &[f64],
+        inv_b: &[f64],
+        ic: f64,
+        (gamma, beta): (Option<&[f64]>, Option<f64>),
+        sums: PrecomputedSums,
+    ) {
+        let PrecomputedSums {
+            lp,
+            gw,
+            g_ls,
+            g_mod,
+        } = sums;
+        // 1/σ_e² (and ℓ's −ln g_e) of edge k.
+        let ivar_of = |k: usize, ib: f64, lp: &mut f64| {
+            if MOD {
+                let lg = self.cov.log_g(k, gamma, beta);
+                *lp -= lg;
+                ib * ic * (-2.0 * lg).exp()
+            } else {
+                ib * ic
+            }
+        };
+        // ∂ℓ_e/∂ln σ_e of edge k, into the group and slope sums.
+        let mut add_mod = |k: usize, u: f64| {
+            if MOD {
+                g_mod[self.cov.group[k] as usize] += u;
+                g_mod[N_GROUPS] += u * self.cov.x[k];
+            }
+        };
+        match lik {
+            Likelihood::Gaussian => {
+                for (k, (e, &ib)) in self.edges.iter().zip(inv_b).enumerate() {
+                    let r = e.d - (w[e.b] - w[e.a]);
+                    let ivar = ivar_of(k, ib, lp);
+                    let q = r * r * ivar;
+                    *lp -= 0.5 * q;
+                    let dr = -r * ivar;
+                    gw[e.b] -= dr;
+                    gw[e.a] += dr;
+                    *g_ls += q - 1.0;
+                    add_mod(k, q - 1.0);
+                }
+            }
+            Likelihood::StudentT { nu } => {
+                let mut ln1p = LnProduct::default();
+                for (k, (e, &ib)) in self.edges.iter().zip(inv_b).enumerate() {
+                    let r = e.d - (w[e.b] - w[e.a]);
+                    let ivar = ivar_of(k, ib, lp);
+                    let q = r * r * ivar / nu;
+                    let h = 1.0 / (1.0 + q);
+                    ln1p.push(1.0 + q);
+                    let dr = -(nu + 1.0) * r * ivar * h / nu;
+                    gw[e.b] -= dr;
+                    gw[e.a] += dr;
+                    let u = (nu + 1.0) * q * h - 1.0;
+                    *g_ls += u;
+                    add_mod(k, u);
+                }
+                *lp -= 0.5 * (nu + 1.0) * ln1p.total();
+            }
+        }
     }
 
     /// The expected (Fisher) information at θ, upper triangle, as triplets
@@ -820,8 +984,20 @@ impl Model {
         };
         let zeta = |k: usize| l.zeta.map_or(0.0, |z0| theta[z0 + k]);
         let mut hyp_diag = [0.0f64; 3];
-        for e in &self.edges {
-            let var = s2 * e.sl2 + tau2;
+        let modulation = self.modulation_params(theta);
+        let modulated = !matches!(modulation, (None, None));
+        // Fisher information of (ln s, γ_1.., β) (modulation only; τ is then fixed at 0):
+        // ∂ln σ_e/∂ = (1, [group = g], x_e), so I_jk = Σ_e i_e d_ej d_ek with i_e the
+        // information of ln σ_e, ivar (2 var)².
+        let nm = N_GROUPS + 1;
+        let mut mod_info = vec![0.0f64; if modulated { nm * nm } else { 0 }];
+        for (k, e) in self.edges.iter().enumerate() {
+            let g2 = if modulated {
+                (2.0 * self.cov.log_g(k, modulation.0, modulation.1)).exp()
+            } else {
+                1.0
+            };
+            let var = s2 * e.sl2 * g2 + tau2;
             let (iloc, ivar) = match self.spec.likelihood {
                 Likelihood::Gaussian => gaussian::edge_fisher(var),
                 Likelihood::StudentT { nu } => robust::edge_fisher(var, nu),
@@ -854,6 +1030,22 @@ impl Model {
                     push(&mut t, jl[p].0, jl[q].0, v);
                 }
             }
+            if modulated {
+                let ie = ivar * (2.0 * var) * (2.0 * var);
+                let mut d = [0.0f64; N_GROUPS + 1];
+                d[0] = 1.0;
+                let g = self.cov.group[k] as usize;
+                if g > 0 {
+                    d[g] = 1.0;
+                }
+                d[N_GROUPS] = self.cov.x[k];
+                for p in 0..nm {
+                    for q in 0..nm {
+                        mod_info[p * nm + q] += ie * d[p] * d[q];
+                    }
+                }
+                continue;
+            }
             // Variance Jacobian over (ln s, ln τ).
             let gs = 2.0 * s2 * e.sl2;
             let gt = 2.0 * tau2;
@@ -867,7 +1059,30 @@ impl Model {
                 hyp_diag[2] += ivar * gs * gt;
             }
         }
-        if let Some(i) = l.log_s {
+        if modulated {
+            // Parameter index of each row of mod_info (ln s, γ_1.., β), where learnt.
+            let mut idx: [Option<usize>; N_GROUPS + 1] = [None; N_GROUPS + 1];
+            idx[0] = l.log_s;
+            for g in 1..N_GROUPS {
+                idx[g] = l.log_ratio.map(|i| i + g - 1);
+            }
+            idx[N_GROUPS] = l.snr_slope;
+            let md = &self.spec.error_model.modulation;
+            for p in 0..nm {
+                let Some(i) = idx[p] else { continue };
+                let prior = if p == 0 {
+                    hyper_prior(self.spec.error_model.scale, theta[i]).2
+                } else {
+                    md.prior(theta[i]).2
+                };
+                push(&mut t, i, i, mod_info[p * nm + p] + prior);
+                for q in p + 1..nm {
+                    if let Some(j) = idx[q] {
+                        push(&mut t, i, j, mod_info[p * nm + q]);
+                    }
+                }
+            }
+        } else if let Some(i) = l.log_s {
             hyp_diag[0] += hyper_prior(self.spec.error_model.scale, theta[i]).2;
             push(&mut t, i, i, hyp_diag[0]);
         }
@@ -912,15 +1127,19 @@ impl Model {
     /// [`Model::eta_posthoc`]); without it the map is w (the η's mean, 0).
     pub fn node_velocities(&self, theta: &[f64], xi: Option<&[f64]>) -> Vec<f64> {
         let mut out = vec![f64::NAN; self.n_nodes];
-        let (s, _) = self.scale_floor(theta);
+        let om = match (xi, self.eta_posthoc()) {
+            (Some(_), true) => self.omegas(theta),
+            _ => Vec::new(),
+        };
         let xref = xi.map_or(0.0, |x| {
-            x[self.ref_active] * self.omega(self.ref_active, s).0
+            om.get(self.ref_active)
+                .map_or(0.0, |o| x[self.ref_active] * o)
         });
         for (k, &node) in self.active.iter().enumerate() {
             let mut v = self.layout.vel[k].map_or(0.0, |i| theta[i]);
             if let (Some(x), true) = (xi, self.eta_posthoc()) {
                 if k != self.ref_active {
-                    v += -x[k] * self.omega(k, s).0 + xref;
+                    v += -x[k] * om[k] + xref;
                 }
             }
             out[node] = v;
@@ -928,8 +1147,41 @@ impl Model {
         out
     }
 
+    /// ω of every active node at θ (km/s; see [`Model::omega`]). With the modulation each
+    /// edge enters its nodes' σ̃² at its modulated variance σ̂_e² g_e².
+    pub fn omegas(&self, theta: &[f64]) -> Vec<f64> {
+        let (s, _) = self.scale_floor(theta);
+        let m = self.active.len();
+        if self.share_a.is_empty() {
+            return (0..m).map(|k| self.omega(k, s).0).collect();
+        }
+        let (mut sum, mut n) = (vec![0.0; m], vec![0usize; m]);
+        for (k, e) in self.edges.iter().enumerate() {
+            let v = e.sl2 * (2.0 * self.log_g(theta, k)).exp();
+            let qa = self.share_a[k];
+            sum[e.a] += qa * v;
+            sum[e.b] += (1.0 - qa) * v;
+            n[e.a] += 1;
+            n[e.b] += 1;
+        }
+        let sn = &self.spec.shared_noise;
+        let kn2 = k_nu(self.spec.likelihood).powi(2);
+        (0..m)
+            .map(|k| {
+                let base2 = if n[k] == 0 {
+                    0.0
+                } else {
+                    kn2 * sum[k] / n[k] as f64
+                };
+                let c2 = sn.fraction / (1.0 - sn.fraction) * base2 * s * s;
+                (c2 + sn.sys_kms * sn.sys_kms).sqrt()
+            })
+            .collect()
+    }
+
     /// Names and constrained values of the hyperparameters at θ (`scale` s, `floor_kms` τ,
-    /// `car_sd_kms` σ_car = λ^{−1/2}); only learnt ones.
+    /// `car_sd_kms` σ_car = λ^{−1/2}, the modulation's `scale_ratio_*` exp(γ_g) and
+    /// `scale_snr_slope` β); only learnt ones.
     pub fn hyper_values(&self, theta: &[f64]) -> Vec<(&'static str, f64)> {
         let mut out = Vec::new();
         if let Some(i) = self.layout.log_s {
@@ -940,6 +1192,14 @@ impl Model {
         }
         if let Some(i) = self.layout.log_lambda {
             out.push(("car_sd_kms", (-0.5 * theta[i]).exp()));
+        }
+        if let Some(i) = self.layout.log_ratio {
+            for (g, name) in modulation::RATIO_NAMES.iter().enumerate() {
+                out.push((*name, theta[i + g].exp()));
+            }
+        }
+        if let Some(i) = self.layout.snr_slope {
+            out.push((modulation::SLOPE_NAME, theta[i]));
         }
         out
     }
@@ -957,12 +1217,26 @@ impl Model {
         if let Some(i) = self.layout.log_lambda {
             out.push(("car_sd_kms", i, |u: f64| (-0.5 * u).exp()));
         }
+        if let Some(i) = self.layout.log_ratio {
+            for (g, name) in modulation::RATIO_NAMES.iter().enumerate() {
+                out.push((*name, i + g, f64::exp));
+            }
+        }
+        if let Some(i) = self.layout.snr_slope {
+            out.push((modulation::SLOPE_NAME, i, |u: f64| u));
+        }
         out
     }
 
-    /// Edge scale σ_e (km/s) of model edge `e` at θ.
-    pub fn edge_sigma(&self, theta: &[f64], e: &ModelEdge) -> f64 {
+    /// Edge scale σ_e (km/s) of model edge `k` (index into [`Model::edges`]) at θ.
+    pub fn edge_sigma(&self, theta: &[f64], k: usize) -> f64 {
         let (s, tau) = self.scale_floor(theta);
-        (s * s * e.sl2 + tau * tau).sqrt()
+        let e = &self.edges[k];
+        let g2 = if self.share_a.is_empty() {
+            1.0
+        } else {
+            (2.0 * self.log_g(theta, k)).exp()
+        };
+        (s * s * e.sl2 * g2 + tau * tau).sqrt()
     }
 }
