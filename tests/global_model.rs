@@ -227,6 +227,82 @@ fn scale_modulation_recovers_known_ratios_and_slope() {
     assert!(h("scale_snr_slope").sd < 0.15, "{:?}", h("scale_snr_slope"));
 }
 
+/// Coherent η (`shared_noise.correlation_length_spaxels`): near the reference the η part of
+/// v_i = w_i − η_i + η_ref has variance ω_i² + ω_ref² − 2ρ ω_i ω_ref, so the Laplace sd
+/// there falls below the independent-η sd by exactly that term, far away it does not
+/// change, and the Laplace draws (made through the field) have the analytic spread.
+#[test]
+fn coherent_eta_reduce_the_variance_near_the_reference_only() {
+    let s = synthetic_graph(
+        &SynthConfig {
+            radius_spaxels: 16.0,
+            ..Default::default()
+        },
+        3,
+    );
+    let mut spec = ModelSpec::builtin("robust").unwrap();
+    spec.shared_noise.sys_kms = 10.0;
+    let cfg = velmap::global::FitConfig {
+        method: velmap::global::Method::Laplace,
+        nuts: velmap::global::nuts::NutsConfig {
+            draws: 4000,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let white = velmap::global::fit(&s.graph, &spec, None, &cfg, None).unwrap();
+    spec.shared_noise.correlation_length_spaxels = 1.92;
+    let coh = velmap::global::fit(&s.graph, &spec, None, &cfg, None).unwrap();
+    let model = Model::new(&spec, &s.graph).unwrap();
+    let r = s.graph.reference;
+    let (rx, ry) = (s.graph.nodes[r].x, s.graph.nodes[r].y);
+    let (mut near, mut far) = (0, 0);
+    for (k, &i) in model.active.iter().enumerate() {
+        if i == r {
+            continue;
+        }
+        let d = ((s.graph.nodes[i].x - rx).powi(2) + (s.graph.nodes[i].y - ry).powi(2)).sqrt();
+        let (sw, sc) = (white.nodes.sd[i], coh.nodes.sd[i]);
+        if d <= 1.0 {
+            near += 1;
+            assert!(sc < 0.9 * sw, "node {i} at D = {d}: {sc} against {sw}");
+        }
+        if model.posthoc_correlation(k, model.ref_active) == 0.0 {
+            far += 1;
+            assert!(
+                (sc - sw).abs() < 1e-6 * sw,
+                "node {i} at D = {d}: {sc} against {sw}"
+            );
+        }
+        // The draws: their sd is the analytic one (4000 draws: 1.1% sampling error).
+        let col: Vec<f64> = (0..coh.draws.n_draws * coh.draws.n_chains)
+            .map(|t| coh.draws.velocities[t * coh.draws.nodes.len() + k])
+            .collect();
+        let mean = col.iter().sum::<f64>() / col.len() as f64;
+        let sd =
+            (col.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (col.len() - 1) as f64).sqrt();
+        assert!(
+            (sd / sc - 1.0).abs() < 0.06,
+            "node {i}: draws sd {sd} against {sc}"
+        );
+    }
+    assert!(near >= 4 && far >= 20, "near {near}, far {far}");
+    let e = ModelSpec::parse(
+        &include_str!("../models/global/smooth.toml").replacen(
+            "[shared_noise]",
+            "[shared_noise]\ncorrelation_length_spaxels = 2.0",
+            1,
+        ),
+        std::path::Path::new("coh.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("coh.toml") && e.contains("correlation_length"),
+        "{e}"
+    );
+}
+
 #[test]
 fn systematic_offset_enters_omega_in_quadrature_unscaled_by_s() {
     let s = small();

@@ -559,6 +559,7 @@ pub fn fit(
                 let var_w = model.layout.vel[k].map_or(0.0, |i| lap.sd[i].powi(2));
                 let var = if model.eta_posthoc() && k != model.ref_active {
                     var_w + omega[k].powi(2) + cref * cref
+                        - 2.0 * model.posthoc_correlation(k, model.ref_active) * omega[k] * cref
                 } else {
                     var_w
                 };
@@ -577,15 +578,13 @@ pub fn fit(
                 rand::rngs::StdRng::seed_from_u64(nuts::mix_seed(cfg.nuts.seed, u64::MAX));
             let dim = model.dim();
             let (mut z, mut work, mut th) = (vec![0.0; dim], vec![0.0; dim], vec![0.0; dim]);
-            let mut xi = vec![0.0; m];
             let mut vel = Vec::with_capacity(nd * m);
             let mut hyp = Vec::with_capacity(nd * nh);
             for _ in 0..nd {
                 z.iter_mut()
                     .for_each(|x| *x = StandardNormal.sample(&mut rng));
                 factor.unwhiten(&lap.mode, &z, &mut th, &mut work);
-                xi.iter_mut()
-                    .for_each(|x| *x = StandardNormal.sample(&mut rng));
+                let xi = model.posthoc_unit(&mut rng);
                 let v = model.node_velocities(&th, Some(&xi));
                 vel.extend(model.active.iter().map(|&node| v[node]));
                 hyp.extend(slots.iter().map(|(_, i, f)| f(th[*i])));
@@ -786,6 +785,7 @@ pub fn fit(
                 let mean = hypers[h].q500;
                 th[*i] = match slots[h].0 {
                     "car_sd_kms" => -2.0 * mean.ln(),
+                    model::modulation::SLOPE_NAME => mean,
                     _ => mean.ln(),
                 };
             }

@@ -384,9 +384,7 @@ pub fn sample(
                 }
                 factor.unwhiten(&mode, &z, &mut theta, &mut work);
                 let xis = if model.eta_posthoc() {
-                    for x in xi.iter_mut() {
-                        *x = StandardNormal.sample(&mut eta_rng);
-                    }
+                    xi = model.posthoc_unit(&mut eta_rng);
                     Some(&xi[..])
                 } else {
                     None

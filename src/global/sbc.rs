@@ -128,12 +128,8 @@ pub fn sbc(
             theta[i] = spec.error_model.modulation.prior_sd * z;
         }
         let omega = model.omegas(&theta);
-        let eta: Vec<f64> = (0..m)
-            .map(|k| {
-                let z: f64 = StandardNormal.sample(&mut rng);
-                omega[k] * z
-            })
-            .collect();
+        let psi = model.posthoc_unit(&mut rng);
+        let eta: Vec<f64> = (0..m).map(|k| omega[k] * psi[k]).collect();
         let mut g = graph.clone();
         for (k, e) in model.edges.iter().enumerate() {
             let sd = model.edge_sigma(&theta, k);

@@ -22,6 +22,7 @@
 //! sampler explores (w, ln s, ln τ) and the η are drawn afterwards. With the CAR prior
 //! (`smooth`) the prior is on v, so η_i = ω_i ζ_i, ζ_i ~ N(0, 1), are sampled too.
 
+pub mod field;
 pub mod gaussian;
 pub mod modulation;
 pub mod robust;
@@ -111,6 +112,13 @@ pub struct SharedNoise {
     /// cannot learn it and it is not scaled by s.
     #[serde(default)]
     pub sys_kms: f64,
+    /// ℓ: correlation length of the η field, spaxels (0 = independent per spaxel, the
+    /// default). With ℓ > 0 the η drawn after the sampler are a Gaussian random field with
+    /// correlation exp(−D²/(2ℓ²)) between spaxels D apart (see [`field`]): MaNGA's noise is
+    /// correlated with ℓ = 1.92 (Westfall et al. 2019 §6.2), so the noise offsets of nearby
+    /// spectra are too. Needs the η drawn after sampling (no spatial prior).
+    #[serde(default)]
+    pub correlation_length_spaxels: f64,
 }
 
 impl SharedNoise {
@@ -243,6 +251,15 @@ impl ModelSpec {
                 self.shared_noise.sys_kms
             ));
         }
+        let ell = self.shared_noise.correlation_length_spaxels;
+        if !(ell.is_finite() && ell >= 0.0) {
+            return Err(format!(
+                "shared_noise.correlation_length_spaxels must be 0 or positive, got {ell}"
+            ));
+        }
+        if ell > 0.0 && self.smoothness.enabled {
+            return Err("shared_noise.correlation_length_spaxels needs the η drawn after sampling: not with the spatial prior (smoothness.enabled = true)".into());
+        }
         if !(0.0..1.0).contains(&self.shared_noise.fraction) {
             return Err(format!(
                 "shared_noise.fraction must be in [0, 1), got {}",
@@ -334,6 +351,9 @@ pub struct Model {
     /// Per-edge group, S/N covariate and node share of the scale modulation (empty without
     /// modulation).
     pub cov: EdgeCovariates,
+    /// The coherent field of the η drawn after sampling (`shared_noise.correlation_length_spaxels`
+    /// > 0), at the active nodes.
+    pub field: Option<field::CoherentField>,
     /// Share of edge e's local variance attributed to its first node (by inverse S/N², see
     /// [`Model::omega`]), aligned with `edges`; kept only with modulation.
     pub share_a: Vec<f64>,
@@ -652,8 +672,17 @@ impl Model {
             }
             _ => EdgeScale::General,
         };
+        let ell = spec.shared_noise.correlation_length_spaxels;
+        let field = (ell > 0.0 && !spec.smoothness.enabled && spec.shared_noise.any()).then(|| {
+            let pos: Vec<(f64, f64)> = active
+                .iter()
+                .map(|&i| (graph.nodes[i].x, graph.nodes[i].y))
+                .collect();
+            field::CoherentField::new(&pos, ell)
+        });
         Ok(Model {
             edge_scale,
+            field,
             cov,
             share_a,
             spec: spec.clone(),
@@ -1145,6 +1174,28 @@ impl Model {
             out[node] = v;
         }
         out
+    }
+
+    /// One draw of the unit field ψ of the η drawn after sampling (η_k = ω_k ψ_k), one value
+    /// per active node: independent standard normals, or the coherent field of
+    /// `shared_noise.correlation_length_spaxels`.
+    pub fn posthoc_unit(&self, rng: &mut impl rand::Rng) -> Vec<f64> {
+        use rand_distr::{Distribution, StandardNormal};
+        match &self.field {
+            Some(f) => f.draw(rng),
+            None => (0..self.active.len())
+                .map(|_| StandardNormal.sample(rng))
+                .collect(),
+        }
+    }
+
+    /// Correlation of ψ between active nodes `a` and `b` (0 for independent η).
+    pub fn posthoc_correlation(&self, a: usize, b: usize) -> f64 {
+        match &self.field {
+            Some(f) if a != b => f.correlation(a, b),
+            Some(_) => 1.0,
+            None => f64::from(u8::from(a == b)),
+        }
     }
 
     /// ω of every active node at θ (km/s; see [`Model::omega`]). With the modulation each
