@@ -220,11 +220,69 @@ pub struct Requirement {
     pub detail: String,
 }
 
+/// How well the global fit's chains mixed, pooled over the seeds of one configuration
+/// (NUTS only: the Laplace method has no chains).
+#[derive(Debug, Clone, Copy, Serialize, PartialEq)]
+pub struct Mixing {
+    /// Largest R̂ over the fitted velocities not reported multimodal.
+    pub max_rhat: f64,
+    /// Smallest bulk ESS over the same velocities.
+    pub min_ess_bulk: f64,
+    /// Velocities reported multimodal (separate modes in different chains), and fitted.
+    pub n_multimodal: usize,
+    pub n_fitted: usize,
+}
+
+impl Mixing {
+    /// The mixing of one fit (`None` without chains, i.e. NaN R̂ everywhere).
+    pub fn of(nodes: &crate::global::NodeSummaries, reference: usize) -> Option<Mixing> {
+        let mut m = Mixing {
+            max_rhat: f64::NEG_INFINITY,
+            min_ess_bulk: f64::INFINITY,
+            n_multimodal: 0,
+            n_fitted: 0,
+        };
+        for k in (0..nodes.fitted.len()).filter(|&k| nodes.fitted[k] && k != reference) {
+            m.n_fitted += 1;
+            if nodes.multimodal[k] {
+                m.n_multimodal += 1;
+            } else if nodes.rhat[k].is_finite() {
+                m.max_rhat = m.max_rhat.max(nodes.rhat[k]);
+                m.min_ess_bulk = m.min_ess_bulk.min(nodes.ess_bulk[k]);
+            }
+        }
+        m.max_rhat.is_finite().then_some(m)
+    }
+
+    /// Two fits pooled.
+    pub fn pool(a: Option<Mixing>, b: Option<Mixing>) -> Option<Mixing> {
+        match (a, b) {
+            (Some(a), Some(b)) => Some(Mixing {
+                max_rhat: a.max_rhat.max(b.max_rhat),
+                min_ess_bulk: a.min_ess_bulk.min(b.min_ess_bulk),
+                n_multimodal: a.n_multimodal + b.n_multimodal,
+                n_fitted: a.n_fitted + b.n_fitted,
+            }),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// The requirement: max R̂ ≤ 1.01 and min bulk ESS ≥ 400 outside the velocities
+    /// reported multimodal, which are ≤ 1% of the map.
+    pub fn pass(&self) -> bool {
+        self.max_rhat <= 1.01
+            && self.min_ess_bulk >= 400.0
+            && self.n_multimodal as f64 <= 0.01 * self.n_fitted as f64
+    }
+}
+
 /// One configuration's results.
 #[derive(Debug, Clone, Serialize)]
 pub struct ConfigResult {
     pub name: String,
     pub methods: Vec<MethodStats>,
+    /// The global fit's mixing (NUTS fits only).
+    pub mixing: Option<Mixing>,
 }
 
 /// The whole validation.
@@ -411,6 +469,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
         let mut recs: BTreeMap<&str, Vec<Rec>> = BTreeMap::new();
         let mut secs: BTreeMap<&str, f64> = BTreeMap::new();
         let mut patches = Vec::new();
+        let mut mixing = None;
         for &seed in &cfg.seeds {
             let m = crate::mock::simulate(mock, seed, None)?;
             let truth = &m.truth.vel_kms;
@@ -452,6 +511,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                     crate::technique::graph::build_graph(&m.cube, &map, &cfg.edges, &NoProgress)?;
                 let fit = crate::global::fit(&g, &cfg.model, None, &cfg.fit, None)?;
                 *secs.entry("global").or_default() += t0.elapsed().as_secs_f64();
+                mixing = Mixing::pool(mixing, Mixing::of(&fit.nodes, g.reference));
                 let nx = m.cube.nx;
                 let iref = g.nodes[g.reference].y as usize * nx + g.nodes[g.reference].x as usize;
                 let (tref, mref) = (truth[iref], truth_mean[iref]);
@@ -519,6 +579,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
         configs.push(ConfigResult {
             name: mock.name.clone(),
             methods,
+            mixing,
         });
     }
     let requirements = requirements(&configs, cfg.peer.as_ref());
@@ -567,6 +628,16 @@ pub fn requirements(configs: &[ConfigResult], peer: Option<&PeerTable>) -> Vec<R
                     format!("global: coverage 0.68 ± 0.05 / 0.95 ± 0.03 at S/N {bin}"),
                     (b.cover68 - 0.68).abs() <= 0.05 && (b.cover95 - 0.95).abs() <= 0.03,
                     format!("{:.3} / {:.3} over {} spaxels", b.cover68, b.cover95, b.n),
+                );
+            }
+            if let Some(mx) = c.mixing {
+                push(
+                    "global: max R-hat <= 1.01 and min bulk ESS >= 400 outside the multimodal velocities, <= 1% multimodal".into(),
+                    mx.pass(),
+                    format!(
+                        "max R-hat {:.4}, min bulk ESS {:.0}, {} of {} multimodal",
+                        mx.max_rhat, mx.min_ess_bulk, mx.n_multimodal, mx.n_fitted
+                    ),
                 );
             }
             push(
@@ -697,6 +768,7 @@ mod tests {
         let cfg = ConfigResult {
             name: "x".into(),
             methods: vec![m],
+            mixing: None,
         };
         let req = requirements(&[cfg], None);
         let cov: Vec<&Requirement> = req
@@ -706,6 +778,58 @@ mod tests {
         assert_eq!(cov.len(), 2, "{cov:?}");
         assert!(cov[0].pass && cov[0].requirement.contains("[2, 4)"));
         assert!(!cov[1].pass && cov[1].requirement.contains("[4, 7)"));
+    }
+
+    /// Mixing pools the worst R̂ and ESS over seeds, leaves the multimodal velocities out of
+    /// both, and passes only within all three limits.
+    #[test]
+    fn mixing_excludes_multimodal_velocities_and_pools_seeds() {
+        let nodes = |rhat: &[f64], ess: &[f64], multi: &[bool]| {
+            let n = rhat.len();
+            crate::global::NodeSummaries {
+                mean: vec![0.0; n],
+                sd: vec![1.0; n],
+                q025: vec![0.0; n],
+                q160: vec![0.0; n],
+                q500: vec![0.0; n],
+                q840: vec![0.0; n],
+                q975: vec![0.0; n],
+                rhat: rhat.to_vec(),
+                ess_bulk: ess.to_vec(),
+                ess_tail: ess.to_vec(),
+                mcse_mean: vec![0.0; n],
+                fitted: vec![true; n],
+                multimodal: multi.to_vec(),
+            }
+        };
+        let mut multi = vec![false; 200];
+        multi[3] = true;
+        let mut rhat = vec![1.002; 200];
+        rhat[3] = 1.4;
+        let mut ess = vec![2000.0; 200];
+        ess[3] = 9.0;
+        ess[7] = 650.0;
+        let a = Mixing::of(&nodes(&rhat, &ess, &multi), 0).unwrap();
+        assert_eq!((a.n_multimodal, a.n_fitted), (1, 199));
+        assert_eq!((a.max_rhat, a.min_ess_bulk), (1.002, 650.0));
+        assert!(a.pass());
+        let b = Mixing::of(
+            &nodes(&[1.0, 1.02, 1.0], &[3000.0, 500.0, 380.0], &[false; 3]),
+            0,
+        );
+        let p = Mixing::pool(Some(a), b).unwrap();
+        assert_eq!((p.max_rhat, p.min_ess_bulk, p.n_fitted), (1.02, 380.0, 201));
+        assert!(!p.pass());
+        // Laplace fits have no R̂: no mixing, and pooling keeps the other.
+        assert!(Mixing::of(&nodes(&[f64::NAN; 3], &[f64::NAN; 3], &[false; 3]), 0).is_none());
+        assert_eq!(Mixing::pool(None, Some(a)), Some(a));
+        // More than 1% multimodal fails even with perfect chains elsewhere.
+        let mut m2 = vec![false; 100];
+        m2[1] = true;
+        m2[2] = true;
+        assert!(!Mixing::of(&nodes(&[1.0; 100], &[4000.0; 100], &m2), 0)
+            .unwrap()
+            .pass());
     }
 
     #[test]
