@@ -44,11 +44,12 @@ pub struct MethodArgs {
     /// anchor's direct estimate against the reference (`false`, the paper's technique).
     #[arg(long, value_name = "BOOL", default_value_t = NetworkConfig::default().enabled, action = clap::ArgAction::Set)]
     pub anchor_network: bool,
-    /// Patches leave out spaxels closer than this to their anchor, spaxels (MaNGA's noise is
-    /// correlated between neighbouring spaxels, ρ(4) = 0.11); 0 = the paper's nearest-anchor
-    /// patches.
-    #[arg(long, value_name = "SPAXELS", default_value_t = velmap::technique::AnchorConfig::default().min_pair_distance)]
-    pub min_pair_distance: f64,
+    /// Patches leave out spaxels closer than this to their anchor, spaxels; 0 = the paper's
+    /// nearest-anchor patches. Default: where the cube's noise correlation falls to 0.11, from
+    /// its RCORREL table (else GCORREL, ICORREL, ZCORREL), else 4 (MaNGA's ρ(4) = 0.11,
+    /// Westfall et al. 2019).
+    #[arg(long, value_name = "SPAXELS")]
+    pub min_pair_distance: Option<f64>,
 }
 
 impl MethodArgs {
@@ -88,11 +89,26 @@ impl MethodArgs {
             ..Default::default()
         }
     }
-    /// The anchor settings these options set (PA and radii stay automatic).
+    /// The anchor settings these options set (PA and radii stay automatic; the distances of
+    /// the Westfall et al. 2019 correlation unless `--min-pair-distance` is given).
     pub fn anchors(&self) -> velmap::technique::AnchorConfig {
+        let d = velmap::technique::AnchorConfig::default();
         velmap::technique::AnchorConfig {
-            min_pair_distance: self.min_pair_distance,
-            ..Default::default()
+            min_pair_distance: self.min_pair_distance.unwrap_or(d.min_pair_distance),
+            ..d
+        }
+    }
+    /// Set the anchor distances of `cfg` from the noise correlation `c` of its cube
+    /// ([`velmap::technique::AnchorConfig::with_noise_correlation`]), an explicit
+    /// `--min-pair-distance` kept.
+    pub fn apply_noise_correlation(
+        &self,
+        cfg: &mut velmap::technique::MapConfig,
+        c: &velmap::cube::correlation::SpatialCorrelation,
+    ) {
+        cfg.anchors = cfg.anchors.clone().with_noise_correlation(c);
+        if let Some(d) = self.min_pair_distance {
+            cfg.anchors.min_pair_distance = d;
         }
     }
     /// The anchor-network settings.

@@ -87,12 +87,14 @@ impl MapArgs {
 }
 
 pub fn run(args: MapArgs) -> velmap::Result<()> {
-    let cfg = args.config()?;
+    let mut cfg = args.config()?;
     let out = OutputSet::new(&args.out, args.force)?;
     out.check_free(LOCAL_OUTPUTS)?;
     let figures = FigureOptions::new(args.figures.figure_format);
     out.check_free(&strs(&local_figures(&figures)))?;
     let cube = velmap::cube::read(&args.cube)?;
+    args.method
+        .apply_noise_correlation(&mut cfg, &cube.meta.noise_correlation);
     let map = velmap::technique::run_map(&cube, &cfg, &Bar::new())
         .map_err(|e| super::common::name_input(e, &args.cube))?;
     let mut out = out;

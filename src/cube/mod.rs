@@ -9,6 +9,7 @@
 //! `[(y * nx + x) * nwave .. + nwave]` of `flux`, `ivar` and `good`. (FITS stores the
 //! wavelength axis slowest; the readers transpose.)
 
+pub mod correlation;
 pub mod info;
 pub mod read;
 pub mod select;
@@ -64,6 +65,11 @@ pub struct CubeMeta {
     /// order; empty when the file gives none.
     #[serde(default)]
     pub spaxel_redshift: Vec<f64>,
+    /// The spatial correlation of the noise: from the file's `RCORREL` (else `GCORREL`,
+    /// `ICORREL`, `ZCORREL`) table, else MaNGA's Westfall et al. (2019) Gaussian; see
+    /// [`correlation`]. It sets the distances that keep edges and patches beyond it.
+    #[serde(default)]
+    pub noise_correlation: correlation::SpatialCorrelation,
     /// The keyword cards of the file's primary header `(key, value, comment)` in order,
     /// without the structural ones (SIMPLE, BITPIX, NAXISn, EXTEND, checksums); copied into
     /// the primary header of the map products (the DAP copies the DRP's). Not kept in the

@@ -112,6 +112,8 @@ struct Parts {
     primary_1d: Option<Vec<f64>>,
     /// Count of negative inverse variances (or variances) seen, with the first position.
     negative: Option<(String, u64, usize)>,
+    /// The `*CORREL` tables seen.
+    correlation: super::correlation::CorrelationHdus,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
@@ -280,7 +282,9 @@ fn read_fits(mut r: FitsReader) -> Result<Cube> {
     let mut p = Parts::default();
     while let Some(hdu) = r.next_hdu()? {
         if hdu.xtension.as_deref().is_some_and(|x| x != "IMAGE") {
-            // Tables (OBSINFO, correlation matrices, ...): not needed.
+            // Tables: the spatial correlation matrices are summarised, others (OBSINFO, ...)
+            // not needed.
+            p.correlation.offer(&mut r, &hdu)?;
             continue;
         }
         if hdu.get("ZIMAGE").and_then(Value::as_bool) == Some(true) {
@@ -860,6 +864,7 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
             meta.spaxel_redshift = z;
         }
     }
+    meta.noise_correlation = p.correlation.finish();
     Ok(Cube {
         kind,
         nx: d.nx,

@@ -8,6 +8,7 @@
 //! | 3 MASK | int32, same shape, DONOTUSE (bit 10) set where the pixel is not good |
 //! | 4 WAVE | float64 (NAXIS1 = λ), Angstrom |
 //! | 5 SPECRES | float64 (NAXIS1 = λ), R = λ / FWHM — only when the cube has it |
+//! | last RCORREL | binary table, the spatial correlation of the noise in the DRP layout ([`super::correlation`]) — only when given one ([`write_logcube_with_correlation`]) |
 //!
 //! The file is byte-for-byte deterministic: no date, checksum or host is written, and a
 //! gzip container (when the file name ends in `.gz`) has a zero time stamp. Reading the file
@@ -18,6 +19,7 @@
 //! The file is written under a temporary name next to `path` and renamed into place only when
 //! complete, so a failure leaves nothing behind.
 
+use super::correlation::{CorrelationSource, CorrelationTable};
 use super::{Cube, HeaderValue, WaveMedium};
 use crate::consts::MANGA_DONOTUSE_BIT;
 use crate::error::{Error, Result};
@@ -92,6 +94,16 @@ fn wants_gzip(path: &Path) -> bool {
 /// Write `cube` to `path` in the MaNGA LOGCUBE layout (gzip-compressed when the name ends
 /// in `.gz`). See the module docs for the HDUs.
 pub fn write_logcube(cube: &Cube, path: &Path) -> Result<()> {
+    write_logcube_with_correlation(cube, None, path)
+}
+
+/// Write `cube` as [`write_logcube`] does, followed by `correl` as an `RCORREL` table when
+/// given (a mock's noise correlation).
+pub fn write_logcube_with_correlation(
+    cube: &Cube,
+    correl: Option<&CorrelationTable>,
+    path: &Path,
+) -> Result<()> {
     validate(cube).map_err(|m| Error::output(path, m))?;
     let fname = path
         .file_name()
@@ -105,11 +117,11 @@ pub fn write_logcube(cube: &Cube, path: &Path) -> Result<()> {
             let gz = flate2::GzBuilder::new()
                 .mtime(0)
                 .write(bw, flate2::Compression::new(GZIP_LEVEL));
-            let gz = write_logcube_to(cube, gz)?;
+            let gz = write_logcube_to(cube, correl, gz)?;
             let mut bw = gz.finish()?;
             bw.flush()?;
         } else {
-            let mut bw = write_logcube_to(cube, bw)?;
+            let mut bw = write_logcube_to(cube, correl, bw)?;
             bw.flush()?;
         }
         Ok(())
@@ -159,8 +171,13 @@ fn validate(c: &Cube) -> std::result::Result<(), String> {
     Ok(())
 }
 
-/// Write the LOGCUBE HDUs to any writer (uncompressed FITS bytes); returns the writer.
-pub fn write_logcube_to<W: Write>(cube: &Cube, w: W) -> std::io::Result<W> {
+/// Write the LOGCUBE HDUs (and `correl` as `RCORREL` when given) to any writer (uncompressed
+/// FITS bytes); returns the writer.
+pub fn write_logcube_to<W: Write>(
+    cube: &Cube,
+    correl: Option<&CorrelationTable>,
+    w: W,
+) -> std::io::Result<W> {
     let (nx, ny, nw) = (cube.nx, cube.ny, cube.nwave());
     let mut fw = FitsWriter::new(w);
     let air = cube.medium == WaveMedium::Air;
@@ -375,6 +392,9 @@ pub fn write_logcube_to<W: Write>(cube: &Cube, w: W) -> std::io::Result<W> {
         ];
         fw.begin_image(Bitpix::F64, &[nw], &sr)?;
         fw.write_f64(s)?;
+    }
+    if let Some(t) = correl {
+        t.write(&mut fw, CorrelationSource::Rcorrel)?;
     }
     fw.finish()
 }

@@ -15,6 +15,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::cube::correlation::SpatialCorrelation;
 use crate::{Error, Result};
 
 /// A node of the graph: one selected spaxel.
@@ -173,7 +174,9 @@ pub struct EdgeSetConfig {
     /// information at the cost of more pairs. With the other default sets it gives the
     /// ≈10k-edge graph of issue 5 (2647 spaxels, 10190 edges).
     pub neighbour_k: usize,
-    /// Smallest centre distance of a neighbour edge, spaxels. Default 4: real IFU cubes
+    /// Smallest centre distance of a neighbour edge, spaxels: the distance at which the noise
+    /// correlation falls to 0.11 ([`SpatialCorrelation::independent_distance`], 2.1 L rounded;
+    /// [`Self::with_noise_correlation`] sets it from a cube's). Default 4: real IFU cubes
     /// resample fibres onto the grid, so the noise of nearby spaxels is correlated (MaNGA:
     /// ρ(D) = exp(−(D/1.92)²/2), Westfall et al. 2019 §6.2: 0.87 at D = 1, 0.58 at 2, 0.11
     /// at 4), and an edge between spaxels closer than this shares most of its two spectra's
@@ -197,8 +200,19 @@ impl Default for EdgeSetConfig {
             spaxel_centre: true,
             spaxel_neighbour: true,
             neighbour_k: 4,
-            neighbour_min_distance: 4.0,
+            neighbour_min_distance: SpatialCorrelation::westfall().independent_distance(),
             within_patch: false,
+        }
+    }
+}
+
+impl EdgeSetConfig {
+    /// These sets with `neighbour_min_distance` at the distance the noise correlation `c`
+    /// sets; with the Westfall default it is the default (4).
+    pub fn with_noise_correlation(self, c: &SpatialCorrelation) -> Self {
+        EdgeSetConfig {
+            neighbour_min_distance: c.independent_distance(),
+            ..self
         }
     }
 }

@@ -20,8 +20,18 @@
 //! The noise stays white along the wavelength axis (so DER_SNR is unchanged). The sums run in a
 //! fixed order per output spaxel, so the result does not depend on the thread count.
 
+use crate::cube::correlation::{CorrelationPair, CorrelationTable};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+/// The smallest correlation a mock's `RCORREL` table lists (dimensionless): 1e-3, reached at
+/// 3.7 L (7.1 spaxels for L = 1.92), beyond the distances the reader fits (6 spaxels).
+pub const TABLE_CUTOFF: f64 = 1e-3;
+
+/// The wavelength whose channel a mock's `RCORREL` names in `BBINDEX`, Angstrom: the SDSS r
+/// band's effective wavelength, 6231 Å (Fukugita et al. 1996). The noise correlation of a mock
+/// is the same at every wavelength.
+pub const R_BAND_AA: f64 = 6231.0;
 
 /// The `[noise_correlation]` section of a mock.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -57,18 +67,7 @@ impl NoiseCorrelation {
     /// Returns the correlated vectors (empty where `white` is).
     pub fn correlate(&self, white: &[Vec<f64>], nx: usize, ny: usize) -> Vec<Vec<f64>> {
         assert_eq!(white.len(), nx * ny, "one noise vector per spaxel");
-        let s2 = self.length_spaxels * self.length_spaxels; // K(D) = exp(-D^2 / L^2)
-        let reach = (4.0 * self.length_spaxels / std::f64::consts::SQRT_2).ceil() as i64;
-        // Offsets within reach, in a fixed order, with their weights.
-        let mut taps: Vec<(i64, i64, f64)> = Vec::new();
-        for dy in -reach..=reach {
-            for dx in -reach..=reach {
-                let d2 = (dx * dx + dy * dy) as f64;
-                if d2 <= (reach * reach) as f64 {
-                    taps.push((dx, dy, (-d2 / s2).exp()));
-                }
-            }
-        }
+        let taps = self.taps();
         (0..nx * ny)
             .into_par_iter()
             .map(|i| {
@@ -95,6 +94,128 @@ impl NoiseCorrelation {
                 out
             })
             .collect()
+    }
+
+    /// The kernel's offsets within [`Self::reach`], in a fixed order, with their weights
+    /// `K(D) = exp(-D^2 / L^2)`.
+    fn taps(&self) -> Vec<(i64, i64, f64)> {
+        let s2 = self.length_spaxels * self.length_spaxels;
+        let reach = self.reach();
+        let mut taps: Vec<(i64, i64, f64)> = Vec::new();
+        for dy in -reach..=reach {
+            for dx in -reach..=reach {
+                let d2 = (dx * dx + dy * dy) as f64;
+                if d2 <= (reach * reach) as f64 {
+                    taps.push((dx, dy, (-d2 / s2).exp()));
+                }
+            }
+        }
+        taps
+    }
+
+    /// The kernel's reach, `4 L / sqrt(2)` rounded up, spaxels.
+    fn reach(&self) -> i64 {
+        (4.0 * self.length_spaxels / std::f64::consts::SQRT_2).ceil() as i64
+    }
+
+    /// The exact correlation that [`Self::correlate`] gives the noise of every two spaxels with
+    /// data (`has_data`, flat index `y * nx + x`) at each wavelength, also near the footprint's
+    /// edge and dead fibres: `rho_ij = sum_k a_ik a_jk`, with `a_ik = K(D_ik) / sqrt(sum_k
+    /// K(D_ik)^2)` the normalised weight of spaxel k in spaxel i. The pairs with `rho >= cutoff`
+    /// (the diagonal, rho = 1, included) as a DRP correlation table of channel `bbindex`: the
+    /// upper triangle in x-major order, as the DRP writes it.
+    pub fn table(
+        &self,
+        has_data: &[bool],
+        nx: usize,
+        ny: usize,
+        cutoff: f64,
+        bbindex: usize,
+    ) -> CorrelationTable {
+        assert_eq!(has_data.len(), nx * ny, "one flag per spaxel");
+        let taps = self.taps();
+        let reach = self.reach();
+        let side = (2 * reach + 1) as usize;
+        let inside = |u: i64, v: i64| {
+            u >= 0
+                && v >= 0
+                && u < nx as i64
+                && v < ny as i64
+                && has_data[v as usize * nx + u as usize]
+        };
+        // Per spaxel with data, its normalised weights on the (2 reach + 1)^2 patch around it.
+        let weights: Vec<Vec<f64>> = (0..nx * ny)
+            .into_par_iter()
+            .map(|i| {
+                if !has_data[i] {
+                    return Vec::new();
+                }
+                let (x, y) = ((i % nx) as i64, (i / nx) as i64);
+                let mut w = vec![0.0; side * side];
+                let mut norm = 0.0;
+                for &(dx, dy, k) in &taps {
+                    if inside(x + dx, y + dy) {
+                        w[(dy + reach) as usize * side + (dx + reach) as usize] = k;
+                        norm += k * k;
+                    }
+                }
+                let scale = 1.0 / norm.sqrt();
+                w.iter_mut().for_each(|v| *v *= scale);
+                w
+            })
+            .collect();
+        // Spaxels in x-major order (the DRP's flattening), each with the later ones it overlaps.
+        let order: Vec<usize> = (0..nx)
+            .flat_map(|x| (0..ny).map(move |y| y * nx + x))
+            .collect();
+        let pairs: Vec<CorrelationPair> = order
+            .par_iter()
+            .flat_map_iter(|&i| {
+                let (xi, yi) = ((i % nx) as i64, (i / nx) as i64);
+                let mut out = Vec::new();
+                if !has_data[i] {
+                    return out;
+                }
+                let wi = &weights[i];
+                for xj in xi..=(xi + 2 * reach).min(nx as i64 - 1) {
+                    for yj in (yi - 2 * reach).max(0)..=(yi + 2 * reach).min(ny as i64 - 1) {
+                        if (xj == xi && yj < yi) || !inside(xj, yj) {
+                            continue;
+                        }
+                        let wj = &weights[yj as usize * nx + xj as usize];
+                        let (ox, oy) = (xj - xi, yj - yi);
+                        // Patch cell (u, v) of j is cell (u + ox, v + oy) of i.
+                        let mut rho = 0.0;
+                        for v in 0..side as i64 {
+                            let vi = v + oy;
+                            if !(0..side as i64).contains(&vi) {
+                                continue;
+                            }
+                            for u in 0..side as i64 {
+                                let ui = u + ox;
+                                if (0..side as i64).contains(&ui) {
+                                    rho += wj[v as usize * side + u as usize]
+                                        * wi[vi as usize * side + ui as usize];
+                                }
+                            }
+                        }
+                        if rho >= cutoff {
+                            out.push(CorrelationPair {
+                                i: (xi as usize, yi as usize),
+                                j: (xj as usize, yj as usize),
+                                rho,
+                            });
+                        }
+                    }
+                }
+                out
+            })
+            .collect();
+        CorrelationTable {
+            grid: (nx, ny),
+            bbindex,
+            pairs,
+        }
     }
 }
 

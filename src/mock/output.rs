@@ -260,7 +260,7 @@ pub fn mock_json(mock: &Mock, template: &TemplateSource) -> serde_json::Value {
 pub fn write_mock(mock: &Mock, template: &TemplateSource, out: &mut OutputSet) -> Result<()> {
     out.check_free(&MOCK_FILES)?;
     let p = out.reserve("cube.fits")?;
-    crate::cube::write_logcube(&mock.cube, &p)?;
+    crate::cube::write::write_logcube_with_correlation(&mock.cube, mock.correlation.as_ref(), &p)?;
     let p = out.reserve("truth.fits")?;
     write_truth(mock, &p)?;
     let p = out.reserve("mock.json")?;

@@ -8,6 +8,7 @@
 //! target S/N; sky residuals ([`super::sky_residuals`]) and bad pixels come last.
 
 use super::config::{MockConfig, NoiseCalibration};
+use super::correlated::{R_BAND_AA, TABLE_CUTOFF};
 use super::galaxy::{grid, spaxel_geometry, SpaxelGeometry};
 use super::gas::{add_line, ha_continuum, pixel_edges, GAS_LINE_RATIOS};
 use super::losvd::mean_shift_kms;
@@ -15,6 +16,7 @@ use super::noise::{sigma_for_der_snr, sigma_for_median_snr};
 use super::sky_residuals::{SKY_LINES_AA, SKY_STREAM};
 use super::stellar::StellarSynthesis;
 use crate::consts::C_KMS;
+use crate::cube::correlation::{CorrelationSource, CorrelationTable};
 use crate::cube::{Cube, CubeKind, CubeMeta, HeaderValue, Spectrum, WaveMedium};
 use crate::error::{Error, Result};
 use crate::templates::Template;
@@ -78,6 +80,10 @@ pub struct Mock {
     pub templates: Vec<String>,
     pub cube: Cube,
     pub truth: Truth,
+    /// The exact spatial correlation of the noise as a DRP `RCORREL` table, with
+    /// `[noise_correlation]`; `None` without (the paper mocks). `cube.meta.noise_correlation`
+    /// is its summary, as reading the written cube gives.
+    pub correlation: Option<CorrelationTable>,
 }
 
 /// A mock galaxy before noise: the geometry and kinematics of every spaxel and its templates.
@@ -477,6 +483,22 @@ impl MockModel {
             good.extend_from_slice(&s.good);
         }
         let specres = self.specres();
+        let mut meta = self.meta();
+        let correlation = self.config.noise_correlation.as_ref().map(|c| {
+            let has_data: Vec<bool> = (0..ns).map(|i| self.has_data(i)).collect();
+            let bbindex = self
+                .wave_aa
+                .iter()
+                .enumerate()
+                .min_by(|a, b| (a.1 - R_BAND_AA).abs().total_cmp(&(b.1 - R_BAND_AA).abs()))
+                .map_or(0, |(k, _)| k);
+            c.table(&has_data, self.nx, self.ny, TABLE_CUTOFF, bbindex)
+        });
+        if let Some(t) = &correlation {
+            meta.noise_correlation = t
+                .estimate(CorrelationSource::Rcorrel)
+                .map_err(|m| Error::data(format!("the mock's noise correlation table: {m}")))?;
+        }
         let cube = Cube {
             kind: CubeKind::MangaLogcube,
             nx: self.nx,
@@ -487,7 +509,7 @@ impl MockModel {
             ivar,
             good,
             specres,
-            meta: self.meta(),
+            meta,
         };
         Ok(Mock {
             config: self.config.clone(),
@@ -495,6 +517,7 @@ impl MockModel {
             templates: self.template_names(),
             cube,
             truth,
+            correlation,
         })
     }
 

@@ -3,6 +3,7 @@
 //! the patch of spaxels that belongs to each (nearest anchor on the grid).
 
 use super::geometry::{pa_direction, Direction};
+use crate::cube::correlation::SpatialCorrelation;
 
 /// How anchors are placed.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -50,15 +51,19 @@ pub struct AnchorConfig {
     /// the reference fakes the agreement).
     pub max_sigma_kms: f64,
     /// Automatic anchors lie at least this far from the reference, spaxels (on a footprint
-    /// too small for it, at least `max_radius_frac` of the ray's extent). Default 5: MaNGA's
-    /// noise is correlated between spaxels as ρ(D) = exp(−(D/1.92)²/2) (Westfall et al. 2019,
-    /// §6.2), 0.58 at 2 spaxels and 0.03 at 5, and a pair sharing its noise is pulled towards
-    /// zero shift.
+    /// too small for it, at least `max_radius_frac` of the ray's extent). A pair sharing its
+    /// noise is pulled towards zero shift, so this is the distance at which the noise
+    /// correlation falls to 0.03 ([`SpatialCorrelation::anchor_distance`], 2.65 L rounded).
+    /// Default 5, from MaNGA's ρ(D) = exp(−(D/1.92)²/2) (Westfall et al. 2019, §6.2; 0.58 at
+    /// 2 spaxels, 0.03 at 5); `velmap map` takes L from the cube's `RCORREL` table when it has
+    /// one ([`Self::with_noise_correlation`]).
     pub min_radius: f64,
     /// Patches leave out spaxels closer than this to their anchor, spaxels: such a spaxel is
     /// measured against the nearest anchor (the reference included) at least this far away,
-    /// for the same reason as `min_radius` (ρ(4) = 0.11). 0 = the paper's nearest-anchor
-    /// patches. Default 4.
+    /// for the same reason as `min_radius`: the distance at which the noise correlation falls
+    /// to 0.11 ([`SpatialCorrelation::independent_distance`], 2.1 L rounded). 0 = the paper's
+    /// nearest-anchor patches. Default 4 (MaNGA's ρ(4) = 0.11); `velmap map` takes L from the
+    /// cube as for `min_radius`, unless `--min-pair-distance` is given.
     pub min_pair_distance: f64,
 }
 
@@ -76,8 +81,20 @@ impl Default for AnchorConfig {
             min_snr: 5.0,
             min_bins: 3,
             max_sigma_kms: 25.0,
-            min_radius: 5.0,
-            min_pair_distance: 4.0,
+            min_radius: SpatialCorrelation::westfall().anchor_distance(),
+            min_pair_distance: SpatialCorrelation::westfall().independent_distance(),
+        }
+    }
+}
+
+impl AnchorConfig {
+    /// These settings with `min_radius` and `min_pair_distance` at the distances the noise
+    /// correlation `c` sets; with the Westfall default they are the defaults (5 and 4).
+    pub fn with_noise_correlation(self, c: &SpatialCorrelation) -> Self {
+        AnchorConfig {
+            min_radius: c.anchor_distance(),
+            min_pair_distance: c.independent_distance(),
+            ..self
         }
     }
 }
