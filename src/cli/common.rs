@@ -45,9 +45,9 @@ pub struct MethodArgs {
     #[arg(long, value_name = "BOOL", default_value_t = NetworkConfig::default().enabled, action = clap::ArgAction::Set)]
     pub anchor_network: bool,
     /// Patches leave out spaxels closer than this to their anchor, spaxels; 0 = the paper's
-    /// nearest-anchor patches. Default: where the cube's noise correlation falls to 0.11, from
-    /// its RCORREL table (else GCORREL, ICORREL, ZCORREL), else 4 (MaNGA's ρ(4) = 0.11,
-    /// Westfall et al. 2019).
+    /// nearest-anchor patches. Default 4, where MaNGA's noise correlation falls to 0.11
+    /// (Westfall et al. 2019); `velmap map` takes where the cube's own correlation falls to
+    /// 0.11 when the cube has an RCORREL (else GCORREL, ICORREL, ZCORREL) table.
     #[arg(long, value_name = "SPAXELS")]
     pub min_pair_distance: Option<f64>,
 }

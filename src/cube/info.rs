@@ -30,6 +30,8 @@ pub struct InfoReport {
     pub identity: Identity,
     /// Spectral resolution R = λ/FWHM over the grid, when the file gives it.
     pub specres: Option<Range>,
+    /// The spatial correlation of the noise (`RCORREL` …, else the Westfall et al. 2019 length).
+    pub noise_correlation: super::correlation::SpatialCorrelation,
     /// Fraction of all pixels of the cube that are good.
     pub good_pixel_fraction: f64,
     pub selection: SelectionInfo,
@@ -235,6 +237,7 @@ pub fn info(cube: &Cube, cfg: &SelectionConfig) -> Result<InfoReport> {
             spatial_wcs: !cube.meta.spatial_wcs.is_empty(),
         },
         specres,
+        noise_correlation: cube.meta.noise_correlation.clone(),
         good_pixel_fraction: if cube.good.is_empty() {
             0.0
         } else {
@@ -330,6 +333,17 @@ impl fmt::Display for InfoReport {
             opt(&id.redshift),
             if id.spatial_wcs { "yes" } else { "no" }
         )?;
+        if matches!(self.kind, CubeKind::MangaLogcube | CubeKind::MuseCube) {
+            let c = &self.noise_correlation;
+            writeln!(
+                f,
+                "correlation L = {:.3} spaxels ({}): independent beyond {} spaxels, anchors beyond {}",
+                c.length_spaxels,
+                c.source.name(),
+                c.independent_distance(),
+                c.anchor_distance()
+            )?;
+        }
         writeln!(
             f,
             "good pixels {:.1}% of all",

@@ -235,4 +235,29 @@ mod tests {
         assert_eq!(out[4], white[4]);
         assert!(out[0].is_empty());
     }
+
+    #[test]
+    fn the_table_is_the_gaussian_inside_and_larger_at_the_edge() {
+        let c = NoiseCorrelation {
+            length_spaxels: 1.92,
+        };
+        let (nx, ny) = (30, 30);
+        let t = c.table(&vec![true; nx * ny], nx, ny, TABLE_CUTOFF, 7);
+        assert_eq!((t.grid, t.bbindex), ((nx, ny), 7));
+        let find = |i: (usize, usize), j: (usize, usize)| {
+            t.pairs.iter().find(|p| p.i == i && p.j == j).unwrap().rho
+        };
+        assert!((find((15, 15), (15, 15)) - 1.0).abs() < 1e-12);
+        for d in 1..=4 {
+            let inside = find((15, 15), (15 + d, 15));
+            assert!((inside - c.rho(d as f64)).abs() < 1e-4, "D = {d}: {inside}");
+        }
+        // A corner spaxel has fewer neighbours to share noise with: more of it is shared.
+        assert!(find((0, 0), (1, 0)) > c.rho(1.0) + 1e-3);
+        // Upper triangle in x-major order, every pair at or above the cutoff.
+        assert!(t
+            .pairs
+            .iter()
+            .all(|p| (p.i.0, p.i.1) <= (p.j.0, p.j.1) && p.rho >= TABLE_CUTOFF));
+    }
 }
