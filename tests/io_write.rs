@@ -52,6 +52,7 @@ fn synthetic(nx: usize, ny: usize, nw: usize) -> Cube {
                 ("CUNIT2".into(), HeaderValue::Str("deg".into())),
             ],
             spaxel_redshift: vec![],
+            noise_correlation: Default::default(),
             primary_header: vec![],
         },
     }
