@@ -155,6 +155,21 @@ fn a_cube_without_a_table_keeps_the_westfall_length_and_todays_distances() {
     let e = EdgeSetConfig::default().with_noise_correlation(&c);
     assert_eq!(e.neighbour_min_distance, 4.0);
     assert_eq!(e, EdgeSetConfig::default());
+    let m = d.path().join("map");
+    ok(&velmap(&[
+        "map",
+        p.to_str().unwrap(),
+        "--out",
+        m.to_str().unwrap(),
+    ]));
+    let s = summary(&m);
+    assert_eq!(
+        s["input"]["noise_correlation"]["source"],
+        "Westfall et al. 2019 default"
+    );
+    assert_eq!(s["input"]["noise_correlation"]["length_spaxels"], 1.92);
+    assert_eq!(s["settings"]["anchors"]["min_pair_distance"], 4.0);
+    assert_eq!(s["settings"]["anchors"]["min_radius"], 5.0);
 }
 
 fn summary(dir: &Path) -> serde_json::Value {

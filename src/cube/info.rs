@@ -337,7 +337,7 @@ impl fmt::Display for InfoReport {
             let c = &self.noise_correlation;
             writeln!(
                 f,
-                "correlation L = {:.3} spaxels ({}): independent beyond {} spaxels, anchors beyond {}",
+                "correlation L = {:.3} spaxels ({}): edges and patches ≥ {} spaxels apart, anchors ≥ {} out",
                 c.length_spaxels,
                 c.source.name(),
                 c.independent_distance(),
