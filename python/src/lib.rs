@@ -563,7 +563,9 @@ fn map(
     progress: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<MapData> {
     let args: MapArgs = parse("map", argv)?;
-    let cfg = args.config().map_err(to_py)?;
+    let mut cfg = args.config().map_err(to_py)?;
+    args.method
+        .apply_noise_correlation(&mut cfg, &cube.cube.meta.noise_correlation);
     let c = cube.cube.clone();
     let m = run(py, threads, progress, |p| {
         velmap::technique::run_map(&c, &cfg, p)
