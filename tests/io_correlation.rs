@@ -224,6 +224,38 @@ fn a_table_of_length_3_scales_the_distances_and_an_explicit_option_wins() {
     let s = summary(&m);
     assert_eq!(s["settings"]["anchors"]["min_pair_distance"], 3.0);
     assert_eq!(s["settings"]["anchors"]["min_radius"], 8.0);
+
+    // `velmap fit` of the map directory builds its neighbour edges from the same length (at
+    // least 6 spaxels apart), unless --neighbour-min-distance is given.
+    let neighbour_distances = |extra: &[&str], name: &str| -> Vec<f64> {
+        let f = d.path().join(name);
+        let mut a = vec![
+            "fit",
+            m.to_str().unwrap(),
+            "--method",
+            "laplace",
+            "--out",
+            f.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        ok(&velmap(&a));
+        let g = velmap::global::graph::Graph::read_csv(&f.join("edges.csv")).unwrap();
+        g.edges
+            .iter()
+            .filter(|e| e.kind == velmap::global::graph::EdgeKind::SpaxelNeighbour)
+            .map(|e| {
+                let (na, nb) = (&g.nodes[e.a], &g.nodes[e.b]);
+                (na.x - nb.x).hypot(na.y - nb.y)
+            })
+            .collect()
+    };
+    let auto = neighbour_distances(&[], "fit");
+    assert!(
+        !auto.is_empty() && auto.iter().all(|&x| x >= 6.0),
+        "{auto:?}"
+    );
+    let given = neighbour_distances(&["--neighbour-min-distance", "1"], "fit-given");
+    assert!(given.iter().any(|&x| x < 6.0), "{given:?}");
 }
 
 /// A binary-table extension HDU (header and data) named RCORREL, to append to a cube's bytes.

@@ -53,10 +53,11 @@ pub struct SamplerArgs {
     /// Nearest neighbours per spaxel within its patch (spaxel-neighbour edges; 0 = none).
     #[arg(long, default_value_t = 4)]
     pub neighbour_k: usize,
-    /// Smallest distance of a neighbour edge, spaxels (default 4: beyond the noise
-    /// correlation of resampled IFU cubes; 1 = the nearest spaxels, for independent noise).
-    #[arg(long, default_value_t = EdgeSetConfig::default().neighbour_min_distance)]
-    pub neighbour_min_distance: f64,
+    /// Smallest distance of a neighbour edge, spaxels. Default: where the cube's noise
+    /// correlation falls to 0.11 (its *CORREL table, else MaNGA's exp(−(D/1.92)²/2): 4
+    /// spaxels); 1 = the nearest spaxels, for independent noise.
+    #[arg(long, value_name = "SPAXELS")]
+    pub neighbour_min_distance: Option<f64>,
     /// Add every pair within each patch (the paper's 9(N/9)² edges; slow, for high precision).
     #[arg(long)]
     pub within_patch: bool,
@@ -109,16 +110,19 @@ impl SamplerArgs {
             nuts,
             ..FitConfig::default()
         };
-        if !(self.neighbour_min_distance.is_finite() && self.neighbour_min_distance >= 0.0) {
-            return Err(Error::config(format!(
-                "--neighbour-min-distance must be a distance ≥ 0 in spaxels, got {}",
-                self.neighbour_min_distance
-            )));
+        if let Some(d) = self.neighbour_min_distance {
+            if !(d.is_finite() && d >= 0.0) {
+                return Err(Error::config(format!(
+                    "--neighbour-min-distance must be a distance ≥ 0 in spaxels, got {d}"
+                )));
+            }
         }
         let sets = EdgeSetConfig {
             spaxel_neighbour: self.neighbour_k > 0,
             neighbour_k: self.neighbour_k.max(1),
-            neighbour_min_distance: self.neighbour_min_distance,
+            neighbour_min_distance: self
+                .neighbour_min_distance
+                .unwrap_or(EdgeSetConfig::default().neighbour_min_distance),
             within_patch: self.within_patch,
             ..EdgeSetConfig::default()
         };
@@ -181,7 +185,7 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     let figures = FigureOptions::new(args.figures.figure_format);
     out.check_free(&strs(&fit_outputs(&figures)))?;
     let bar = Bar::new();
-    let (graph, meta, nx, ny, pa, z) = load_graph(&args, &sets, &bar)?;
+    let (graph, meta, nx, ny, pa, z, sets) = load_graph(&args, &sets, &bar)?;
     let progress = velmap::global::nuts::progress_callback(
         &bar,
         cfg.nuts.chains,
@@ -190,7 +194,13 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     let fit = velmap::global::fit(&graph, &spec, None, &cfg, Some(&progress))
         .map_err(|e| super::common::name_input(e, &args.input))?;
     velmap::progress::Progress::finish_stage(&bar);
-    let config_json = serde_json::json!({ "model": spec, "fit": cfg, "edges": sets }).to_string();
+    let config_json = serde_json::json!({
+        "model": spec,
+        "fit": cfg,
+        "edges": sets,
+        "noise_correlation": meta.noise_correlation,
+    })
+    .to_string();
     let geo = FitGeometry {
         meta: &meta,
         nx,
@@ -221,16 +231,31 @@ impl FitArgs {
     }
 }
 
-/// A graph with the header facts, grid size, PA and redshift of its source.
-type GraphSource = (Graph, CubeMeta, usize, usize, Option<f64>, Option<f64>);
+/// A graph with the header facts, grid size, PA and redshift of its source, and the edge
+/// sets it was built with.
+type GraphSource = (
+    Graph,
+    CubeMeta,
+    usize,
+    usize,
+    Option<f64>,
+    Option<f64>,
+    EdgeSetConfig,
+);
 
 /// The graph to fit, with the header facts, grid size, PA and redshift of its source.
 fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result<GraphSource> {
     let input = &args.input;
+    // The neighbour distance from the cube's noise correlation unless given.
+    let sets_for = |cube: &velmap::cube::Cube| match args.sampler.neighbour_min_distance {
+        Some(_) => *sets,
+        None => sets.with_noise_correlation(&cube.meta.noise_correlation),
+    };
     if input.is_dir() {
         let dir = MapDir::read(input)?;
         let cube = velmap::cube::read(&dir.cube_path)?;
-        let graph = build_graph_from_dir(&cube, &dir, sets, bar)?;
+        let used = sets_for(&cube);
+        let graph = build_graph_from_dir(&cube, &dir, &used, bar)?;
         return Ok((
             graph,
             cube.meta.clone(),
@@ -238,6 +263,7 @@ fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result
             cube.ny,
             dir.pa_deg,
             dir.redshift,
+            used,
         ));
     }
     if input.extension().is_some_and(|e| e == "csv") {
@@ -264,12 +290,17 @@ fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result
             ny,
             None,
             None,
+            *sets,
         ));
     }
     let cube = velmap::cube::read(input)?;
-    let map = velmap::technique::run_map(&cube, &args.map_config(), bar)
+    let mut mc = args.map_config();
+    args.method
+        .apply_noise_correlation(&mut mc, &cube.meta.noise_correlation);
+    let map = velmap::technique::run_map(&cube, &mc, bar)
         .map_err(|e| super::common::name_input(e, input))?;
-    let graph = velmap::technique::graph::build_graph(&cube, &map, sets, bar)
+    let used = sets_for(&cube);
+    let graph = velmap::technique::graph::build_graph(&cube, &map, &used, bar)
         .map_err(|e| super::common::name_input(e, input))?;
     Ok((
         graph,
@@ -278,5 +309,6 @@ fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result
         cube.ny,
         map.pa_deg,
         map.redshift,
+        used,
     ))
 }
