@@ -40,8 +40,10 @@ What is measured: NumPyro NUTS (diagonal mass matrix, default window adaptation,
 acceptance 0.8, maximum tree depth 10, velmap's defaults), --chains chains run with
 --chain-method (default sequential, one chain after the other in one process), float64, the
 default initialisation (uniform in [-2, 2] km/s). Warm-up (NumPyro's `MCMC.warmup`) and
-sampling (`MCMC.run` from the warmed-up state) are timed separately by wall clock (JIT
-compilation included in each; it is also timed once on its own). Bulk ESS per velocity with
+sampling (`MCMC.run` from the warmed-up state) are timed separately by wall clock. NumPyro
+traces and compiles again on every such call (a second call on the same object costs as much
+as the first); that fixed cost per call is measured on a run of 2 warm-up iterations and
+2 draws and subtracted (velmap has none; the raw times are in the JSON). Bulk ESS per velocity with
 ArviZ 1.x (`arviz.ess(array, method="bulk")`, rank-normalised split chains). Reported: min
 and median bulk ESS over velocities, per second of the sampling phase and of warm-up plus
 sampling, for NumPyro and for velmap (velmap's ESS_BULK from posterior.fits and its times
@@ -195,14 +197,15 @@ def exact_posterior(p):
 # NumPyro
 # ---------------------------------------------------------------------------------------------
 
-def run_numpyro(p, chains, warmup, draws, seed, chain_method):
+def run_numpyro(p, chains, warmup, draws, seed, chain_method, x64):
     import jax
     import jax.numpy as jnp
     import numpyro
     import numpyro.distributions as dist
     from numpyro.infer import MCMC, NUTS
 
-    numpyro.enable_x64()  # velmap works in f64
+    if x64:
+        numpyro.enable_x64()  # velmap works in f64
     if chain_method == "parallel":
         numpyro.set_host_device_count(chains)
     k = p["dim"]
@@ -214,40 +217,52 @@ def run_numpyro(p, chains, warmup, draws, seed, chain_method):
 
     def model():
         v = numpyro.sample("v", dist.ImproperUniform(dist.constraints.real, (), (k,)))
-        vp = jnp.concatenate([v, jnp.zeros(1)])
+        vp = jnp.concatenate([v, jnp.zeros(1, dtype=v.dtype)])
         numpyro.sample("dv", dist.Normal(vp[ib] - vp[ia], s), obs=d)
 
-    def mcmc_for(nw, ns, nc):
+    def mcmc(nw, ns):
         kern = NUTS(model, dense_mass=False, target_accept_prob=0.8, max_tree_depth=10)
-        return MCMC(kern, num_warmup=nw, num_samples=ns, num_chains=nc, chain_method=chain_method,
+        return MCMC(kern, num_warmup=nw, num_samples=ns, num_chains=chains, chain_method=chain_method,
                     progress_bar=False)
 
-    # JIT compilation on its own: a run of one warm-up and one kept draw, one chain.
-    t0 = time.perf_counter()
-    m0 = mcmc_for(1, 1, 1)
-    m0.run(jax.random.PRNGKey(seed + 1000))
-    jax.block_until_ready(m0.get_samples())
-    t_jit = time.perf_counter() - t0
-
-    mc = mcmc_for(warmup, draws, chains)
     fields = ("num_steps", "diverging", "adapt_state.step_size")
-    c0, t0 = time.process_time(), time.perf_counter()
-    mc.warmup(jax.random.PRNGKey(seed), extra_fields=fields, collect_warmup=True)
-    warm = mc.get_extra_fields(group_by_chain=True)
-    jax.block_until_ready(warm)
-    c1, t1 = time.process_time(), time.perf_counter()
-    mc.run(mc.post_warmup_state.rng_key, extra_fields=fields)
-    v = np.asarray(mc.get_samples(group_by_chain=True)["v"])
-    c2, t2 = time.process_time(), time.perf_counter()
+
+    def timed(f):
+        c0, t0 = time.process_time(), time.perf_counter()
+        out = f()
+        jax.block_until_ready(out)
+        return out, time.perf_counter() - t0, time.process_time() - c0
+
+    # The fixed cost of one MCMC.warmup and one MCMC.run call (tracing and JAX compilation:
+    # NumPyro compiles again on every call, measured: a second call on the same object costs
+    # the same) is measured on a run of 2 warm-up iterations and 2 draws and subtracted.
+    tiny = mcmc(2, 2)
+    _, ow, _ = timed(lambda: (tiny.warmup(jax.random.PRNGKey(seed + 1), extra_fields=fields),
+                              tiny.get_extra_fields())["num_steps"])
+    _, od, _ = timed(lambda: (tiny.run(tiny.post_warmup_state.rng_key, extra_fields=fields),
+                              tiny.get_samples())["v"])
+    mc = mcmc(warmup, draws)
+
+    def do_warmup():
+        mc.warmup(jax.random.PRNGKey(seed), extra_fields=fields, collect_warmup=True)
+        return mc.get_extra_fields(group_by_chain=True)
+
+    def do_draws():
+        mc.run(mc.post_warmup_state.rng_key, extra_fields=fields)
+        return mc.get_samples(group_by_chain=True)["v"]
+
+    warm, tw, cw = timed(do_warmup)
+    v, td, cd = timed(do_draws)
+    v = np.asarray(v, dtype=float)
     ex = mc.get_extra_fields(group_by_chain=True)
     steps = np.asarray(ex["num_steps"])
     steps_w = np.asarray(warm["num_steps"])
     return dict(
         draws=v,  # (chain, draw, k)
-        warmup_s=t1 - t0, draws_s=t2 - t1, total_s=t2 - t0, jit_once_s=t_jit,
-        cpu_warmup_s=c1 - c0, cpu_draws_s=c2 - c1,
+        warmup_s=tw - ow, draws_s=td - od, total_s=tw - ow + td - od,
+        warmup_raw_s=tw, draws_raw_s=td, overhead_warmup_s=ow, overhead_draws_s=od,
+        cpu_warmup_s=cw, cpu_draws_s=cd,
         mean_steps_draws=float(steps.mean()), mean_steps_warmup=float(steps_w.mean()),
-        max_depth_hits=int((steps >= 1023).sum()),
         frac_draws_at_max_depth=float((steps >= 1023).mean()),
         divergences=int(np.asarray(ex["diverging"]).sum()),
         step_size=[float(x) for x in np.asarray(ex["adapt_state.step_size"])[:, -1]],
@@ -342,6 +357,9 @@ def main():
     ap.add_argument("--draws", type=int, default=1000, help="kept draws per chain (velmap's default: 1000)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--chain-method", default="sequential", choices=["sequential", "vectorized", "parallel"])
+    ap.add_argument("--float32", action="store_true", help="JAX's default float32 instead of float64")
+    ap.add_argument("--numpyro-draws", help="NPZ file: NumPyro's draws and timings are saved there, or, if it "
+                    "exists, read from it instead of running NumPyro again")
     args = ap.parse_args()
 
     edges = args.edges
@@ -368,10 +386,26 @@ def main():
     if vm is not None and vm["n_edges_fit"] != p["n_usable"]:
         sys.exit(f"numpyro_compare: velmap's fit used {vm['n_edges_fit']} usable edges, the edge file has {p['n_usable']}")
 
-    print(f"NumPyro {numpyro.__version__}, JAX {jax.__version__}: NUTS, diagonal mass, "
-          f"{args.chains} chains ({args.chain_method}) x ({args.warmup} warm-up + {args.draws} draws)")
-    npy = run_numpyro(p, args.chains, args.warmup, args.draws, args.seed, args.chain_method)
-    dr = npy.pop("draws")
+    if args.numpyro_draws and os.path.exists(args.numpyro_draws):
+        # A previous run's draws and timings (to set several velmap fits against one NumPyro run).
+        z = np.load(args.numpyro_draws)
+        dr, npy = z["draws"], json.loads(str(z["meta"]))
+        if dr.shape[2] != p["dim"] or npy["settings"]["edges"] != os.path.abspath(edges):
+            sys.exit(f"numpyro_compare: {args.numpyro_draws} is not a run on these edges")
+        print(f"NumPyro's draws and timings read from {args.numpyro_draws} (settings {npy['settings']})")
+        settings = npy.pop("settings")
+    else:
+        print(f"NumPyro {numpyro.__version__}, JAX {jax.__version__}: NUTS, diagonal mass, "
+              f"{args.chains} chains ({args.chain_method}) x ({args.warmup} warm-up + {args.draws} draws)")
+        settings = dict(chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
+                        chain_method=args.chain_method, dense_mass=False, target_accept=0.8,
+                        max_tree_depth=10, x64=not args.float32, init="uniform(-2, 2) (NumPyro default)",
+                        edges=os.path.abspath(edges), loadavg_start=list(os.getloadavg()))
+        npy = run_numpyro(p, args.chains, args.warmup, args.draws, args.seed, args.chain_method, not args.float32)
+        dr = npy.pop("draws")
+        settings["loadavg_end"] = list(os.getloadavg())
+        if args.numpyro_draws:
+            np.savez(args.numpyro_draws, draws=dr, meta=json.dumps(dict(npy, settings=settings)))
     n_ess = np.asarray(az.ess(dr, method="bulk"))
     n_essm = np.asarray(az.ess(dr, method="mean"))
     n_rhat = np.asarray(az.rhat(dr))
@@ -389,10 +423,7 @@ def main():
         versions=dict(numpyro=numpyro.__version__, jax=jax.__version__, arviz=az.__version__,
                       numpy=np.__version__, python=platform.python_version()),
         machine=dict(cpus=os.cpu_count(), loadavg_end=list(os.getloadavg()), platform=platform.platform()),
-        numpyro=dict(settings=dict(chains=args.chains, warmup=args.warmup, draws=args.draws, seed=args.seed,
-                                   chain_method=args.chain_method, dense_mass=False, target_accept=0.8,
-                                   max_tree_depth=10, x64=True, init="uniform(-2, 2) (NumPyro default)"),
-                     **npy, **rates(n_ess, npy["draws_s"], npy["total_s"]),
+        numpyro=dict(settings=settings, **npy, **rates(n_ess, npy["draws_s"], npy["total_s"]),
                      max_rhat=float(n_rhat.max())),
         exact=dict(time_s=t_exact),
     )
@@ -428,7 +459,8 @@ def main():
         json.dump(out, fh, indent=1)
 
     n = out["numpyro"]
-    print(f"NumPyro: warm-up {n['warmup_s']:.1f} s, draws {n['draws_s']:.1f} s (JIT once {n['jit_once_s']:.1f} s; "
+    print(f"NumPyro: warm-up {n['warmup_s']:.1f} s, draws {n['draws_s']:.1f} s (net of the per-call compilation "
+          f"{n['overhead_warmup_s']:.1f} + {n['overhead_draws_s']:.1f} s; raw {n['warmup_raw_s']:.1f} + {n['draws_raw_s']:.1f} s, "
           f"CPU {n['cpu_warmup_s'] + n['cpu_draws_s']:.1f} s), {n['mean_steps_draws']:.0f} leapfrog steps per draw "
           f"({100 * n['frac_draws_at_max_depth']:.0f}% at max depth), {n['divergences']} divergences, max R-hat {n['max_rhat']:.3f}")
     rows = [("NumPyro", n["min_ess_bulk"], n["median_ess_bulk"], n["draws_s"], n["total_s"],
