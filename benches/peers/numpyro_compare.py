@@ -43,7 +43,8 @@ default initialisation (uniform in [-2, 2] km/s). Warm-up (NumPyro's `MCMC.warmu
 sampling (`MCMC.run` from the warmed-up state) are timed separately by wall clock. NumPyro
 traces and compiles again on every such call (a second call on the same object costs as much
 as the first); that fixed cost per call is measured on a run of 2 warm-up iterations and
-2 draws and subtracted (velmap has none; the raw times are in the JSON). Bulk ESS per velocity with
+2 draws (the second of two such runs) and subtracted (velmap has none; the raw times are in
+the JSON). Bulk ESS per velocity with
 ArviZ 1.x (`arviz.ess(array, method="bulk")`, rank-normalised split chains). Reported: min
 and median bulk ESS over velocities, per second of the sampling phase and of warm-up plus
 sampling, for NumPyro and for velmap (velmap's ESS_BULK from posterior.fits and its times
@@ -235,12 +236,20 @@ def run_numpyro(p, chains, warmup, draws, seed, chain_method, x64):
 
     # The fixed cost of one MCMC.warmup and one MCMC.run call (tracing and JAX compilation:
     # NumPyro compiles again on every call, measured: a second call on the same object costs
-    # the same) is measured on a run of 2 warm-up iterations and 2 draws and subtracted.
+    # the same) is measured on a run of 2 warm-up iterations and 2 draws (its second calls) and
+    # subtracted.
     tiny = mcmc(2, 2)
-    _, ow, _ = timed(lambda: (tiny.warmup(jax.random.PRNGKey(seed + 1), extra_fields=fields),
-                              tiny.get_extra_fields())["num_steps"])
-    _, od, _ = timed(lambda: (tiny.run(tiny.post_warmup_state.rng_key, extra_fields=fields),
-                              tiny.get_samples())["v"])
+    def tiny_warmup():
+        tiny.warmup(jax.random.PRNGKey(seed + 1), extra_fields=fields)
+        return tiny.post_warmup_state.z
+
+    def tiny_draws():
+        tiny.run(tiny.post_warmup_state.rng_key, extra_fields=fields)
+        return tiny.get_samples()["v"]
+
+    timed(tiny_warmup), timed(tiny_draws)  # first calls: JAX's one-off set-up, not counted
+    _, ow, _ = timed(tiny_warmup)
+    _, od, _ = timed(tiny_draws)
     mc = mcmc(warmup, draws)
 
     def do_warmup():
