@@ -44,8 +44,8 @@ sampling (`MCMC.run` from the warmed-up state) are timed separately by wall cloc
 traces and compiles again on every such call (a second call on the same object costs as much
 as the first); that fixed cost per call is measured on a run of 2 warm-up iterations and
 2 draws (the second of two such runs) and subtracted (velmap has none; the raw times are in
-the JSON). Bulk ESS per velocity with
-ArviZ 1.x (`arviz.ess(array, method="bulk")`, rank-normalised split chains). Reported: min
+the JSON). Bulk ESS per velocity with ArviZ 1.x (`arviz.ess(array, method="bulk")`,
+rank-normalised split chains). Reported: min
 and median bulk ESS over velocities, per second of the sampling phase and of warm-up plus
 sampling, for NumPyro and for velmap (velmap's ESS_BULK from posterior.fits and its times
 from fit_summary.json; velmap's `sampler.draws_time_s` is the slowest chain's own draws phase,
@@ -57,7 +57,11 @@ samplers' means and sds, and the two samplers against each other: max |differenc
 in units of the exact posterior sd, the same standardised by the Monte Carlo standard errors
 (ArviZ mean ESS), and the ratios of sds.
 
-Output: a JSON file (--out) with all numbers, and a text summary on stdout.
+Output: a JSON file (--out) with all numbers, and a text summary on stdout. With
+--numpyro-draws FILE.npz NumPyro's draws and timings are saved, and when the file exists they
+are read instead of running NumPyro again (to set several velmap fits of the same edges, e.g.
+with --threads 1, against one NumPyro run). Measured results: docs/performance.md, "NumPyro
+peer: ESS per second on the same edges".
 
 Provenance: written for velmap (no code copied). Model semantics from velmap's
 src/global/graph.rs (read_csv, Edge::usable, connected_to_reference) and src/global/model/
