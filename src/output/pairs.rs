@@ -8,7 +8,9 @@
 //! b's observed frame, Å), `bin{j}_dv_ab_kms` (estimate of v_b − v_a from smoothing a),
 //! `bin{j}_dv_ba_kms` (estimate of v_a − v_b from smoothing b), `bin{j}_edge` (0/1: a
 //! correlation peaked at the edge of the search range), `bin{j}_pass` (0/1),
-//! `bin{j}_c_min`.
+//! `bin{j}_c_min`; last, `dsigma2_kms2, dsigma2_err_kms2` (σ_b² − σ_a² of the LOSVDs from
+//! the correlation peaks' widths and its 1σ error, km²/s², empty unless measured;
+//! [`crate::xcorr::PairEstimate`]) and `n_bins_width` (the passing bins with peak widths).
 
 use crate::technique::LocalMap;
 use std::fmt::Write;
@@ -37,7 +39,7 @@ pub fn pairs_csv(map: &LocalMap) -> String {
         )
         .unwrap();
     }
-    s.push('\n');
+    s.push_str(",dsigma2_kms2,dsigma2_err_kms2,n_bins_width\n");
     for p in &map.pairs {
         let (a, b) = (&map.spaxels[p.a], &map.spaxels[p.b]);
         let e = &p.estimate;
@@ -75,7 +77,14 @@ pub fn pairs_csv(map: &LocalMap) -> String {
                 None => s.push_str(",,,,,0,0,"),
             }
         }
-        s.push('\n');
+        writeln!(
+            s,
+            ",{},{},{}",
+            num(e.dsigma2_kms2),
+            num(e.dsigma2_err_kms2),
+            e.n_bins_width
+        )
+        .unwrap();
     }
     s
 }

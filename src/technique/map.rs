@@ -19,7 +19,7 @@ use crate::smooth::SmoothConfig;
 use crate::spectrum::crlb::{shift_information, spatial_crlb_kms, CrlbConfig};
 use crate::spectrum::lines::{LineMask, LineMaskConfig};
 use crate::xcorr::redshift::{measure_cz, RedshiftConfig};
-use crate::xcorr::{estimate_pair, prepare, PairConfig, PairEstimate, Prepared};
+use crate::xcorr::{attach_held_out, estimate_pair, prepare, PairConfig, PairEstimate, Prepared};
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -145,6 +145,13 @@ pub struct SpaxelResult {
     /// The Cramér-Rao bound of this spaxel's own velocity, km/s ([`crate::spectrum::crlb`]):
     /// what a fit against its noiseless spectrum could reach (∞ when not measurable).
     pub crlb_kms: f64,
+    /// σ² − σ_ref², km²/s²: the LOSVD's broadening relative to the reference spaxel's, from
+    /// the spaxel's own pair's `dsigma2_kms2` ([`crate::xcorr::PairEstimate`]) plus, in an
+    /// anchor's patch, the anchor's own (its direct reference → anchor pair; differences of σ²
+    /// add). 0 at the reference; NaN unless measured along the whole chain.
+    pub dsigma2_kms2: f64,
+    /// Its 1σ error, km²/s² (the chain's errors added in quadrature); NaN unless measured.
+    pub dsigma2_err_kms2: f64,
 }
 
 /// Wall-clock time of each stage, seconds.
@@ -265,12 +272,22 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     };
     let redshift_s = t1.elapsed().as_secs_f64();
 
-    let prep = |node: usize| -> Result<Prepared> {
+    // Spectra for velocities only (the first pass), and for the map's pairs: with their
+    // held-out versions for the broadening when it is on (a spectrum whose held-out model
+    // cannot be smoothed just has no broadening).
+    let prep_v = |node: usize| -> Result<Prepared> {
         prepare(
             &cube.spectrum(selection.spaxels[node].index),
             &cfg.smooth,
             &mask,
         )
+    };
+    let prep = |node: usize| -> Result<Prepared> {
+        let mut p = prep_v(node)?;
+        if cfg.pair.broadening {
+            let _ = attach_held_out(&mut p, &cfg.smooth);
+        }
+        Ok(p)
     };
     let ref_prep = prep(reference).map_err(|e| {
         Error::data(format!(
@@ -309,7 +326,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
                     let light = mom.map(|m| m.pa_deg);
                     kinematic = if cfg.anchors.kinematic_pa {
                         first_pass_kinematics(
-                            cube, &positions, &snr, reference, &ref_prep, cfg, &prep,
+                            cube, &positions, &snr, reference, &ref_prep, cfg, &prep_v,
                         )
                     } else {
                         None
@@ -448,6 +465,8 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             anchor_failed: false,
             at_edge: false,
             crlb_kms: crlb[n],
+            dsigma2_kms2: f64::NAN,
+            dsigma2_err_kms2: f64::NAN,
         })
         .collect();
     {
@@ -458,11 +477,14 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         r.c_min = 0.0;
         r.fit = true;
         r.patch = 0;
+        r.dsigma2_kms2 = 0.0;
+        r.dsigma2_err_kms2 = 0.0;
     }
     for (k, a) in anchors.iter().enumerate().skip(1) {
         let est = &pairs[anchor_pair[k].expect("every placed anchor has its estimate")].estimate;
         let s = &mut spaxels[a.node];
         set_from_estimate(s, est, (0.0, 0.0), true);
+        set_broadening(s, est, (0.0, 0.0));
         s.patch = k;
         if let Some(net) = &net {
             // The network's velocity replaces the direct estimate (bins and c_min stay the
@@ -474,14 +496,18 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         }
     }
     for (&node, (a_node, kind, est)) in todo.iter().zip(estimates) {
-        let base = match kind {
+        let (base, base_s2) = match kind {
             PairKind::AnchorSpaxel => {
                 let anchor = &spaxels[a_node];
-                (anchor.fit, (anchor.v_kms, anchor.sigma_kms))
+                (
+                    (anchor.fit, (anchor.v_kms, anchor.sigma_kms)),
+                    (anchor.dsigma2_kms2, anchor.dsigma2_err_kms2),
+                )
             }
-            _ => (true, (0.0, 0.0)),
+            _ => ((true, (0.0, 0.0)), (0.0, 0.0)),
         };
         set_from_estimate(&mut spaxels[node], &est, base.1, base.0);
+        set_broadening(&mut spaxels[node], &est, base_s2);
         pairs.push(PairRecord {
             a: a_node,
             b: node,
@@ -712,6 +738,15 @@ fn set_from_estimate(s: &mut SpaxelResult, est: &PairEstimate, base: (f64, f64),
         s.sigma_kms = sd;
         s.fit = true;
     }
+}
+
+/// Set `s`'s σ² − σ_ref² from its own pair's σ_b² − σ_a² and `base`, the pair's first
+/// spaxel's (value, error), km²/s²; NaN when either is missing.
+fn set_broadening(s: &mut SpaxelResult, est: &PairEstimate, base: (f64, f64)) {
+    let (v, e) = vector_add(base, (est.dsigma2_kms2, est.dsigma2_err_kms2));
+    let ok = v.is_finite() && e.is_finite();
+    s.dsigma2_kms2 = if ok { v } else { f64::NAN };
+    s.dsigma2_err_kms2 = if ok { e } else { f64::NAN };
 }
 
 /// Mean flux over a spaxel's good pixels (its white-light value); 0 when none.

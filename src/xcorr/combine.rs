@@ -4,7 +4,8 @@
 //! bins pass at `crit_scale`; then `dv_kms` is the mean of the 2k passing estimates
 //! {dv_ab,j, −dv_ba,j} and `sigma_kms` their standard deviation (population form, divisor 2k,
 //! as numpy's `std`). The pair's `c_min` is the smallest c at which `min_bins_pass` bins pass:
-//! the `min_bins_pass`-th smallest c_min,j.
+//! the `min_bins_pass`-th smallest c_min,j. The broadening fields are filled afterwards, by
+//! `broadening.rs`.
 
 use super::{bin_c_min, consistency, PairConfig};
 
@@ -42,8 +43,24 @@ pub struct PairEstimate {
     pub fit: bool,
     /// Smallest criterion scale at which `min_bins_pass` bins pass (∞ if never).
     pub c_min: f64,
+    /// σ_B² − σ_A², km²/s²: the relative broadening of the LOSVDs from the widths of the
+    /// correlation peaks ([`super::broadening`]); NaN unless measured (both spectra carry
+    /// their held-out versions, [`attach_held_out`](super::attach_held_out), and at least `min_bins_pass` passing bins have widths).
+    #[serde(default = "nan")]
+    pub dsigma2_kms2: f64,
+    /// 1σ error of `dsigma2_kms2`, km²/s²; NaN unless measured.
+    #[serde(default = "nan")]
+    pub dsigma2_err_kms2: f64,
+    /// Passing bins with all four peak widths (the bins `dsigma2_kms2` averages).
+    #[serde(default)]
+    pub n_bins_width: usize,
     /// Per-bin details.
     pub bins: Vec<BinEstimate>,
+}
+
+/// NaN, the default of a quantity absent from a file written before it existed.
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// Combine per-bin estimates into the pair estimate (criterion, cross-bin consistency, mean,
@@ -92,6 +109,9 @@ pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
         n_bins_pass: n_pass,
         fit,
         c_min,
+        dsigma2_kms2: f64::NAN,
+        dsigma2_err_kms2: f64::NAN,
+        n_bins_width: 0,
         bins,
     }
 }

@@ -40,6 +40,20 @@ pub struct PairConfig {
     /// Fewest pixels a bin's correlation may use at a trial shift; fewer gives no value.
     /// Default 50.
     pub min_pixels: usize,
+    /// Measure the relative broadening σ_B² − σ_A² (km²/s², [`super::broadening`]) of pairs
+    /// whose spectra carry their held-out versions ([`super::attach_held_out`]; the local map
+    /// makes them when this is on). It
+    /// never changes a velocity. Default true.
+    pub broadening: bool,
+    /// Step h of the three shifts e − h, e, e + h at which the width of a correlation peak is
+    /// measured, km/s: about the peaks' widths W on MaNGA (130–270 km/s), as large as the
+    /// Gaussian shape allows since the curvature read grows as h² against the same noise
+    /// (on the analytic test at S/N 30, h = 100 km/s scatters 6× more). Default 200.
+    pub width_step_kms: f64,
+    /// Lag L of the baseline of a correlation peak's width, km/s: the mean of r at e ± L and
+    /// e ± 2L is subtracted before the width is read (beyond the peak, ≥ 5 widths, and well
+    /// within the continuum division's scale; [`super::broadening`]). Default 1500.
+    pub width_baseline_kms: f64,
 }
 
 impl Default for PairConfig {
@@ -57,6 +71,9 @@ impl Default for PairConfig {
             min_bins_pass: 2,
             consistency_kms: 150.0,
             min_pixels: 50,
+            broadening: true,
+            width_step_kms: 200.0,
+            width_baseline_kms: 1500.0,
         }
     }
 }
@@ -134,6 +151,24 @@ impl PairConfig {
             return Err(Error::config(format!(
                 "cross-bin consistency must be positive km/s (inf = off), got {}",
                 self.consistency_kms
+            )));
+        }
+        if !(self.width_step_kms.is_finite()
+            && self.width_step_kms > 0.0
+            && self.width_step_kms < self.range_kms)
+        {
+            return Err(Error::config(format!(
+                "width step must be positive km/s and below the search range, got {}",
+                self.width_step_kms
+            )));
+        }
+        if !(self.width_baseline_kms.is_finite()
+            && self.width_baseline_kms >= 2.0 * self.width_step_kms
+            && self.width_baseline_kms < 0.1 * C_KMS)
+        {
+            return Err(Error::config(format!(
+                "width baseline lag must be at least twice the width step and below 0.1 c, got {} km/s",
+                self.width_baseline_kms
             )));
         }
         if self.min_pixels < 3 {

@@ -22,6 +22,11 @@
 //!    `min_bins_pass` (2) bins pass; dv is the mean of the passing estimates, σ their standard
 //!    deviation, and the pair's c_min the smallest scale at which `min_bins_pass` bins pass.
 //!
+//! 5. **Broadening** (`broadening.rs`, optional): where both spectra carry their held-out
+//!    versions ([`attach_held_out`]), σ_B² − σ_A² from the widths of the correlation peaks at the found
+//!    shifts and of each spectrum's self-correlation (Tonry & Davis 1979). The velocity is
+//!    the same with or without it.
+//!
 //! Absolute redshifts (a spectrum against a rest-frame template) use the same estimator:
 //! [`redshift`].
 //!
@@ -36,6 +41,7 @@
 pub mod redshift;
 
 mod brent;
+mod broadening;
 mod combine;
 mod config;
 mod criterion;
@@ -45,6 +51,7 @@ mod search;
 mod sums;
 
 pub(crate) use brent::brent_min;
+pub use broadening::{attach_held_out, HeldOut, HELD_OUT_WEIGHT, HOLD_OUT, WEIGHT_SMOOTH_PIX};
 pub use combine::{combine, BinEstimate, PairEstimate};
 pub use config::PairConfig;
 pub use criterion::{bin_c_min, consistency};

@@ -6,13 +6,23 @@
 //! spanning the pixels where B is usable and A's model is valid at the search centre. The
 //! mirror uses the same wavelength limits carried into A's frame by the search centre, so each
 //! bin holds the same spectral features in both directions. Or give `bin_edges_aa`.
+//!
+//! After the combination, the relative broadening of the pair (`broadening.rs`) where both
+//! spectra carry their held-out versions.
 
+use super::broadening::measure;
 use super::search::{Direction, Work};
 use super::{combine, BinEstimate, PairConfig, PairEstimate, Prepared};
 use crate::consts::C_KMS;
 
 /// Pixel ranges on `tgt` for wavelength limits `[lo, hi]` scaled by `scale` (λ_tgt = λ · scale).
-fn range_for(tgt: &Prepared, lo_aa: f64, hi_aa: f64, scale: f64, last: bool) -> (usize, usize) {
+pub(super) fn range_for(
+    tgt: &Prepared,
+    lo_aa: f64,
+    hi_aa: f64,
+    scale: f64,
+    last: bool,
+) -> (usize, usize) {
     let (l, h) = (lo_aa * scale, hi_aa * scale);
     let a = tgt.wave_aa.partition_point(|&w| w < l);
     let b = if last {
@@ -126,7 +136,11 @@ pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstima
             c_min: f64::INFINITY,
         })
         .collect();
-    combine(bins, cfg)
+    let mut est = combine(bins, cfg);
+    if let (true, Some(ha), Some(hb)) = (cfg.broadening, &a.held_out, &b.held_out) {
+        measure(ha, hb, cfg, &mut est);
+    }
+    est
 }
 
 /// The correlation r(dv) of one direction over one wavelength interval (B frame, Å), for

@@ -2,6 +2,7 @@
 //! their weights, the flux divided by its broad continuum (optional), the smoothed model, and
 //! the coarse search grid's precomputed inputs.
 
+use super::HeldOut;
 use crate::smooth::{continuum, LogGrid, SmoothConfig, SmoothModel, Smoother};
 use crate::spectrum::lines::LineMask;
 use crate::{Error, Result, Spectrum};
@@ -37,6 +38,9 @@ pub struct Prepared {
     pub wb: Vec<f64>,
     /// `weight · (flux − flux_ref)²` per pixel (0 where not usable).
     pub wbb: Vec<f64>,
+    /// Its held-out version for the broadening ([`attach_held_out`](super::attach_held_out));
+    /// `None` from [`prepare`].
+    pub held_out: Option<Box<HeldOut>>,
 }
 
 impl Prepared {
@@ -150,6 +154,7 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
         usable_px,
         wb,
         wbb,
+        held_out: None,
         wave_aa: spec.wave_aa.clone(),
         flux,
         weight,

@@ -330,6 +330,22 @@ impl<'a> Direction<'a> {
         }
     }
 
+    /// Set the fixed weights `buf.fix` of bin `j` to 1 on the pixels fully covered at both
+    /// trial shifts `a` and `b` (km/s), 0 elsewhere: the pixel set of a smooth r between them.
+    pub(super) fn fix_covered(&self, j: usize, a: f64, b: f64, buf: &mut Work) {
+        let (blo, bhi) = self.bins[j];
+        self.fill_for_cover(a, blo, bhi, buf);
+        for i in blo..bhi {
+            buf.fix[i] = if buf.cov[i] >= 1.0 { 1.0 } else { 0.0 };
+        }
+        self.fill_for_cover(b, blo, bhi, buf);
+        for i in blo..bhi {
+            if buf.cov[i] < 1.0 {
+                buf.fix[i] = 0.0;
+            }
+        }
+    }
+
     /// Maximise r of bin `j` by Brent's method in the bracket around grid point `g`, on the
     /// pixel set fully covered at both ends of the bracket (so that r is smooth there and no
     /// pixel enters or leaves at a whole-pixel shift). Returns (dv, r) or None.
@@ -342,17 +358,7 @@ impl<'a> Direction<'a> {
         cfg: &PairConfig,
         buf: &mut Work,
     ) -> Option<(f64, f64)> {
-        let (blo, bhi) = self.bins[j];
-        self.fill_for_cover(a, blo, bhi, buf);
-        for i in blo..bhi {
-            buf.fix[i] = if buf.cov[i] >= 1.0 { 1.0 } else { 0.0 };
-        }
-        self.fill_for_cover(b, blo, bhi, buf);
-        for i in blo..bhi {
-            if buf.cov[i] < 1.0 {
-                buf.fix[i] = 0.0;
-            }
-        }
+        self.fix_covered(j, a, b, buf);
         let r0 = self.r_bin(j, x0, true, buf, cfg.min_pixels);
         let mut f = |dv: f64| {
             let r = self.r_bin(j, dv, true, buf, cfg.min_pixels);
@@ -370,9 +376,7 @@ impl<'a> Direction<'a> {
     /// Search every bin: returns per bin (value, at_edge).
     pub(super) fn search(&self, cfg: &PairConfig, buf: &mut Work) -> Vec<(Option<f64>, bool)> {
         // The memo's keys are this direction's (bin, trial shift).
-        for m in &mut buf.memo {
-            m.key = None;
-        }
+        buf.forget();
         let nb = self.bins.len();
         let lo = self.bins.iter().map(|b| b.0).min().unwrap_or(0);
         let hi = self.bins.iter().map(|b| b.1).max().unwrap_or(0);
@@ -475,6 +479,14 @@ struct FillMemo {
 }
 
 impl Work {
+    /// Empty the memo of fills: its keys are one direction's, so call this before using the
+    /// buffer for another direction.
+    pub(super) fn forget(&mut self) {
+        for m in &mut self.memo {
+            m.key = None;
+        }
+    }
+
     pub(super) fn new(n: usize) -> Self {
         Work {
             val: vec![f64::NAN; n],
