@@ -56,13 +56,19 @@ fn local(meta: &CubeMeta) -> LocalMapImages<'_> {
             .iter()
             .map(|v| if v.is_finite() { 0.01 } else { 0.0 })
             .collect(),
-        vel_kms: vel,
-        vel_mask: mask,
+        vel_kms: vel.clone(),
+        vel_mask: mask.clone(),
         snr: (0..n).map(|i| i as f64 * 2.5).collect(),
         nbins_pass: (0..n).map(|i| (i % 5) as i32 - 1).collect(),
         cmin: (0..n).map(|i| 0.5 + i as f64 * 0.25).collect(),
         patch: (0..n).map(|i| (i % 9) as i32).collect(),
         crlb_kms: (0..n).map(|i| 3.0 + i as f64).collect(),
+        sigma2_rel_ivar: vel
+            .iter()
+            .map(|v| if v.is_finite() { 1e-6 } else { 0.0 })
+            .collect(),
+        sigma2_rel_kms2: vel.iter().map(|v| 100.0 * v).collect(),
+        sigma2_rel_mask: mask.clone(),
         binid: (0..n as i32)
             .map(|i| if i == 0 { -1 } else { i - 1 })
             .collect(),
@@ -100,7 +106,10 @@ fn local_maps_layout() {
             "NBINS_PASS IMAGE 32 4x3",
             "CMIN IMAGE -64 4x3",
             "PATCH IMAGE 32 4x3",
-            "VEL_CRLB IMAGE -64 4x3"
+            "VEL_CRLB IMAGE -64 4x3",
+            "STELLAR_SIGMA2_REL IMAGE -64 4x3",
+            "STELLAR_SIGMA2_REL_IVAR IMAGE -64 4x3",
+            "STELLAR_SIGMA2_REL_MASK IMAGE 32 4x3"
         ]
     );
     let ph = f.primary_hdu().unwrap();
@@ -206,7 +215,20 @@ fn local_maps_layout() {
         (r - 1.0).abs() < 1e-9 && (th - 180.0).abs() < 1e-9,
         "{r} {th}"
     );
-    assert_eq!(f.num_hdus(), 12);
+    // The relative broadening's triplet: values, units and the reference's 0.
+    let h = f.hdu("STELLAR_SIGMA2_REL").unwrap();
+    assert_eq!(h.read_key::<String>(&mut f, "BUNIT").unwrap(), "km2/s2");
+    assert_eq!(
+        h.read_key::<String>(&mut f, "ERRDATA").unwrap(),
+        "STELLAR_SIGMA2_REL_IVAR"
+    );
+    let s2: Vec<f64> = h.read_image(&mut f).unwrap();
+    assert_eq!(s2[5], 0.0);
+    assert!(s2[0].is_nan() && s2[11].is_nan() && s2[1] == -4000.0);
+    let h = f.hdu("STELLAR_SIGMA2_REL_MASK").unwrap();
+    let m2: Vec<i32> = h.read_image(&mut f).unwrap();
+    assert!(m2[0] != 0 && m2[11] != 0 && m2[1] == 0);
+    assert_eq!(f.num_hdus(), 15);
     if let Some(d) = std::env::var_os("VELMAP_KEEP_FITS") {
         std::fs::copy(&p, std::path::Path::new(&d).join("maps_sample.fits")).unwrap();
     }

@@ -73,6 +73,26 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
             mask[i] = m;
         }
     }
+    // σ² − σ_ref²: where the velocity has a value, the broadening's (FITFAILED without one).
+    let mut s2 = vec![f64::NAN; n];
+    let mut s2_ivar = vec![0.0; n];
+    let mut s2_mask = mask.clone();
+    for s in &map.spaxels {
+        let i = s.index;
+        if mask[i] != 0 {
+            continue;
+        }
+        if s.dsigma2_kms2.is_finite() {
+            s2[i] = s.dsigma2_kms2;
+            s2_ivar[i] = if s.dsigma2_err_kms2 > 0.0 {
+                1.0 / (s.dsigma2_err_kms2 * s.dsigma2_err_kms2)
+            } else {
+                0.0
+            };
+        } else {
+            s2_mask[i] = FITFAILED;
+        }
+    }
     let r = &map.spaxels[map.reference];
     let config_json = serde_json::to_string(&map.config)
         .map_err(|e| crate::Error::data(format!("cannot serialise the configuration: {e}")))?;
@@ -88,6 +108,9 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
         cmin,
         patch,
         crlb_kms: crlb,
+        sigma2_rel_kms2: s2,
+        sigma2_rel_ivar: s2_ivar,
+        sigma2_rel_mask: s2_mask,
         binid,
         disc: map.moments.as_ref().map(|m| DiscGeometry {
             pa_deg: map.pa_deg.unwrap_or(m.pa_deg),

@@ -175,6 +175,17 @@ pub struct LocalMapImages<'a> {
     /// The Cramér-Rao bound of each spaxel's own velocity, km/s (`VEL_CRLB`,
     /// [`crate::spectrum::crlb`]); NaN where not selected or not measurable.
     pub crlb_kms: Vec<f64>,
+    /// `STELLAR_SIGMA2_REL`: the LOSVD's σ² − σ_ref², km²/s², relative to the reference
+    /// spaxel (0 there), from the widths of the correlation peaks (Tonry & Davis;
+    /// [`crate::technique::SpaxelResult::dsigma2_kms2`]); NaN = not measured.
+    pub sigma2_rel_kms2: Vec<f64>,
+    /// Inverse variance of `sigma2_rel_kms2`, (km²/s²)^-2; 0 where there is no value (and
+    /// at the reference, exact by definition).
+    pub sigma2_rel_ivar: Vec<f64>,
+    /// `STELLAR_SIGMA2_REL_MASK` bits ([`VEL_MASK_BITS`]): the velocity's mask where that
+    /// is set, else `FITFAILED` where σ² − σ_ref² was not measured; 0 = good. Non-zero
+    /// where `sigma2_rel_kms2` is NaN.
+    pub sigma2_rel_mask: Vec<i32>,
     /// `BINID`: the DAP's bin index, here one bin per used spaxel (its index among the
     /// selected spaxels, 0-based); -1 = not used.
     pub binid: Vec<i32>,
@@ -425,14 +436,14 @@ fn check_len(what: &str, got: usize, want: usize) -> Result<()> {
 
 /// `mask` with [`DONOTUSE`] added wherever another bit is set; error where a value is
 /// missing (NaN) but the mask says good.
-fn finalise_mask(mask: &[i32], vel: &[f64], nx: usize) -> Result<Vec<i32>> {
+fn finalise_mask(name: &str, mask: &[i32], vel: &[f64], nx: usize) -> Result<Vec<i32>> {
     mask.iter()
         .zip(vel)
         .enumerate()
         .map(|(i, (&m, &v))| {
             if m == 0 && !v.is_finite() {
                 return Err(Error::data(format!(
-                    "spaxel ({}, {}) has no velocity but STELLAR_VEL_MASK says it is good",
+                    "spaxel ({}, {}) has no value but {name} says it is good",
                     i % nx,
                     i / nx
                 )));
@@ -598,7 +609,7 @@ fn triplet(t: Triplet, shape: &[usize], wcs: &[Card]) -> Vec<Hdu> {
 
 /// Write `maps.fits`: `STELLAR_VEL`, `STELLAR_VEL_IVAR`, `STELLAR_VEL_MASK`, `SPX_SNR`,
 /// `BINID`, `SPX_SKYCOO` and `SPX_ELLCOO` (with a celestial WCS), `NBINS_PASS`, `CMIN`, `PATCH`,
-/// `VEL_CRLB`
+/// `VEL_CRLB`, `STELLAR_SIGMA2_REL`, `STELLAR_SIGMA2_REL_IVAR`, `STELLAR_SIGMA2_REL_MASK`
 /// (see the module docs for the layout and [`LocalMapImages`] for each quantity).
 pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     let n = m.nx * m.ny;
@@ -614,6 +625,9 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     check_len("CMIN", m.cmin.len(), n)?;
     check_len("PATCH", m.patch.len(), n)?;
     check_len("VEL_CRLB", m.crlb_kms.len(), n)?;
+    check_len("STELLAR_SIGMA2_REL", m.sigma2_rel_kms2.len(), n)?;
+    check_len("STELLAR_SIGMA2_REL_IVAR", m.sigma2_rel_ivar.len(), n)?;
+    check_len("STELLAR_SIGMA2_REL_MASK", m.sigma2_rel_mask.len(), n)?;
     if m.ref_xy.0 >= m.nx || m.ref_xy.1 >= m.ny {
         return Err(Error::data(format!(
             "reference spaxel {:?} is outside the {}x{} map",
@@ -622,7 +636,13 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
     }
     let shape = [m.ny, m.nx];
     let wcs = spatial_wcs_cards(m.meta);
-    let mask = finalise_mask(&m.vel_mask, &m.vel_kms, m.nx)?;
+    let mask = finalise_mask("STELLAR_VEL_MASK", &m.vel_mask, &m.vel_kms, m.nx)?;
+    let s2_mask = finalise_mask(
+        "STELLAR_SIGMA2_REL_MASK",
+        &m.sigma2_rel_mask,
+        &m.sigma2_rel_kms2,
+        m.nx,
+    )?;
     let mut primary = primary_cards(m.meta, "MAPS", m.ref_xy, m.ref_cz_kms, &m.config_json)?;
     primary.extend(m.extra_primary.iter().cloned());
     let mut hdus = triplet(
@@ -720,6 +740,22 @@ pub fn write_local_maps(path: &Path, m: &LocalMapImages) -> Result<()> {
         &wcs,
         "Cramer-Rao bound of the spaxel's own velocity",
     ));
+    hdus.extend(triplet(
+        Triplet {
+            names: [
+                "STELLAR_SIGMA2_REL",
+                "STELLAR_SIGMA2_REL_IVAR",
+                "STELLAR_SIGMA2_REL_MASK",
+            ],
+            unit: "km2/s2",
+            desc: "LOSVD sigma^2 minus the reference spaxel's, from correlation peak widths",
+            vals: &m.sigma2_rel_kms2,
+            ivar: &m.sigma2_rel_ivar,
+            mask: s2_mask,
+        },
+        &shape,
+        &wcs,
+    ));
     write_fits(path, &primary, &hdus)
 }
 
@@ -755,7 +791,7 @@ pub fn write_posterior(path: &Path, p: &PosteriorImages) -> Result<()> {
     }
     let shape = [p.ny, p.nx];
     let wcs = spatial_wcs_cards(p.meta);
-    let mask = finalise_mask(&p.vel_mask, &p.vel_mean, p.nx)?;
+    let mask = finalise_mask("STELLAR_VEL_MASK", &p.vel_mask, &p.vel_mean, p.nx)?;
     let mut primary = primary_cards(p.meta, "POSTERIOR", p.ref_xy, p.ref_cz_kms, &p.config_json)?;
     primary.push(Card::str("MODEL", ascii_lossy(&p.model), "global model"));
     primary.push(Card::str(
