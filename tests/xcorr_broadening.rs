@@ -106,7 +106,15 @@ fn prepared(spec: &Spectrum) -> Prepared {
 fn pair(sa: f64, sb: f64, snr: f64, seed: Option<u64>) -> PairEstimate {
     let a = prepared(&spectrum(0.0, sa, snr, seed.map(|s| 2 * s)));
     let b = prepared(&spectrum(123.4, sb, snr, seed.map(|s| 2 * s + 1)));
-    estimate_pair(&a, &b, &PairConfig::default())
+    estimate_pair(&a, &b, &on())
+}
+
+/// The estimator's defaults with the broadening on.
+fn on() -> PairConfig {
+    PairConfig {
+        broadening: true,
+        ..PairConfig::default()
+    }
 }
 
 /// Noiseless tolerance for a true difference `d`, km²/s² (see the module docs).
@@ -166,10 +174,13 @@ fn no_held_out_no_broadening_and_the_same_velocity() {
         prepare(&sa, &sc, &LineMask::none()).unwrap(),
         prepare(&sb, &sc, &LineMask::none()).unwrap(),
     );
-    let plain = estimate_pair(&a, &b, &PairConfig::default());
+    let plain = estimate_pair(&a, &b, &on());
     assert!(plain.dsigma2_kms2.is_nan() && plain.n_bins_width == 0);
-    let with = estimate_pair(&prepared(&sa), &prepared(&sb), &PairConfig::default());
+    let with = estimate_pair(&prepared(&sa), &prepared(&sb), &on());
     assert!(with.dsigma2_kms2.is_finite());
+    // Off by default: held-out versions alone do not turn it on.
+    let off = estimate_pair(&prepared(&sa), &prepared(&sb), &PairConfig::default());
+    assert!(off.dsigma2_kms2.is_nan() && off.n_bins_width == 0);
     // The velocity is bit-identical with and without the broadening.
     assert_eq!(plain.dv_kms.to_bits(), with.dv_kms.to_bits());
     assert_eq!(plain.bins, with.bins);

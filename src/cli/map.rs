@@ -39,6 +39,12 @@ pub struct MapArgs {
     /// Minimum good-pixel fraction for a spaxel to be used (default 3780/4563, the paper's).
     #[arg(long)]
     pub min_good_fraction: Option<f64>,
+    /// Also measure the relative broadening σ² − σ_ref² from the correlation peaks' widths
+    /// (Tonry & Davis; `STELLAR_SIGMA2_REL` in maps.fits, `dsigma2_kms2` in pairs.csv). Costs
+    /// about 1.6× the map's time and is not yet reliable on realistic spectra
+    /// (docs/method.md); without it those are written empty.
+    #[arg(long)]
+    pub broadening: bool,
 }
 
 /// Parse `X,Y`.
@@ -77,6 +83,7 @@ impl MapArgs {
         let mut cfg = self.method.map_config(self.technique);
         cfg.reference = self.reference;
         cfg.anchors.pa_deg = self.pa;
+        cfg.pair.broadening = self.broadening;
         cfg.anchors.radii = self.anchor_radii;
         if let Some(f) = self.min_good_fraction {
             cfg.selection.min_good_fraction = f;

@@ -26,8 +26,8 @@
 //! # The width of one peak
 //!
 //! r(dv) is evaluated at the bin's shift e = (dv_ab − dv_ba)/2 (0 for the self-correlation)
-//! and at e ± h (h = [`PairConfig::width_step_kms`], 200 km/s), on the pixel set fully
-//! covered at both ends (as the search's refinement); its baseline r̄, the mean of r at
+//! and at e ± h (h = [`PairConfig::width_step_kms`], 200 km/s), with the search's coverage
+//! weights (a pixel entering or leaving the overlap does so smoothly); its baseline r̄, the mean of r at
 //! e ± L and e ± 2L (L = [`PairConfig::width_baseline_kms`], 1500 km/s: beyond the peak, ≥ 5 W,
 //! and well within the continuum division's scale, 200 pixels = 13800 km/s), is subtracted,
 //! and ln(r − r̄) taken as the parabola of a Gaussian peak through the three points:
@@ -124,27 +124,14 @@ pub fn attach_held_out(p: &mut Prepared, smooth: &SmoothConfig) -> Result<()> {
 }
 
 /// W² (km²/s²) of the peak of `dir`'s only bin at shift `e` (v_B − v_A, km/s), from r at
-/// e and e ± h less the baseline at e ± L, e ± 2L (see the module docs); `None` when it cannot
-/// be measured.
+/// e and e ± h less the baseline at e ± L, e ± 2L (see the module docs); `None` when it cannot be
+/// measured (a NaN r or a non-positive r − r̄ gives a NaN logarithm, which fails the test).
 fn width2(dir: &Direction, e: f64, cfg: &PairConfig, buf: &mut Work) -> Option<f64> {
     let (h, l) = (cfg.width_step_kms, cfg.width_baseline_kms);
     buf.forget();
-    let mut base = 0.0;
-    for dv in [e - 2.0 * l, e - l, e + l, e + 2.0 * l] {
-        base += 0.25 * dir.r_bin(0, dv, false, buf, cfg.min_pixels);
-    }
-    if !base.is_finite() {
-        return None;
-    }
-    dir.fix_covered(0, e - h, e + h, buf);
-    let mut ln_r = [0.0; 3];
-    for (k, dv) in [e - h, e, e + h].into_iter().enumerate() {
-        let r = dir.r_bin(0, dv, true, buf, cfg.min_pixels) - base;
-        if !(r > 0.0) {
-            return None;
-        }
-        ln_r[k] = r.ln();
-    }
+    let mut r = |dv: f64| dir.r_bin(0, dv, false, buf, cfg.min_pixels);
+    let base = 0.25 * (r(e - 2.0 * l) + r(e - l) + r(e + l) + r(e + 2.0 * l));
+    let ln_r = [e - h, e, e + h].map(|dv| (r(dv) - base).ln());
     let curv = 2.0 * ln_r[1] - ln_r[0] - ln_r[2];
     (ln_r[1] > ln_r[0] && ln_r[1] > ln_r[2] && curv > 0.0).then(|| h * h / curv)
 }

@@ -332,7 +332,7 @@ impl<'a> Direction<'a> {
 
     /// Set the fixed weights `buf.fix` of bin `j` to 1 on the pixels fully covered at both
     /// trial shifts `a` and `b` (km/s), 0 elsewhere: the pixel set of a smooth r between them.
-    pub(super) fn fix_covered(&self, j: usize, a: f64, b: f64, buf: &mut Work) {
+    fn fix_covered(&self, j: usize, a: f64, b: f64, buf: &mut Work) {
         let (blo, bhi) = self.bins[j];
         self.fill_for_cover(a, blo, bhi, buf);
         for i in blo..bhi {
