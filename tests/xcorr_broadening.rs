@@ -17,6 +17,7 @@
 //!   cancelling between W_AB and W_AA;
 //! - the baseline's residual from the continuum division (without it W² reads 9 % narrow,
 //!   see the module docs of `velmap::xcorr` stage 5) is a further ~1–2 % of the difference.
+//!
 //! So the noiseless tolerance is 500 km²/s² plus 2 % of |σ_B² − σ_A²| (820 km²/s² for
 //! 150² − 80² = 16100, 1080 for 180² − 60² = 28800, 500 for equal widths).
 //!

@@ -14,14 +14,20 @@
 //!
 //! Correlated with its own raw spectrum, a smoothed model correlates its noise with itself: the
 //! default iterative smoothing nearly interpolates (its response is about 2 pixels wide), so
-//! at S/N 20 that term is a quarter of the peak and narrower than it. So each spectrum gets,
+//! that term is a spike at lag 0 narrower than the peak: about 0.1 in r on realistic-disc
+//! seed 1's reference spectrum at S/N 35 (r(0) = 0.905 against 0.80 at ±100 km/s), and
+//! σ_B² − σ_A² read 23 % high on the analytic test at S/N 30. So each spectrum gets,
 //! once, a *held-out* version ([`attach_held_out`]): every [`HOLD_OUT`]-th pixel is held out
 //! of a second smoothed model (its weight scaled by [`HELD_OUT_WEIGHT`], so that it stays on
 //! the grid and the model is defined there, but its noise is absent from the model), and the
 //! held-out pixels alone are the raw target. Its self-correlation has independent noise in
 //! model and target. The same model is the source of the AB width too, so its smoothing width
-//! w is the same in W_AB and W_AA and cancels exactly in each direction. (Splitting into even
-//! and odd pixels instead undersamples the model: MaNGA's lines are about a pixel wide.)
+//! w is the same in W_AB and W_AA and cancels exactly in each direction. Every width's target
+//! is weighted by the local mean weight ([`WEIGHT_SMOOTH_PIX`]), not 1/σ² pixel by pixel.
+//!
+//! Known limit (docs/method.md, "Relative broadening"): the self-width from a third of the
+//! pixels is noisy at realistic line contrasts, and W² = h²/curvature is convex in the
+//! curvature, so it reads high on average; the reference's one draw offsets a whole map.
 //!
 //! # The width of one peak
 //!
@@ -56,7 +62,7 @@ use crate::Result;
 
 /// Every `HOLD_OUT`-th pixel (those with index ≡ 1 mod 3) is held out of the model of
 /// [`attach_held_out`] and is its self-correlation's target: a third of the pixels, so that
-/// the model, from the other two thirds, is never more than two pixels from a datum.
+/// the model, from the other two thirds, has a datum on each side of every held-out pixel.
 pub const HOLD_OUT: usize = 3;
 
 /// The factor on the weight of a held-out pixel in the held-out model: small enough that its
