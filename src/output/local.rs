@@ -82,15 +82,12 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
         if mask[i] != 0 {
             continue;
         }
-        if s.dsigma2_kms2.is_finite() {
-            s2[i] = s.dsigma2_kms2;
-            s2_ivar[i] = if s.dsigma2_err_kms2 > 0.0 {
-                1.0 / (s.dsigma2_err_kms2 * s.dsigma2_err_kms2)
-            } else {
-                0.0
-            };
-        } else {
-            s2_mask[i] = FITFAILED;
+        match s.dsigma2_kms2 {
+            Some((v, e)) => {
+                s2[i] = v;
+                s2_ivar[i] = if e > 0.0 { 1.0 / (e * e) } else { 0.0 };
+            }
+            None => s2_mask[i] = FITFAILED,
         }
     }
     let r = &map.spaxels[map.reference];

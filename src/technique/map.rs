@@ -145,13 +145,12 @@ pub struct SpaxelResult {
     /// The Cramér-Rao bound of this spaxel's own velocity, km/s ([`crate::spectrum::crlb`]):
     /// what a fit against its noiseless spectrum could reach (∞ when not measurable).
     pub crlb_kms: f64,
-    /// σ² − σ_ref², km²/s²: the LOSVD's broadening relative to the reference spaxel's, from
-    /// the spaxel's own pair's `dsigma2_kms2` ([`crate::xcorr::PairEstimate`]) plus, in an
-    /// anchor's patch, the anchor's own (its direct reference → anchor pair; differences of σ²
-    /// add). 0 at the reference; NaN unless measured along the whole chain.
-    pub dsigma2_kms2: f64,
-    /// Its 1σ error, km²/s² (the chain's errors added in quadrature); NaN unless measured.
-    pub dsigma2_err_kms2: f64,
+    /// σ² − σ_ref² and its 1σ error, km²/s²: the LOSVD's broadening relative to the
+    /// reference spaxel's, from the spaxel's own pair's `dsigma2_kms2` ([`crate::xcorr::PairEstimate`])
+    /// plus, in an anchor's patch, the anchor's own (its direct reference → anchor pair;
+    /// differences of σ² add, errors in quadrature). (0, 0) at the reference; `None` unless
+    /// measured along the whole chain (an `Option`, not NaN, so that a result equals itself).
+    pub dsigma2_kms2: Option<(f64, f64)>,
 }
 
 /// Wall-clock time of each stage, seconds.
@@ -465,8 +464,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             anchor_failed: false,
             at_edge: false,
             crlb_kms: crlb[n],
-            dsigma2_kms2: f64::NAN,
-            dsigma2_err_kms2: f64::NAN,
+            dsigma2_kms2: None,
         })
         .collect();
     {
@@ -477,14 +475,13 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         r.c_min = 0.0;
         r.fit = true;
         r.patch = 0;
-        r.dsigma2_kms2 = 0.0;
-        r.dsigma2_err_kms2 = 0.0;
+        r.dsigma2_kms2 = Some((0.0, 0.0));
     }
     for (k, a) in anchors.iter().enumerate().skip(1) {
         let est = &pairs[anchor_pair[k].expect("every placed anchor has its estimate")].estimate;
         let s = &mut spaxels[a.node];
         set_from_estimate(s, est, (0.0, 0.0), true);
-        set_broadening(s, est, (0.0, 0.0));
+        set_broadening(s, est, Some((0.0, 0.0)));
         s.patch = k;
         if let Some(net) = &net {
             // The network's velocity replaces the direct estimate (bins and c_min stay the
@@ -501,10 +498,10 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
                 let anchor = &spaxels[a_node];
                 (
                     (anchor.fit, (anchor.v_kms, anchor.sigma_kms)),
-                    (anchor.dsigma2_kms2, anchor.dsigma2_err_kms2),
+                    anchor.dsigma2_kms2,
                 )
             }
-            _ => ((true, (0.0, 0.0)), (0.0, 0.0)),
+            _ => ((true, (0.0, 0.0)), Some((0.0, 0.0))),
         };
         set_from_estimate(&mut spaxels[node], &est, base.1, base.0);
         set_broadening(&mut spaxels[node], &est, base_s2);
@@ -741,12 +738,11 @@ fn set_from_estimate(s: &mut SpaxelResult, est: &PairEstimate, base: (f64, f64),
 }
 
 /// Set `s`'s σ² − σ_ref² from its own pair's σ_b² − σ_a² and `base`, the pair's first
-/// spaxel's (value, error), km²/s²; NaN when either is missing.
-fn set_broadening(s: &mut SpaxelResult, est: &PairEstimate, base: (f64, f64)) {
-    let (v, e) = vector_add(base, (est.dsigma2_kms2, est.dsigma2_err_kms2));
-    let ok = v.is_finite() && e.is_finite();
-    s.dsigma2_kms2 = if ok { v } else { f64::NAN };
-    s.dsigma2_err_kms2 = if ok { e } else { f64::NAN };
+/// spaxel's (value, error), km²/s²; `None` when either is missing.
+fn set_broadening(s: &mut SpaxelResult, est: &PairEstimate, base: Option<(f64, f64)>) {
+    s.dsigma2_kms2 = base
+        .map(|b| vector_add(b, (est.dsigma2_kms2, est.dsigma2_err_kms2)))
+        .filter(|(v, e)| v.is_finite() && e.is_finite());
 }
 
 /// Mean flux over a spaxel's good pixels (its white-light value); 0 when none.
