@@ -73,6 +73,23 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
             mask[i] = m;
         }
     }
+    // σ² − σ_ref²: where the velocity has a value, the broadening's (FITFAILED without one).
+    let mut s2 = vec![f64::NAN; n];
+    let mut s2_ivar = vec![0.0; n];
+    let mut s2_mask = mask.clone();
+    for s in &map.spaxels {
+        let i = s.index;
+        if mask[i] != 0 {
+            continue;
+        }
+        match s.dsigma2_kms2 {
+            Some((v, e)) => {
+                s2[i] = v;
+                s2_ivar[i] = if e > 0.0 { 1.0 / (e * e) } else { 0.0 };
+            }
+            None => s2_mask[i] = FITFAILED,
+        }
+    }
     let r = &map.spaxels[map.reference];
     let config_json = serde_json::to_string(&map.config)
         .map_err(|e| crate::Error::data(format!("cannot serialise the configuration: {e}")))?;
@@ -88,6 +105,9 @@ pub fn map_images<'a>(map: &LocalMap, meta: &'a CubeMeta) -> Result<LocalMapImag
         cmin,
         patch,
         crlb_kms: crlb,
+        sigma2_rel_kms2: s2,
+        sigma2_rel_ivar: s2_ivar,
+        sigma2_rel_mask: s2_mask,
         binid,
         disc: map.moments.as_ref().map(|m| DiscGeometry {
             pa_deg: map.pa_deg.unwrap_or(m.pa_deg),
