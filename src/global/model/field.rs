@@ -51,7 +51,7 @@ impl CoherentField {
             (a.min(round(p.1)), b.max(round(p.1)))
         });
         let (nx, ny) = if pos.is_empty() {
-            (1, 1)
+            (2 * r + 1, 2 * r + 1)
         } else {
             (
                 (x1 - x0) as usize + 1 + 2 * r,
