@@ -186,3 +186,24 @@ fn no_held_out_no_broadening_and_the_same_velocity() {
     assert_eq!(plain.dv_kms.to_bits(), with.dv_kms.to_bits());
     assert_eq!(plain.bins, with.bins);
 }
+
+/// The widths' settings are checked only when the broadening is measured: a narrow search
+/// range (the paper's estimator, broadening off) stays valid; with the broadening on, a
+/// width step beyond the range is refused in one sentence.
+#[test]
+fn width_settings_are_checked_only_with_the_broadening() {
+    let narrow = PairConfig {
+        range_kms: 50.0,
+        ..PairConfig::default()
+    };
+    assert!(!narrow.broadening);
+    narrow.validate().unwrap();
+    let e = PairConfig {
+        broadening: true,
+        ..narrow
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("width step"), "{e}");
+}

@@ -155,18 +155,21 @@ impl PairConfig {
                 self.consistency_kms
             )));
         }
-        if !(self.width_step_kms.is_finite()
-            && self.width_step_kms > 0.0
-            && self.width_step_kms < self.range_kms)
+        // The widths' settings matter (and are checked) only when the broadening is measured.
+        if self.broadening
+            && !(self.width_step_kms.is_finite()
+                && self.width_step_kms > 0.0
+                && self.width_step_kms < self.range_kms)
         {
             return Err(Error::config(format!(
                 "width step must be positive km/s and below the search range, got {}",
                 self.width_step_kms
             )));
         }
-        if !(self.width_baseline_kms.is_finite()
-            && self.width_baseline_kms >= 2.0 * self.width_step_kms
-            && self.width_baseline_kms < 0.1 * C_KMS)
+        if self.broadening
+            && !(self.width_baseline_kms.is_finite()
+                && self.width_baseline_kms >= 2.0 * self.width_step_kms
+                && self.width_baseline_kms < 0.1 * C_KMS)
         {
             return Err(Error::config(format!(
                 "width baseline lag must be at least twice the width step and below 0.1 c, got {} km/s",
