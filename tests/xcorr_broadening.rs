@@ -32,30 +32,11 @@ use velmap::spectrum::lines::LineMask;
 use velmap::xcorr::{attach_held_out, estimate_pair, prepare, PairConfig, PairEstimate, Prepared};
 use velmap::Spectrum;
 
+mod common;
+use common::spectra::{manga_grid, Lcg};
+
 /// Instrumental (intrinsic) σ of every line, km/s.
 const S_KMS: f64 = 70.0;
-
-fn manga_grid() -> Vec<f64> {
-    (0..4563)
-        .map(|i| 10f64.powf(3621.596f64.log10() + 1e-4 * i as f64))
-        .collect()
-}
-
-/// Deterministic pseudo-random numbers in [0, 1).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn gauss(&mut self) -> f64 {
-        let (u1, u2) = (self.next().max(1e-300), self.next());
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-}
 
 /// Lines (rest λ Å, depth).
 fn lines() -> Vec<(f64, f64)> {

@@ -10,23 +10,8 @@ use velmap::spectrum::lines::LineMask;
 use velmap::xcorr::{estimate_pair, prepare, PairConfig};
 use velmap::Spectrum;
 
-fn manga_grid() -> Vec<f64> {
-    (0..4563)
-        .map(|i| 10f64.powf(3621.596f64.log10() + 1e-4 * i as f64))
-        .collect()
-}
-
-/// Deterministic pseudo-random numbers in [0, 1).
-struct Lcg(u64);
-impl Lcg {
-    fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+mod common;
+use common::spectra::{manga_grid, Lcg};
 
 /// Lines (rest λ Å, σ Å, depth).
 fn lines() -> Vec<(f64, f64, f64)> {

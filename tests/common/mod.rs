@@ -4,6 +4,7 @@ use std::path::Path;
 use velmap::fits::{Bitpix, Card, FitsWriter, Value};
 
 pub mod mocks;
+pub mod spectra;
 
 pub enum Data {
     None,

@@ -1,0 +1,29 @@
+//! Helpers of the synthetic-spectrum tests: the MaNGA wavelength grid and a deterministic
+//! generator.
+
+/// The MaNGA LOGCUBE grid: 4563 pixels, log10 step 1e-4 from 3621.596 Å.
+pub fn manga_grid() -> Vec<f64> {
+    (0..4563)
+        .map(|i| 10f64.powf(3621.596f64.log10() + 1e-4 * i as f64))
+        .collect()
+}
+
+/// Deterministic pseudo-random numbers (a 64-bit linear congruential generator).
+pub struct Lcg(pub u64);
+
+impl Lcg {
+    /// Uniform in [0, 1).
+    pub fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Standard normal (Box-Muller, one value per two uniforms).
+    pub fn gauss(&mut self) -> f64 {
+        let (u1, u2) = (self.next().max(1e-300), self.next());
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
