@@ -416,7 +416,7 @@ fn check_mode(
         )));
     }
     let spec = &model.spec;
-    for (name, i, f) in model.hyper_slots() {
+    for (name, i, f, _) in model.hyper_slots() {
         let x = if name == model::modulation::SLOPE_NAME {
             f(theta[i]).exp()
         } else {
@@ -587,11 +587,11 @@ pub fn fit(
                 let xi = model.posthoc_unit(&mut rng);
                 let v = model.node_velocities(&th, Some(&xi));
                 vel.extend(model.active.iter().map(|&node| v[node]));
-                hyp.extend(slots.iter().map(|(_, i, f)| f(th[*i])));
+                hyp.extend(slots.iter().map(|(_, i, f, _)| f(th[*i])));
             }
             let hypers = slots
                 .iter()
-                .map(|(name, i, f)| {
+                .map(|(name, i, f, _)| {
                     let (mu, sd) = (lap.mode[*i], lap.sd[*i]);
                     let (a, b) = (
                         f(mu - 1.959963984540054 * sd),
@@ -780,14 +780,9 @@ pub fn fit(
                     th[*i] = nodes.mean[model.active[k]];
                 }
             }
-            for (h, (_, i, _)) in slots.iter().enumerate() {
-                // Back-transform the posterior mean of the constrained value.
-                let mean = hypers[h].q500;
-                th[*i] = match slots[h].0 {
-                    "car_sd_kms" => -2.0 * mean.ln(),
-                    model::modulation::SLOPE_NAME => mean,
-                    _ => mean.ln(),
-                };
+            for (h, (_, i, _, inverse)) in slots.iter().enumerate() {
+                // Back-transform the posterior median of the constrained value.
+                th[*i] = inverse(hypers[h].q500);
             }
             let draws = Draws {
                 n_chains: nc,

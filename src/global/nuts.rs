@@ -391,7 +391,7 @@ pub fn sample(
                 };
                 let v = model.node_velocities(&theta, xis);
                 vel.extend(model.active.iter().map(|&node| v[node]));
-                hyp.extend(slots.iter().map(|(_, i, f)| f(theta[*i])));
+                hyp.extend(slots.iter().map(|(_, i, f, _)| f(theta[*i])));
             }
             if let Some(p) = progress {
                 let flow = p(ProgressUpdate {

@@ -420,6 +420,9 @@ impl LnProduct {
     }
 }
 
+/// A hyperparameter's name, its index in θ, and the transforms θ → value and value → θ.
+pub type HyperSlot = (&'static str, usize, fn(f64) -> f64, fn(f64) -> f64);
+
 /// Where [`Model::precomputed_edges`] accumulates: the log density, its gradient in w, in
 /// ln s, and in the modulation's γ (per group) and β (last entry).
 struct PrecomputedSums<'a> {
@@ -1234,47 +1237,37 @@ impl Model {
     /// `car_sd_kms` σ_car = λ^{−1/2}, the modulation's `scale_ratio_*` exp(γ_g) and
     /// `scale_snr_slope` β); only learnt ones.
     pub fn hyper_values(&self, theta: &[f64]) -> Vec<(&'static str, f64)> {
-        let mut out = Vec::new();
-        if let Some(i) = self.layout.log_s {
-            out.push(("scale", theta[i].exp()));
-        }
-        if let Some(i) = self.layout.log_tau {
-            out.push(("floor_kms", theta[i].exp()));
-        }
-        if let Some(i) = self.layout.log_lambda {
-            out.push(("car_sd_kms", (-0.5 * theta[i]).exp()));
-        }
-        if let Some(i) = self.layout.log_ratio {
-            for (g, name) in modulation::RATIO_NAMES.iter().enumerate() {
-                out.push((*name, theta[i + g].exp()));
-            }
-        }
-        if let Some(i) = self.layout.snr_slope {
-            out.push((modulation::SLOPE_NAME, theta[i]));
-        }
-        out
+        self.hyper_slots()
+            .into_iter()
+            .map(|(name, i, f, _)| (name, f(theta[i])))
+            .collect()
     }
 
-    /// Parameter index and transform of each hyperparameter: (name, index, f) with the
-    /// constrained value f(θ_index).
-    pub fn hyper_slots(&self) -> Vec<(&'static str, usize, fn(f64) -> f64)> {
-        let mut out: Vec<(&'static str, usize, fn(f64) -> f64)> = Vec::new();
+    /// Parameter index and transforms of each hyperparameter: (name, index, f, f⁻¹) with the
+    /// constrained value f(θ_index) and θ_index = f⁻¹(value).
+    pub fn hyper_slots(&self) -> Vec<HyperSlot> {
+        let mut out: Vec<HyperSlot> = Vec::new();
         if let Some(i) = self.layout.log_s {
-            out.push(("scale", i, f64::exp));
+            out.push(("scale", i, f64::exp, f64::ln));
         }
         if let Some(i) = self.layout.log_tau {
-            out.push(("floor_kms", i, f64::exp));
+            out.push(("floor_kms", i, f64::exp, f64::ln));
         }
         if let Some(i) = self.layout.log_lambda {
-            out.push(("car_sd_kms", i, |u: f64| (-0.5 * u).exp()));
+            out.push((
+                "car_sd_kms",
+                i,
+                |u: f64| (-0.5 * u).exp(),
+                |x: f64| -2.0 * x.ln(),
+            ));
         }
         if let Some(i) = self.layout.log_ratio {
             for (g, name) in modulation::RATIO_NAMES.iter().enumerate() {
-                out.push((*name, i + g, f64::exp));
+                out.push((*name, i + g, f64::exp, f64::ln));
             }
         }
         if let Some(i) = self.layout.snr_slope {
-            out.push((modulation::SLOPE_NAME, i, |u: f64| u));
+            out.push((modulation::SLOPE_NAME, i, |u: f64| u, |x: f64| x));
         }
         out
     }
