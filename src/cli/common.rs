@@ -23,6 +23,10 @@ pub struct MethodArgs {
     /// Spline smoothing bound s (χ² per point; see `SmoothConfig::spline_s` for the choice).
     #[arg(long, default_value_t = SmoothConfig::default().spline_s)]
     pub spline_s: f64,
+    /// Continuum division half-width, log-λ pixels (0 = off, the paper's raw spectra; see
+    /// `SmoothConfig::continuum_pix`).
+    #[arg(long, value_name = "PIX", default_value_t = SmoothConfig::default().continuum_pix)]
+    pub continuum_pix: f64,
     /// Criterion scale c of the symmetry criterion (paper eq. 2).
     #[arg(long, default_value_t = PairConfig::default().crit_scale)]
     pub crit_scale: f64,
@@ -40,6 +44,10 @@ pub struct MethodArgs {
     /// Do not mask gas emission lines and sky lines.
     #[arg(long)]
     pub no_line_mask: bool,
+    /// Mask everything bluer than this rest-frame wavelength, Å (the population-sensitive
+    /// Balmer-break region; see `LineMaskConfig::min_rest_aa`). 0 keeps all.
+    #[arg(long, value_name = "AA", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().min_rest_aa)]
+    pub min_rest_aa: f64,
     /// Solve the anchors' velocities from every link between anchors (`true`), or take each
     /// anchor's direct estimate against the reference (`false`, the paper's technique).
     #[arg(long, value_name = "BOOL", default_value_t = NetworkConfig::default().enabled, action = clap::ArgAction::Set)]
@@ -60,6 +68,7 @@ impl MethodArgs {
             delta_pix: self.delta,
             n_iter: self.n_iter,
             spline_s: self.spline_s,
+            continuum_pix: self.continuum_pix,
             ..SmoothConfig::default()
         }
     }
@@ -86,6 +95,10 @@ impl MethodArgs {
             anchors: self.anchors(),
             redshift: self.z,
             line_mask: !self.no_line_mask,
+            mask: velmap::spectrum::lines::LineMaskConfig {
+                min_rest_aa: self.min_rest_aa,
+                ..Default::default()
+            },
             ..Default::default()
         }
     }
@@ -133,6 +146,12 @@ impl MethodArgs {
                     "--z must be in ({lo}, {hi}), got {z}"
                 )));
             }
+        }
+        if !(self.min_rest_aa.is_finite() && self.min_rest_aa >= 0.0) {
+            return Err(velmap::Error::config(format!(
+                "--min-rest-aa must be a finite wavelength >= 0 Å, got {}",
+                self.min_rest_aa
+            )));
         }
         self.smooth().validate()?;
         self.pair().validate()

@@ -71,6 +71,7 @@ impl PairArgs {
             gas_half_width_kms: self.line_half_width_kms,
             telluric: self.telluric,
             max_wave_aa: self.max_wave_aa,
+            min_rest_aa: self.method.min_rest_aa,
             ..Default::default()
         };
         let pair = xcorr::PairConfig {

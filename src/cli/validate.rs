@@ -85,6 +85,10 @@ pub struct ValidateArgs {
     /// keeps the whole red end). Default 7700 (as `velmap map`).
     #[arg(long, value_name = "AA", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().max_wave_aa)]
     pub max_wave_aa: f64,
+    /// With the line mask: mask everything bluer than this rest-frame wavelength, Å (see
+    /// `LineMaskConfig::min_rest_aa`; 0 keeps all). Default as `velmap map`.
+    #[arg(long, value_name = "AA", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().min_rest_aa)]
+    pub min_rest_aa: f64,
     /// Cross-bin consistency tolerance, km/s (`inf` = off, the paper). Default 150 (as
     /// `velmap map`).
     #[arg(long, value_name = "KMS", default_value_t = velmap::xcorr::PairConfig::default().consistency_kms)]
@@ -145,6 +149,7 @@ fn map_settings(args: &ValidateArgs, mut map: MapConfig) -> MapConfig {
     map.pair.consistency_kms = args.consistency_kms;
     map.line_mask = args.line_mask.unwrap_or(true);
     map.mask.max_wave_aa = args.max_wave_aa;
+    map.mask.min_rest_aa = args.min_rest_aa;
     map.network.enabled = args.anchor_network;
     map.anchors.min_pair_distance = args.min_pair_distance;
     map
@@ -333,6 +338,12 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
             args.max_wave_aa
         )));
     }
+    if !(args.min_rest_aa.is_finite() && args.min_rest_aa >= 0.0) {
+        return Err(velmap::Error::config(format!(
+            "--min-rest-aa must be a finite wavelength >= 0 Å, got {}",
+            args.min_rest_aa
+        )));
+    }
     if args.global {
         let map = map_settings(&args, MapConfig::default());
         return super::validate_global::run(
@@ -365,6 +376,7 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
     cfg.smooth.delta_pix = args.delta;
     cfg.smooth.continuum_pix = args.continuum_pix;
     cfg.mask.max_wave_aa = args.max_wave_aa;
+    cfg.mask.min_rest_aa = args.min_rest_aa;
     cfg.smooth.spline_s = args.spline_s;
     cfg.pair.crit_scale = args.crit_scale;
     cfg.pair.consistency_kms = args.consistency_kms;

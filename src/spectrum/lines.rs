@@ -78,6 +78,11 @@ pub struct LineMaskConfig {
     /// Mask everything redder than this observed wavelength, Å (sky/telluric-dominated red
     /// end). `f64::INFINITY` = keep all. Default 7700.
     pub max_wave_aa: f64,
+    /// Mask everything bluer than this rest-frame wavelength, Å, at the galaxy's redshift
+    /// (λ < `min_rest_aa` (1 + z)): the region of the Balmer break, the high-order Balmer
+    /// series and Ca H + Hε, whose features change shape with stellar age and metallicity.
+    /// 0 = keep all.
+    pub min_rest_aa: f64,
 }
 
 impl Default for LineMaskConfig {
@@ -89,6 +94,7 @@ impl Default for LineMaskConfig {
             sky_half_width_aa: 4.0,
             telluric: false,
             max_wave_aa: 7700.0,
+            min_rest_aa: 0.0,
         }
     }
 }
@@ -141,6 +147,9 @@ impl LineMask {
         }
         if cfg.max_wave_aa.is_finite() {
             iv.push((cfg.max_wave_aa, f64::MAX));
+        }
+        if cfg.min_rest_aa > 0.0 && z.is_finite() && z > -1.0 {
+            iv.push((0.0, cfg.min_rest_aa * (1.0 + z)));
         }
         Self::from_intervals(iv)
     }
