@@ -25,40 +25,74 @@ use super::{check_inputs, LogGrid, SmoothConfig, Smoother};
 use crate::Result;
 
 super::simd::multiversion! {
-    /// `out[k] = Σ_t taps[t] · x[k + t]` for every k of `out`, tap by tap over contiguous
-    /// slices (each point's sum in tap order).
+    /// `out[k] = Σ_t taps[t] · x[k + t]` for every k of `out` (`x` has at least
+    /// `out.len() + taps.len() − 1` values), each point's sum in tap order from 0.
     fn tap_sums(taps: &[f64], x: &[f64], out: &mut [f64]) = tap_sums_body;
 }
 
+/// Points summed together by [`tap_sums`] and [`tap_sums2`]: their partial sums stay in
+/// registers over all the taps (four AVX2 vectors per input), instead of a pass over the
+/// output per tap.
+const TAP_BLOCK: usize = 16;
+
 #[inline(always)]
 fn tap_sums_body(taps: &[f64], x: &[f64], out: &mut [f64]) {
-    let m = out.len();
-    out.fill(0.0);
-    for (t, &kt) in taps.iter().enumerate() {
-        let x = &x[t..t + m];
-        for k in 0..m {
-            out[k] += kt * x[k];
+    let mut blocks = out.chunks_exact_mut(TAP_BLOCK);
+    let mut k0 = 0;
+    for o in &mut blocks {
+        let mut acc = [0.0f64; TAP_BLOCK];
+        for (t, &kt) in taps.iter().enumerate() {
+            let x = &x[k0 + t..k0 + t + TAP_BLOCK];
+            for e in 0..TAP_BLOCK {
+                acc[e] += kt * x[e];
+            }
         }
+        o.copy_from_slice(&acc);
+        k0 += TAP_BLOCK;
+    }
+    for (k, o) in (k0..).zip(blocks.into_remainder()) {
+        let mut acc = 0.0;
+        for (t, &kt) in taps.iter().enumerate() {
+            acc += kt * x[k + t];
+        }
+        *o = acc;
     }
 }
 
 super::simd::multiversion! {
-    /// [`tap_sums`] of two inputs at once: `num` from `a`, `den` from `w`.
+    /// [`tap_sums`] of two inputs at once: `num` from `a`, `den` from `w` (`den` at least as
+    /// long as `num`; only its first `num.len()` values are set).
     fn tap_sums2(taps: &[f64], a: &[f64], w: &[f64], num: &mut [f64], den: &mut [f64]) = tap_sums2_body;
 }
 
 #[inline(always)]
 fn tap_sums2_body(taps: &[f64], a: &[f64], w: &[f64], num: &mut [f64], den: &mut [f64]) {
     let m = num.len();
-    let den = &mut den[..m];
-    num.fill(0.0);
-    den.fill(0.0);
-    for (t, &kt) in taps.iter().enumerate() {
-        let (a, w) = (&a[t..t + m], &w[t..t + m]);
-        for k in 0..m {
-            num[k] += kt * a[k];
-            den[k] += kt * w[k];
+    let mut blocks = num
+        .chunks_exact_mut(TAP_BLOCK)
+        .zip(den[..m].chunks_exact_mut(TAP_BLOCK));
+    let mut k0 = 0;
+    for (n, d) in &mut blocks {
+        let (mut an, mut ad) = ([0.0f64; TAP_BLOCK], [0.0f64; TAP_BLOCK]);
+        for (t, &kt) in taps.iter().enumerate() {
+            let (a, w) = (&a[k0 + t..k0 + t + TAP_BLOCK], &w[k0 + t..k0 + t + TAP_BLOCK]);
+            for e in 0..TAP_BLOCK {
+                an[e] += kt * a[e];
+                ad[e] += kt * w[e];
+            }
         }
+        n.copy_from_slice(&an);
+        d.copy_from_slice(&ad);
+        k0 += TAP_BLOCK;
+    }
+    for k in k0..m {
+        let (mut sn, mut sd) = (0.0, 0.0);
+        for (t, &kt) in taps.iter().enumerate() {
+            sn += kt * a[k + t];
+            sd += kt * w[k + t];
+        }
+        num[k] = sn;
+        den[k] = sd;
     }
 }
 
@@ -667,6 +701,36 @@ mod tests {
                 let v = unsafe { window_sums_avx2(u, &up, &a, &w, 7.5, 1.0 / 4.5) };
                 assert_eq!(p.0.to_bits(), v.0.to_bits());
                 assert_eq!(p.1.to_bits(), v.1.to_bits());
+            }
+        }
+    }
+
+    /// The blocked tap sums give the bits of the plain definition, a pass over the output
+    /// per tap (each point's sum in tap order from 0), for lengths around the block size.
+    #[test]
+    fn tap_sums_have_the_bits_of_one_pass_per_tap() {
+        for nt in [0, 1, 5, 13] {
+            let taps: Vec<f64> = (0..nt).map(|t| (-0.1 * (t * t) as f64).exp()).collect();
+            for m in [0, 1, 15, 16, 17, 40, 101] {
+                let x: Vec<f64> = (0..m + nt).map(|i| (0.7 * i as f64).sin()).collect();
+                let y: Vec<f64> = (0..m + nt).map(|i| 1.0 + (0.3 * i as f64).cos()).collect();
+                let plain = |x: &[f64]| {
+                    let mut out = vec![0.0; m];
+                    for (t, &kt) in taps.iter().enumerate() {
+                        for k in 0..m {
+                            out[k] += kt * x[k + t];
+                        }
+                    }
+                    out
+                };
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                let mut out = vec![f64::NAN; m];
+                tap_sums(&taps, &x, &mut out);
+                assert_eq!(bits(&out), bits(&plain(&x)), "{nt} taps, {m} points");
+                let (mut num, mut den) = (vec![f64::NAN; m], vec![f64::NAN; m + 2]);
+                tap_sums2(&taps, &x, &y, &mut num, &mut den);
+                assert_eq!(bits(&num), bits(&plain(&x)), "{nt} taps, {m} points");
+                assert_eq!(bits(&den[..m]), bits(&plain(&y)), "{nt} taps, {m} points");
             }
         }
     }
