@@ -75,7 +75,10 @@ fn tap_sums2_body(taps: &[f64], a: &[f64], w: &[f64], num: &mut [f64], den: &mut
     for (n, d) in &mut blocks {
         let (mut an, mut ad) = ([0.0f64; TAP_BLOCK], [0.0f64; TAP_BLOCK]);
         for (t, &kt) in taps.iter().enumerate() {
-            let (a, w) = (&a[k0 + t..k0 + t + TAP_BLOCK], &w[k0 + t..k0 + t + TAP_BLOCK]);
+            let (a, w) = (
+                &a[k0 + t..k0 + t + TAP_BLOCK],
+                &w[k0 + t..k0 + t + TAP_BLOCK],
+            );
             for e in 0..TAP_BLOCK {
                 an[e] += kt * a[e];
                 ad[e] += kt * w[e];

@@ -82,7 +82,8 @@ pub fn velocity_crlb_kms(
     usable: &[bool],
     cfg: &CrlbConfig,
 ) -> f64 {
-    shift_information(wave_aa, flux, ivar, usable, cfg).crlb_kms()
+    let ln_wave: Vec<f64> = wave_aa.iter().map(|w| w.ln()).collect();
+    shift_information(&ln_wave, flux, ivar, usable, cfg).crlb_kms()
 }
 
 /// Per-spaxel bounds of a map, km/s: ρ = info / norm averaged over the spaxels within
@@ -138,29 +139,33 @@ pub fn spatial_crlb_kms(
         .collect()
 }
 
-/// The velocity information of one spectrum (module docs) over its `usable` pixels.
+/// The velocity information of one spectrum (module docs) over its `usable` pixels, from
+/// `ln_wave` = ln λ (λ in Å) of its pixels (computed once for all the spectra of a cube),
+/// `flux`, `ivar` and `usable` (all as long as `ln_wave`).
 pub fn shift_information(
-    wave_aa: &[f64],
+    ln_wave: &[f64],
     flux: &[f64],
     ivar: &[f64],
     usable: &[bool],
     cfg: &CrlbConfig,
 ) -> ShiftInformation {
-    let n = wave_aa.len();
+    let n = ln_wave.len();
     let s = cfg.width_px.max(0.25);
     let half = (3.0 * s).ceil() as usize;
-    let u: Vec<f64> = wave_aa.iter().map(|w| w.ln()).collect();
+    let u = ln_wave;
     let taps: Vec<f64> = (0..=2 * half)
         .map(|k| {
             let d = (k as f64 - half as f64) / s;
             (-0.5 * d * d).exp()
         })
         .collect();
-    let ok = |j: usize| usable[j] && ivar[j] > 0.0 && ivar[j].is_finite() && flux[j].is_finite();
+    let ok: Vec<bool> = (0..n)
+        .map(|j| usable[j] && ivar[j] > 0.0 && ivar[j].is_finite() && flux[j].is_finite())
+        .collect();
     let mut info = 0.0;
     let (mut sw, mut swf, mut nw) = (0.0, 0.0, 0usize);
     for i in 0..n {
-        if !ok(i) {
+        if !ok[i] {
             continue;
         }
         sw += ivar[i];
@@ -171,7 +176,7 @@ pub fn shift_information(
         let g = |j: usize| taps[j + half - i];
         let (mut sg, mut sgu) = (0.0, 0.0);
         for j in lo..hi {
-            if ok(j) {
+            if ok[j] {
                 sg += g(j);
                 sgu += g(j) * u[j];
             }
@@ -179,7 +184,7 @@ pub fn shift_information(
         let ubar = sgu / sg;
         let (mut sxx, mut sxy, mut var_num) = (0.0, 0.0, 0.0);
         for j in lo..hi {
-            if ok(j) {
+            if ok[j] {
                 let (g, dx) = (g(j), u[j] - ubar);
                 sxx += g * dx * dx;
                 sxy += g * dx * flux[j];

@@ -427,16 +427,22 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     progress.check()?;
     let pairs_s = t3.elapsed().as_secs_f64();
 
-    // The precision limit of every selected spaxel (same usable pixels as the estimator).
+    // The precision limit of every selected spaxel (same usable pixels as the estimator);
+    // ln λ and the line mask are the cube's, computed once.
+    let ln_wave: Vec<f64> = cube.wave_aa.iter().map(|w| w.ln()).collect();
+    let masked = mask.flags(&cube.wave_aa);
     let infos: Vec<_> = selection
         .spaxels
         .par_iter()
         .map(|s| {
             let sp = cube.spectrum(s.index);
-            let usable: Vec<bool> = (0..sp.len())
-                .map(|i| sp.good[i] && !mask.is_masked(sp.wave_aa[i]))
+            let usable: Vec<bool> = sp
+                .good
+                .iter()
+                .zip(&masked)
+                .map(|(&g, &m)| g && !m)
                 .collect();
-            shift_information(&sp.wave_aa, &sp.flux, &sp.ivar, &usable, &cfg.crlb)
+            shift_information(&ln_wave, &sp.flux, &sp.ivar, &usable, &cfg.crlb)
         })
         .collect();
     let fpos: Vec<(f64, f64)> = positions
