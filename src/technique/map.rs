@@ -300,7 +300,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     let t2 = Instant::now();
     let white: Vec<(f64, f64, f64)> = selection
         .spaxels
-        .iter()
+        .par_iter()
         .map(|s| (s.x as f64, s.y as f64, mean_good_flux(cube, s.index)))
         .collect();
     let mom = moments(&white);
