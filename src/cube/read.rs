@@ -24,7 +24,6 @@ use super::{Cube, CubeKind, CubeMeta, HeaderValue, WaveMedium};
 use crate::consts::{MANGA_DONOTUSE_BIT, MANGA_FORESTAR_BIT};
 use crate::error::{Error, Result};
 use crate::fits::{self, FitsReader, Hdu, Magic, Value};
-use rayon::prelude::*;
 use std::io::{BufRead, Read};
 use std::path::Path;
 
@@ -181,157 +180,94 @@ fn dims_of(path: &Path, hdu: &Hdu) -> Result<Dims> {
     }
 }
 
-/// Values a conversion flagged while an image was read: how many, and the flat spaxel-major
-/// index of the first in reading order (None: none flagged).
-type Flagged = Option<(u64, usize)>;
-
-/// `a` then `b` in reading order: the counts added, `a`'s first if it has one.
-fn merge_flagged(a: Flagged, b: Flagged) -> Flagged {
-    match (a, b) {
-        (Some((na, ia)), Some((nb, _))) => Some((na + nb, ia)),
-        (a, None) => a,
-        (None, b) => b,
-    }
-}
-
-/// One block of planes of a 3-D image as read: floating-point or integer values.
-enum PlaneBlock {
-    F(Vec<f64>),
-    I(Vec<i64>),
-}
-
-impl PlaneBlock {
-    /// A block of `len` values of the kind `as_int` says.
-    fn new(as_int: bool, len: usize) -> Self {
-        if as_int {
-            PlaneBlock::I(vec![0; len])
-        } else {
-            PlaneBlock::F(vec![0.0; len])
-        }
-    }
-
-    /// Read the next `len` values of `hdu` into the block.
-    fn read(&mut self, r: &mut FitsReader, hdu: &Hdu, len: usize) -> Result<()> {
-        match self {
-            PlaneBlock::F(b) => r.read_f64(hdu, &mut b[..len]),
-            PlaneBlock::I(b) => r.read_i64(hdu, &mut b[..len]),
-        }
-    }
-
-    /// Value `i` of the block as f64.
-    #[inline]
-    fn get(&self, i: usize) -> f64 {
-        match self {
-            PlaneBlock::F(b) => b[i],
-            PlaneBlock::I(b) => b[i] as f64,
-        }
-    }
-}
-
-/// Scatter a block of `np` planes (`nsp` spaxels each, plane-major) into planes `k0..k0 + np`
-/// of the spaxel-major `out` (`nw` planes per spaxel) through `conv`, in parallel over spaxels.
-fn scatter_planes<T: Send>(
-    block: &PlaneBlock,
-    np: usize,
-    k0: usize,
-    nw: usize,
-    out: &mut [T],
-    conv: &(impl Fn(f64) -> (T, bool) + Sync),
-) -> Flagged {
-    let nsp = out.len() / nw;
-    out.par_chunks_mut(nw)
-        .enumerate()
-        .with_min_len(64)
-        .map(|(s, spectrum)| {
-            let mut flagged = None;
-            for p in 0..np {
-                let (v, flag) = conv(block.get(p * nsp + s));
-                spectrum[k0 + p] = v;
-                if flag {
-                    flagged = merge_flagged(flagged, Some((1, s * nw + k0 + p)));
-                }
-            }
-            flagged
-        })
-        .reduce(|| None, merge_flagged)
-}
-
-/// Read an image HDU into spaxel-major order, converting each value with `conv(value)` into
-/// the stored value and whether it is flagged (e.g. a negative inverse variance); returns the
-/// values and the flagged ones ([`Flagged`]). 3-D images are read in blocks of planes, each
-/// scattered in parallel while the next is read; 1-D and 2-D images are already spaxel-major.
-fn read_spaxel_major<T: Copy + Default + Send + Sync>(
+/// Read an image HDU into spaxel-major order, converting each value with `conv(value)`.
+/// 3-D images are read in blocks of planes and scattered; 1-D and 2-D images are already
+/// spaxel-major.
+fn read_spaxel_major<T: Copy + Default>(
     r: &mut FitsReader,
     hdu: &Hdu,
     d: Dims,
-    conv: impl Fn(f64) -> (T, bool) + Sync,
+    mut conv: impl FnMut(f64, usize) -> T,
     as_int: bool,
-) -> Result<(Vec<T>, Flagged)> {
+) -> Result<Vec<T>> {
     let nsp = d.nx.saturating_mul(d.ny);
     let n = nsp.saturating_mul(d.nw);
     check_memory(r.path(), hdu, n as u64)?;
     let mut out = vec![T::default(); n];
-    let mut flagged = None;
+    // Block of planes: about 4 MB of f64 values.
+    let planes_per_block = if hdu.naxes.len() >= 3 {
+        ((1usize << 19) / nsp.max(1)).clamp(1, d.nw)
+    } else {
+        1
+    };
+    let block_len = if hdu.naxes.len() >= 3 {
+        nsp * planes_per_block
+    } else {
+        d.nw
+    };
+    let mut fbuf = vec![0f64; if as_int { 0 } else { block_len }];
+    let mut ibuf = vec![0i64; if as_int { block_len } else { 0 }];
     if hdu.naxes.len() >= 3 {
-        if n == 0 {
-            return Ok((out, None));
-        }
-        // Block of planes: about 4 MB of f64 values.
-        let planes_per_block = ((1usize << 19) / nsp).clamp(1, d.nw);
-        let (mut cur, mut next) = (
-            PlaneBlock::new(as_int, nsp * planes_per_block),
-            PlaneBlock::new(as_int, nsp * planes_per_block),
-        );
-        cur.read(r, hdu, nsp * planes_per_block)?;
         let mut k0 = 0;
         while k0 < d.nw {
             let np = planes_per_block.min(d.nw - k0);
-            let np_next = planes_per_block.min(d.nw - k0 - np);
-            let mut block_flagged = None;
-            let read = rayon::in_place_scope(|s| {
-                s.spawn(|_| block_flagged = scatter_planes(&cur, np, k0, d.nw, &mut out, &conv));
-                if np_next > 0 {
-                    next.read(r, hdu, np_next * nsp)
-                } else {
-                    Ok(())
+            let len = np * nsp;
+            if as_int {
+                r.read_i64(hdu, &mut ibuf[..len])?;
+            } else {
+                r.read_f64(hdu, &mut fbuf[..len])?;
+            }
+            for s in 0..nsp {
+                let base = s * d.nw + k0;
+                for p in 0..np {
+                    let v = if as_int {
+                        ibuf[p * nsp + s] as f64
+                    } else {
+                        fbuf[p * nsp + s]
+                    };
+                    out[base + p] = conv(v, base + p);
                 }
-            });
-            read?;
-            flagged = merge_flagged(flagged, block_flagged);
-            std::mem::swap(&mut cur, &mut next);
+            }
             k0 += np;
         }
     } else {
-        let mut block = PlaneBlock::new(as_int, d.nw);
         for s in 0..nsp {
             let base = s * d.nw;
-            block.read(r, hdu, d.nw)?;
-            for k in 0..d.nw {
-                let (v, flag) = conv(block.get(k));
-                out[base + k] = v;
-                if flag {
-                    flagged = merge_flagged(flagged, Some((1, base + k)));
+            if as_int {
+                r.read_i64(hdu, &mut ibuf[..d.nw])?;
+                for k in 0..d.nw {
+                    out[base + k] = conv(ibuf[k] as f64, base + k);
+                }
+            } else {
+                r.read_f64(hdu, &mut fbuf[..d.nw])?;
+                for k in 0..d.nw {
+                    out[base + k] = conv(fbuf[k], base + k);
                 }
             }
         }
     }
-    Ok((out, flagged))
+    Ok(out)
 }
 
 /// Mask values are integers; reading them through f64 is exact below 2^53, and only the
 /// low bits matter.
 fn read_mask(r: &mut FitsReader, hdu: &Hdu, d: Dims, bad_bits: Option<i64>) -> Result<Vec<bool>> {
     let as_int = hdu.bitpix > 0;
-    let ok = |v: f64| {
-        if !v.is_finite() {
-            return false;
-        }
-        match bad_bits {
-            Some(bits) => (v as i64) & bits == 0,
-            None => v == 0.0,
-        }
-    };
-    Ok(read_spaxel_major(r, hdu, d, |v| (ok(v), false), as_int)?.0)
+    read_spaxel_major(
+        r,
+        hdu,
+        d,
+        |v, _| {
+            if !v.is_finite() {
+                return false;
+            }
+            match bad_bits {
+                Some(bits) => (v as i64) & bits == 0,
+                None => v == 0.0,
+            }
+        },
+        as_int,
+    )
 }
 
 fn read_1d(r: &mut FitsReader, hdu: &Hdu) -> Result<Vec<f64>> {
@@ -384,24 +320,48 @@ fn read_fits(mut r: FitsReader) -> Result<Cube> {
             }
             "IVAR" => {
                 let d = dims_of(path, &hdu)?;
-                let (v, neg) = read_spaxel_major(&mut r, &hdu, d, |x| (x as f32, x < 0.0), false)?;
-                if let Some((nneg, i)) = neg {
+                let mut neg: Option<usize> = None;
+                let mut nneg = 0u64;
+                let v = read_spaxel_major(
+                    &mut r,
+                    &hdu,
+                    d,
+                    |x, i| {
+                        if x < 0.0 {
+                            nneg += 1;
+                            neg.get_or_insert(i);
+                        }
+                        x as f32
+                    },
+                    false,
+                )?;
+                if let Some(i) = neg {
                     p.negative = Some(("IVAR".into(), nneg, i));
                 }
                 p.ivar = Some((hdu, v, d));
             }
             "STAT" | "VAR" | "VARIANCE" => {
                 let d = dims_of(path, &hdu)?;
-                let to_ivar = |x: f64| {
-                    let ivar = if x > 0.0 && x.is_finite() {
-                        (1.0 / x) as f32
-                    } else {
-                        0.0
-                    };
-                    (ivar, x < 0.0)
-                };
-                let (v, neg) = read_spaxel_major(&mut r, &hdu, d, to_ivar, false)?;
-                if let Some((nneg, i)) = neg {
+                let mut neg: Option<usize> = None;
+                let mut nneg = 0u64;
+                let v = read_spaxel_major(
+                    &mut r,
+                    &hdu,
+                    d,
+                    |x, i| {
+                        if x < 0.0 {
+                            nneg += 1;
+                            neg.get_or_insert(i);
+                        }
+                        if x > 0.0 && x.is_finite() {
+                            (1.0 / x) as f32
+                        } else {
+                            0.0
+                        }
+                    },
+                    false,
+                )?;
+                if let Some(i) = neg {
                     p.negative = Some((name.clone(), nneg, i));
                 }
                 p.ivar = Some((hdu, v, d));
@@ -436,7 +396,7 @@ fn read_fits(mut r: FitsReader) -> Result<Cube> {
                     continue;
                 }
                 let d = dims_of(path, &hdu)?;
-                let (v, _) = read_spaxel_major(&mut r, &hdu, d, |x| (x, false), false)?;
+                let v = read_spaxel_major(&mut r, &hdu, d, |x, _| x, false)?;
                 p.specres = Some(median_over_spectra(&v, d));
             }
             "LSFPOST" | "LSF" | "DISP" if ndim == 3 => {
@@ -469,7 +429,7 @@ fn read_fits(mut r: FitsReader) -> Result<Cube> {
 
 fn read_flux(r: &mut FitsReader, p: &mut Parts, hdu: &Hdu, path: &Path) -> Result<()> {
     let d = dims_of(path, hdu)?;
-    let (v, _) = read_spaxel_major(r, hdu, d, |x| (x as f32, false), false)?;
+    let v = read_spaxel_major(r, hdu, d, |x, _| x as f32, false)?;
     p.flux = Some((hdu.clone(), v, d));
     Ok(())
 }
