@@ -251,7 +251,8 @@ fn coherent_eta_reduce_the_variance_near_the_reference_only() {
         ..Default::default()
     };
     let white = velmap::global::fit(&s.graph, &spec, None, &cfg, None).unwrap();
-    spec.shared_noise.correlation_length_spaxels = 1.92;
+    spec.shared_noise.correlation_length_spaxels =
+        velmap::global::model::CorrelationLength::Spaxels(1.92);
     let coh = velmap::global::fit(&s.graph, &spec, None, &cfg, None).unwrap();
     let model = Model::new(&spec, &s.graph).unwrap();
     let r = s.graph.reference;

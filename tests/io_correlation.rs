@@ -397,3 +397,105 @@ fn a_malformed_table_is_one_sentence_naming_the_file_and_the_hdu() {
         assert!(o.stdout.is_empty(), "{name}");
     }
 }
+
+/// `fit_summary.json` of `velmap fit INPUT --method laplace --out DIR` with `extra` options.
+fn fit_summary(input: &Path, dir: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut a = vec![
+        "fit",
+        input.to_str().unwrap(),
+        "--method",
+        "laplace",
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    a.extend_from_slice(extra);
+    ok(&velmap(&a));
+    serde_json::from_slice(&std::fs::read(dir.join("fit_summary.json")).unwrap()).unwrap()
+}
+
+fn eta_length(s: &serde_json::Value) -> f64 {
+    s["eta_correlation_length_spaxels"].as_f64().unwrap()
+}
+
+#[test]
+fn the_realistic_models_eta_field_takes_the_cubes_correlation_length() {
+    // `correlation_length_spaxels = "cube"` (the `realistic` model): the η field of a cube
+    // with an L = 3 table has ℓ = 3, from the cube and from its map directory alike; without
+    // a table ℓ is the Westfall et al. length; a number in a model file stays that number.
+    let d = tempfile::tempdir().unwrap();
+    let cube = small_cube();
+    let with = d.path().join("l3.fits");
+    write_logcube_with_correlation(&cube, Some(&gaussian_table(3.0, cube.nx, cube.ny)), &with)
+        .unwrap();
+    let without = d.path().join("plain.fits");
+    velmap::cube::write_logcube(&cube, &without).unwrap();
+    let realistic = ["--model", "realistic"];
+
+    let s = fit_summary(&with, &d.path().join("fit-l3"), &realistic);
+    assert!((eta_length(&s) - 3.0).abs() < 1e-6, "{}", eta_length(&s));
+    // The model record is the resolved one: the ℓ used, not the word.
+    let recorded = &s["model"]["shared_noise"]["correlation_length_spaxels"];
+    assert!(
+        (recorded.as_f64().unwrap() - 3.0).abs() < 1e-6,
+        "{recorded}"
+    );
+
+    let m = d.path().join("map-l3");
+    ok(&velmap(&[
+        "map",
+        with.to_str().unwrap(),
+        "--out",
+        m.to_str().unwrap(),
+    ]));
+    let s = fit_summary(&m, &d.path().join("fit-map-l3"), &realistic);
+    assert!((eta_length(&s) - 3.0).abs() < 1e-6, "{}", eta_length(&s));
+
+    let s = fit_summary(&without, &d.path().join("fit-plain"), &realistic);
+    assert_eq!(eta_length(&s), 1.92);
+
+    // The default `robust` model has independent η whatever the cube.
+    let s = fit_summary(&with, &d.path().join("fit-robust"), &[]);
+    assert_eq!(eta_length(&s), 0.0);
+
+    let fixed = d.path().join("fixed.toml");
+    std::fs::write(
+        &fixed,
+        include_str!("../models/global/realistic.toml").replace(
+            "correlation_length_spaxels = \"cube\"",
+            "correlation_length_spaxels = 2.5",
+        ),
+    )
+    .unwrap();
+    let s = fit_summary(
+        &with,
+        &d.path().join("fit-fixed"),
+        &["--model", fixed.to_str().unwrap()],
+    );
+    assert_eq!(eta_length(&s), 2.5);
+
+    // A word other than "cube" is one sentence naming the file, exit 2.
+    let bad = d.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        include_str!("../models/global/realistic.toml").replace(
+            "correlation_length_spaxels = \"cube\"",
+            "correlation_length_spaxels = \"cubes\"",
+        ),
+    )
+    .unwrap();
+    let o = velmap(&[
+        "fit",
+        with.to_str().unwrap(),
+        "--model",
+        bad.to_str().unwrap(),
+        "--out",
+        d.path().join("fit-bad").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("bad.toml") && err.contains("\"cube\""),
+        "{err}"
+    );
+}

@@ -186,6 +186,9 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     out.check_free(&strs(&fit_outputs(&figures)))?;
     let bar = Bar::new();
     let (graph, meta, nx, ny, pa, z, sets) = load_graph(&args, &sets, &bar)?;
+    // A `"cube"` correlation length of the η field: the cube's own (an edge file's default
+    // metadata has the Westfall et al. length).
+    let spec = spec.with_noise_correlation(&meta.noise_correlation);
     let progress = velmap::global::nuts::progress_callback(
         &bar,
         cfg.nuts.chains,

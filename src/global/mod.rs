@@ -228,6 +228,10 @@ pub struct FitSummary {
     /// Velocities whose posterior is multimodal (chains in separate modes; NUTS only).
     #[serde(default)]
     pub n_multimodal: usize,
+    /// ℓ, spaxels: the correlation length of the η field drawn after the sampler
+    /// ([`model::Model::eta_correlation_length`]; 0 = independent η or none drawn).
+    #[serde(default)]
+    pub eta_correlation_length_spaxels: f64,
     /// Warnings (thresholds exceeded, masked nodes, ...).
     pub warnings: Vec<String>,
     /// Timings.
@@ -825,6 +829,7 @@ pub fn fit(
         hypers,
         ppc,
         n_multimodal: nodes.multimodal.iter().filter(|&&b| b).count(),
+        eta_correlation_length_spaxels: model.eta_correlation_length(),
         warnings,
         timings,
     };

@@ -33,6 +33,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::graph::Graph;
+use crate::cube::correlation::SpatialCorrelation;
 use crate::{Error, Result};
 use modulation::{EdgeCovariates, ScaleModulation, N_GROUPS};
 
@@ -112,13 +113,69 @@ pub struct SharedNoise {
     /// cannot learn it and it is not scaled by s.
     #[serde(default)]
     pub sys_kms: f64,
-    /// ℓ: correlation length of the η field, spaxels (0 = independent per spaxel, the
-    /// default). With ℓ > 0 the η drawn after the sampler are a Gaussian random field with
-    /// correlation exp(−D²/(2ℓ²)) between spaxels D apart (see [`field`]): MaNGA's noise is
-    /// correlated with ℓ = 1.92 (Westfall et al. 2019 §6.2), so the noise offsets of nearby
+    /// ℓ: correlation length of the η field, spaxels, or `"cube"` (see [`CorrelationLength`]);
+    /// default 0 = independent per spaxel. With ℓ > 0 the η drawn after the sampler are a
+    /// Gaussian random field with correlation exp(−D²/(2ℓ²)) between spaxels D apart (see
+    /// [`field`]): a cube's noise is correlated between spaxels, so the noise offsets of nearby
     /// spectra are too. Needs the η drawn after sampling (no spatial prior).
     #[serde(default)]
-    pub correlation_length_spaxels: f64,
+    pub correlation_length_spaxels: CorrelationLength,
+}
+
+/// The correlation length ℓ of the η field (`shared_noise.correlation_length_spaxels`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CorrelationLength {
+    /// A fixed length, spaxels (a number in the model file; 0 = independent η).
+    Spaxels(f64),
+    /// `"cube"` in the model file: the Gaussian length L of the fitted cube's own noise
+    /// correlation (`cube::correlation`: its `*CORREL` table, else MaNGA's L = 1.92 of
+    /// Westfall et al. 2019 §6.2), set by [`ModelSpec::with_noise_correlation`] where the
+    /// cube is read (`velmap fit`, `velmap survey`). A graph fit without a cube (an edge CSV
+    /// file) has the default L = 1.92, as a cube without a table.
+    Cube,
+}
+
+impl Default for CorrelationLength {
+    fn default() -> Self {
+        CorrelationLength::Spaxels(0.0)
+    }
+}
+
+impl CorrelationLength {
+    /// ℓ in spaxels (`Cube` unresolved: the default L of a cube without a table).
+    pub fn spaxels(self) -> f64 {
+        match self {
+            CorrelationLength::Spaxels(l) => l,
+            CorrelationLength::Cube => SpatialCorrelation::westfall().length_spaxels,
+        }
+    }
+}
+
+impl Serialize for CorrelationLength {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        match self {
+            CorrelationLength::Spaxels(l) => s.serialize_f64(*l),
+            CorrelationLength::Cube => s.serialize_str("cube"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for CorrelationLength {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Number(f64),
+            Word(String),
+        }
+        match Raw::deserialize(d)? {
+            Raw::Number(l) => Ok(CorrelationLength::Spaxels(l)),
+            Raw::Word(w) if w == "cube" => Ok(CorrelationLength::Cube),
+            Raw::Word(w) => Err(serde::de::Error::custom(format!(
+                "shared_noise.correlation_length_spaxels must be a length in spaxels or \"cube\", not \"{w}\""
+            ))),
+        }
+    }
 }
 
 impl SharedNoise {
@@ -195,6 +252,16 @@ impl ModelSpec {
         Self::parse(text, Path::new(name))
     }
 
+    /// This model for a cube whose noise correlation is `c`: a `"cube"` correlation length of
+    /// the η field becomes c's length L (spaxels); a number stays as it is.
+    pub fn with_noise_correlation(mut self, c: &SpatialCorrelation) -> ModelSpec {
+        if self.shared_noise.correlation_length_spaxels == CorrelationLength::Cube {
+            self.shared_noise.correlation_length_spaxels =
+                CorrelationLength::Spaxels(c.length_spaxels);
+        }
+        self
+    }
+
     /// A built-in name, or a path to a TOML file.
     pub fn load(name_or_path: &str) -> Result<ModelSpec> {
         let p = Path::new(name_or_path);
@@ -251,7 +318,7 @@ impl ModelSpec {
                 self.shared_noise.sys_kms
             ));
         }
-        let ell = self.shared_noise.correlation_length_spaxels;
+        let ell = self.shared_noise.correlation_length_spaxels.spaxels();
         if !(ell.is_finite() && ell >= 0.0) {
             return Err(format!(
                 "shared_noise.correlation_length_spaxels must be 0 or positive, got {ell}"
@@ -675,7 +742,7 @@ impl Model {
             }
             _ => EdgeScale::General,
         };
-        let ell = spec.shared_noise.correlation_length_spaxels;
+        let ell = spec.shared_noise.correlation_length_spaxels.spaxels();
         let field = (ell > 0.0 && !spec.smoothness.enabled && spec.shared_noise.any()).then(|| {
             let pos: Vec<(f64, f64)> = active
                 .iter()
@@ -718,6 +785,15 @@ impl Model {
     /// Whether the η are drawn after sampling (no spatial prior, φ > 0).
     pub fn eta_posthoc(&self) -> bool {
         self.layout.zeta.is_none() && self.spec.shared_noise.any()
+    }
+
+    /// ℓ of the coherent field of the η drawn after sampling, spaxels (0 when they are
+    /// independent or not drawn after sampling).
+    pub fn eta_correlation_length(&self) -> f64 {
+        match self.field {
+            Some(_) => self.spec.shared_noise.correlation_length_spaxels.spaxels(),
+            None => 0.0,
+        }
     }
 
     /// ω_k, the sd of active node k's shared offset η_k at scale s (km/s), and dω_k/d ln s:
