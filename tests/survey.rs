@@ -385,3 +385,96 @@ fn slurm_writes_the_array_script_and_checks_the_run_options() {
     assert_eq!(code, 2);
     assert!(stderr.contains("no --shard"), "{stderr}");
 }
+
+/// `OUT/ID/SUB/NAME` as JSON.
+fn json(out: &Path, id: &str, sub: &str, name: &str) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join(id).join(sub).join(name)).unwrap())
+        .unwrap()
+}
+
+#[test]
+fn each_cubes_noise_correlation_sets_its_distances_and_eta_length() {
+    // A cube with an L ≈ 3 correlation table: its anchors, neighbour edges and η field follow
+    // that L, as in `velmap map` and `velmap fit`; explicit distances win.
+    let d = tempfile::tempdir().unwrap();
+    let mut cfg = load_mock(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/slurm/survey-small.toml")
+            .to_str()
+            .unwrap(),
+    )
+    .unwrap();
+    cfg.noise_correlation = Some(velmap::mock::config::NoiseCorrelation {
+        length_spaxels: 3.0,
+    });
+    let mock = simulate(&cfg, 3, None).unwrap();
+    let dir = d.path().join("cubes/l3");
+    let mut out = velmap::OutputSet::new(&dir, false).unwrap();
+    write_mock(&mock, &TemplateSource { file: None, z: 0.0 }, &mut out).unwrap();
+    out.commit().unwrap();
+    let l = velmap::cube::read(&dir.join("cube.fits"))
+        .unwrap()
+        .meta
+        .noise_correlation
+        .length_spaxels;
+    // On this small footprint the table reads back a little long (L ≈ 3.1; the edge effect of
+    // tests/io_correlation.rs); the distances are where ρ(D) = exp(−(D/L)²/2) falls to 0.11
+    // and 0.03, rounded, far from the Westfall et al. 4 and 5.
+    assert!((l - 3.0).abs() < 0.2, "L = {l} read back");
+    let at = |rho: f64| (l * (-2.0 * f64::ln(rho)).sqrt()).round();
+    let (pair, radius) = (at(0.11), at(0.03));
+    assert!(pair >= 6.0 && radius >= 8.0, "{pair} {radius}");
+    let manifest = d.path().join("manifest.csv");
+    std::fs::write(&manifest, "id,path\nl3,cubes/l3/cube.fits\n").unwrap();
+    let neighbour_distances = |out: &Path| -> Vec<f64> {
+        let g = velmap::global::graph::Graph::read_csv(&out.join("l3/fit/edges.csv")).unwrap();
+        g.edges
+            .iter()
+            .filter(|e| e.kind == velmap::global::graph::EdgeKind::SpaxelNeighbour)
+            .map(|e| (g.nodes[e.a].x - g.nodes[e.b].x).hypot(g.nodes[e.a].y - g.nodes[e.b].y))
+            .collect()
+    };
+    let run = |name: &str, extra: &[&str]| -> PathBuf {
+        let out = d.path().join(name);
+        let (m, o) = (manifest.to_str().unwrap(), out.to_str().unwrap());
+        let mut args = vec![
+            "survey",
+            "run",
+            m,
+            "--out",
+            o,
+            "--model",
+            "realistic",
+            "--method",
+            "laplace",
+        ];
+        args.extend_from_slice(extra);
+        let (code, stdout, stderr) = velmap(&args);
+        assert_eq!(code, 0, "{stdout}\n{stderr}");
+        assert_eq!(record(&out, "l3")["status"], "done");
+        out
+    };
+
+    let out = run("auto", &[]);
+    let map = json(&out, "l3", "map", "summary.json");
+    assert_eq!(map["input"]["noise_correlation"]["source"], "RCORREL");
+    assert_eq!(map["settings"]["anchors"]["min_pair_distance"], pair);
+    assert_eq!(map["settings"]["anchors"]["min_radius"], radius);
+    let fit = json(&out, "l3", "fit", "fit_summary.json");
+    assert_eq!(fit["eta_correlation_length_spaxels"].as_f64().unwrap(), l);
+    let auto = neighbour_distances(&out);
+    assert!(
+        !auto.is_empty() && auto.iter().all(|&x| x >= pair),
+        "{auto:?}"
+    );
+
+    let out = run(
+        "given",
+        &["--min-pair-distance", "3", "--neighbour-min-distance", "1"],
+    );
+    let map = json(&out, "l3", "map", "summary.json");
+    assert_eq!(map["settings"]["anchors"]["min_pair_distance"], 3.0);
+    assert_eq!(map["settings"]["anchors"]["min_radius"], radius);
+    let given = neighbour_distances(&out);
+    assert!(given.iter().any(|&x| x < 4.0), "{given:?}");
+}

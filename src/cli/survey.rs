@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use velmap::survey::record::State;
 use velmap::survey::slurm::SlurmResources;
 use velmap::survey::{manifest, sample, table, FitSettings, Ran, RunConfig, Shard};
-use velmap::technique::{AnchorConfig, MapConfig, Technique};
+use velmap::technique::Technique;
 use velmap::Error;
 
 #[derive(Debug, Args)]
@@ -60,15 +60,7 @@ pub struct RunArgs {
 impl RunArgs {
     fn config(&self) -> velmap::Result<RunConfig> {
         self.method.validate()?;
-        let map = MapConfig {
-            technique: self.technique,
-            smooth: self.method.smooth(),
-            pair: self.method.pair(),
-            redshift: self.method.z,
-            line_mask: !self.method.no_line_mask,
-            anchors: AnchorConfig::default(),
-            ..MapConfig::default()
-        };
+        let map = self.method.map_config(self.technique);
         let fit = if self.no_fit {
             None
         } else {
@@ -80,11 +72,13 @@ impl RunArgs {
                 model,
                 fit,
                 edges,
+                neighbour_min_distance: self.sampler.neighbour_min_distance,
                 thin: self.sampler.thin,
             })
         };
         Ok(RunConfig {
             map,
+            min_pair_distance: self.method.min_pair_distance,
             fit,
             retry_failed: self.retry_failed,
             figure_format: self.figures.figure_format,

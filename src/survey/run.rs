@@ -7,6 +7,7 @@ use super::record::{
 };
 use super::rotation::{half_light_radius, summarise, Velocities};
 use super::shard::Shard;
+use crate::cube::correlation::SpatialCorrelation;
 use crate::global::graph::EdgeSetConfig;
 use crate::global::model::ModelSpec;
 use crate::global::FitConfig;
@@ -26,20 +27,46 @@ pub const FIT_DIR: &str = "fit";
 /// The global fit of a survey.
 #[derive(Debug, Clone)]
 pub struct FitSettings {
+    /// The model; a `"cube"` correlation length of its η field becomes each cube's
+    /// ([`ModelSpec::with_noise_correlation`]).
     pub model: ModelSpec,
     pub fit: FitConfig,
+    /// The edge sets; their `neighbour_min_distance` is each cube's
+    /// ([`EdgeSetConfig::with_noise_correlation`]) unless `neighbour_min_distance` is given.
     pub edges: EdgeSetConfig,
+    /// Smallest distance of a neighbour edge for every cube, spaxels (`--neighbour-min-distance`);
+    /// `None` (the default) = from each cube's noise correlation, as `velmap fit`.
+    pub neighbour_min_distance: Option<f64>,
     /// Keep every `thin`-th draw in `draws.fits` (1 = all).
     pub thin: usize,
+}
+
+impl FitSettings {
+    /// The model and edge sets of a cube whose noise correlation is `c`.
+    pub fn for_cube(&self, c: &SpatialCorrelation) -> (ModelSpec, EdgeSetConfig) {
+        let edges = match self.neighbour_min_distance {
+            Some(d) => EdgeSetConfig {
+                neighbour_min_distance: d,
+                ..self.edges
+            },
+            None => self.edges.with_noise_correlation(c),
+        };
+        (self.model.clone().with_noise_correlation(c), edges)
+    }
 }
 
 /// How every galaxy of a survey is run.
 #[derive(Debug, Clone)]
 pub struct RunConfig {
     /// The local method; a galaxy's manifest `z`, `pa`, `ref_x`/`ref_y` replace its
-    /// `redshift`, `anchors.pa_deg` and `reference`. The technique must be `anchors`
-    /// when there is a fit (the global graph is built on the anchors).
+    /// `redshift`, `anchors.pa_deg` and `reference`, and the anchor distances are each
+    /// cube's ([`crate::technique::AnchorConfig::with_noise_correlation`]) unless
+    /// `min_pair_distance` is given. The technique must be `anchors` when there is a fit
+    /// (the global graph is built on the anchors).
     pub map: MapConfig,
+    /// `anchors.min_pair_distance` for every cube, spaxels (`--min-pair-distance`); `None`
+    /// (the default) = from each cube's noise correlation, as `velmap map`.
+    pub min_pair_distance: Option<f64>,
     /// The global fit, or `None` for maps only.
     pub fit: Option<FitSettings>,
     /// Run failed galaxies again (default: a failure is final until asked).
@@ -67,9 +94,13 @@ pub struct RunCounts {
     pub skipped_running: usize,
 }
 
-/// The map configuration of galaxy `g`.
-fn galaxy_map_config(base: &MapConfig, g: &Galaxy) -> MapConfig {
-    let mut c = base.clone();
+/// The map configuration of galaxy `g`, whose cube's noise correlation is `noise`.
+fn galaxy_map_config(cfg: &RunConfig, g: &Galaxy, noise: &SpatialCorrelation) -> MapConfig {
+    let mut c = cfg.map.clone();
+    c.anchors = c.anchors.with_noise_correlation(noise);
+    if let Some(d) = cfg.min_pair_distance {
+        c.anchors.min_pair_distance = d;
+    }
     if g.z.is_some() {
         c.redshift = g.z;
     }
@@ -104,7 +135,7 @@ fn process(g: &Galaxy, cfg: &RunConfig, dir: &Path, rec: &mut GalaxyRecord) -> R
 
     rec.stage = "map".into();
     let t1 = Instant::now();
-    let map_cfg = galaxy_map_config(&cfg.map, g);
+    let map_cfg = galaxy_map_config(cfg, g, &cube.meta.noise_correlation);
     let map = crate::technique::run_map(&cube, &map_cfg, &NoProgress)?;
     rec.z = map.redshift;
     rec.z_source = serde_json::to_value(map.redshift_source)
@@ -166,8 +197,9 @@ fn process(g: &Galaxy, cfg: &RunConfig, dir: &Path, rec: &mut GalaxyRecord) -> R
     if let Some(fs) = &cfg.fit {
         rec.stage = "fit".into();
         let t2 = Instant::now();
-        let graph = crate::technique::graph::build_graph(&cube, &map, &fs.edges, &NoProgress)?;
-        let fit = crate::global::fit(&graph, &fs.model, None, &fs.fit, None)?;
+        let (model, edges) = fs.for_cube(&cube.meta.noise_correlation);
+        let graph = crate::technique::graph::build_graph(&cube, &map, &edges, &NoProgress)?;
+        let fit = crate::global::fit(&graph, &model, None, &fs.fit, None)?;
         let s = &fit.summary;
         let sm = s.sampler.as_ref();
         let scale = s.hypers.iter().find(|h| h.name == "scale");
@@ -185,8 +217,13 @@ fn process(g: &Galaxy, cfg: &RunConfig, dir: &Path, rec: &mut GalaxyRecord) -> R
             scale_sd: scale.map_or(f64::NAN, |h| h.sd),
             warnings: s.warnings.clone(),
         });
-        let config_json =
-            serde_json::json!({ "model": fs.model, "fit": fs.fit, "edges": fs.edges }).to_string();
+        let config_json = serde_json::json!({
+            "model": model,
+            "fit": fs.fit,
+            "edges": edges,
+            "noise_correlation": cube.meta.noise_correlation,
+        })
+        .to_string();
         let geo = FitGeometry {
             meta: &cube.meta,
             nx: cube.nx,
