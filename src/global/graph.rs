@@ -183,8 +183,15 @@ pub struct EdgeSetConfig {
     /// noise: its estimate is pulled towards 0 and its error is not that of independent
     /// spectra. At D ≥ 4 the correlation is ≤ 0.11, and the k = 4 nearest such spaxels are
     /// the four at exactly 4 spaxels along the grid axes (a 4-connected lattice of spacing 4),
-    /// which still closes short spaxel–neighbour–anchor cycles. 1 = the nearest spaxels
-    /// (the graph of issue 5, for cubes with independent noise).
+    /// which still closes short spaxel–neighbour–anchor cycles. The neighbours of one spaxel
+    /// are also at least this far from each other (nearest first, a candidate closer than this
+    /// to one already picked is passed over): where the axis spaxels are missing (a patch's
+    /// border, a hole) the next nearest at √17 would otherwise be adjacent spaxels such as
+    /// (x+4, y−1), (x+4, y), (x+4, y+1), whose shared noise makes their edges one estimate
+    /// counted up to three times (issue 11: three such edges, wrong by the same ~500 km/s,
+    /// outvoted a spaxel's anchor and centre edges and made its posterior bimodal). 1 = the
+    /// nearest spaxels (the graph of issue 5, for cubes with independent noise; distinct
+    /// spaxels are always 1 apart, so the second rule is void there).
     pub neighbour_min_distance: f64,
     /// Every pair within each patch (the paper's 9 (N/9)², ~750k pairs at MaNGA size;
     /// streamed by [`edge_pairs_iter`]). Default off.
@@ -299,6 +306,7 @@ pub fn base_pairs(
         }
         let dmin2 = cfg.neighbour_min_distance.max(0.0).powi(2) - 1e-9;
         let ring0 = (cfg.neighbour_min_distance.max(1.0).ceil() as i64).max(1);
+        let mut picked: Vec<usize> = Vec::with_capacity(cfg.neighbour_k);
         for i in 0..n {
             let (xi, yi) = positions[i];
             let (cx, cy) = ((xi / cell).floor() as i64, (yi / cell).floor() as i64);
@@ -321,18 +329,32 @@ pub fn base_pairs(
                         }
                     }
                 }
-                // Candidates within `ring` cells are complete up to distance `ring`.
-                let complete = cand
-                    .iter()
-                    .filter(|c| c.0 <= (ring as f64 * cell).powi(2))
-                    .count();
-                if complete >= cfg.neighbour_k || ring > 64 {
+                // Candidates within `ring` cells are complete up to distance `ring`: pick
+                // from those, nearest first, each at least the minimum distance from the
+                // ones already picked (so that the neighbours' noise is independent of each
+                // other's too, not only of spaxel i's).
+                cand.sort_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+                let reach = (ring as f64 * cell).powi(2);
+                picked.clear();
+                for &(d2, j) in &cand {
+                    if picked.len() == cfg.neighbour_k || (d2 > reach && ring <= 64) {
+                        break;
+                    }
+                    let apart = |&q: &usize| {
+                        (positions[j].0 - positions[q].0).powi(2)
+                            + (positions[j].1 - positions[q].1).powi(2)
+                            >= dmin2
+                    };
+                    if picked.iter().all(apart) {
+                        picked.push(j);
+                    }
+                }
+                if picked.len() >= cfg.neighbour_k || ring > 64 {
                     break;
                 }
                 ring *= 2;
             }
-            cand.sort_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
-            for &(_, j) in cand.iter().take(cfg.neighbour_k) {
+            for &j in &picked {
                 let (lo, hi) = key(i, j);
                 push(lo, hi, EdgeKind::SpaxelNeighbour, &mut out);
             }
