@@ -684,3 +684,45 @@ fn separate_modes_are_told_from_one_mode() {
         "a gap within one chain"
     );
 }
+
+/// A spaxel's neighbour edges go to spaxels at least `neighbour_min_distance` from it and
+/// from each other: where the axis spaxels on one side are missing, the three adjacent
+/// spaxels (14, 9), (14, 10), (14, 11), whose noise is shared, give one edge, not three.
+#[test]
+fn a_spaxels_neighbours_are_apart_from_each_other_too() {
+    let pos = [
+        (10.0, 10.0), // the spaxel
+        (14.0, 10.0), // 4
+        (14.0, 9.0),  // √17, 1 from (14, 10)
+        (14.0, 11.0), // √17, 1 from (14, 10)
+        (10.0, 14.0), // 4
+        (5.0, 10.0),  // 5
+        (10.0, 4.0),  // 6
+    ];
+    let cfg = EdgeSetConfig {
+        spaxel_anchor: false,
+        anchor_centre: false,
+        anchor_anchor: false,
+        spaxel_centre: false,
+        spaxel_neighbour: true,
+        neighbour_k: 4,
+        neighbour_min_distance: 4.0,
+        within_patch: false,
+    };
+    let of_spaxel = |cfg: &EdgeSetConfig| -> Vec<usize> {
+        let mut v: Vec<usize> = edge_pairs(&pos, &[0], 0, &[0; 7], cfg)
+            .into_iter()
+            .filter(|&(a, b, _)| a == 0 || b == 0)
+            .map(|(a, b, _)| a + b)
+            .collect();
+        v.sort_unstable();
+        v
+    };
+    assert_eq!(of_spaxel(&cfg), vec![1, 4, 5, 6]);
+    // At distance 1 (independent noise) the four nearest, as before.
+    let near = EdgeSetConfig {
+        neighbour_min_distance: 1.0,
+        ..cfg
+    };
+    assert_eq!(of_spaxel(&near), vec![1, 2, 3, 4]);
+}
