@@ -686,12 +686,14 @@ fn separate_modes_are_told_from_one_mode() {
 }
 
 /// A spaxel's neighbour edges go to spaxels at least `neighbour_min_distance` from it and
-/// from each other: where the axis spaxels on one side are missing, the three adjacent
-/// spaxels (14, 9), (14, 10), (14, 11), whose noise is shared, give one edge, not three.
+/// from each other, nearest first: where the axis spaxels on one side are missing, spaxel 0
+/// picks (14, 10) but not the adjacent (14, 9), (14, 11), whose noise it shares. The edge set
+/// is checked against the rule computed here by brute force, and differs from the rule
+/// without the spacing (which would pick 0's four nearest).
 #[test]
 fn a_spaxels_neighbours_are_apart_from_each_other_too() {
-    let pos = [
-        (10.0, 10.0), // the spaxel
+    let pos: [(f64, f64); 7] = [
+        (10.0, 10.0), // spaxel 0
         (14.0, 10.0), // 4
         (14.0, 9.0),  // √17, 1 from (14, 10)
         (14.0, 11.0), // √17, 1 from (14, 10)
@@ -699,6 +701,30 @@ fn a_spaxels_neighbours_are_apart_from_each_other_too() {
         (5.0, 10.0),  // 5
         (10.0, 4.0),  // 6
     ];
+    let d2 = |a: usize, b: usize| (pos[a].0 - pos[b].0).powi(2) + (pos[a].1 - pos[b].1).powi(2);
+    // The rule by brute force: each spaxel's nearest first (ties by index), at least `dmin`
+    // from it and, when `apart`, from every pick before.
+    let rule = |k: usize, dmin: f64, apart: bool| -> Vec<(usize, usize)> {
+        let mut e = Vec::new();
+        for i in 0..pos.len() {
+            let mut c: Vec<usize> = (0..pos.len())
+                .filter(|&j| j != i && d2(i, j) >= dmin * dmin - 1e-9)
+                .collect();
+            c.sort_by(|&a, &b| d2(i, a).total_cmp(&d2(i, b)).then(a.cmp(&b)));
+            let mut picked: Vec<usize> = Vec::new();
+            for j in c {
+                if picked.len() < k
+                    && (!apart || picked.iter().all(|&q| d2(j, q) >= dmin * dmin - 1e-9))
+                {
+                    picked.push(j);
+                }
+            }
+            e.extend(picked.into_iter().map(|j| (i.min(j), i.max(j))));
+        }
+        e.sort_unstable();
+        e.dedup();
+        e
+    };
     let cfg = EdgeSetConfig {
         spaxel_anchor: false,
         anchor_centre: false,
@@ -709,20 +735,27 @@ fn a_spaxels_neighbours_are_apart_from_each_other_too() {
         neighbour_min_distance: 4.0,
         within_patch: false,
     };
-    let of_spaxel = |cfg: &EdgeSetConfig| -> Vec<usize> {
-        let mut v: Vec<usize> = edge_pairs(&pos, &[0], 0, &[0; 7], cfg)
+    let edges = |cfg: &EdgeSetConfig| -> Vec<(usize, usize)> {
+        let mut v: Vec<(usize, usize)> = edge_pairs(&pos, &[0], 0, &[0; 7], cfg)
             .into_iter()
-            .filter(|&(a, b, _)| a == 0 || b == 0)
-            .map(|(a, b, _)| a + b)
+            .map(|(a, b, _)| (a.min(b), a.max(b)))
             .collect();
         v.sort_unstable();
         v
     };
-    assert_eq!(of_spaxel(&cfg), vec![1, 4, 5, 6]);
-    // At distance 1 (independent noise) the four nearest, as before.
+    assert_eq!(edges(&cfg), rule(4, 4.0, true));
+    assert_ne!(
+        rule(4, 4.0, true),
+        rule(4, 4.0, false),
+        "the spacing matters here"
+    );
+    // Spaxel 0 alone (k = 4 of 6 candidates): (14, 10), (10, 14), then (5, 10), (10, 4).
+    let own: Vec<(usize, usize)> = rule(4, 4.0, true);
+    assert!(own.contains(&(0, 5)) && own.contains(&(0, 6)), "{own:?}");
+    // At distance 1 (independent noise) the rule is the nearest spaxels, as before.
     let near = EdgeSetConfig {
         neighbour_min_distance: 1.0,
         ..cfg
     };
-    assert_eq!(of_spaxel(&near), vec![1, 2, 3, 4]);
+    assert_eq!(edges(&near), rule(4, 1.0, false));
 }
