@@ -251,7 +251,8 @@ fn coherent_eta_reduce_the_variance_near_the_reference_only() {
         ..Default::default()
     };
     let white = velmap::global::fit(&s.graph, &spec, None, &cfg, None).unwrap();
-    spec.shared_noise.correlation_length_spaxels = 1.92;
+    spec.shared_noise.correlation_length_spaxels =
+        velmap::global::model::CorrelationLength::Spaxels(1.92);
     let coh = velmap::global::fit(&s.graph, &spec, None, &cfg, None).unwrap();
     let model = Model::new(&spec, &s.graph).unwrap();
     let r = s.graph.reference;
@@ -682,4 +683,79 @@ fn separate_modes_are_told_from_one_mode() {
         chains_in_separate_modes(&[hop.as_slice()]),
         "a gap within one chain"
     );
+}
+
+/// A spaxel's neighbour edges go to spaxels at least `neighbour_min_distance` from it and
+/// from each other, nearest first: where the axis spaxels on one side are missing, spaxel 0
+/// picks (14, 10) but not the adjacent (14, 9), (14, 11), whose noise it shares. The edge set
+/// is checked against the rule computed here by brute force, and differs from the rule
+/// without the spacing (which would pick 0's four nearest).
+#[test]
+fn a_spaxels_neighbours_are_apart_from_each_other_too() {
+    let pos: [(f64, f64); 7] = [
+        (10.0, 10.0), // spaxel 0
+        (14.0, 10.0), // 4
+        (14.0, 9.0),  // √17, 1 from (14, 10)
+        (14.0, 11.0), // √17, 1 from (14, 10)
+        (10.0, 14.0), // 4
+        (5.0, 10.0),  // 5
+        (10.0, 4.0),  // 6
+    ];
+    let d2 = |a: usize, b: usize| (pos[a].0 - pos[b].0).powi(2) + (pos[a].1 - pos[b].1).powi(2);
+    // The rule by brute force: each spaxel's nearest first (ties by index), at least `dmin`
+    // from it and, when `apart`, from every pick before.
+    let rule = |k: usize, dmin: f64, apart: bool| -> Vec<(usize, usize)> {
+        let mut e = Vec::new();
+        for i in 0..pos.len() {
+            let mut c: Vec<usize> = (0..pos.len())
+                .filter(|&j| j != i && d2(i, j) >= dmin * dmin - 1e-9)
+                .collect();
+            c.sort_by(|&a, &b| d2(i, a).total_cmp(&d2(i, b)).then(a.cmp(&b)));
+            let mut picked: Vec<usize> = Vec::new();
+            for j in c {
+                if picked.len() < k
+                    && (!apart || picked.iter().all(|&q| d2(j, q) >= dmin * dmin - 1e-9))
+                {
+                    picked.push(j);
+                }
+            }
+            e.extend(picked.into_iter().map(|j| (i.min(j), i.max(j))));
+        }
+        e.sort_unstable();
+        e.dedup();
+        e
+    };
+    let cfg = EdgeSetConfig {
+        spaxel_anchor: false,
+        anchor_centre: false,
+        anchor_anchor: false,
+        spaxel_centre: false,
+        spaxel_neighbour: true,
+        neighbour_k: 4,
+        neighbour_min_distance: 4.0,
+        within_patch: false,
+    };
+    let edges = |cfg: &EdgeSetConfig| -> Vec<(usize, usize)> {
+        let mut v: Vec<(usize, usize)> = edge_pairs(&pos, &[0], 0, &[0; 7], cfg)
+            .into_iter()
+            .map(|(a, b, _)| (a.min(b), a.max(b)))
+            .collect();
+        v.sort_unstable();
+        v
+    };
+    assert_eq!(edges(&cfg), rule(4, 4.0, true));
+    assert_ne!(
+        rule(4, 4.0, true),
+        rule(4, 4.0, false),
+        "the spacing matters here"
+    );
+    // Spaxel 0 alone (k = 4 of 6 candidates): (14, 10), (10, 14), then (5, 10), (10, 4).
+    let own: Vec<(usize, usize)> = rule(4, 4.0, true);
+    assert!(own.contains(&(0, 5)) && own.contains(&(0, 6)), "{own:?}");
+    // At distance 1 (independent noise) the rule is the nearest spaxels, as before.
+    let near = EdgeSetConfig {
+        neighbour_min_distance: 1.0,
+        ..cfg
+    };
+    assert_eq!(edges(&near), rule(4, 1.0, false));
 }
