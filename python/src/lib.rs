@@ -750,7 +750,16 @@ fn fit(
             "velmap.fit: give a cube (velmap.read_cube) or a map (velmap.map)",
         ));
     };
-    let map_cfg = args.map_config();
+    // As `velmap fit`: anchor and edge distances and the η field's length from the cube's
+    // noise correlation, explicit distances kept.
+    let corr = cube.meta.noise_correlation.clone();
+    let spec = spec.with_noise_correlation(&corr);
+    let sets = match args.sampler.neighbour_min_distance {
+        Some(_) => sets,
+        None => sets.with_noise_correlation(&corr),
+    };
+    let mut map_cfg = args.map_config();
+    args.method.apply_noise_correlation(&mut map_cfg, &corr);
     let (graph, map, fit) = run(py, threads, progress, |p| {
         let map = match map {
             Some(m) => m,

@@ -507,9 +507,13 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
             if cfg.global {
                 let map = anchors_map.expect("the anchors map was made");
                 let t0 = std::time::Instant::now();
-                let g =
-                    crate::technique::graph::build_graph(&m.cube, &map, &cfg.edges, &NoProgress)?;
-                let fit = crate::global::fit(&g, &cfg.model, None, &cfg.fit, None)?;
+                // As `velmap fit CUBE`: edge distances and the η field's length from the cube's
+                // noise correlation.
+                let corr = &m.cube.noise_correlation;
+                let edges = cfg.edges.clone().with_noise_correlation(corr);
+                let model = cfg.model.clone().with_noise_correlation(corr);
+                let g = crate::technique::graph::build_graph(&m.cube, &map, &edges, &NoProgress)?;
+                let fit = crate::global::fit(&g, &model, None, &cfg.fit, None)?;
                 *secs.entry("global").or_default() += t0.elapsed().as_secs_f64();
                 mixing = Mixing::pool(mixing, Mixing::of(&fit.nodes, g.reference));
                 let nx = m.cube.nx;
