@@ -86,6 +86,11 @@ pub const WEIGHT_SMOOTH_PIX: usize = 25;
 pub struct HeldOut {
     pub cross: Prepared,
     pub own: Prepared,
+    /// The held-out model's weights (the spectrum's, × [`HELD_OUT_WEIGHT`] at held-out
+    /// pixels): a [`broadened`] model is smoothed with them.
+    model_weight: Vec<f64>,
+    /// The smoothing of the held-out model, for its [`broadened`] versions.
+    smooth: SmoothConfig,
 }
 
 /// Attach to `p` (prepared by [`prepare`](super::prepare)) its [`HeldOut`] versions for the
@@ -124,6 +129,8 @@ pub fn attach_held_out(p: &mut Prepared, smooth: &SmoothConfig) -> Result<()> {
     let h = HeldOut {
         own: version(model.clone(), &held),
         cross: version(model, &|_| true),
+        model_weight: model_w,
+        smooth: smooth.clone(),
     };
     p.held_out = Some(Box::new(h));
     Ok(())
@@ -142,35 +149,192 @@ fn width2(dir: &Direction, e: f64, cfg: &PairConfig, buf: &mut Work) -> Option<f
     (ln_r[1] > ln_r[0] && ln_r[1] > ln_r[2] && curv > 0.0).then(|| h * h / curv)
 }
 
+/// The smallest broadening t (km²/s²) of [`broadened`] by which a direction's slope
+/// dW²/dt is measured: about (100 km/s)², 1.45 MaNGA pixels, so that the change of W² is
+/// well above its noise even when the pair's first estimate is near 0.
+pub const MIN_CALIBRATION_KMS2: f64 = 10_000.0;
+
+/// Half-width of the Gaussian of [`broadened`] in its standard deviations (the kernel is
+/// 3.7e-6 of its peak there).
+const BROADEN_TRUNC: f64 = 5.0;
+
+/// `h`'s held-out cross version with its model broadened by a Gaussian of variance `t_kms2`
+/// (km²/s²) in ln λ: the flux is convolved, over the pixels the held-out model uses (usable,
+/// not held out; each weighted by its width in ln λ), with the Gaussian, renormalised at
+/// every pixel, and smoothed as the held-out model, with its weights. The held-out pixels'
+/// noise stays out of it, so its self-correlation with `h.own` still has independent noise
+/// in model and target. `None` when the model cannot be smoothed.
+fn broadened(h: &HeldOut, t_kms2: f64) -> Option<Prepared> {
+    let p = &h.cross;
+    let n = p.len();
+    let grid = p.grid();
+    let s = t_kms2.sqrt() / C_KMS;
+    let ln: Vec<f64> = (0..n).map(|i| grid.ln_of(i)).collect();
+    let used: Vec<f64> = (0..n)
+        .map(|i| {
+            if p.usable[i] && i % HOLD_OUT != 1 {
+                0.5 * (ln[(i + 1).min(n - 1)] - ln[i.saturating_sub(1)])
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let mut flux = p.flux.clone();
+    let (mut lo, mut hi) = (0, 0);
+    for i in 0..n {
+        while ln[lo] < ln[i] - BROADEN_TRUNC * s {
+            lo += 1;
+        }
+        while hi < n && ln[hi] <= ln[i] + BROADEN_TRUNC * s {
+            hi += 1;
+        }
+        let (mut sw, mut swf) = (0.0, 0.0);
+        for j in lo..hi {
+            let d = (ln[j] - ln[i]) / s;
+            let w = used[j] * (-0.5 * d * d).exp();
+            sw += w;
+            swf += w * p.flux[j];
+        }
+        if sw > 0.0 {
+            flux[i] = swf / sw;
+        }
+    }
+    let model = SmoothModel::build(grid.clone(), &flux, &h.model_weight, &h.smooth).ok()?;
+    Some(Prepared {
+        model,
+        ..p.clone()
+    })
+}
+
+/// One direction of a pair for the widths: `src`'s model against the `other` spectrum's raw
+/// pixels (W², the pair's peak) and against its own held-out pixels (the self-correlation).
+struct Side<'a> {
+    src: &'a HeldOut,
+    other: &'a HeldOut,
+    /// +1 for AB (A smoothed), −1 for BA.
+    sign: f64,
+    /// λ scale of the bin limits (B frame) into the other spectrum's and the source's own frame.
+    scale_other: f64,
+    scale_own: f64,
+}
+
+impl Side<'_> {
+    /// (W² against the other spectrum at shift `e`, W² of the self-correlation) of bin
+    /// `lo_aa..hi_aa`, km²/s², with `model` (the source's held-out model or a broadened one)
+    /// as the smoothed spectrum.
+    #[allow(clippy::too_many_arguments)]
+    fn widths(
+        &self,
+        model: &Prepared,
+        (lo_aa, hi_aa, last): (f64, f64, bool),
+        e: f64,
+        cfg: &PairConfig,
+        buf: &mut Work,
+    ) -> (Option<f64>, Option<f64>) {
+        let o = &self.other.cross;
+        let own = &self.src.own;
+        let d_other = Direction::new(
+            model,
+            o,
+            self.sign,
+            vec![range_for(o, lo_aa, hi_aa, self.scale_other, last)],
+        );
+        let d_own = Direction::new(
+            model,
+            own,
+            1.0,
+            vec![range_for(own, lo_aa, hi_aa, self.scale_own, last)],
+        );
+        (
+            width2(&d_other, e, cfg, buf),
+            width2(&d_own, 0.0, cfg, buf),
+        )
+    }
+
+    /// Per bin (limits, shift e), σ_other² − σ_src² (km²/s²) by matching (see the module
+    /// docs): δ₀ = W²_other − W²_own, then δ₀ / k with k = dW²/dt of the width that the sign of
+    /// the bins' mean δ₀ says is the narrower, measured by broadening the source's model by
+    /// t = max(|mean δ₀|, [`MIN_CALIBRATION_KMS2`]). `None` for a bin without all widths or
+    /// with k ≤ 0.
+    fn deltas(
+        &self,
+        bins: &[((f64, f64, bool), f64)],
+        cfg: &PairConfig,
+        buf: &mut Work,
+    ) -> Vec<Option<f64>> {
+        let w0: Vec<(Option<f64>, Option<f64>)> = bins
+            .iter()
+            .map(|&(lim, e)| self.widths(&self.src.cross, lim, e, cfg, buf))
+            .collect();
+        let d0: Vec<Option<f64>> = w0
+            .iter()
+            .map(|w| match *w {
+                (Some(p), Some(q)) => Some(p - q),
+                _ => None,
+            })
+            .collect();
+        let known: Vec<f64> = d0.iter().flatten().copied().collect();
+        if known.is_empty() {
+            return d0;
+        }
+        let mean = known.iter().sum::<f64>() / known.len() as f64;
+        let t = mean.abs().max(MIN_CALIBRATION_KMS2);
+        let Some(model) = broadened(self.src, t) else {
+            return vec![None; bins.len()];
+        };
+        bins.iter()
+            .zip(w0.iter().zip(&d0))
+            .map(|(&(lim, e), (&(p0, q0), &d0))| {
+                let d0 = d0?;
+                let (p, q) = self.widths(&model, lim, e, cfg, buf);
+                // δ₀ > 0: the source is the narrower; its self-width, broadened, matches the
+                // pair's at t = δ. δ₀ < 0: the other is; the pair's, broadened, matches the self's.
+                let k = if mean > 0.0 { q? - q0? } else { p? - p0? } / t;
+                (k > 0.0).then(|| d0 / k)
+            })
+            .collect()
+    }
+}
+
 /// Fill `est`'s broadening fields (σ_B² − σ_A², see the module docs) from the widths of its
 /// passing bins; `ha`, `hb` are the held-out versions of `a`, `b`. Leaves them NaN when not measured.
 pub(super) fn measure(ha: &HeldOut, hb: &HeldOut, cfg: &PairConfig, est: &mut PairEstimate) {
     let mut buf = Work::new(ha.cross.len().max(hb.cross.len()));
     let scale_a = 1.0 / (1.0 + cfg.center_kms / C_KMS);
     let nb = est.bins.len();
-    let mut vals = Vec::with_capacity(2 * nb);
+    let bins: Vec<((f64, f64, bool), f64)> = est
+        .bins
+        .iter()
+        .enumerate()
+        .filter_map(|(j, bin)| match (bin.dv_ab_kms, bin.dv_ba_kms, bin.pass) {
+            (Some(ab), Some(ba), true) => {
+                Some(((bin.lo_aa, bin.hi_aa, j + 1 == nb), 0.5 * (ab - ba)))
+            }
+            _ => None,
+        })
+        .collect();
+    let ab = Side {
+        src: ha,
+        other: hb,
+        sign: 1.0,
+        scale_other: 1.0,
+        scale_own: scale_a,
+    }
+    .deltas(&bins, cfg, &mut buf);
+    let ba = Side {
+        src: hb,
+        other: ha,
+        sign: -1.0,
+        scale_other: scale_a,
+        scale_own: 1.0,
+    }
+    .deltas(&bins, cfg, &mut buf);
+    let mut vals = Vec::with_capacity(2 * bins.len());
     let mut n_bins = 0;
-    for (j, bin) in est.bins.iter().enumerate() {
-        let (Some(ab), Some(ba), true) = (bin.dv_ab_kms, bin.dv_ba_kms, bin.pass) else {
-            continue;
-        };
-        let e = 0.5 * (ab - ba);
-        let last = j + 1 == nb;
-        let on =
-            |tgt: &Prepared, scale: f64| vec![range_for(tgt, bin.lo_aa, bin.hi_aa, scale, last)];
-        let mut w = |src: &Prepared, tgt: &Prepared, sign: f64, scale: f64, at: f64| {
-            let dir = Direction::new(src, tgt, sign, on(tgt, scale));
-            width2(&dir, at, cfg, &mut buf)
-        };
-        let w = [
-            w(&ha.cross, &hb.cross, 1.0, 1.0, e),
-            w(&ha.cross, &ha.own, 1.0, scale_a, 0.0),
-            w(&hb.cross, &ha.cross, -1.0, scale_a, e),
-            w(&hb.cross, &hb.own, 1.0, 1.0, 0.0),
-        ];
-        if let [Some(w_ab), Some(w_aa), Some(w_ba), Some(w_bb)] = w {
-            vals.push(w_ab - w_aa);
-            vals.push(w_bb - w_ba);
+    for (ab, ba) in ab.iter().zip(&ba) {
+        if let (Some(ab), Some(ba)) = (ab, ba) {
+            vals.push(*ab);
+            vals.push(-ba);
             n_bins += 1;
         }
     }
