@@ -57,7 +57,7 @@ use super::pair::range_for;
 use super::search::{Direction, Work};
 use super::{PairConfig, PairEstimate, Prepared};
 use crate::consts::C_KMS;
-use crate::smooth::{continuum, SmoothConfig, SmoothModel};
+use crate::smooth::{continuum, SmoothConfig, SmoothModel, Smoother};
 use crate::Result;
 
 /// Every `HOLD_OUT`-th pixel (those with index ≡ 1 mod 3) is held out of the model of
@@ -159,24 +159,32 @@ pub const MIN_CALIBRATION_KMS2: f64 = 10_000.0;
 const BROADEN_TRUNC: f64 = 5.0;
 
 /// `h`'s held-out cross version with its model broadened by a Gaussian of variance `t_kms2`
-/// (km²/s²) in ln λ: the flux is convolved, over the pixels the held-out model uses (usable,
-/// not held out; each weighted by its width in ln λ), with the Gaussian, renormalised at
-/// every pixel, and smoothed as the held-out model, with its weights. The held-out pixels'
-/// noise stays out of it, so its self-correlation with `h.own` still has independent noise
-/// in model and target. `None` when the model cannot be smoothed.
+/// (km²/s²) in ln λ: the held-out model, evaluated at every pixel (at a held-out one it is
+/// the interpolation of its neighbours, free of that pixel's noise), is convolved with the
+/// Gaussian sampled at the pixels (each weighted by its coverage and its width in ln λ,
+/// renormalised at every pixel) and smoothed again as the held-out model, with its weights.
+/// On every pixel of a log-uniform grid the kernel is the same sampled Gaussian, whose
+/// variance is t to 1e-6 for t ≥ [`MIN_CALIBRATION_KMS2`] (1.45 pixels; a convolution of the
+/// raw flux over the two thirds of the pixels the model uses would have a variance of 0.95 t
+/// to 1.09 t by the pixel's phase). The held-out pixels' noise stays out of it, so its
+/// self-correlation with `h.own` still has independent noise in model and target. `None`
+/// when the model cannot be smoothed.
 fn broadened(h: &HeldOut, t_kms2: f64) -> Option<Prepared> {
     let p = &h.cross;
     let n = p.len();
     let grid = p.grid();
+    let (mut m, mut cov) = (vec![0.0; n], vec![0.0; n]);
+    if grid.uniform {
+        p.model.eval_u_uniform(0.0, 1.0, &mut m, &mut cov);
+    } else {
+        p.model.eval_u_increasing(&grid.u, &mut m, &mut cov);
+    }
     let s = t_kms2.sqrt() / C_KMS;
     let ln: Vec<f64> = (0..n).map(|i| grid.ln_of(i)).collect();
     let used: Vec<f64> = (0..n)
         .map(|i| {
-            if p.usable[i] && i % HOLD_OUT != 1 {
-                0.5 * (ln[(i + 1).min(n - 1)] - ln[i.saturating_sub(1)])
-            } else {
-                0.0
-            }
+            let c = if m[i].is_finite() { cov[i].max(0.0) } else { 0.0 };
+            c * 0.5 * (ln[(i + 1).min(n - 1)] - ln[i.saturating_sub(1)])
         })
         .collect();
     let mut flux = p.flux.clone();
@@ -188,15 +196,17 @@ fn broadened(h: &HeldOut, t_kms2: f64) -> Option<Prepared> {
         while hi < n && ln[hi] <= ln[i] + BROADEN_TRUNC * s {
             hi += 1;
         }
-        let (mut sw, mut swf) = (0.0, 0.0);
+        let (mut sw, mut swm) = (0.0, 0.0);
         for j in lo..hi {
-            let d = (ln[j] - ln[i]) / s;
-            let w = used[j] * (-0.5 * d * d).exp();
-            sw += w;
-            swf += w * p.flux[j];
+            if used[j] > 0.0 {
+                let d = (ln[j] - ln[i]) / s;
+                let w = used[j] * (-0.5 * d * d).exp();
+                sw += w;
+                swm += w * m[j];
+            }
         }
         if sw > 0.0 {
-            flux[i] = swf / sw;
+            flux[i] = swm / sw;
         }
     }
     let model = SmoothModel::build(grid.clone(), &flux, &h.model_weight, &h.smooth).ok()?;
@@ -251,48 +261,73 @@ impl Side<'_> {
         )
     }
 
-    /// Per bin (limits, shift e), σ_other² − σ_src² (km²/s²) by matching (see the module
-    /// docs): δ₀ = W²_other − W²_own, then δ₀ / k with k = dW²/dt of the width that the sign of
-    /// the bins' mean δ₀ says is the narrower, measured by broadening the source's model by
-    /// t = max(|mean δ₀|, [`MIN_CALIBRATION_KMS2`]). `None` for a bin without all widths or
-    /// with k ≤ 0.
+    /// σ_other² − σ_src² (km²/s²) by matching (see the module docs), from the bins
+    /// (limits, shift e): the pooled value and the per-bin values. A width W² pooled over
+    /// bins is h² over the mean of their curvatures h²/W². δ₀ = W²_other − W²_own, then δ₀ / k
+    /// with k = dW²/dt of the width that the sign of δ₀ says is the narrower, measured by
+    /// broadening the source's model by t = max(|pooled δ₀|, [`MIN_CALIBRATION_KMS2`]). Per
+    /// bin `None` without all widths or with k ≤ 0; pooled `None` when no bin has them.
     fn deltas(
         &self,
         bins: &[((f64, f64, bool), f64)],
         cfg: &PairConfig,
         buf: &mut Work,
-    ) -> Vec<Option<f64>> {
+    ) -> (Option<f64>, Vec<Option<f64>>) {
+        let none = (None, vec![None; bins.len()]);
         let w0: Vec<(Option<f64>, Option<f64>)> = bins
             .iter()
             .map(|&(lim, e)| self.widths(&self.src.cross, lim, e, cfg, buf))
             .collect();
-        let d0: Vec<Option<f64>> = w0
+        let h2 = cfg.width_step_kms * cfg.width_step_kms;
+        // h² / mean of h²/W² over the bins where `pick` has a value.
+        let pooled = |pick: &dyn Fn(usize) -> Option<f64>| {
+            let c: Vec<f64> = (0..bins.len()).filter_map(|j| pick(j).map(|w| h2 / w)).collect();
+            (!c.is_empty()).then(|| h2 * c.len() as f64 / c.iter().sum::<f64>())
+        };
+        let both = |j: usize| w0[j].0.is_some() && w0[j].1.is_some();
+        let (Some(p0), Some(q0)) = (
+            pooled(&|j| w0[j].0.filter(|_| both(j))),
+            pooled(&|j| w0[j].1.filter(|_| both(j))),
+        ) else {
+            return none;
+        };
+        let d0 = p0 - q0;
+        let t = d0.abs().max(MIN_CALIBRATION_KMS2);
+        let Some(model) = broadened(self.src, t) else {
+            return none;
+        };
+        // δ₀ > 0: the source is the narrower; its self-width, broadened, matches the pair's at
+        // t = δ. δ₀ < 0: the other is; the pair's, broadened, matches the self's.
+        let own = d0 > 0.0;
+        let wt: Vec<Option<f64>> = bins
             .iter()
-            .map(|w| match *w {
-                (Some(p), Some(q)) => Some(p - q),
-                _ => None,
+            .enumerate()
+            .map(|(j, &(lim, e))| {
+                let (p, q) = self.widths(&model, lim, e, cfg, buf);
+                if own { q } else { p }.filter(|_| both(j))
             })
             .collect();
-        let known: Vec<f64> = d0.iter().flatten().copied().collect();
-        if known.is_empty() {
-            return d0;
-        }
-        let mean = known.iter().sum::<f64>() / known.len() as f64;
-        let t = mean.abs().max(MIN_CALIBRATION_KMS2);
-        let Some(model) = broadened(self.src, t) else {
-            return vec![None; bins.len()];
-        };
-        bins.iter()
-            .zip(w0.iter().zip(&d0))
-            .map(|(&(lim, e), (&(p0, q0), &d0))| {
-                let d0 = d0?;
-                let (p, q) = self.widths(&model, lim, e, cfg, buf);
-                // δ₀ > 0: the source is the narrower; its self-width, broadened, matches the
-                // pair's at t = δ. δ₀ < 0: the other is; the pair's, broadened, matches the self's.
-                let k = if mean > 0.0 { q? - q0? } else { p? - p0? } / t;
-                (k > 0.0).then(|| d0 / k)
+        let f0 = |j: usize| if own { w0[j].1 } else { w0[j].0 };
+        let per_bin = (0..bins.len())
+            .map(|j| {
+                let k = (wt[j]? - f0(j)?) / t;
+                let d0 = w0[j].0? - w0[j].1?;
+                (k > 0.0).then_some(d0 / k)
             })
-            .collect()
+            .collect();
+        let ok = |j: usize| wt[j].is_some();
+        let k = match (pooled(&|j| wt[j]), pooled(&|j| f0(j).filter(|_| ok(j)))) {
+            (Some(ft), Some(f0)) => (ft - f0) / t,
+            _ => return none,
+        };
+        // The pooled δ₀ over the same bins as k.
+        let (Some(p0), Some(q0)) = (
+            pooled(&|j| w0[j].0.filter(|_| ok(j))),
+            pooled(&|j| w0[j].1.filter(|_| ok(j))),
+        ) else {
+            return none;
+        };
+        ((k > 0.0).then(|| (p0 - q0) / k), per_bin)
     }
 }
 
@@ -331,7 +366,7 @@ pub(super) fn measure(ha: &HeldOut, hb: &HeldOut, cfg: &PairConfig, est: &mut Pa
     .deltas(&bins, cfg, &mut buf);
     let mut vals = Vec::with_capacity(2 * bins.len());
     let mut n_bins = 0;
-    for (ab, ba) in ab.iter().zip(&ba) {
+    for (ab, ba) in ab.1.iter().zip(&ba.1) {
         if let (Some(ab), Some(ba)) = (ab, ba) {
             vals.push(*ab);
             vals.push(-ba);
@@ -346,8 +381,12 @@ pub(super) fn measure(ha: &HeldOut, hb: &HeldOut, cfg: &PairConfig, est: &mut Pa
     let m = vals.iter().sum::<f64>() / k;
     let var = vals.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (k - 1.0);
     let err = (var / n_bins as f64).sqrt();
-    if err > 0.0 && err.is_finite() && m.is_finite() {
-        est.dsigma2_kms2 = m;
+    let (Some(d_ab), Some(d_ba)) = (ab.0, ba.0) else {
+        return;
+    };
+    let value = 0.5 * (d_ab - d_ba);
+    if err > 0.0 && err.is_finite() && value.is_finite() {
+        est.dsigma2_kms2 = value;
         est.dsigma2_err_kms2 = err;
     }
 }
