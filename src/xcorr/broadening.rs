@@ -8,7 +8,25 @@
 //! (smoothed, which adds the smoother's own width w) with one of LOSVD width σ_B peaks with
 //! width² W_AB² = 2 s² + w² + σ_A² + σ_B²; the correlation of A's smoothed model with A's own
 //! raw spectrum peaks with W_AA² = 2 s² + w² + 2 σ_A². So W_AB² − W_AA² = σ_B² − σ_A², and in the
-//! mirror W_BA² − W_BB² = σ_A² − σ_B².
+//! mirror W_BA² − W_BB² = σ_A² − σ_B² — for Gaussian peaks (Tonry & Davis's assumption).
+//!
+//! # Matching instead of the quadrature rule
+//!
+//! A real stellar spectrum's correlation peak is not Gaussian (narrow lines on broad blends):
+//! the width a three-point stencil reads grows faster than the broadening, and on
+//! realistic-disc seed 1 with S/N 1000 and one population everywhere the quadrature rule read
+//! σ² − σ_ref² with slope 1.90 against the truth (docs/method.md, "Relative broadening").
+//! What does hold for any peak shape is that both peaks are one function of the total
+//! broadening: the pair's peak is the template's correlation convolved with a Gaussian of
+//! variance σ_A² + σ_B², the self-correlation's with 2 σ_A². So, per direction (A smoothed:
+//! δ = σ_B² − σ_A²; the mirror with B smoothed gives σ_A² − σ_B²), δ₀ = W²_pair − W²_self
+//! says which peak is the narrower, and broadening the source's model by a known Gaussian of
+//! variance t ([`broadened`]) measures the slope k = dW²/dt of that narrower one
+//! (t = max(|δ₀|, [`MIN_CALIBRATION_KMS2`]), the narrower peak broadened by about the
+//! difference: the secant of the matching equation W²_narrow(t) = W²_broad). δ = δ₀ / k.
+//! The same spectrum, broadened by what it is measured with, is the calibration, so nothing
+//! assumes a peak shape; what it cannot remove is a difference of the two spectra's own
+//! lines (a population mismatch reads as a difference of σ²).
 //!
 //! # The self-correlation without its noise
 //!
@@ -25,9 +43,9 @@
 //! w is the same in W_AB and W_AA and cancels exactly in each direction. Every width's target
 //! is weighted by the local mean weight ([`WEIGHT_SMOOTH_PIX`]), not 1/σ² pixel by pixel.
 //!
-//! Known limit (docs/method.md, "Relative broadening"): the self-width from a third of the
-//! pixels is noisy at realistic line contrasts, and W² = h²/curvature is convex in the
-//! curvature, so it reads high on average; the reference's one draw offsets a whole map.
+//! Known limit (docs/method.md, "Relative broadening"): on realistic spectra at S/N ≲ 35 the
+//! widths are still noisy (a scatter of ~10 000 km²/s² per spaxel), and the reference's one
+//! noise draw enters every reference pair alike.
 //!
 //! # The width of one peak
 //!
@@ -47,11 +65,16 @@
 //!
 //! # The pair's value
 //!
-//! In every bin that passes the velocity criterion and has all four widths, two estimates:
-//! W_AB² − W_AA² and W_BB² − W_BA². `dsigma2_kms2` is their mean over the bins; with `n` such
-//! bins, its error `dsigma2_err_kms2` is the standard deviation of the 2n values (divisor
-//! 2n − 1) over √n (the bins are independent, a bin's two directions share its lines). It is
-//! set only when at least `min_bins_pass` bins have widths and the error is positive.
+//! The bins that pass the velocity criterion enter; a direction's widths are pooled over the
+//! bins that have both of its widths at t = 0 as W² = h² / mean(h² / W²), i.e. the mean
+//! curvature inverted once (W² is convex in the curvature, so a mean of per-bin W² reads
+//! high when they are noisy), and its k from the pooled widths of the bins that also have the
+//! broadened one. `dsigma2_kms2` is the mean of the two directions' pooled δ (the mirror's with
+//! its sign turned). Its error `dsigma2_err_kms2` is from the per-bin values (each bin's δ₀ / k
+//! in both directions, over the `n` bins where both directions have one): their standard
+//! deviation (divisor 2n − 1) over √n (the bins are independent, a bin's two directions share
+//! its lines). It is set only when at least `min_bins_pass` bins have values in both
+//! directions, both directions' pooled δ exist and the error is positive.
 
 use super::pair::range_for;
 use super::search::{Direction, Work};
@@ -183,7 +206,11 @@ fn broadened(h: &HeldOut, t_kms2: f64) -> Option<Prepared> {
     let ln: Vec<f64> = (0..n).map(|i| grid.ln_of(i)).collect();
     let used: Vec<f64> = (0..n)
         .map(|i| {
-            let c = if m[i].is_finite() { cov[i].max(0.0) } else { 0.0 };
+            let c = if m[i].is_finite() {
+                cov[i].max(0.0)
+            } else {
+                0.0
+            };
             c * 0.5 * (ln[(i + 1).min(n - 1)] - ln[i.saturating_sub(1)])
         })
         .collect();
@@ -210,10 +237,7 @@ fn broadened(h: &HeldOut, t_kms2: f64) -> Option<Prepared> {
         }
     }
     let model = SmoothModel::build(grid.clone(), &flux, &h.model_weight, &h.smooth).ok()?;
-    Some(Prepared {
-        model,
-        ..p.clone()
-    })
+    Some(Prepared { model, ..p.clone() })
 }
 
 /// One direction of a pair for the widths: `src`'s model against the `other` spectrum's raw
@@ -229,36 +253,30 @@ struct Side<'a> {
 }
 
 impl Side<'_> {
-    /// (W² against the other spectrum at shift `e`, W² of the self-correlation) of bin
-    /// `lo_aa..hi_aa`, km²/s², with `model` (the source's held-out model or a broadened one)
-    /// as the smoothed spectrum.
-    #[allow(clippy::too_many_arguments)]
-    fn widths(
+    /// W² (km²/s²) of bin `lo_aa..hi_aa` with `model` (the source's held-out model or a
+    /// broadened one) as the smoothed spectrum: against the other spectrum at shift `e`
+    /// (`own` false) or of the self-correlation (`own` true, at shift 0).
+    fn width(
         &self,
         model: &Prepared,
         (lo_aa, hi_aa, last): (f64, f64, bool),
         e: f64,
+        own: bool,
         cfg: &PairConfig,
         buf: &mut Work,
-    ) -> (Option<f64>, Option<f64>) {
-        let o = &self.other.cross;
-        let own = &self.src.own;
-        let d_other = Direction::new(
+    ) -> Option<f64> {
+        let (tgt, sign, scale, at) = if own {
+            (&self.src.own, 1.0, self.scale_own, 0.0)
+        } else {
+            (&self.other.cross, self.sign, self.scale_other, e)
+        };
+        let dir = Direction::new(
             model,
-            o,
-            self.sign,
-            vec![range_for(o, lo_aa, hi_aa, self.scale_other, last)],
+            tgt,
+            sign,
+            vec![range_for(tgt, lo_aa, hi_aa, scale, last)],
         );
-        let d_own = Direction::new(
-            model,
-            own,
-            1.0,
-            vec![range_for(own, lo_aa, hi_aa, self.scale_own, last)],
-        );
-        (
-            width2(&d_other, e, cfg, buf),
-            width2(&d_own, 0.0, cfg, buf),
-        )
+        width2(&dir, at, cfg, buf)
     }
 
     /// σ_other² − σ_src² (km²/s²) by matching (see the module docs), from the bins
@@ -276,12 +294,20 @@ impl Side<'_> {
         let none = (None, vec![None; bins.len()]);
         let w0: Vec<(Option<f64>, Option<f64>)> = bins
             .iter()
-            .map(|&(lim, e)| self.widths(&self.src.cross, lim, e, cfg, buf))
+            .map(|&(lim, e)| {
+                let m = &self.src.cross;
+                (
+                    self.width(m, lim, e, false, cfg, buf),
+                    self.width(m, lim, e, true, cfg, buf),
+                )
+            })
             .collect();
         let h2 = cfg.width_step_kms * cfg.width_step_kms;
         // h² / mean of h²/W² over the bins where `pick` has a value.
         let pooled = |pick: &dyn Fn(usize) -> Option<f64>| {
-            let c: Vec<f64> = (0..bins.len()).filter_map(|j| pick(j).map(|w| h2 / w)).collect();
+            let c: Vec<f64> = (0..bins.len())
+                .filter_map(|j| pick(j).map(|w| h2 / w))
+                .collect();
             (!c.is_empty()).then(|| h2 * c.len() as f64 / c.iter().sum::<f64>())
         };
         let both = |j: usize| w0[j].0.is_some() && w0[j].1.is_some();
@@ -303,8 +329,10 @@ impl Side<'_> {
             .iter()
             .enumerate()
             .map(|(j, &(lim, e))| {
-                let (p, q) = self.widths(&model, lim, e, cfg, buf);
-                if own { q } else { p }.filter(|_| both(j))
+                if !both(j) {
+                    return None;
+                }
+                self.width(&model, lim, e, own, cfg, buf)
             })
             .collect();
         let f0 = |j: usize| if own { w0[j].1 } else { w0[j].0 };

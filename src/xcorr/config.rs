@@ -43,9 +43,9 @@ pub struct PairConfig {
     /// Measure the relative broadening σ_B² − σ_A² (km²/s², [`super::broadening`]) of pairs
     /// whose spectra carry their held-out versions ([`super::attach_held_out`]; the local map
     /// makes them when this is on, `velmap map --broadening`). It never changes a velocity.
-    /// Default false: it costs about 1.6× the map's time (one more smoothing per spectrum
-    /// and 28 correlations per passing bin) and is not yet reliable on realistic spectra
-    /// (docs/method.md, "Relative broadening").
+    /// Default false: it costs about 2.4× the map's CPU time (one more smoothing per spectrum,
+    /// two broadened models per pair and 42 correlations per passing bin) and is not yet
+    /// reliable on realistic spectra (docs/method.md, "Relative broadening").
     pub broadening: bool,
     /// Step h of the three shifts e − h, e, e + h at which the width of a correlation peak is
     /// measured, km/s: about the peaks' widths W on MaNGA (130–270 km/s), as large as the
