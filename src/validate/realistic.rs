@@ -509,7 +509,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                 let t0 = std::time::Instant::now();
                 // As `velmap fit CUBE`: edge distances and the η field's length from the cube's
                 // noise correlation.
-                let corr = &m.cube.noise_correlation;
+                let corr = &m.cube.meta.noise_correlation;
                 let edges = cfg.edges.clone().with_noise_correlation(corr);
                 let model = cfg.model.clone().with_noise_correlation(corr);
                 let g = crate::technique::graph::build_graph(&m.cube, &map, &edges, &NoProgress)?;
