@@ -76,7 +76,6 @@
 //! its lines). It is set only when at least `min_bins_pass` bins have values in both
 //! directions, both directions' pooled δ exist and the error is positive.
 
-use super::pair::range_for;
 use super::search::{Direction, Work};
 use super::{PairConfig, PairEstimate, Prepared};
 use crate::consts::C_KMS;
@@ -274,7 +273,7 @@ impl Side<'_> {
             model,
             tgt,
             sign,
-            vec![range_for(tgt, lo_aa, hi_aa, scale, last)],
+            vec![tgt.pixel_range(lo_aa, hi_aa, scale, last)],
         );
         width2(&dir, at, cfg, buf)
     }

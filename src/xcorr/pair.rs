@@ -15,24 +15,6 @@ use super::search::{Direction, Work};
 use super::{combine, BinEstimate, PairConfig, PairEstimate, Prepared};
 use crate::consts::C_KMS;
 
-/// Pixel ranges on `tgt` for wavelength limits `[lo, hi]` scaled by `scale` (λ_tgt = λ · scale).
-pub(super) fn range_for(
-    tgt: &Prepared,
-    lo_aa: f64,
-    hi_aa: f64,
-    scale: f64,
-    last: bool,
-) -> (usize, usize) {
-    let (l, h) = (lo_aa * scale, hi_aa * scale);
-    let a = tgt.wave_aa.partition_point(|&w| w < l);
-    let b = if last {
-        tgt.wave_aa.partition_point(|&w| w <= h)
-    } else {
-        tgt.wave_aa.partition_point(|&w| w < h)
-    };
-    (a, b.max(a))
-}
-
 /// The bins' wavelength limits (B frame, Å): explicit, or equal pixel counts over the pixels
 /// where B is usable and A's model is valid at the search centre.
 fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut Work) -> Vec<(f64, f64)> {
@@ -109,7 +91,7 @@ pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstima
         limits
             .iter()
             .enumerate()
-            .map(|(j, &(l, h))| range_for(b, l, h, 1.0, j + 1 == nl))
+            .map(|(j, &(l, h))| b.pixel_range(l, h, 1.0, j + 1 == nl))
             .collect(),
     );
     let ba = Direction::new(
@@ -119,7 +101,7 @@ pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstima
         limits
             .iter()
             .enumerate()
-            .map(|(j, &(l, h))| range_for(a, l, h, scale_a, j + 1 == nl))
+            .map(|(j, &(l, h))| a.pixel_range(l, h, scale_a, j + 1 == nl))
             .collect(),
     );
     let rab = ab.search(cfg, &mut buf);
@@ -158,7 +140,7 @@ pub fn correlation(
         smoothed,
         raw,
         1.0,
-        vec![range_for(raw, lo_aa, hi_aa, 1.0, true)],
+        vec![raw.pixel_range(lo_aa, hi_aa, 1.0, true)],
     );
     let mut buf = Work::new(raw.len());
     dir.r_bin(0, dv_kms, false, &mut buf, min_pixels)

@@ -44,6 +44,24 @@ pub struct Prepared {
 }
 
 impl Prepared {
+    /// The pixel range `[a, b)` of this spectrum within wavelength limits `[lo_aa, hi_aa]`
+    /// scaled by `scale` (λ here = λ · scale); `last` includes a pixel at the upper limit.
+    pub(super) fn pixel_range(
+        &self,
+        lo_aa: f64,
+        hi_aa: f64,
+        scale: f64,
+        last: bool,
+    ) -> (usize, usize) {
+        let (l, h) = (lo_aa * scale, hi_aa * scale);
+        let a = self.wave_aa.partition_point(|&w| w < l);
+        let b = if last {
+            self.wave_aa.partition_point(|&w| w <= h)
+        } else {
+            self.wave_aa.partition_point(|&w| w < h)
+        };
+        (a, b.max(a))
+    }
     /// The log-λ grid (from the model).
     pub fn grid(&self) -> &LogGrid {
         self.model.grid()
