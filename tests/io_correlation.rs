@@ -457,15 +457,20 @@ fn the_realistic_models_eta_field_takes_the_cubes_correlation_length() {
     let s = fit_summary(&with, &d.path().join("fit-robust"), &[]);
     assert_eq!(eta_length(&s), 0.0);
 
-    let fixed = d.path().join("fixed.toml");
-    std::fs::write(
-        &fixed,
-        include_str!("../models/global/realistic.toml").replace(
-            "correlation_length_spaxels = \"cube\"",
-            "correlation_length_spaxels = 2.5",
-        ),
-    )
-    .unwrap();
+    // The realistic model file with its η length set to `value` (TOML text), at `name`.
+    let model_with_length = |name: &str, value: &str| {
+        let p = d.path().join(name);
+        std::fs::write(
+            &p,
+            include_str!("../models/global/realistic.toml").replace(
+                "correlation_length_spaxels = \"cube\"",
+                &format!("correlation_length_spaxels = {value}"),
+            ),
+        )
+        .unwrap();
+        p
+    };
+    let fixed = model_with_length("fixed.toml", "2.5");
     let s = fit_summary(
         &with,
         &d.path().join("fit-fixed"),
@@ -474,15 +479,7 @@ fn the_realistic_models_eta_field_takes_the_cubes_correlation_length() {
     assert_eq!(eta_length(&s), 2.5);
 
     // A word other than "cube" is one sentence naming the file, exit 2.
-    let bad = d.path().join("bad.toml");
-    std::fs::write(
-        &bad,
-        include_str!("../models/global/realistic.toml").replace(
-            "correlation_length_spaxels = \"cube\"",
-            "correlation_length_spaxels = \"cubes\"",
-        ),
-    )
-    .unwrap();
+    let bad = model_with_length("bad.toml", "\"cubes\"");
     let o = velmap(&[
         "fit",
         with.to_str().unwrap(),
