@@ -3,7 +3,6 @@ DAP reading conventions on their products."""
 
 import os
 import signal
-import threading
 import time
 
 import numpy as np
@@ -104,18 +103,25 @@ def test_map_progress_and_ctrl_c(cube):
     last = [x for x in seen if x[0] == "pairs"][-1]
     assert last[1] == last[2] > 0
 
-    # A real SIGINT during the pairs: KeyboardInterrupt, well before the map would end.
+    # A real SIGINT at the first progress report (during the map's first stage): the call
+    # raises KeyboardInterrupt once the work has stopped, and it stops at the next checkpoint,
+    # well before the map would end (every stage of the map checks for a stop).
     t0 = time.monotonic()
     velmap.map(cube, threads=1)
     full = time.monotonic() - t0
-    timer = threading.Timer(0.25 * full, lambda: os.kill(os.getpid(), signal.SIGINT))
+    reports = []
+
+    def interrupt(stage, done, total):
+        if not reports:
+            os.kill(os.getpid(), signal.SIGINT)
+        reports.append((stage, done, total))
+
     t0 = time.monotonic()
-    timer.start()
     with pytest.raises(KeyboardInterrupt):
-        velmap.map(cube, threads=1)
+        velmap.map(cube, threads=1, progress=interrupt)
     stopped = time.monotonic() - t0
-    timer.join()
-    assert stopped < 0.75 * full, (stopped, full)
+    assert len(reports) == 1, reports  # no report after the interrupt
+    assert stopped < 0.6 * full, (stopped, full, reports)
     # And the library is usable afterwards.
     assert velmap.map(cube, threads=1, technique="center").velocity.shape == (21, 21)
 

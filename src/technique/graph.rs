@@ -12,6 +12,7 @@
 
 use super::anchors::{assign_patches, Anchor};
 use super::map::{LocalMap, MapConfig, PairKind};
+use super::population::{blue_excess, correct_edges, excess_of, BlueExcess, PopulationConfig};
 use crate::cube::select::select;
 use crate::cube::Cube;
 use crate::global::graph::{edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Node};
@@ -42,17 +43,27 @@ struct Known {
     sigma_kms: f64,
     n_bins_pass: u32,
     fit: bool,
+    /// The blue bins' excess over the red ones ([`population`](super::population)).
+    blue: Option<BlueExcess>,
 }
 
-impl From<&PairEstimate> for Known {
-    fn from(e: &PairEstimate) -> Self {
+impl Known {
+    /// The estimate `e`, its bins split into blue and red at `split_obs_aa` (observed, Å).
+    fn of(e: &PairEstimate, split_obs_aa: f64) -> Self {
         Known {
             dv_kms: e.dv_kms,
             sigma_kms: e.sigma_kms,
             n_bins_pass: e.n_bins_pass as u32,
             fit: e.fit,
+            blue: blue_excess(e, split_obs_aa),
         }
     }
+}
+
+/// The observed wavelength, Å, below which a bin is blue for the population correction:
+/// `split_rest_aa (1 + z)`, in the observed frame when the redshift is unknown.
+fn split_obs_aa(cfg: &PopulationConfig, redshift: Option<f64>) -> f64 {
+    cfg.split_rest_aa * (1.0 + redshift.unwrap_or(0.0))
 }
 
 fn edge_of(a: usize, b: usize, kind: EdgeKind, e: Known) -> Edge {
@@ -92,6 +103,9 @@ struct MapEdges<'a> {
     smooth: &'a SmoothConfig,
     pair: &'a PairConfig,
     mask: &'a LineMask,
+    population: &'a PopulationConfig,
+    /// [`split_obs_aa`] of the map.
+    split_obs_aa: f64,
 }
 
 /// Estimate every edge of the sets `sets` on the nodes and anchors of `map` (computed
@@ -102,10 +116,11 @@ pub fn build_graph(
     sets: &EdgeSetConfig,
     progress: &dyn Progress,
 ) -> Result<Graph> {
+    let split = split_obs_aa(&map.config.population, map.redshift);
     let mut known = HashMap::new();
     for p in &map.pairs {
         if graph_kind(p.kind).is_some() {
-            known.insert((p.a, p.b), Known::from(&p.estimate));
+            known.insert((p.a, p.b), Known::of(&p.estimate, split));
         }
     }
     let src = MapEdges {
@@ -118,6 +133,8 @@ pub fn build_graph(
         smooth: &map.config.smooth,
         pair: &map.config.pair,
         mask: &map.mask,
+        population: &map.config.population,
+        split_obs_aa: split,
     };
     estimate_edges(cube, &src, sets, progress)
 }
@@ -165,37 +182,45 @@ fn estimate_edges(
         .collect();
 
     progress.stage("edges", missing.len() as u64);
-    let new: Vec<(usize, Edge)> = missing
+    let new: Vec<(usize, Known)> = missing
         .par_iter()
         .map(|&i| {
-            let (a, b, kind) = wanted[i];
+            let (a, b, _) = wanted[i];
             let est = match (prepared.get(&a), prepared.get(&b)) {
                 _ if progress.cancelled() => crate::xcorr::combine(Vec::new(), src.pair),
                 (Some(pa), Some(pb)) => estimate_pair(pa, pb, src.pair),
                 _ => crate::xcorr::combine(Vec::new(), src.pair),
             };
             progress.inc(1);
-            (i, edge_of(a, b, kind, Known::from(&est)))
+            (i, Known::of(&est, src.split_obs_aa))
         })
         .collect();
     progress.finish_stage();
     progress.check()?;
-    let new: HashMap<usize, Edge> = new.into_iter().collect();
+    let new: HashMap<usize, Known> = new.into_iter().collect();
 
-    let edges = wanted
+    let (mut edges, blue): (Vec<Edge>, Vec<Option<BlueExcess>>) = wanted
         .iter()
         .enumerate()
         .map(|(i, &(a, b, kind))| {
-            if let Some(e) = new.get(&i) {
-                return *e;
-            }
-            if let Some(&e) = known.get(&(a, b)) {
-                return edge_of(a, b, kind, e);
-            }
-            // Known in the other orientation: v_a − v_b estimated, so flip it.
-            edge_of(b, a, kind, known[&(b, a)])
+            let (a, b, k) = if let Some(&k) = new.get(&i) {
+                (a, b, k)
+            } else if let Some(&k) = known.get(&(a, b)) {
+                (a, b, k)
+            } else {
+                // Known in the other orientation: v_a − v_b estimated, so flip it.
+                (b, a, known[&(b, a)])
+            };
+            (edge_of(a, b, kind, k), k.blue)
         })
-        .collect();
+        .unzip();
+    if src.population.enabled {
+        let mut dvs: Vec<(usize, usize, &mut f64)> = edges
+            .iter_mut()
+            .map(|e| (e.a, e.b, &mut e.dv_kms))
+            .collect();
+        correct_edges(&positions, src.reference, &mut dvs, &blue, src.population);
+    }
     Ok(Graph {
         nodes: nodes.clone(),
         edges,
@@ -309,7 +334,8 @@ impl MapDir {
         if anchors.first().map(|a| a.0.as_str()) != Some("centre") {
             return Err(bad("has no centre anchor first in its anchors list"));
         }
-        let pairs = read_map_pairs(&pairs_csv)?;
+        let redshift = v.get("redshift").and_then(|x| x.as_f64());
+        let pairs = read_map_pairs(&pairs_csv, split_obs_aa(&config.population, redshift))?;
         Ok(MapDir {
             dir: dir.to_path_buf(),
             cube_path,
@@ -317,7 +343,7 @@ impl MapDir {
             nx,
             ny,
             n_selected,
-            redshift: v.get("redshift").and_then(|x| x.as_f64()),
+            redshift,
             pa_deg: v.get("pa_deg").and_then(|x| x.as_f64()),
             anchors,
             pairs,
@@ -325,9 +351,13 @@ impl MapDir {
     }
 }
 
-/// The rows of a map's `pairs.csv` that can be graph edges.
+/// The rows of a map's `pairs.csv` that can be graph edges; bins bluer than `split_obs_aa`
+/// (observed, Å) are the blue ones of the population correction.
 #[allow(clippy::type_complexity)]
-fn read_map_pairs(path: &Path) -> Result<Vec<((usize, usize), (usize, usize), PairKind, Known)>> {
+fn read_map_pairs(
+    path: &Path,
+    split_obs_aa: f64,
+) -> Result<Vec<((usize, usize), (usize, usize), PairKind, Known)>> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| Error::input(path, format!("cannot read: {e}")))?;
     let mut lines = text
@@ -356,6 +386,20 @@ fn read_map_pairs(path: &Path) -> Result<Vec<((usize, usize), (usize, usize), Pa
         col("n_bins_pass")?,
         col("fit")?,
     ];
+    // Each bin's lower limit, two estimates and pass flag (absent from files of old maps).
+    let n_bins = (0..)
+        .take_while(|j| header.contains(&format!("bin{j}_pass").as_str()))
+        .count();
+    let bin_cols = (0..n_bins)
+        .map(|j| {
+            Ok([
+                col(&format!("bin{j}_lo_aa"))?,
+                col(&format!("bin{j}_dv_ab_kms"))?,
+                col(&format!("bin{j}_dv_ba_kms"))?,
+                col(&format!("bin{j}_pass"))?,
+            ])
+        })
+        .collect::<Result<Vec<_>>>()?;
     let kinds = [
         PairKind::RefSpaxel,
         PairKind::RefAnchor,
@@ -395,11 +439,39 @@ fn read_map_pairs(path: &Path) -> Result<Vec<((usize, usize), (usize, usize), Pa
         if graph_kind(kind).is_none() {
             continue;
         }
+        let value = |i: usize| -> Result<f64> {
+            let t = f[i];
+            if t.is_empty() {
+                Ok(f64::NAN)
+            } else {
+                t.parse::<f64>()
+                    .map_err(|_| bad(format!("bad {} {:?}", header[i], t)))
+            }
+        };
+        let fit = int(8)? != 0;
+        let (mut blue, mut red) = ((0.0, 0usize), (0.0, 0usize));
+        for cols in &bin_cols {
+            if f[cols[3]] != "1" {
+                continue;
+            }
+            let (lo, ab, ba) = (value(cols[0])?, value(cols[1])?, value(cols[2])?);
+            if !(ab.is_finite() && ba.is_finite()) {
+                continue;
+            }
+            let side = if lo < split_obs_aa {
+                &mut blue
+            } else {
+                &mut red
+            };
+            side.0 += 0.5 * (ab - ba);
+            side.1 += 1;
+        }
         let known = Known {
             dv_kms: flt(5)?,
             sigma_kms: flt(6)?,
             n_bins_pass: int(7)? as u32,
-            fit: int(8)? != 0,
+            fit,
+            blue: if fit { excess_of(blue, red) } else { None },
         };
         // The bounds of the edge readers ([`crate::global::graph`]): no spectrum pair has
         // |dv| beyond c/2 or an error outside [0.001 km/s, c/2].
@@ -517,6 +589,8 @@ pub fn build_graph_from_dir(
         smooth: &map.config.smooth,
         pair: &map.config.pair,
         mask: &mask,
+        population: &map.config.population,
+        split_obs_aa: split_obs_aa(&map.config.population, map.redshift),
     };
     estimate_edges(cube, &src, sets, progress)
 }

@@ -10,6 +10,7 @@ use super::anchors::{assign_patches, ray_candidates, ray_direction, Anchor, Anch
 use super::geometry::{moments, Moments};
 use super::kinematics::{fit_kinematic_pa, Field, KinematicFit};
 use super::network::{self, Link, NetworkConfig, NetworkSolution};
+use super::population::PopulationConfig;
 use super::reference::{choose_reference, DEFAULT_SEARCH_RADIUS};
 use super::{vector_add, Technique};
 use crate::cube::select::{select, Selection, SelectionConfig};
@@ -56,6 +57,9 @@ pub struct MapConfig {
     pub network: NetworkConfig,
     /// The per-spaxel precision limit (`VEL_CRLB`): slope-fit width and spatial averaging.
     pub crlb: CrlbConfig,
+    /// The correction of the blue bins' population offset, applied to the global fit's
+    /// edges ([`super::population`]). Default off.
+    pub population: PopulationConfig,
 }
 
 impl Default for MapConfig {
@@ -73,6 +77,7 @@ impl Default for MapConfig {
             anchors: AnchorConfig::default(),
             network: NetworkConfig::default(),
             crlb: CrlbConfig::default(),
+            population: PopulationConfig::default(),
         }
     }
 }
@@ -236,6 +241,7 @@ pub const REDSHIFT_TEMPLATE: &str = "MaStar-SSP-A09.000-Z+0.00";
 pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<LocalMap> {
     cfg.smooth.validate()?;
     cfg.pair.validate()?;
+    cfg.population.validate()?;
     let t0 = Instant::now();
     let selection = select(cube, &cfg.selection)?;
     if selection.spaxels.is_empty() {
@@ -325,8 +331,8 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
                     let light = mom.map(|m| m.pa_deg);
                     kinematic = if cfg.anchors.kinematic_pa {
                         first_pass_kinematics(
-                            cube, &positions, &snr, reference, &ref_prep, cfg, &prep_v,
-                        )
+                            cube, &positions, &snr, reference, &ref_prep, cfg, &prep_v, progress,
+                        )?
                     } else {
                         None
                     };
@@ -431,10 +437,14 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     // ln λ and the line mask are the cube's, computed once.
     let ln_wave: Vec<f64> = cube.wave_aa.iter().map(|w| w.ln()).collect();
     let masked = mask.flags(&cube.wave_aa);
+    progress.stage("precision limit", selection.spaxels.len() as u64);
     let infos: Vec<_> = selection
         .spaxels
         .par_iter()
         .map(|s| {
+            if progress.cancelled() {
+                return None;
+            }
             let sp = cube.spectrum(s.index);
             let usable: Vec<bool> = sp
                 .good
@@ -442,9 +452,14 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
                 .zip(&masked)
                 .map(|(&g, &m)| g && !m)
                 .collect();
-            shift_information(&ln_wave, &sp.flux, &sp.ivar, &usable, &cfg.crlb)
+            let info = shift_information(&ln_wave, &sp.flux, &sp.ivar, &usable, &cfg.crlb);
+            progress.inc(1);
+            Some(info)
         })
         .collect();
+    progress.finish_stage();
+    progress.check()?;
+    let infos: Vec<_> = infos.into_iter().flatten().collect();
     let fpos: Vec<(f64, f64)> = positions
         .iter()
         .map(|&(x, y)| (x as f64, y as f64))
@@ -571,6 +586,7 @@ pub fn first_pass_stride(n: usize) -> usize {
 /// anchors' `min_snr` on every s-th column and row through the reference (s from
 /// [`first_pass_stride`]), each against the reference, on a grid coarser by s; its
 /// point-symmetry fit (centre free within 3 spaxels, in steps of 0.25 spaxel), scaled back to the cube's grid.
+/// `None` when the field cannot be fitted; `Err(Interrupted)` when `progress` asks to stop.
 fn first_pass_kinematics(
     cube: &Cube,
     positions: &[(usize, usize)],
@@ -579,7 +595,8 @@ fn first_pass_kinematics(
     ref_prep: &Prepared,
     cfg: &MapConfig,
     prep: &(dyn Fn(usize) -> Result<Prepared> + Sync),
-) -> Option<KinematicFit> {
+    progress: &dyn Progress,
+) -> Result<Option<KinematicFit>> {
     let (rx, ry) = positions[reference];
     let eligible = |n: usize| n != reference && snr[n] >= cfg.anchors.min_snr;
     let s = first_pass_stride((0..positions.len()).filter(|&n| eligible(n)).count());
@@ -591,14 +608,20 @@ fn first_pass_kinematics(
             eligible(n) && on(x, y)
         })
         .collect();
+    progress.stage("first pass", nodes.len() as u64);
     let est: Vec<(usize, f64)> = nodes
         .par_iter()
         .filter_map(|&n| {
-            let p = prep(n).ok()?;
-            let e = estimate_pair(ref_prep, &p, &cfg.pair);
-            e.fit.then_some((n, e.dv_kms))
+            if progress.cancelled() {
+                return None;
+            }
+            let e = prep(n).map(|p| estimate_pair(ref_prep, &p, &cfg.pair));
+            progress.inc(1);
+            e.ok().filter(|e| e.fit).map(|e| (n, e.dv_kms))
         })
         .collect();
+    progress.finish_stage();
+    progress.check()?;
     // Coarse cell of (x, y) on the grid: (x − rx mod s) / s.
     let (ox, oy) = (rx % s, ry % s);
     let (cnx, cny) = ((cube.nx - ox).div_ceil(s), (cube.ny - oy).div_ceil(s));
@@ -615,20 +638,22 @@ fn first_pass_kinematics(
         ny: cny,
         v_kms: v,
     };
-    let fit = fit_kinematic_pa(
+    let Some(fit) = fit_kinematic_pa(
         &field,
         c0x as f64,
         c0y as f64,
         3.0 / s as f64,
         0.25 / s as f64,
-    )?;
+    ) else {
+        return Ok(None);
+    };
     // Back to the cube's grid: x = s cx + rx mod s.
     let back = |c: f64, o: usize| s as f64 * c + o as f64;
-    Some(KinematicFit {
+    Ok(Some(KinematicFit {
         x0: back(fit.x0, ox),
         y0: back(fit.y0, oy),
         ..fit
-    })
+    }))
 }
 
 /// The anchors' PA from the light (`light`, with its axis ratio) and the kinematics, by the

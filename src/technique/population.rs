@@ -1,0 +1,380 @@
+//! The population offset of the blue bins, measured from the graph's own edges and removed
+//! from every edge before the global fit (docs/method.md, "The population offset removed
+//! from the edges (session 8)").
+//!
+//! Cross-correlating spectra of different stellar populations shifts the bins bluer than
+//! about 4000 Å rest (the Balmer break, the high-order Balmer series, Ca H + K and the Ca H +
+//! Hε blend change shape with age and metallicity), while the redder bins stay within a few
+//! km/s (docs/method.md, "The population offset: where it is"). The shift is a property of
+//! each spectrum's population, so for an edge a → b the blue bins read
+//! `v_b − v_a + u(b) − u(a)` and the red ones `v_b − v_a`: the blue bins' *excess* over the
+//! red ones, `d = mean(blue) − mean(red)`, measures `u(b) − u(a)`. That is a potential: it
+//! closes around every cycle, so the global fit cannot see it in the closures, and along the
+//! graph it adds up to a coherent offset of every spaxel whose population differs from the
+//! reference's (+20 km/s over the outer disc of realistic-disc seed 6).
+//!
+//! Here the potential `u` is fitted to every edge's excess by least squares on the graph
+//! (the reference fixed at 0), smoothed over the sky with a Gaussian of
+//! [`PopulationConfig::smoothing_spaxels`] (a population changes over many spaxels; one
+//! edge's excess is noisy), and each edge's estimate loses the blue bins' share of it:
+//! `dv ← dv − f (ũ(b) − ũ(a))`, `f = n_blue / n_pass` (the blue bins' weight in the mean of
+//! the passing bins). The blue bins' noise stays in the estimate; their systematic leaves it.
+//! The red bins are the yardstick: whatever offset they share is not removed.
+
+use crate::xcorr::PairEstimate;
+
+/// The correction of the blue bins' population offset (`--population-offset`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct PopulationConfig {
+    /// Remove the blue bins' population offset from the global fit's edges. Default false
+    /// (the paper's estimator).
+    pub enabled: bool,
+    /// Rest wavelength, Å, below which a bin counts as blue: a bin whose lower limit (in its
+    /// observed frame, divided by 1 + z) is bluer than this. Default 4000 (the Balmer break
+    /// and Ca H + K; chosen on noiseless MaStar pairs, docs/method.md).
+    pub split_rest_aa: f64,
+    /// Gaussian σ of the sky smoothing of the fitted offset field, spaxels. Default 3.
+    pub smoothing_spaxels: f64,
+}
+
+impl Default for PopulationConfig {
+    fn default() -> Self {
+        PopulationConfig {
+            enabled: false,
+            split_rest_aa: 4000.0,
+            smoothing_spaxels: 3.0,
+        }
+    }
+}
+
+impl PopulationConfig {
+    /// Refuse settings that cannot be used, naming the option.
+    pub fn validate(&self) -> crate::Result<()> {
+        if !(self.split_rest_aa.is_finite() && self.split_rest_aa > 0.0) {
+            return Err(crate::Error::config(format!(
+                "--population-split-aa {} must be a positive wavelength in Å",
+                self.split_rest_aa
+            )));
+        }
+        if !(self.smoothing_spaxels.is_finite() && self.smoothing_spaxels > 0.0) {
+            return Err(crate::Error::config(format!(
+                "--population-smoothing {} must be a positive number of spaxels",
+                self.smoothing_spaxels
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// What one pair estimate says of its blue bins: their excess over the red bins, km/s, and
+/// their weight in the pair's `dv_kms` (the fraction of passing bins that are blue).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlueExcess {
+    /// mean(blue passing bins) − mean(red passing bins), km/s.
+    pub d_kms: f64,
+    /// n_blue / n_pass.
+    pub weight: f64,
+}
+
+/// The blue excess of a fitted pair whose passing bins include at least one blue and one
+/// red bin; bins with a lower limit below `split_obs_aa` (observed frame, Å) are blue.
+pub fn blue_excess(est: &PairEstimate, split_obs_aa: f64) -> Option<BlueExcess> {
+    if !est.fit {
+        return None;
+    }
+    let (mut blue, mut red) = ((0.0, 0usize), (0.0, 0usize));
+    for b in est.bins.iter().filter(|b| b.pass) {
+        let (Some(ab), Some(ba)) = (b.dv_ab_kms, b.dv_ba_kms) else {
+            continue;
+        };
+        let v = 0.5 * (ab - ba);
+        let side = if b.lo_aa < split_obs_aa {
+            &mut blue
+        } else {
+            &mut red
+        };
+        side.0 += v;
+        side.1 += 1;
+    }
+    excess_of(blue, red)
+}
+
+/// The excess from the sums and counts of the blue and red bins' values.
+pub fn excess_of(blue: (f64, usize), red: (f64, usize)) -> Option<BlueExcess> {
+    if blue.1 == 0 || red.1 == 0 {
+        return None;
+    }
+    Some(BlueExcess {
+        d_kms: blue.0 / blue.1 as f64 - red.0 / red.1 as f64,
+        weight: blue.1 as f64 / (blue.1 + red.1) as f64,
+    })
+}
+
+/// The smoothed potential ũ at every node: least squares of `u_b − u_a = d` over `edges`
+/// (node a, node b, d), `u[reference] = 0` (nodes in a part of the graph without the
+/// reference are tied to 0 by a weak ridge), then a Gaussian smoothing over `positions` of σ
+/// `smoothing` spaxels of the nodes that have an edge, all weighted alike (weighting by the
+/// number of edges would pull every spaxel near the reference or an anchor, which have
+/// hundreds, to their value). NaN at a node with no such node within 3σ.
+pub fn offset_field(
+    positions: &[(f64, f64)],
+    reference: usize,
+    edges: &[(usize, usize, f64)],
+    smoothing: f64,
+) -> Vec<f64> {
+    let n = positions.len();
+    let mut degree = vec![0.0f64; n];
+    for &(a, b, _) in edges {
+        degree[a] += 1.0;
+        degree[b] += 1.0;
+    }
+    // Normal equations (L + ridge) u = r, L the graph Laplacian; the reference pinned by a
+    // weight far above any degree, every node held to 0 by a ridge far below one edge.
+    let pin = 1e6;
+    let ridge = 1e-6;
+    let mut rhs = vec![0.0; n];
+    for &(a, b, d) in edges {
+        rhs[b] += d;
+        rhs[a] -= d;
+    }
+    let diag: Vec<f64> = (0..n)
+        .map(|i| degree[i] + ridge + if i == reference { pin } else { 0.0 })
+        .collect();
+    let apply = |u: &[f64], out: &mut [f64]| {
+        for i in 0..n {
+            out[i] = diag[i] * u[i];
+        }
+        for &(a, b, _) in edges {
+            out[a] -= u[b];
+            out[b] -= u[a];
+        }
+    };
+    let u = conjugate_gradient(n, &diag, &rhs, apply);
+
+    // Sky smoothing, on a grid of the positions (cell 1 spaxel).
+    let s = smoothing;
+    let reach = (3.0 * s).ceil() as i64;
+    let cell = |p: (f64, f64)| (p.0.round() as i64, p.1.round() as i64);
+    let mut grid: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
+    for (i, &p) in positions.iter().enumerate() {
+        if degree[i] > 0.0 {
+            grid.entry(cell(p)).or_default().push(i);
+        }
+    }
+    (0..n)
+        .map(|i| {
+            let (cx, cy) = cell(positions[i]);
+            let (mut num, mut den) = (0.0, 0.0);
+            for gy in cy - reach..=cy + reach {
+                for gx in cx - reach..=cx + reach {
+                    let Some(js) = grid.get(&(gx, gy)) else {
+                        continue;
+                    };
+                    for &j in js {
+                        let dx = positions[j].0 - positions[i].0;
+                        let dy = positions[j].1 - positions[i].1;
+                        let w = (-(dx * dx + dy * dy) / (2.0 * s * s)).exp();
+                        num += w * u[j];
+                        den += w;
+                    }
+                }
+            }
+            if den > 0.0 {
+                num / den
+            } else {
+                f64::NAN
+            }
+        })
+        .collect()
+}
+
+/// Solve `A x = b` for a symmetric positive-definite `A` given as `apply` (with diagonal
+/// `diag` for a Jacobi preconditioner), to a relative residual of 1e-10 or 10n iterations.
+fn conjugate_gradient(
+    n: usize,
+    diag: &[f64],
+    b: &[f64],
+    apply: impl Fn(&[f64], &mut [f64]),
+) -> Vec<f64> {
+    let mut x = vec![0.0; n];
+    let mut r = b.to_vec();
+    let norm_b = b.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if norm_b == 0.0 {
+        return x;
+    }
+    let mut z: Vec<f64> = r.iter().zip(diag).map(|(r, d)| r / d).collect();
+    let mut p = z.clone();
+    let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+    let mut ap = vec![0.0; n];
+    for _ in 0..10 * n.max(1) {
+        apply(&p, &mut ap);
+        let pap: f64 = p.iter().zip(&ap).map(|(a, b)| a * b).sum();
+        if !(pap > 0.0) {
+            break;
+        }
+        let alpha = rz / pap;
+        for i in 0..n {
+            x[i] += alpha * p[i];
+            r[i] -= alpha * ap[i];
+        }
+        if r.iter().map(|v| v * v).sum::<f64>().sqrt() <= 1e-10 * norm_b {
+            break;
+        }
+        for i in 0..n {
+            z[i] = r[i] / diag[i];
+        }
+        let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for i in 0..n {
+            p[i] = z[i] + beta * p[i];
+        }
+    }
+    x
+}
+
+/// Remove the blue bins' offset from every edge `(a, b, dv)` that has a [`BlueExcess`]:
+/// fits ũ to all the excesses ([`offset_field`]) and returns it; `dv ← dv − f (ũ(b) − ũ(a))`.
+/// Edges without an excess (no blue or no red bin passing) are unchanged.
+pub fn correct_edges(
+    positions: &[(f64, f64)],
+    reference: usize,
+    edges: &mut [(usize, usize, &mut f64)],
+    excess: &[Option<BlueExcess>],
+    cfg: &PopulationConfig,
+) -> Vec<f64> {
+    let data: Vec<(usize, usize, f64)> = edges
+        .iter()
+        .zip(excess)
+        .filter_map(|((a, b, dv), x)| x.filter(|_| dv.is_finite()).map(|x| (*a, *b, x.d_kms)))
+        .collect();
+    let u = offset_field(positions, reference, &data, cfg.smoothing_spaxels);
+    for ((a, b, dv), x) in edges.iter_mut().zip(excess) {
+        if let Some(x) = x {
+            let du = u[*b] - u[*a];
+            if du.is_finite() && dv.is_finite() {
+                **dv -= x.weight * du;
+            }
+        }
+    }
+    u
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::xcorr::BinEstimate;
+
+    fn bin(lo: f64, v: f64, pass: bool) -> BinEstimate {
+        BinEstimate {
+            lo_aa: lo,
+            hi_aa: lo + 500.0,
+            dv_ab_kms: Some(v + 1.0),
+            dv_ba_kms: Some(-(v - 1.0)),
+            at_edge_ab: false,
+            at_edge_ba: false,
+            pass,
+            c_min: 0.5,
+        }
+    }
+
+    fn estimate(bins: Vec<BinEstimate>) -> PairEstimate {
+        PairEstimate {
+            dv_kms: 0.0,
+            sigma_kms: 1.0,
+            n_bins_pass: bins.iter().filter(|b| b.pass).count(),
+            fit: true,
+            c_min: 0.5,
+            dsigma2_kms2: f64::NAN,
+            dsigma2_err_kms2: f64::NAN,
+            n_bins_width: 0,
+            bins,
+        }
+    }
+
+    #[test]
+    fn the_excess_is_blue_minus_red_with_the_blue_share() {
+        let e = estimate(vec![
+            bin(3700.0, 60.0, true),
+            bin(4500.0, 10.0, true),
+            bin(5300.0, 14.0, true),
+            bin(6100.0, 900.0, false),
+        ]);
+        let x = blue_excess(&e, 4100.0).unwrap();
+        assert!((x.d_kms - 48.0).abs() < 1e-12, "{x:?}");
+        assert!((x.weight - 1.0 / 3.0).abs() < 1e-12);
+        // No blue bin passing, or no red one: nothing to say.
+        let e = estimate(vec![bin(3700.0, 60.0, false), bin(4500.0, 10.0, true)]);
+        assert_eq!(blue_excess(&e, 4100.0), None);
+        assert_eq!(blue_excess(&e, 3000.0), None);
+    }
+
+    /// A potential on a grid, seen through noiseless edges of a spanning star and a ring of
+    /// neighbours, is recovered exactly (up to the gauge) before smoothing, and a smooth one
+    /// after smoothing; the corrected edges then carry no offset.
+    #[test]
+    fn a_smooth_potential_is_recovered_and_removed() {
+        let side = 21;
+        let positions: Vec<(f64, f64)> = (0..side * side)
+            .map(|i| ((i % side) as f64, (i / side) as f64))
+            .collect();
+        let reference = (side / 2) * side + side / 2;
+        // A planar offset (a population gradient), 2 and 1 km/s per spaxel along x and y.
+        let u = |i: usize| 2.0 * positions[i].0 + positions[i].1;
+        let mut pairs: Vec<(usize, usize)> = (0..side * side)
+            .filter(|&i| i != reference)
+            .map(|i| (reference, i))
+            .collect();
+        for i in 0..side * side {
+            if i % side + 1 < side {
+                pairs.push((i, i + 1));
+            }
+        }
+        let data: Vec<(usize, usize, f64)> =
+            pairs.iter().map(|&(a, b)| (a, b, u(b) - u(a))).collect();
+        // Without smoothing to speak of: exact.
+        let got = offset_field(&positions, reference, &data, 0.05);
+        for i in 0..side * side {
+            assert!(
+                (got[i] - got[reference] - (u(i) - u(reference))).abs() < 1e-3,
+                "{i}"
+            );
+        }
+        // Smoothed with σ = 2: a symmetric kernel keeps a plane wherever it is whole (3σ
+        // from the border).
+        let got = offset_field(&positions, reference, &data, 2.0);
+        for i in 0..side * side {
+            let (x, y) = positions[i];
+            if (6.0..=14.0).contains(&x) && (6.0..=14.0).contains(&y) {
+                let want = u(i) - u(reference);
+                assert!((got[i] - got[reference] - want).abs() < 1e-3, "{i}");
+            }
+        }
+        // Near the border the kernel is cut, so the field is only roughly kept.
+        assert!((got[0] - got[reference] - (u(0) - u(reference))).abs() > 1.0);
+        // The correction: every edge's blue share of the offset leaves it.
+        let mut dv: Vec<f64> = data.iter().map(|&(_, _, d)| 100.0 + 0.25 * d).collect();
+        let excess: Vec<Option<BlueExcess>> = data
+            .iter()
+            .map(|&(_, _, d)| {
+                Some(BlueExcess {
+                    d_kms: d,
+                    weight: 0.25,
+                })
+            })
+            .collect();
+        let mut edges: Vec<(usize, usize, &mut f64)> = pairs
+            .iter()
+            .zip(dv.iter_mut())
+            .map(|(&(a, b), v)| (a, b, v))
+            .collect();
+        let cfg = PopulationConfig {
+            enabled: true,
+            smoothing_spaxels: 0.05,
+            ..Default::default()
+        };
+        correct_edges(&positions, reference, &mut edges, &excess, &cfg);
+        assert!(dv.iter().all(|v| (v - 100.0).abs() < 1e-3));
+    }
+}
