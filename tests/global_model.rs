@@ -653,7 +653,9 @@ fn fast_edge_paths_match_the_general_formulas() {
 fn separate_modes_are_told_from_one_mode() {
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
-    use velmap::global::chains_in_separate_modes;
+    use velmap::global::posterior_multimodal;
+    // Above the R̂ gate, so the shape decides.
+    let multimodal = |c: &[&[f64]]| posterior_multimodal(c, 1.05, 1.01);
     let mut rng = rand::rngs::StdRng::seed_from_u64(3);
     let mut chain = |mu: f64| -> Vec<f64> {
         (0..500)
@@ -665,24 +667,18 @@ fn separate_modes_are_told_from_one_mode() {
     };
     let one: Vec<Vec<f64>> = (0..4).map(|_| chain(0.0)).collect();
     let refs: Vec<&[f64]> = one.iter().map(|c| c.as_slice()).collect();
-    assert!(!chains_in_separate_modes(&refs), "four chains in one mode");
+    assert!(!multimodal(&refs), "four chains in one mode");
     // Slow mixing within one mode: chain means 1 sd apart is still one mode.
     let slow: Vec<Vec<f64>> = [0.0, 1.0, -0.5, 0.5].iter().map(|&m| chain(m)).collect();
     let refs: Vec<&[f64]> = slow.iter().map(|c| c.as_slice()).collect();
-    assert!(!chains_in_separate_modes(&refs), "offset chains, one mode");
+    assert!(!multimodal(&refs), "offset chains, one mode");
     let two: Vec<Vec<f64>> = [0.0, 0.0, 12.0, 12.0].iter().map(|&m| chain(m)).collect();
     let refs: Vec<&[f64]> = two.iter().map(|c| c.as_slice()).collect();
-    assert!(
-        chains_in_separate_modes(&refs),
-        "two chains per mode, 12 sd apart"
-    );
+    assert!(multimodal(&refs), "two chains per mode, 12 sd apart");
     // One chain hopping between the two modes.
     let mut hop = chain(0.0);
     hop.extend(chain(12.0));
-    assert!(
-        chains_in_separate_modes(&[hop.as_slice()]),
-        "a gap within one chain"
-    );
+    assert!(multimodal(&[hop.as_slice()]), "a gap within one chain");
 }
 
 /// A spaxel's neighbour edges go to spaxels at least `neighbour_min_distance` from it and

@@ -23,6 +23,7 @@ pub mod diagnostics;
 pub mod graph;
 pub mod laplace;
 pub mod model;
+pub mod modes;
 pub mod nuts;
 pub mod ppc;
 pub mod sbc;
@@ -41,6 +42,10 @@ use self::diagnostics::{quantile_sorted, Diagnoser};
 use self::graph::{Graph, GraphReport};
 use self::laplace::{LaplaceConfig, LaplaceReport};
 use self::model::{Model, ModelSpec};
+pub use self::modes::{
+    best_two_group_split, posterior_multimodal, TwoGroupSplit, MIN_MODE_FRACTION,
+    MODE_SEPARATION_SDS,
+};
 use self::nuts::{ChainStats, NutsConfig, ProgressUpdate};
 use self::ppc::PpcSummary;
 use self::warmstart::{WarmStartConfig, WarmStartReport};
@@ -114,7 +119,7 @@ pub struct NodeSummaries {
     pub mcse_mean: Vec<f64>,
     /// Whether the node was fit (connected to the reference).
     pub fitted: Vec<bool>,
-    /// Whether the node's posterior is multimodal (NUTS only; see [`chains_in_separate_modes`]):
+    /// Whether the node's posterior is multimodal (NUTS only; see [`posterior_multimodal`]):
     /// its mean and sd then summarise several modes and should not be used as one value.
     #[serde(default)]
     pub multimodal: Vec<bool>,
@@ -225,7 +230,7 @@ pub struct FitSummary {
     pub hypers: Vec<HyperSummary>,
     /// Posterior predictive checks.
     pub ppc: PpcSummary,
-    /// Velocities whose posterior is multimodal (chains in separate modes; NUTS only).
+    /// Velocities whose posterior is multimodal ([`posterior_multimodal`]; NUTS only).
     #[serde(default)]
     pub n_multimodal: usize,
     /// ℓ, spaxels: the correlation length of the η field drawn after the sampler
@@ -322,74 +327,6 @@ fn summarise_scalar(
         },
     };
     (mean, sd, q, d)
-}
-
-/// Separation, in pooled within-chain sds, between two chains' means above which a
-/// poorly mixed velocity is called multimodal: 4. A unimodal posterior that mixes slowly
-/// leaves chain means about one sd apart (each chain has explored most of the mode); chains
-/// stuck in two modes of a spaxel whose edges fall into two inconsistent groups (the
-/// Student-t's "either group may be the outlier") sit many sds apart.
-pub const MODE_SEPARATION_SDS: f64 = 4.0;
-
-/// Whether the chains of one scalar sit in separate modes: some two chains' means differ by
-/// more than [`MODE_SEPARATION_SDS`] pooled within-chain sds, or one chain's draws split into
-/// two groups that far apart (a gap in its sorted draws wider than that, with at least 5% of
-/// the draws on each side).
-pub fn chains_in_separate_modes(chains: &[&[f64]]) -> bool {
-    let stats: Vec<(f64, f64)> = chains
-        .iter()
-        .filter(|c| c.len() > 1)
-        .map(|c| {
-            let n = c.len() as f64;
-            let m = c.iter().sum::<f64>() / n;
-            (
-                m,
-                c.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0),
-            )
-        })
-        .collect();
-    if stats.is_empty() {
-        return false;
-    }
-    let w = (stats.iter().map(|s| s.1).sum::<f64>() / stats.len() as f64).sqrt();
-    if !(w > 0.0) {
-        return false;
-    }
-    let (lo, hi) = stats
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| {
-            (a.min(s.0), b.max(s.0))
-        });
-    if hi - lo > MODE_SEPARATION_SDS * w {
-        return true;
-    }
-    // A chain that hops between two modes: its own draws have a wide empty gap.
-    chains.iter().any(|c| {
-        let mut v: Vec<f64> = c.iter().copied().filter(|x| x.is_finite()).collect();
-        if v.len() < 40 {
-            return false;
-        }
-        v.sort_by(f64::total_cmp);
-        let n = v.len();
-        // Prefix sums of x and x² give each side's sd in O(1).
-        let (mut s1, mut s2) = (vec![0.0; n + 1], vec![0.0; n + 1]);
-        for i in 0..n {
-            s1[i + 1] = s1[i] + v[i];
-            s2[i + 1] = s2[i] + v[i] * v[i];
-        }
-        let sd = |a: usize, b: usize| {
-            let k = (b - a) as f64;
-            let m = (s1[b] - s1[a]) / k;
-            ((s2[b] - s2[a]) / k - m * m).max(0.0).sqrt()
-        };
-        // A gap after draw i (at least 5% of the draws on each side), compared with the
-        // larger side's own spread.
-        (n / 20..n - n / 20).any(|i| {
-            let gap = v[i] - v[i - 1];
-            let spread = sd(0, i).max(sd(i, n));
-            spread > 0.0 && gap > MODE_SEPARATION_SDS * spread
-        })
-    })
 }
 
 /// How far (in prior sds of ln x) a learnt hyperparameter may sit from its prior centre
@@ -664,8 +601,7 @@ pub fn fit(
                         },
                     );
                     let multi = k != model.ref_active
-                        && summ.3.rhat > cfg.rhat_warn
-                        && chains_in_separate_modes(&refs);
+                        && posterior_multimodal(&refs, summ.3.rhat, cfg.rhat_warn);
                     (summ, multi)
                 })
                 .collect();
@@ -735,7 +671,7 @@ pub fn fit(
             let n_multi = nodes.multimodal.iter().filter(|&&b| b).count();
             if n_multi > 0 {
                 warnings.push(format!(
-                    "{n_multi} velocities have a multimodal posterior (chains in separate modes; VEL_MASK bit MULTIMODAL): their mean and sd average the modes"
+                    "{n_multi} velocities have a multimodal posterior (separate modes; VEL_MASK bit MULTIMODAL): their mean and sd average the modes"
                 ));
             }
             let n_rhat = nodes.rhat.iter().filter(|&&r| r > cfg.rhat_warn).count();

@@ -75,8 +75,8 @@ pub const DISCONNECTED: i32 = 1 << 16;
 /// (Posterior) the chains did not mix for this spaxel: R-hat > 1.01 or ESS < 400
 /// (velmap's own, bit 17).
 pub const UNCONVERGED: i32 = 1 << 17;
-/// (Posterior) the chains sit in separate modes (set with UNCONVERGED): the mean and sd
-/// average several modes (`global::chains_in_separate_modes`; velmap's own, bit 18).
+/// (Posterior) the posterior has separate modes (set with UNCONVERGED): the mean and sd
+/// average several modes (`global::posterior_multimodal`; velmap's own, bit 18).
 pub const MULTIMODAL: i32 = 1 << 18;
 /// Do not use this value (set with any other bit, as the DAP's bit 30).
 pub const DONOTUSE: i32 = 1 << 30;
@@ -116,8 +116,7 @@ pub const VEL_MASK_BITS: &[MaskBit] = &[
     MaskBit {
         bit: 6,
         name: "MULTIMODAL",
-        description:
-            "posterior: multimodal (chains in separate modes), mean and sd average the modes",
+        description: "posterior: multimodal (separate modes), mean and sd average the modes",
     },
     MaskBit {
         bit: 30,
