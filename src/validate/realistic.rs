@@ -455,6 +455,81 @@ fn method_stats(
     }
 }
 
+/// One line per fitted velocity whose chains did not mix (R̂ > `rhat_warn` or bulk ESS <
+/// `ess_warn`; only the first can be called multimodal), for reading its shape: S/N, R̂, bulk ESS, whether it is called multimodal
+/// ([`crate::global::posterior_multimodal`]), the pooled draws' best two-group split
+/// (Ashman's D, the smaller group's share, each group's mean ± sd), each chain's mean ± sd
+/// and a 20-bin histogram of the pooled draws.
+pub fn unmixed_velocities(
+    g: &crate::global::graph::Graph,
+    fit: &crate::global::FitResult,
+    rhat_warn: f64,
+    ess_warn: f64,
+) -> Vec<String> {
+    let d = &fit.draws;
+    let (nc, nd, m) = (d.n_chains, d.n_draws, d.nodes.len());
+    let ns = &fit.nodes;
+    let mut out = Vec::new();
+    for (j, &k) in d.nodes.iter().enumerate() {
+        let unmixed = ns.rhat[k] > rhat_warn || ns.ess_bulk[k] < ess_warn;
+        if !unmixed || d.velocities.len() < nc * nd * m {
+            continue;
+        }
+        let chains: Vec<Vec<f64>> = (0..nc)
+            .map(|c| {
+                (0..nd)
+                    .map(|i| d.velocities[(c * nd + i) * m + j])
+                    .collect()
+            })
+            .collect();
+        let refs: Vec<&[f64]> = chains.iter().map(|c| c.as_slice()).collect();
+        let all = chains.concat();
+        let split = match crate::global::best_two_group_split(&all) {
+            Some(s) => format!(
+                "split at {:.0}: D {:.2}, minor {:.3}, {:.0} ± {:.0} | {:.0} ± {:.0}",
+                s.cut, s.ashman_d, s.minor_fraction, s.means[0], s.sds[0], s.means[1], s.sds[1]
+            ),
+            None => "no split (too few draws)".into(),
+        };
+        let per_chain: Vec<String> = chains
+            .iter()
+            .map(|c| {
+                let n = c.len().max(1) as f64;
+                let mu = c.iter().sum::<f64>() / n;
+                let sd = (c.iter().map(|x| (x - mu).powi(2)).sum::<f64>() / n).sqrt();
+                format!("{mu:.0} ± {sd:.0}")
+            })
+            .collect();
+        let (lo, hi) = all
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        let mut hist = [0usize; 20];
+        for &x in &all {
+            let b = ((x - lo) / (hi - lo) * 20.0).floor();
+            hist[(b.max(0.0) as usize).min(19)] += 1;
+        }
+        let n = &g.nodes[k];
+        out.push(format!(
+            "unmixed velocity ({}, {}) S/N {:.1}: R-hat {:.4}, bulk ESS {:.0}, multimodal {}; {split}; chains {}; histogram {lo:.0}..{hi:.0} km/s [{}]",
+            n.x,
+            n.y,
+            n.snr,
+            ns.rhat[k],
+            ns.ess_bulk[k],
+            if crate::global::posterior_multimodal(&refs, ns.rhat[k], rhat_warn) {
+                "yes"
+            } else {
+                "no"
+            },
+            per_chain.join(", "),
+            hist.map(|h| h.to_string()).join(" ")
+        ));
+    }
+    out
+}
+
 /// Run the validation; `log` gets one line per run.
 pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticValidation> {
     if cfg.mocks.is_empty() || cfg.seeds.is_empty() {
@@ -567,6 +642,9 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                     t0.elapsed().as_secs_f64(),
                 ));
                 recs.entry("global").or_default().extend(r);
+                for line in unmixed_velocities(&g, &fit, cfg.fit.rhat_warn, cfg.fit.ess_warn) {
+                    log(&format!("{} seed {seed}: {line}", mock.name));
+                }
             }
         }
         let mut methods = Vec::new();
