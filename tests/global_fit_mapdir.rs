@@ -1,4 +1,5 @@
-//! `velmap fit MAPDIR` fits the same graph as `velmap fit CUBE` (issue 11 item 1), and a map
+//! `velmap fit MAPDIR` fits the same graph as `velmap fit CUBE` (issue 11 item 1), edge by
+//! edge with the population offset removed from both, and a map
 //! directory whose cube is gone is refused in one sentence with exit status 2.
 
 use std::path::Path;
@@ -15,6 +16,24 @@ fn velmap(args: &[&str], dir: &Path) -> std::process::Output {
 fn summary(dir: &Path) -> serde_json::Value {
     let t = std::fs::read_to_string(dir.join("fit_summary.json")).expect("fit_summary.json");
     serde_json::from_str(&t).expect("json")
+}
+
+/// The (a, b, kind) and dv_kms of every edge of a fit's edges.csv.
+fn edges(dir: &Path) -> Vec<((String, String, String), f64)> {
+    let t = std::fs::read_to_string(dir.join("edges.csv")).expect("edges.csv");
+    let mut lines = t.lines().filter(|l| !l.starts_with('#'));
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let (a, b, dv, kind) = (col("a"), col("b"), col("dv_kms"), col("kind"));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                (f[a].to_string(), f[b].to_string(), f[kind].to_string()),
+                f[dv].parse::<f64>().unwrap_or(f64::NAN),
+            )
+        })
+        .collect()
 }
 
 #[test]
@@ -44,6 +63,20 @@ fn map_directory_fits_the_cube_graph_and_a_missing_cube_is_refused() {
         a["graph"], b["graph"],
         "same graph from the map directory and the cube"
     );
+    // Edge by edge, the population offset included (the map directory's bins are read back
+    // from pairs.csv, rounded to 6 decimals there).
+    let (ea, eb) = (edges(&d.join("f1")), edges(&d.join("f2")));
+    assert_eq!(ea.len(), eb.len());
+    for (x, y) in ea.iter().zip(&eb) {
+        assert_eq!(x.0, y.0);
+        assert!(
+            (x.1.is_nan() && y.1.is_nan()) || (x.1 - y.1).abs() < 1e-3,
+            "edge {:?}: {} from the map directory, {} from the cube",
+            x.0,
+            x.1,
+            y.1
+        );
+    }
     let n_edges = a["graph"]["n_usable_edges"].as_u64().unwrap();
     let n_nodes = a["graph"]["n_nodes"].as_u64().unwrap();
     assert!(

@@ -5,7 +5,6 @@ use clap::Args;
 use velmap::progress::Progress;
 use velmap::smooth::{SmoothConfig, SmoothingKind};
 use velmap::technique::network::NetworkConfig;
-use velmap::technique::population::PopulationConfig;
 use velmap::xcorr::PairConfig;
 
 /// The local method's options: smoother, estimator, criterion, line mask.
@@ -49,14 +48,6 @@ pub struct MethodArgs {
     /// Balmer-break region; see `LineMaskConfig::min_rest_aa`). 0 keeps all.
     #[arg(long, value_name = "AA", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().min_rest_aa)]
     pub min_rest_aa: f64,
-    /// Remove the population offset of the bins bluer than 4000 Å rest from the global fit's
-    /// edges, measured from the edges themselves (`PopulationConfig`; `false` = the paper's
-    /// estimator).
-    #[arg(long, value_name = "BOOL", default_value_t = PopulationConfig::default().enabled, action = clap::ArgAction::Set)]
-    pub population_offset: bool,
-    /// Gaussian σ of the sky smoothing of the population offset, spaxels.
-    #[arg(long, value_name = "SPAXELS", default_value_t = PopulationConfig::default().smoothing_spaxels)]
-    pub population_smoothing: f64,
     /// Solve the anchors' velocities from every link between anchors (`true`), or take each
     /// anchor's direct estimate against the reference (`false`, the paper's technique).
     #[arg(long, value_name = "BOOL", default_value_t = NetworkConfig::default().enabled, action = clap::ArgAction::Set)]
@@ -108,18 +99,10 @@ impl MethodArgs {
                 min_rest_aa: self.min_rest_aa,
                 ..Default::default()
             },
-            population: self.population(),
             ..Default::default()
         }
     }
-    /// The population-offset settings.
-    pub fn population(&self) -> PopulationConfig {
-        PopulationConfig {
-            enabled: self.population_offset,
-            smoothing_spaxels: self.population_smoothing,
-            ..PopulationConfig::default()
-        }
-    }
+
     /// The anchor settings these options set (PA and radii stay automatic; the distances of
     /// the Westfall et al. 2019 correlation unless `--min-pair-distance` is given).
     pub fn anchors(&self) -> velmap::technique::AnchorConfig {
@@ -172,7 +155,6 @@ impl MethodArgs {
             )));
         }
         self.smooth().validate()?;
-        self.population().validate()?;
         self.pair().validate()
     }
 }

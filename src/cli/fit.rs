@@ -61,6 +61,14 @@ pub struct SamplerArgs {
     /// Add every pair within each patch (the paper's 9(N/9)² edges; slow, for high precision).
     #[arg(long)]
     pub within_patch: bool,
+    /// Remove from every edge the population offset of its bins bluer than 4000 Å rest, as
+    /// the edges' own bins measure it (`EdgeSetConfig::population_offset`; `false` = the
+    /// paper's estimator's edges).
+    #[arg(long, value_name = "BOOL", default_value_t = EdgeSetConfig::default().population_offset, action = clap::ArgAction::Set)]
+    pub population_offset: bool,
+    /// Gaussian σ of the sky smoothing of the population offset, spaxels.
+    #[arg(long, value_name = "SPAXELS", default_value_t = EdgeSetConfig::default().population_smoothing_spaxels)]
+    pub population_smoothing: f64,
 }
 
 impl SamplerArgs {
@@ -124,8 +132,11 @@ impl SamplerArgs {
                 .neighbour_min_distance
                 .unwrap_or(EdgeSetConfig::default().neighbour_min_distance),
             within_patch: self.within_patch,
+            population_offset: self.population_offset,
+            population_smoothing_spaxels: self.population_smoothing,
             ..EdgeSetConfig::default()
         };
+        velmap::technique::population::check_smoothing(self.population_smoothing)?;
         Ok((spec, cfg, sets))
     }
 }

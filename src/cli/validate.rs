@@ -89,10 +89,6 @@ pub struct ValidateArgs {
     /// `LineMaskConfig::min_rest_aa`; 0 keeps all). Default as `velmap map`.
     #[arg(long, value_name = "AA", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().min_rest_aa)]
     pub min_rest_aa: f64,
-    /// Remove the blue bins' population offset from the global fit's edges
-    /// (`PopulationConfig`). Default as `velmap map`.
-    #[arg(long, value_name = "BOOL", default_value_t = velmap::technique::population::PopulationConfig::default().enabled, action = clap::ArgAction::Set)]
-    pub population_offset: bool,
     /// Cross-bin consistency tolerance, km/s (`inf` = off, the paper). Default 150 (as
     /// `velmap map`).
     #[arg(long, value_name = "KMS", default_value_t = velmap::xcorr::PairConfig::default().consistency_kms)]
@@ -154,7 +150,6 @@ fn map_settings(args: &ValidateArgs, mut map: MapConfig) -> MapConfig {
     map.line_mask = args.line_mask.unwrap_or(true);
     map.mask.max_wave_aa = args.max_wave_aa;
     map.mask.min_rest_aa = args.min_rest_aa;
-    map.population.enabled = args.population_offset;
     map.network.enabled = args.anchor_network;
     map.anchors.min_pair_distance = args.min_pair_distance;
     map
@@ -303,6 +298,7 @@ fn run_realistic(args: &ValidateArgs) -> velmap::Result<()> {
         global: !args.local_only,
         model,
         method: &args.global_opts.global_method,
+        population_offset: args.global_opts.global_population_offset,
         peer: args.peer.as_deref(),
         out: &args.out,
         force: args.force,

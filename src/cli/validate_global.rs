@@ -64,6 +64,10 @@ pub struct GlobalOpts {
     /// Radius of the SBC subgraph around the reference, spaxels. Default 8 (~200 spaxels).
     #[arg(long, value_name = "SPAXELS", default_value_t = 8.0)]
     pub global_sbc_radius: f64,
+    /// Realistic family: remove the blue bins' population offset from the fit's edges (as
+    /// `velmap fit --population-offset`). Default as `velmap fit`.
+    #[arg(long, value_name = "BOOL", default_value_t = velmap::global::graph::EdgeSetConfig::default().population_offset, action = clap::ArgAction::Set)]
+    pub global_population_offset: bool,
 }
 
 /// `--global-sbc N`: simulation-based calibration of the first model on a small real graph

@@ -35,6 +35,8 @@ pub struct RealisticRun<'a> {
     pub global: bool,
     pub model: &'a str,
     pub method: &'a str,
+    /// `EdgeSetConfig::population_offset` of the fits.
+    pub population_offset: bool,
     pub peer: Option<&'a Path>,
     pub out: &'a Path,
     pub force: bool,
@@ -85,7 +87,10 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
             method,
             ..FitConfig::default()
         },
-        edges: EdgeSetConfig::default(),
+        edges: EdgeSetConfig {
+            population_offset: r.population_offset,
+            ..EdgeSetConfig::default()
+        },
         peer,
     };
     let t0 = std::time::Instant::now();

@@ -196,6 +196,19 @@ pub struct EdgeSetConfig {
     /// Every pair within each patch (the paper's 9 (N/9)², ~750k pairs at MaNGA size;
     /// streamed by [`edge_pairs_iter`]). Default off.
     pub within_patch: bool,
+    /// Remove the population offset of the bins bluer than 4000 Å rest from every edge, as
+    /// measured by the edges' own bins (`crate::technique::population`; docs/method.md "The
+    /// population offset removed from the edges"). Default true; false gives the paper's
+    /// estimator's edges. Chosen on seed 1 of realistic-disc and checked on held-out cubes
+    /// (docs/method.md): it lowers the fit's rms at S/N ≥ 4 by up to a quarter where the
+    /// population changes across the galaxy and by up to half on paper-2d, and costs up to
+    /// 1.6 km/s on realistic-round and -slow.
+    pub population_offset: bool,
+    /// Gaussian σ of the local-linear sky smoothing of that offset, spaxels. Default 3: wider
+    /// than the noise-correlation length (MaNGA's 1.92), far narrower than a population
+    /// gradient; not tuned (σ = 1.5, 3 and 5 gave corrected centre maps within 4 km/s rms of
+    /// each other in every S/N bin of realistic-disc seed 1).
+    pub population_smoothing_spaxels: f64,
 }
 
 impl Default for EdgeSetConfig {
@@ -209,6 +222,8 @@ impl Default for EdgeSetConfig {
             neighbour_k: 4,
             neighbour_min_distance: SpatialCorrelation::westfall().independent_distance(),
             within_patch: false,
+            population_offset: true,
+            population_smoothing_spaxels: 3.0,
         }
     }
 }

@@ -114,7 +114,7 @@ pub const VEL_MASK_BITS: &[MaskBit] = &[
         description: "posterior: R-hat > 1.01 or ESS < 400",
     },
     MaskBit {
-        bit: 6,
+        bit: 18,
         name: "MULTIMODAL",
         description: "posterior: multimodal (separate modes), mean and sd average the modes",
     },
@@ -1014,4 +1014,33 @@ pub fn write_draws(path: &Path, d: &Draws) -> Result<()> {
         }));
     }
     write_fits(path, &primary, &hdus)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The table that names the bits in the `BITn` cards and the docs says what the
+    /// constants that set them say (bit 18 was once listed as 6).
+    #[test]
+    fn the_bit_table_matches_the_constants() {
+        let constants = [
+            ("NOCOV", NOCOV),
+            ("NOVALUE", NOVALUE),
+            ("FITFAILED", FITFAILED),
+            ("NEARBOUND", NEARBOUND),
+            ("DISCONNECTED", DISCONNECTED),
+            ("UNCONVERGED", UNCONVERGED),
+            ("MULTIMODAL", MULTIMODAL),
+            ("DONOTUSE", DONOTUSE),
+        ];
+        assert_eq!(VEL_MASK_BITS.len(), constants.len());
+        for (name, value) in constants {
+            let b = VEL_MASK_BITS
+                .iter()
+                .find(|b| b.name == name)
+                .unwrap_or_else(|| panic!("{name} is not in VEL_MASK_BITS"));
+            assert_eq!(1i32 << b.bit, value, "{name}");
+        }
+    }
 }

@@ -12,7 +12,7 @@
 
 use super::anchors::{assign_patches, Anchor};
 use super::map::{LocalMap, MapConfig, PairKind};
-use super::population::{blue_excess, correct_edges, excess_of, BlueExcess, PopulationConfig};
+use super::population::{blue_excess, correct_edges, excess_of, split_obs_aa, BlueExcess};
 use crate::cube::select::select;
 use crate::cube::Cube;
 use crate::global::graph::{edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Node};
@@ -60,12 +60,6 @@ impl Known {
     }
 }
 
-/// The observed wavelength, Å, below which a bin is blue for the population correction:
-/// `split_rest_aa (1 + z)`, in the observed frame when the redshift is unknown.
-fn split_obs_aa(cfg: &PopulationConfig, redshift: Option<f64>) -> f64 {
-    cfg.split_rest_aa * (1.0 + redshift.unwrap_or(0.0))
-}
-
 fn edge_of(a: usize, b: usize, kind: EdgeKind, e: Known) -> Edge {
     Edge {
         a,
@@ -103,7 +97,6 @@ struct MapEdges<'a> {
     smooth: &'a SmoothConfig,
     pair: &'a PairConfig,
     mask: &'a LineMask,
-    population: &'a PopulationConfig,
     /// [`split_obs_aa`] of the map.
     split_obs_aa: f64,
 }
@@ -116,7 +109,7 @@ pub fn build_graph(
     sets: &EdgeSetConfig,
     progress: &dyn Progress,
 ) -> Result<Graph> {
-    let split = split_obs_aa(&map.config.population, map.redshift);
+    let split = split_obs_aa(map.redshift);
     let mut known = HashMap::new();
     for p in &map.pairs {
         if graph_kind(p.kind).is_some() {
@@ -133,7 +126,6 @@ pub fn build_graph(
         smooth: &map.config.smooth,
         pair: &map.config.pair,
         mask: &map.mask,
-        population: &map.config.population,
         split_obs_aa: split,
     };
     estimate_edges(cube, &src, sets, progress)
@@ -214,12 +206,19 @@ fn estimate_edges(
             (edge_of(a, b, kind, k), k.blue)
         })
         .unzip();
-    if src.population.enabled {
+    if sets.population_offset {
+        super::population::check_smoothing(sets.population_smoothing_spaxels)?;
         let mut dvs: Vec<(usize, usize, &mut f64)> = edges
             .iter_mut()
             .map(|e| (e.a, e.b, &mut e.dv_kms))
             .collect();
-        correct_edges(&positions, src.reference, &mut dvs, &blue, src.population);
+        correct_edges(
+            &positions,
+            src.reference,
+            &mut dvs,
+            &blue,
+            sets.population_smoothing_spaxels,
+        );
     }
     Ok(Graph {
         nodes: nodes.clone(),
@@ -335,7 +334,7 @@ impl MapDir {
             return Err(bad("has no centre anchor first in its anchors list"));
         }
         let redshift = v.get("redshift").and_then(|x| x.as_f64());
-        let pairs = read_map_pairs(&pairs_csv, split_obs_aa(&config.population, redshift))?;
+        let pairs = read_map_pairs(&pairs_csv, split_obs_aa(redshift))?;
         Ok(MapDir {
             dir: dir.to_path_buf(),
             cube_path,
@@ -589,8 +588,7 @@ pub fn build_graph_from_dir(
         smooth: &map.config.smooth,
         pair: &map.config.pair,
         mask: &mask,
-        population: &map.config.population,
-        split_obs_aa: split_obs_aa(&map.config.population, map.redshift),
+        split_obs_aa: split_obs_aa(map.redshift),
     };
     estimate_edges(cube, &src, sets, progress)
 }

@@ -10,7 +10,6 @@ use super::anchors::{assign_patches, ray_candidates, ray_direction, Anchor, Anch
 use super::geometry::{moments, Moments};
 use super::kinematics::{fit_kinematic_pa, Field, KinematicFit};
 use super::network::{self, Link, NetworkConfig, NetworkSolution};
-use super::population::PopulationConfig;
 use super::reference::{choose_reference, DEFAULT_SEARCH_RADIUS};
 use super::{vector_add, Technique};
 use crate::cube::select::{select, Selection, SelectionConfig};
@@ -57,9 +56,6 @@ pub struct MapConfig {
     pub network: NetworkConfig,
     /// The per-spaxel precision limit (`VEL_CRLB`): slope-fit width and spatial averaging.
     pub crlb: CrlbConfig,
-    /// The correction of the blue bins' population offset, applied to the global fit's
-    /// edges ([`super::population`]). Default off.
-    pub population: PopulationConfig,
 }
 
 impl Default for MapConfig {
@@ -77,7 +73,6 @@ impl Default for MapConfig {
             anchors: AnchorConfig::default(),
             network: NetworkConfig::default(),
             crlb: CrlbConfig::default(),
-            population: PopulationConfig::default(),
         }
     }
 }
@@ -241,7 +236,6 @@ pub const REDSHIFT_TEMPLATE: &str = "MaStar-SSP-A09.000-Z+0.00";
 pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<LocalMap> {
     cfg.smooth.validate()?;
     cfg.pair.validate()?;
-    cfg.population.validate()?;
     let t0 = Instant::now();
     let selection = select(cube, &cfg.selection)?;
     if selection.spaxels.is_empty() {

@@ -15,7 +15,7 @@
 //!
 //! Here the potential `u` is fitted to every edge's excess by least squares on the graph
 //! (the reference fixed at 0), smoothed over the sky with a Gaussian of
-//! [`PopulationConfig::smoothing_spaxels`] (a population changes over many spaxels; one
+//! `EdgeSetConfig::population_smoothing_spaxels` (a population changes over many spaxels; one
 //! edge's excess is noisy), and each edge's estimate loses the blue bins' share of it:
 //! `dv ← dv − f (ũ(b) − ũ(a))`, `f = n_blue / n_pass` (the blue bins' weight in the mean of
 //! the passing bins). The blue bins' noise stays in the estimate; their systematic leaves it.
@@ -23,48 +23,28 @@
 
 use crate::xcorr::PairEstimate;
 
-/// The correction of the blue bins' population offset (`--population-offset`).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default)]
-pub struct PopulationConfig {
-    /// Remove the blue bins' population offset from the global fit's edges. Default false
-    /// (the paper's estimator).
-    pub enabled: bool,
-    /// Rest wavelength, Å, below which a bin counts as blue: a bin whose lower limit (in its
-    /// observed frame, divided by 1 + z) is bluer than this. Default 4000 (the Balmer break
-    /// and Ca H + K; chosen on noiseless MaStar pairs, docs/method.md).
-    pub split_rest_aa: f64,
-    /// Gaussian σ of the sky smoothing of the fitted offset field, spaxels. Default 3.
-    pub smoothing_spaxels: f64,
-}
+/// Rest wavelength, Å, below which a bin counts as blue: a bin whose lower limit (in its
+/// observed frame, divided by 1 + z) is bluer than this. 4000: the Balmer break, the
+/// high-order Balmer series and Ca H + K with the Ca H + Hε blend, the windows that move
+/// with the population on noiseless MaStar pairs (docs/method.md); the same wavelength as
+/// the `--min-rest-aa` cut, which drops these bins instead.
+pub const SPLIT_REST_AA: f64 = 4000.0;
 
-impl Default for PopulationConfig {
-    fn default() -> Self {
-        PopulationConfig {
-            enabled: false,
-            split_rest_aa: 4000.0,
-            smoothing_spaxels: 3.0,
-        }
-    }
-}
-
-impl PopulationConfig {
-    /// Refuse settings that cannot be used, naming the option.
-    pub fn validate(&self) -> crate::Result<()> {
-        if !(self.split_rest_aa.is_finite() && self.split_rest_aa > 0.0) {
-            return Err(crate::Error::config(format!(
-                "--population-split-aa {} must be a positive wavelength in Å",
-                self.split_rest_aa
-            )));
-        }
-        if !(self.smoothing_spaxels.is_finite() && self.smoothing_spaxels > 0.0) {
-            return Err(crate::Error::config(format!(
-                "--population-smoothing {} must be a positive number of spaxels",
-                self.smoothing_spaxels
-            )));
-        }
+/// Refuse a smoothing length that cannot be used, naming the option.
+pub fn check_smoothing(smoothing_spaxels: f64) -> crate::Result<()> {
+    if smoothing_spaxels.is_finite() && smoothing_spaxels > 0.0 {
         Ok(())
+    } else {
+        Err(crate::Error::config(format!(
+            "--population-smoothing {smoothing_spaxels} must be a positive number of spaxels"
+        )))
     }
+}
+
+/// The observed wavelength, Å, below which a bin is blue: [`SPLIT_REST_AA`] (1 + z), in the
+/// observed frame when the redshift is unknown.
+pub fn split_obs_aa(redshift: Option<f64>) -> f64 {
+    SPLIT_REST_AA * (1.0 + redshift.unwrap_or(0.0))
 }
 
 /// What one pair estimate says of its blue bins: their excess over the red bins, km/s, and
@@ -113,10 +93,13 @@ pub fn excess_of(blue: (f64, usize), red: (f64, usize)) -> Option<BlueExcess> {
 
 /// The smoothed potential ũ at every node: least squares of `u_b − u_a = d` over `edges`
 /// (node a, node b, d), `u[reference] = 0` (nodes in a part of the graph without the
-/// reference are tied to 0 by a weak ridge), then a Gaussian smoothing over `positions` of σ
-/// `smoothing` spaxels of the nodes that have an edge, all weighted alike (weighting by the
-/// number of edges would pull every spaxel near the reference or an anchor, which have
-/// hundreds, to their value). NaN at a node with no such node within 3σ.
+/// reference are tied to 0 by a weak ridge), then smoothed over `positions`: at each node the
+/// value of a plane fitted by least squares to the nodes that have an edge, with Gaussian
+/// weights of σ `smoothing` spaxels (local-linear smoothing: unlike a weighted mean it keeps
+/// a gradient at the border of the field, where a population gradient is largest). The
+/// nodes are weighted alike (weighting by the number of edges would pull every spaxel near
+/// the reference or an anchor, which have hundreds, to their value). NaN at a node with no
+/// such node within 3σ.
 pub fn offset_field(
     positions: &[(f64, f64)],
     reference: usize,
@@ -164,29 +147,57 @@ pub fn offset_field(
     }
     (0..n)
         .map(|i| {
+            let (xi, yi) = positions[i];
             let (cx, cy) = cell(positions[i]);
-            let (mut num, mut den) = (0.0, 0.0);
+            // Weighted sums for the local plane u ≈ c0 + c1 dx + c2 dy.
+            let mut m = [[0.0f64; 3]; 3];
+            let mut v = [0.0f64; 3];
             for gy in cy - reach..=cy + reach {
                 for gx in cx - reach..=cx + reach {
                     let Some(js) = grid.get(&(gx, gy)) else {
                         continue;
                     };
                     for &j in js {
-                        let dx = positions[j].0 - positions[i].0;
-                        let dy = positions[j].1 - positions[i].1;
+                        let (dx, dy) = (positions[j].0 - xi, positions[j].1 - yi);
                         let w = (-(dx * dx + dy * dy) / (2.0 * s * s)).exp();
-                        num += w * u[j];
-                        den += w;
+                        let basis = [1.0, dx, dy];
+                        for a in 0..3 {
+                            v[a] += w * basis[a] * u[j];
+                            for b in 0..3 {
+                                m[a][b] += w * basis[a] * basis[b];
+                            }
+                        }
                     }
                 }
             }
-            if den > 0.0 {
-                num / den
-            } else {
-                f64::NAN
+            if !(m[0][0] > 0.0) {
+                return f64::NAN;
             }
+            // The plane's value at the node; the weighted mean where the neighbourhood does
+            // not pin a plane (a line of spaxels, a lone spaxel).
+            solve3(m, v).unwrap_or(v[0] / m[0][0])
         })
         .collect()
+}
+
+/// The first component of the solution of the 3 × 3 system `m x = v` (Cramer's rule), or
+/// `None` when `m` is near singular (relative determinant below 1e-9).
+fn solve3(m: [[f64; 3]; 3], v: [f64; 3]) -> Option<f64> {
+    let det = |a: [[f64; 3]; 3]| {
+        a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1])
+            - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
+            + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
+    };
+    let d = det(m);
+    let scale = m[0][0] * m[1][1] * m[2][2];
+    if !(scale > 0.0) || d.abs() < 1e-9 * scale {
+        return None;
+    }
+    let mut m0 = m;
+    for r in 0..3 {
+        m0[r][0] = v[r];
+    }
+    Some(det(m0) / d)
 }
 
 /// Solve `A x = b` for a symmetric positive-definite `A` given as `apply` (with diagonal
@@ -242,14 +253,14 @@ pub fn correct_edges(
     reference: usize,
     edges: &mut [(usize, usize, &mut f64)],
     excess: &[Option<BlueExcess>],
-    cfg: &PopulationConfig,
+    smoothing_spaxels: f64,
 ) -> Vec<f64> {
     let data: Vec<(usize, usize, f64)> = edges
         .iter()
         .zip(excess)
         .filter_map(|((a, b, dv), x)| x.filter(|_| dv.is_finite()).map(|x| (*a, *b, x.d_kms)))
         .collect();
-    let u = offset_field(positions, reference, &data, cfg.smoothing_spaxels);
+    let u = offset_field(positions, reference, &data, smoothing_spaxels);
     for ((a, b, dv), x) in edges.iter_mut().zip(excess) {
         if let Some(x) = x {
             let du = u[*b] - u[*a];
@@ -341,18 +352,27 @@ mod tests {
                 "{i}"
             );
         }
-        // Smoothed with σ = 2: a symmetric kernel keeps a plane wherever it is whole (3σ
-        // from the border).
+        // Smoothed with σ = 2: the local plane keeps a plane everywhere, the border too.
         let got = offset_field(&positions, reference, &data, 2.0);
         for i in 0..side * side {
-            let (x, y) = positions[i];
-            if (6.0..=14.0).contains(&x) && (6.0..=14.0).contains(&y) {
-                let want = u(i) - u(reference);
-                assert!((got[i] - got[reference] - want).abs() < 1e-3, "{i}");
+            let want = u(i) - u(reference);
+            assert!((got[i] - got[reference] - want).abs() < 1e-3, "{i}");
+        }
+        // A curved field is smoothed: a bump of one spaxel loses most of its height.
+        let mut bumped = data.clone();
+        let peak = reference + 3;
+        for e in bumped.iter_mut() {
+            if e.1 == peak {
+                e.2 += 50.0;
+            }
+            if e.0 == peak {
+                e.2 -= 50.0;
             }
         }
-        // Near the border the kernel is cut, so the field is only roughly kept.
-        assert!((got[0] - got[reference] - (u(0) - u(reference))).abs() > 1.0);
+        let sharp = offset_field(&positions, reference, &bumped, 0.05);
+        let smooth = offset_field(&positions, reference, &bumped, 2.0);
+        assert!((sharp[peak] - sharp[reference] - u(peak) + u(reference) - 50.0).abs() < 1e-3);
+        assert!(smooth[peak] - smooth[reference] - u(peak) + u(reference) < 10.0);
         // The correction: every edge's blue share of the offset leaves it.
         let mut dv: Vec<f64> = data.iter().map(|&(_, _, d)| 100.0 + 0.25 * d).collect();
         let excess: Vec<Option<BlueExcess>> = data
@@ -369,12 +389,7 @@ mod tests {
             .zip(dv.iter_mut())
             .map(|(&(a, b), v)| (a, b, v))
             .collect();
-        let cfg = PopulationConfig {
-            enabled: true,
-            smoothing_spaxels: 0.05,
-            ..Default::default()
-        };
-        correct_edges(&positions, reference, &mut edges, &excess, &cfg);
+        correct_edges(&positions, reference, &mut edges, &excess, 0.05);
         assert!(dv.iter().all(|v| (v - 100.0).abs() < 1e-3));
     }
 }
