@@ -406,6 +406,7 @@ fn edge_sets_are_switchable_and_distinct() {
             neighbour_k: 4,
             neighbour_min_distance: 1.0,
             within_patch: false,
+            ..EdgeSetConfig::default()
         };
         f(&mut c);
         base_pairs(&pos, &s.anchors, centre, &patch, &c)
@@ -730,6 +731,7 @@ fn a_spaxels_neighbours_are_apart_from_each_other_too() {
         neighbour_k: 4,
         neighbour_min_distance: 4.0,
         within_patch: false,
+        ..EdgeSetConfig::default()
     };
     let edges = |cfg: &EdgeSetConfig| -> Vec<(usize, usize)> {
         let mut v: Vec<(usize, usize)> = edge_pairs(&pos, &[0], 0, &[0; 7], cfg)
