@@ -199,7 +199,9 @@ pub struct EdgeSetConfig {
     /// Remove the population offset of the bins bluer than 4000 Å rest from every edge, as
     /// measured by the edges' own bins (`crate::technique::population`; docs/method.md "The
     /// population offset removed from the edges"). Default true; false gives the paper's
-    /// estimator's edges. Chosen on seed 1 of realistic-disc and checked on held-out cubes
+    /// estimator's edges. Applied where the edges are estimated from spectra (a cube, or a
+    /// map directory whose pairs.csv holds the bins); an edge CSV carries no bins and is
+    /// fitted as it is. Chosen on seed 1 of realistic-disc and checked on held-out cubes
     /// (docs/method.md): it lowers the fit's rms at S/N ≥ 4 by up to a quarter where the
     /// population changes across the galaxy and by up to half on paper-2d, and costs up to
     /// 1.6 km/s on realistic-round and -slow.
