@@ -132,6 +132,9 @@ struct Shared {
     stage: Mutex<(String, u64)>,
     done: AtomicU64,
     cancel: AtomicBool,
+    /// Stages finished since the last report, (name, total): each is reported complete even
+    /// when the next stage began between two polls.
+    finished: Mutex<Vec<(String, u64)>>,
 }
 
 impl Progress for Shared {
@@ -142,15 +145,38 @@ impl Progress for Shared {
     fn inc(&self, n: u64) {
         self.done.fetch_add(n, Ordering::Relaxed);
     }
+    fn finish_stage(&self) {
+        let stage = self.stage.lock().expect("progress lock").clone();
+        self.finished.lock().expect("progress lock").push(stage);
+    }
     fn cancelled(&self) -> bool {
         self.cancel.load(Ordering::Relaxed)
     }
 }
 
+/// Report the progress of `shared` to `cb` where it changed since `last`: each stage finished
+/// since then as `(stage, total, total)`, then the current stage as `(stage, done, total)`.
+fn report(cb: &Bound<'_, PyAny>, shared: &Shared, last: &mut (String, u64)) -> PyResult<()> {
+    let finished = std::mem::take(&mut *shared.finished.lock().expect("progress lock"));
+    for (name, total) in finished {
+        if (name.as_str(), total) != (last.0.as_str(), last.1) {
+            *last = (name.clone(), total);
+            cb.call1((name, total, total))?;
+        }
+    }
+    let (name, total) = shared.stage.lock().expect("progress lock").clone();
+    let done = shared.done.load(Ordering::Relaxed);
+    if !name.is_empty() && (name.as_str(), done) != (last.0.as_str(), last.1) {
+        *last = (name.clone(), done);
+        cb.call1((name, done, total))?;
+    }
+    Ok(())
+}
+
 /// Run `work` on a worker thread (in a pool of `threads` threads, or rayon's global pool),
 /// with the GIL released. Every 100 ms the calling thread checks for signals (Ctrl-C
 /// cancels the work and raises `KeyboardInterrupt` once it has stopped) and calls
-/// `callback(stage, done, total)` when the progress changed.
+/// `callback(stage, done, total)` when the progress changed ([`report`]).
 fn run<T: Send>(
     py: Python<'_>,
     threads: Option<usize>,
@@ -169,6 +195,7 @@ fn run<T: Send>(
     };
     let shared = Shared::default();
     let mut raised: Option<PyErr> = None;
+    let mut last = (String::new(), u64::MAX);
     let result = std::thread::scope(|scope| {
         let (tx, rx) = mpsc::channel();
         let sh = &shared;
@@ -181,7 +208,6 @@ fn run<T: Send>(
             // The receiver outlives the scope's threads.
             let _ = tx.send(r);
         });
-        let mut last = (String::new(), u64::MAX);
         let rx = Mutex::new(rx);
         loop {
             let got = py.detach(|| {
@@ -205,14 +231,9 @@ fn run<T: Send>(
                 continue;
             }
             if let Some(cb) = callback {
-                let (name, total) = shared.stage.lock().expect("progress lock").clone();
-                let done = shared.done.load(Ordering::Relaxed);
-                if (name.clone(), done) != last && !name.is_empty() {
-                    last = (name.clone(), done);
-                    if let Err(e) = cb.call1((name, done, total)) {
-                        shared.cancel.store(true, Ordering::Relaxed);
-                        raised = Some(e);
-                    }
+                if let Err(e) = report(cb, &shared, &mut last) {
+                    shared.cancel.store(true, Ordering::Relaxed);
+                    raised = Some(e);
                 }
             }
         }
@@ -221,10 +242,7 @@ fn run<T: Send>(
         return Err(e);
     }
     if let Some(cb) = callback {
-        let (name, total) = shared.stage.lock().expect("progress lock").clone();
-        if !name.is_empty() {
-            cb.call1((name, shared.done.load(Ordering::Relaxed), total))?;
-        }
+        report(cb, &shared, &mut last)?;
     }
     result.map_err(to_py)
 }

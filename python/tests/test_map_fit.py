@@ -99,9 +99,12 @@ def test_map_progress_and_ctrl_c(cube):
     seen = []
     velmap.map(cube, threads=1, progress=lambda s, d, t: seen.append((s, d, t)))
     stages = {s for s, _, _ in seen}
-    assert "pairs" in stages
-    last = [x for x in seen if x[0] == "pairs"][-1]
-    assert last[1] == last[2] > 0
+    assert {"pairs", "precision limit"} <= stages
+    # Every stage is reported complete, even one that ended between two polls.
+    for stage in stages:
+        last = [x for x in seen if x[0] == stage][-1]
+        assert last[1] == last[2], last
+    assert [x for x in seen if x[0] == "pairs"][-1][2] > 0
 
     # A real SIGINT at the first progress report (during the map's first stage): the call
     # raises KeyboardInterrupt once the work has stopped, and it stops at the next checkpoint,
@@ -112,9 +115,9 @@ def test_map_progress_and_ctrl_c(cube):
     reports = []
 
     def interrupt(stage, done, total):
-        if not reports:
-            os.kill(os.getpid(), signal.SIGINT)
         reports.append((stage, done, total))
+        if len(reports) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
 
     t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
