@@ -169,6 +169,24 @@ pub struct Draws {
     pub sample_stats: Vec<(String, Vec<f64>)>,
 }
 
+/// Column `k` of draws stored `[chain][draw][column]` flattened (`width` columns), one vector
+/// per chain.
+pub fn chain_columns(
+    flat: &[f64],
+    n_chains: usize,
+    n_draws: usize,
+    width: usize,
+    k: usize,
+) -> Vec<Vec<f64>> {
+    (0..n_chains)
+        .map(|c| {
+            (0..n_draws)
+                .map(|d| flat[(c * n_draws + d) * width + k])
+                .collect()
+        })
+        .collect()
+}
+
 /// Sampler facts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SamplerSummary {
@@ -576,7 +594,6 @@ pub fn fit(
             let nc = cfg.nuts.chains;
             let nd = out.n_draws;
             let dg = Diagnoser::new(nd / 2);
-            // Column k of chain c: velocities[(c*nd + d)*m + k].
             #[allow(clippy::type_complexity)]
             let per_node: Vec<(
                 (f64, f64, [f64; 5], diagnostics::ScalarDiagnostics),
@@ -584,13 +601,7 @@ pub fn fit(
             )> = (0..m)
                 .into_par_iter()
                 .map(|k| {
-                    let cols: Vec<Vec<f64>> = (0..nc)
-                        .map(|c| {
-                            (0..nd)
-                                .map(|d| out.velocities[(c * nd + d) * m + k])
-                                .collect()
-                        })
-                        .collect();
+                    let cols = chain_columns(&out.velocities, nc, nd, m, k);
                     let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
                     let summ = summarise_scalar(
                         &refs,
@@ -622,9 +633,7 @@ pub fn fit(
             }
             let hypers: Vec<HyperSummary> = (0..nh)
                 .map(|h| {
-                    let cols: Vec<Vec<f64>> = (0..nc)
-                        .map(|c| (0..nd).map(|d| out.hypers[(c * nd + d) * nh + h]).collect())
-                        .collect();
+                    let cols = chain_columns(&out.hypers, nc, nd, nh, h);
                     let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
                     let (mean, sd, q, d) = summarise_scalar(&refs, Some(&dg));
                     HyperSummary {

@@ -12,7 +12,7 @@
 
 use super::anchors::{assign_patches, Anchor};
 use super::map::{LocalMap, MapConfig, PairKind};
-use super::population::{blue_excess, correct_edges, excess_of, split_obs_aa, BlueExcess};
+use super::population::{blue_excess, correct_edges, excess_of_bins, split_obs_aa, BlueExcess};
 use crate::cube::select::select;
 use crate::cube::Cube;
 use crate::global::graph::{edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Node};
@@ -208,14 +208,10 @@ fn estimate_edges(
         .unzip();
     if sets.population_offset {
         super::population::check_smoothing(sets.population_smoothing_spaxels)?;
-        let mut dvs: Vec<(usize, usize, &mut f64)> = edges
-            .iter_mut()
-            .map(|e| (e.a, e.b, &mut e.dv_kms))
-            .collect();
         correct_edges(
             &positions,
             src.reference,
-            &mut dvs,
+            &mut edges,
             &blue,
             sets.population_smoothing_spaxels,
         );
@@ -448,29 +444,23 @@ fn read_map_pairs(
             }
         };
         let fit = int(8)? != 0;
-        let (mut blue, mut red) = ((0.0, 0usize), (0.0, 0usize));
-        for cols in &bin_cols {
-            if f[cols[3]] != "1" {
-                continue;
-            }
+        let mut passing = Vec::with_capacity(bin_cols.len());
+        for cols in bin_cols.iter().filter(|c| f[c[3]] == "1") {
             let (lo, ab, ba) = (value(cols[0])?, value(cols[1])?, value(cols[2])?);
-            if !(ab.is_finite() && ba.is_finite()) {
-                continue;
+            if ab.is_finite() && ba.is_finite() {
+                passing.push((lo, ab, ba));
             }
-            let side = if lo < split_obs_aa {
-                &mut blue
-            } else {
-                &mut red
-            };
-            side.0 += 0.5 * (ab - ba);
-            side.1 += 1;
         }
         let known = Known {
             dv_kms: flt(5)?,
             sigma_kms: flt(6)?,
             n_bins_pass: int(7)? as u32,
             fit,
-            blue: if fit { excess_of(blue, red) } else { None },
+            blue: if fit {
+                excess_of_bins(passing, split_obs_aa)
+            } else {
+                None
+            },
         };
         // The bounds of the edge readers ([`crate::global::graph`]): no spectrum pair has
         // |dv| beyond c/2 or an error outside [0.001 km/s, c/2].

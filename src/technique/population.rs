@@ -21,6 +21,7 @@
 //! the passing bins). The blue bins' noise stays in the estimate; their systematic leaves it.
 //! The red bins are the yardstick: whatever offset they share is not removed.
 
+use crate::global::graph::Edge;
 use crate::xcorr::PairEstimate;
 
 /// Rest wavelength, Å, below which a bin counts as blue: a bin whose lower limit (in its
@@ -63,25 +64,34 @@ pub fn blue_excess(est: &PairEstimate, split_obs_aa: f64) -> Option<BlueExcess> 
     if !est.fit {
         return None;
     }
+    let passing =
+        est.bins
+            .iter()
+            .filter(|b| b.pass)
+            .filter_map(|b| match (b.dv_ab_kms, b.dv_ba_kms) {
+                (Some(ab), Some(ba)) => Some((b.lo_aa, ab, ba)),
+                _ => None,
+            });
+    excess_of_bins(passing, split_obs_aa)
+}
+
+/// The blue excess of passing bins given as (lower limit in the observed frame, Å;
+/// `dv_ab_kms`; `dv_ba_kms`), each bin's value being (dv_ab − dv_ba) / 2 as in the pair's
+/// mean; `None` without a blue and a red bin.
+pub fn excess_of_bins(
+    passing: impl IntoIterator<Item = (f64, f64, f64)>,
+    split_obs_aa: f64,
+) -> Option<BlueExcess> {
     let (mut blue, mut red) = ((0.0, 0usize), (0.0, 0usize));
-    for b in est.bins.iter().filter(|b| b.pass) {
-        let (Some(ab), Some(ba)) = (b.dv_ab_kms, b.dv_ba_kms) else {
-            continue;
-        };
-        let v = 0.5 * (ab - ba);
-        let side = if b.lo_aa < split_obs_aa {
+    for (lo, ab, ba) in passing {
+        let side = if lo < split_obs_aa {
             &mut blue
         } else {
             &mut red
         };
-        side.0 += v;
+        side.0 += 0.5 * (ab - ba);
         side.1 += 1;
     }
-    excess_of(blue, red)
-}
-
-/// The excess from the sums and counts of the blue and red bins' values.
-pub fn excess_of(blue: (f64, usize), red: (f64, usize)) -> Option<BlueExcess> {
     if blue.1 == 0 || red.1 == 0 {
         return None;
     }
@@ -245,27 +255,31 @@ fn conjugate_gradient(
     x
 }
 
-/// Remove the blue bins' offset from every edge `(a, b, dv)` that has a [`BlueExcess`]:
-/// fits ũ to all the excesses ([`offset_field`]) and returns it; `dv ← dv − f (ũ(b) − ũ(a))`.
-/// Edges without an excess (no blue or no red bin passing) are unchanged.
+/// Remove the blue bins' offset from every edge that has a [`BlueExcess`] (`excess[i]` of
+/// `edges[i]`): fits ũ to all the excesses ([`offset_field`]) and returns it;
+/// `dv ← dv − f (ũ(b) − ũ(a))`. Edges without an excess (no blue or no red bin passing) are
+/// unchanged.
 pub fn correct_edges(
     positions: &[(f64, f64)],
     reference: usize,
-    edges: &mut [(usize, usize, &mut f64)],
+    edges: &mut [Edge],
     excess: &[Option<BlueExcess>],
     smoothing_spaxels: f64,
 ) -> Vec<f64> {
     let data: Vec<(usize, usize, f64)> = edges
         .iter()
         .zip(excess)
-        .filter_map(|((a, b, dv), x)| x.filter(|_| dv.is_finite()).map(|x| (*a, *b, x.d_kms)))
+        .filter_map(|(e, x)| {
+            x.filter(|_| e.dv_kms.is_finite())
+                .map(|x| (e.a, e.b, x.d_kms))
+        })
         .collect();
     let u = offset_field(positions, reference, &data, smoothing_spaxels);
-    for ((a, b, dv), x) in edges.iter_mut().zip(excess) {
+    for (e, x) in edges.iter_mut().zip(excess) {
         if let Some(x) = x {
-            let du = u[*b] - u[*a];
-            if du.is_finite() && dv.is_finite() {
-                **dv -= x.weight * du;
+            let du = u[e.b] - u[e.a];
+            if du.is_finite() && e.dv_kms.is_finite() {
+                e.dv_kms -= x.weight * du;
             }
         }
     }
@@ -275,6 +289,7 @@ pub fn correct_edges(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::global::graph::EdgeKind;
     use crate::xcorr::BinEstimate;
 
     fn bin(lo: f64, v: f64, pass: bool) -> BinEstimate {
@@ -374,7 +389,17 @@ mod tests {
         assert!((sharp[peak] - sharp[reference] - u(peak) + u(reference) - 50.0).abs() < 1e-3);
         assert!(smooth[peak] - smooth[reference] - u(peak) + u(reference) < 10.0);
         // The correction: every edge's blue share of the offset leaves it.
-        let mut dv: Vec<f64> = data.iter().map(|&(_, _, d)| 100.0 + 0.25 * d).collect();
+        let mut edges: Vec<Edge> = data
+            .iter()
+            .map(|&(a, b, d)| Edge {
+                a,
+                b,
+                dv_kms: 100.0 + 0.25 * d,
+                sigma_kms: 1.0,
+                n_bins_pass: 4,
+                kind: EdgeKind::SpaxelNeighbour,
+            })
+            .collect();
         let excess: Vec<Option<BlueExcess>> = data
             .iter()
             .map(|&(_, _, d)| {
@@ -384,12 +409,7 @@ mod tests {
                 })
             })
             .collect();
-        let mut edges: Vec<(usize, usize, &mut f64)> = pairs
-            .iter()
-            .zip(dv.iter_mut())
-            .map(|(&(a, b), v)| (a, b, v))
-            .collect();
         correct_edges(&positions, reference, &mut edges, &excess, 0.05);
-        assert!(dv.iter().all(|v| (v - 100.0).abs() < 1e-3));
+        assert!(edges.iter().all(|e| (e.dv_kms - 100.0).abs() < 1e-3));
     }
 }

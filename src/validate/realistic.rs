@@ -475,13 +475,7 @@ pub fn unmixed_velocities(
         if !unmixed || d.velocities.len() < nc * nd * m {
             continue;
         }
-        let chains: Vec<Vec<f64>> = (0..nc)
-            .map(|c| {
-                (0..nd)
-                    .map(|i| d.velocities[(c * nd + i) * m + j])
-                    .collect()
-            })
-            .collect();
+        let chains = crate::global::chain_columns(&d.velocities, nc, nd, m, j);
         let refs: Vec<&[f64]> = chains.iter().map(|c| c.as_slice()).collect();
         let all = chains.concat();
         let split = match crate::global::best_two_group_split(&all) {
