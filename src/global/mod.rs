@@ -43,7 +43,7 @@ use self::graph::{Graph, GraphReport};
 use self::laplace::{LaplaceConfig, LaplaceReport};
 use self::model::{Model, ModelSpec};
 pub use self::modes::{
-    best_two_group_split, posterior_multimodal, TwoGroupSplit, MIN_MODE_FRACTION,
+    best_two_group_split, posterior_multimodal, unmixed, TwoGroupSplit, MIN_MODE_FRACTION,
     MODE_SEPARATION_SDS,
 };
 use self::nuts::{ChainStats, NutsConfig, ProgressUpdate};
@@ -612,7 +612,10 @@ pub fn fit(
                         },
                     );
                     let multi = k != model.ref_active
-                        && posterior_multimodal(&refs, summ.3.rhat, cfg.rhat_warn);
+                        && posterior_multimodal(
+                            &refs,
+                            unmixed(summ.3.rhat, summ.3.ess_bulk, cfg.rhat_warn, cfg.ess_warn),
+                        );
                     (summ, multi)
                 })
                 .collect();

@@ -116,12 +116,21 @@ pub fn best_two_group_split(draws: &[f64]) -> Option<TwoGroupSplit> {
     })
 }
 
-/// Whether one scalar's posterior is multimodal, from its chains' draws and its R̂: the one
-/// decision velmap makes (`VEL_MASK` bit `MULTIMODAL`, `n_multimodal`, and the validation's
-/// mixing requirement, which leaves such velocities out).
+/// Whether a velocity's chains did not mix: R̂ above `rhat_warn` (1.01 by default) or bulk
+/// ESS below `ess_warn` (400). NaN (no R̂ or ESS: Laplace draws, the reference) is mixed.
+pub fn unmixed(rhat: f64, ess_bulk: f64, rhat_warn: f64, ess_warn: f64) -> bool {
+    rhat > rhat_warn || ess_bulk < ess_warn
+}
+
+/// Whether one scalar's posterior is multimodal, from its chains' draws and whether they
+/// mixed ([`unmixed`]): the one decision velmap makes (`VEL_MASK` bit `MULTIMODAL`,
+/// `n_multimodal`, and the validation's mixing requirement, which leaves such velocities
+/// out).
 ///
-/// Judged only where the chains did not mix, R̂ > `rhat_warn` (1.01 by default): a
-/// well-mixed velocity is summarised as it is, whatever its shape. Then multimodal if any of
+/// Judged only where the chains did not mix: a well-mixed velocity is summarised as it is,
+/// whatever its shape. Both mixing criteria open the test: two modes that every chain
+/// crosses leave R̂ near 1 but the bulk ESS low (the chains cross rarely). Then multimodal if
+/// any of
 ///
 /// 1. two chains' means differ by more than [`MODE_SEPARATION_SDS`] pooled within-chain sds;
 /// 2. one chain's sorted draws have a gap wider than [`MODE_SEPARATION_SDS`] times the larger
@@ -129,14 +138,11 @@ pub fn best_two_group_split(draws: &[f64]) -> Option<TwoGroupSplit> {
 /// 3. the pooled draws' best two-group split ([`best_two_group_split`]) has Ashman's D above
 ///    [`MODE_SEPARATION_SDS`] (its smaller group holds at least [`MIN_MODE_FRACTION`] by
 ///    construction): two modes that every chain visits, with transit draws in the valley.
-pub fn posterior_multimodal(chains: &[&[f64]], rhat: f64, rhat_warn: f64) -> bool {
-    // NaN (no R̂: Laplace draws, the reference) decides nothing.
-    if rhat.partial_cmp(&rhat_warn) != Some(std::cmp::Ordering::Greater) {
-        return false;
-    }
-    chain_means_apart(chains)
-        || chains.iter().any(|c| gap_within_chain(c))
-        || pooled_two_groups(chains)
+pub fn posterior_multimodal(chains: &[&[f64]], unmixed: bool) -> bool {
+    unmixed
+        && (chain_means_apart(chains)
+            || chains.iter().any(|c| gap_within_chain(c))
+            || pooled_two_groups(chains))
 }
 
 /// Test 1: some two chains' means differ by more than [`MODE_SEPARATION_SDS`] pooled
@@ -211,9 +217,6 @@ mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_distr::{Distribution, StandardNormal};
 
-    /// R̂ above the gate, so the shape tests decide.
-    const UNMIXED: f64 = 1.05;
-
     fn rng(seed: u64) -> rand::rngs::StdRng {
         rand::rngs::StdRng::seed_from_u64(seed)
     }
@@ -280,7 +283,7 @@ mod tests {
             let d = best_two_group_split(&c.concat()).unwrap().ashman_d;
             assert!(d < 3.5, "phi {phi}: D {d}");
             assert!(
-                !posterior_multimodal(&refs(&c), UNMIXED, 1.01),
+                !posterior_multimodal(&refs(&c), true),
                 "phi {phi}: flagged, D {d}"
             );
         }
@@ -299,7 +302,7 @@ mod tests {
             .collect();
         let d = best_two_group_split(&c.concat()).unwrap().ashman_d;
         assert!(d < 2.6, "D {d}");
-        assert!(!posterior_multimodal(&refs(&c), UNMIXED, 1.01));
+        assert!(!posterior_multimodal(&refs(&c), true));
     }
 
     /// Two modes 11 sd apart, 15% in the minor one, every chain visiting both with transit
@@ -346,8 +349,16 @@ mod tests {
             s.minor_fraction
         );
         assert!(s.ashman_d > 6.0, "D {}", s.ashman_d);
-        assert!(posterior_multimodal(&rc, UNMIXED, 1.01));
-        assert!(!posterior_multimodal(&rc, 1.005, 1.01), "R̂ gate");
+        assert!(posterior_multimodal(&rc, true));
+        assert!(
+            !posterior_multimodal(&rc, unmixed(1.005, 500.0, 1.01, 400.0)),
+            "mixed"
+        );
+        // Every chain crosses the valley: R̂ can pass while the bulk ESS does not.
+        assert!(
+            posterior_multimodal(&rc, unmixed(1.005, 300.0, 1.01, 400.0)),
+            "low ESS"
+        );
     }
 
     /// Two modes only 2 sd apart (equal weights, or 15% minor) are one broad bump by this
@@ -368,7 +379,7 @@ mod tests {
                 .collect();
             let d = best_two_group_split(&c.concat()).unwrap().ashman_d;
             assert!(d < 3.5, "w {w}: D {d}");
-            assert!(!posterior_multimodal(&refs(&c), UNMIXED, 1.01), "w {w}");
+            assert!(!posterior_multimodal(&refs(&c), true), "w {w}");
         }
     }
 
@@ -393,8 +404,11 @@ mod tests {
     fn too_few_or_constant_draws_decide_nothing() {
         assert!(best_two_group_split(&[1.0; 39]).is_none());
         let flat = [5.0; 400];
-        assert!(!posterior_multimodal(&[&flat, &flat], UNMIXED, 1.01));
-        assert!(!posterior_multimodal(&[], UNMIXED, 1.01));
-        assert!(!posterior_multimodal(&[&flat], f64::NAN, 1.01), "no R̂");
+        assert!(!posterior_multimodal(&[&flat, &flat], true));
+        assert!(!posterior_multimodal(&[], true));
+        assert!(
+            !posterior_multimodal(&[&flat], unmixed(f64::NAN, f64::NAN, 1.01, 400.0)),
+            "no R̂"
+        );
     }
 }

@@ -116,8 +116,12 @@ pub fn posterior_images<'a>(
         } else if ns.multimodal.get(k).copied().unwrap_or(false) {
             MULTIMODAL | UNCONVERGED
         } else if k != graph.reference
-            && (ns.rhat[k].is_finite() && ns.rhat[k] > s.settings.rhat_warn
-                || ns.ess_bulk[k].is_finite() && ns.ess_bulk[k] < s.settings.ess_warn)
+            && crate::global::unmixed(
+                ns.rhat[k],
+                ns.ess_bulk[k],
+                s.settings.rhat_warn,
+                s.settings.ess_warn,
+            )
         {
             UNCONVERGED
         } else {

@@ -471,7 +471,7 @@ pub fn unmixed_velocities(
     let ns = &fit.nodes;
     let mut out = Vec::new();
     for (j, &k) in d.nodes.iter().enumerate() {
-        let unmixed = ns.rhat[k] > rhat_warn || ns.ess_bulk[k] < ess_warn;
+        let unmixed = crate::global::unmixed(ns.rhat[k], ns.ess_bulk[k], rhat_warn, ess_warn);
         if !unmixed || d.velocities.len() < nc * nd * m {
             continue;
         }
@@ -512,7 +512,7 @@ pub fn unmixed_velocities(
             n.snr,
             ns.rhat[k],
             ns.ess_bulk[k],
-            if crate::global::posterior_multimodal(&refs, ns.rhat[k], rhat_warn) {
+            if crate::global::posterior_multimodal(&refs, unmixed) {
                 "yes"
             } else {
                 "no"
