@@ -56,16 +56,6 @@ pub struct MapConfig {
     pub network: NetworkConfig,
     /// The per-spaxel precision limit (`VEL_CRLB`): slope-fit width and spatial averaging.
     pub crlb: CrlbConfig,
-    /// Remove the population offset of the bins bluer than 4000 Å rest from the map's
-    /// velocities, as the map's own pairs measure it ([`super::population`]; docs/method.md
-    /// "The population offset removed from the local map"): every pair estimate, the anchor
-    /// network's links included, loses the blue bins' share of the fitted offset before the
-    /// velocities are added up. `pairs.csv` keeps the raw estimates. Default false (the
-    /// paper's estimator).
-    pub population_offset: bool,
-    /// Gaussian σ of the sky smoothing of that offset, spaxels. Default 3, as the global
-    /// fit's (`EdgeSetConfig::population_smoothing_spaxels`, where the choice is explained).
-    pub population_smoothing_spaxels: f64,
 }
 
 impl Default for MapConfig {
@@ -83,8 +73,6 @@ impl Default for MapConfig {
             anchors: AnchorConfig::default(),
             network: NetworkConfig::default(),
             crlb: CrlbConfig::default(),
-            population_offset: false,
-            population_smoothing_spaxels: 3.0,
         }
     }
 }
@@ -248,9 +236,6 @@ pub const REDSHIFT_TEMPLATE: &str = "MaStar-SSP-A09.000-Z+0.00";
 pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<LocalMap> {
     cfg.smooth.validate()?;
     cfg.pair.validate()?;
-    if cfg.population_offset {
-        super::population::check_smoothing(cfg.population_smoothing_spaxels)?;
-    }
     let t0 = Instant::now();
     let selection = select(cube, &cfg.selection)?;
     if selection.spaxels.is_empty() {
@@ -372,10 +357,14 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         }
     };
     progress.check()?;
-    let links = match cfg.technique {
-        Technique::Anchors if cfg.network.enabled && anchors.len() > 2 => {
-            Some(network_links(&anchors, &anchor_preps, cfg, &mut pairs))
-        }
+    let net = match cfg.technique {
+        Technique::Anchors if cfg.network.enabled && anchors.len() > 2 => Some(solve_network(
+            &anchors,
+            &anchor_preps,
+            cfg,
+            &mut pairs,
+            &mut warnings,
+        )),
         _ => None,
     };
     let anchors_s = t2.elapsed().as_secs_f64();
@@ -471,35 +460,6 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         .collect();
     let crlb = spatial_crlb_kms(&fpos, &infos, &cfg.crlb);
 
-    // The blue bins' population offset of every pair estimate (0 when off), then the anchor
-    // network solved from its corrected links.
-    let (pair_off, spaxel_off) = if cfg.population_offset {
-        let split = super::population::split_obs_aa(redshift);
-        let ends: Vec<(usize, usize)> = pairs
-            .iter()
-            .map(|p| (p.a, p.b))
-            .chain(estimates.iter().zip(&todo).map(|((a, _, _), &b)| (*a, b)))
-            .collect();
-        let excess: Vec<_> = pairs
-            .iter()
-            .map(|p| &p.estimate)
-            .chain(estimates.iter().map(|(_, _, e)| e))
-            .map(|e| super::population::blue_excess(e, split))
-            .collect();
-        let mut off = super::population::offsets(
-            &fpos,
-            reference,
-            &ends,
-            &excess,
-            cfg.population_smoothing_spaxels,
-        );
-        let spaxel_off = off.split_off(pairs.len());
-        (off, spaxel_off)
-    } else {
-        (vec![0.0; pairs.len()], vec![0.0; estimates.len()])
-    };
-    let net = links.map(|l| solve_links(anchors.len(), l, &pair_off, cfg, &mut warnings));
-
     // Assemble the per-spaxel results.
     let mut spaxels: Vec<SpaxelResult> = selection
         .spaxels
@@ -533,10 +493,9 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         r.dsigma2_kms2 = Some((0.0, 0.0));
     }
     for (k, a) in anchors.iter().enumerate().skip(1) {
-        let i = anchor_pair[k].expect("every placed anchor has its estimate");
-        let est = &pairs[i].estimate;
+        let est = &pairs[anchor_pair[k].expect("every placed anchor has its estimate")].estimate;
         let s = &mut spaxels[a.node];
-        set_from_estimate(s, &shifted(est, pair_off[i]), (0.0, 0.0), true);
+        set_from_estimate(s, est, (0.0, 0.0), true);
         set_broadening(s, est, Some((0.0, 0.0)));
         s.patch = k;
         if let Some(net) = &net {
@@ -548,7 +507,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             s.sigma_kms = if s.fit { sd } else { f64::NAN };
         }
     }
-    for ((&node, (a_node, kind, est)), off) in todo.iter().zip(estimates).zip(spaxel_off) {
+    for (&node, (a_node, kind, est)) in todo.iter().zip(estimates) {
         let (base, base_s2) = match kind {
             PairKind::AnchorSpaxel => {
                 let anchor = &spaxels[a_node];
@@ -559,7 +518,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             }
             _ => ((true, (0.0, 0.0)), Some((0.0, 0.0))),
         };
-        set_from_estimate(&mut spaxels[node], &shifted(&est, off), base.1, base.0);
+        set_from_estimate(&mut spaxels[node], &est, base.1, base.0);
         set_broadening(&mut spaxels[node], &est, base_s2);
         pairs.push(PairRecord {
             a: a_node,
@@ -722,23 +681,16 @@ fn choose_pa(
     }
 }
 
-/// The anchor network's links: the reference → anchor estimates already in `pairs` and
-/// every link between two outer anchors (estimated here and pushed into `pairs`, kind
-/// [`PairKind::AnchorAnchor`]), each with the index of its estimate in `pairs`.
-struct NetworkLinks {
-    links: Vec<Link>,
-    /// (from, to) anchor names of each link, for the warnings.
-    names: Vec<(String, String)>,
-    /// Index into the map's pairs of each link's estimate.
-    record: Vec<usize>,
-}
-
-fn network_links(
+/// Estimate every link between two outer anchors, push them into `pairs` (kind
+/// [`PairKind::AnchorAnchor`]) and solve the anchor network ([`network::solve`]) over those
+/// and the reference → anchor estimates already in `pairs`. Rejected links are warned about.
+fn solve_network(
     anchors: &[Anchor],
     anchor_preps: &[Prepared],
     cfg: &MapConfig,
     pairs: &mut Vec<PairRecord>,
-) -> NetworkLinks {
+    warnings: &mut Vec<String>,
+) -> NetworkSolution {
     let m = anchors.len();
     let todo: Vec<(usize, usize)> = (1..m)
         .flat_map(|i| (i + 1..m).map(move |j| (i, j)))
@@ -747,36 +699,35 @@ fn network_links(
         .par_iter()
         .map(|&(i, j)| estimate_pair(&anchor_preps[i - 1], &anchor_preps[j - 1], &cfg.pair))
         .collect();
-    let mut out = NetworkLinks {
-        links: Vec::new(),
-        names: Vec::new(),
-        record: Vec::new(),
-    };
-    let link = |a: usize, b: usize, est: &PairEstimate| Link {
-        a,
-        b,
-        dv_kms: est.dv_kms,
-        sigma_kms: est.sigma_kms,
-        n_bins: est.n_bins_pass,
-    };
+    let mut links = Vec::new();
+    let mut names = Vec::new();
     for (k, a) in anchors.iter().enumerate().skip(1) {
-        if let Some(r) = pairs
+        if let Some(p) = pairs
             .iter()
-            .position(|p| p.kind == PairKind::RefAnchor && p.b == a.node)
+            .find(|p| p.kind == PairKind::RefAnchor && p.b == a.node)
         {
-            if pairs[r].estimate.fit {
-                out.links.push(link(0, k, &pairs[r].estimate));
-                out.names.push(("centre".into(), a.name.clone()));
-                out.record.push(r);
+            if p.estimate.fit {
+                links.push(Link {
+                    a: 0,
+                    b: k,
+                    dv_kms: p.estimate.dv_kms,
+                    sigma_kms: p.estimate.sigma_kms,
+                    n_bins: p.estimate.n_bins_pass,
+                });
+                names.push(("centre", a.name.as_str()));
             }
         }
     }
     for (&(i, j), est) in todo.iter().zip(ests) {
         if est.fit {
-            out.links.push(link(i, j, &est));
-            out.names
-                .push((anchors[i].name.clone(), anchors[j].name.clone()));
-            out.record.push(pairs.len());
+            links.push(Link {
+                a: i,
+                b: j,
+                dv_kms: est.dv_kms,
+                sigma_kms: est.sigma_kms,
+                n_bins: est.n_bins_pass,
+            });
+            names.push((anchors[i].name.as_str(), anchors[j].name.as_str()));
         }
         pairs.push(PairRecord {
             a: anchors[i].node,
@@ -785,41 +736,15 @@ fn network_links(
             estimate: est,
         });
     }
-    out
-}
-
-/// Solve the anchor network ([`network::solve`]) over `m` anchors from its links, each
-/// less its estimate's population offset (`pair_off`, by index into the map's pairs);
-/// rejected links are warned about.
-fn solve_links(
-    m: usize,
-    mut net: NetworkLinks,
-    pair_off: &[f64],
-    cfg: &MapConfig,
-    warnings: &mut Vec<String>,
-) -> NetworkSolution {
-    for (l, &r) in net.links.iter_mut().zip(&net.record) {
-        l.dv_kms -= pair_off[r];
-    }
-    let sol = network::solve(m, &net.links, &cfg.network);
+    let sol = network::solve(m, &links, &cfg.network);
     for &r in &sol.rejected {
+        let l = &links[r];
         warnings.push(format!(
             "anchor link {} → {} ({:+.1} km/s) disagrees with the other paths by {:.1} standard errors; left out of the anchor network",
-            net.names[r].0, net.names[r].1, net.links[r].dv_kms, sol.z[r].abs()
+            names[r].0, names[r].1, l.dv_kms, sol.z[r].abs()
         ));
     }
     sol
-}
-
-/// `est` with `off` km/s taken from its velocity (the population offset; a copy).
-fn shifted(est: &PairEstimate, off: f64) -> std::borrow::Cow<'_, PairEstimate> {
-    if off == 0.0 || !est.fit {
-        std::borrow::Cow::Borrowed(est)
-    } else {
-        let mut e = est.clone();
-        e.dv_kms -= off;
-        std::borrow::Cow::Owned(e)
-    }
 }
 
 /// Fill a spaxel's result from its own pair estimate, added to its anchor's velocity `base`
