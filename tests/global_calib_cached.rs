@@ -3,7 +3,8 @@
 //! `tests/data/global-realistic/edges.csv` is a subgraph (the spaxels within 12 spaxels of
 //! the reference, every edge between them) of the default edge graph of the
 //! `realistic-edge` mock (seed 101, a configuration and seed never used to tune the global
-//! model), estimated by the local method from the simulated cube; `truth.csv` has the true
+//! model), estimated by the local method from the simulated cube (default edge set, the
+//! population offset removed; regenerated in session 9); `truth.csv` has the true
 //! velocity of each node relative to the reference. The test fits it with the `realistic` model
 //! and the default method and asserts the coverage of the 68% and 95% intervals, so a model change that
 //! breaks the calibration fails CI. It also fits the `gaussian` model (local σ taken at face
@@ -58,9 +59,10 @@ fn coverage(g: &Graph, r: &velmap::global::FitResult, truth: &[f64]) -> (f64, f6
     (c68 as f64 / n as f64, c95 as f64 / n as f64, n)
 }
 
-/// The `realistic` model (σ_sys tuned on four other configurations, seed 1 each; see its
-/// file) on this held-out configuration. The default `robust` model (σ_sys 5 km/s, for
-/// spectra that differ only by noise) covers 0.457 / 0.714 here: too narrow, as expected.
+/// The `realistic` model (φ and σ_sys tuned on four other configurations, seeds 1-3 each;
+/// see its file) on this held-out configuration: 0.661 / 0.943 in session 9. The default
+/// `robust` model (φ 0.12, σ_sys 5 km/s, for spectra that differ only by noise) covers
+/// 0.573 / 0.873 here: too narrow, as expected, and outside the bands below.
 #[test]
 fn realistic_model_covers_the_truth_on_a_cached_realistic_graph() {
     let g = Graph::read_csv(&data_dir().join("edges.csv")).expect("cached edges");

@@ -20,7 +20,9 @@ Usage:
   python3 benches/analysis/shared_noise_grid.py MOCK_DIR:F_DIR:P_DIR [...] \
       [--phi 0.02,0.04,...] [--sys 5,6,7,...]
 
-MOCK_DIR holds truth.fits (`velmap simulate`); F_DIR and P_DIR are `velmap fit` output
+MOCK_DIR holds truth.fits (`velmap simulate`; the truth is its TRUE_VEL, the Gauss-Hermite V that
+`velmap validate --mock realistic` judges the intervals against, or with --truth TRUE_VEL_MEAN the
+LOSVD mean that the cross-correlation measures, docs/method.md "Which velocity"); F_DIR and P_DIR are `velmap fit` output
 directories (posterior.fits, draws.fits). Prints, per (phi, sigma_sys), the criterion
 sum over the pooled S/N bins of ((c68 - 0.68)/0.05)^2 + ((c95 - 0.95)/0.03)^2, the pooled
 coverage and each cube's coverage per S/N bin ([2,4), [4,7), [7,15), >= 15: the bins of
@@ -36,11 +38,11 @@ from astropy.io import fits
 BINS = [(2, 4), (4, 7), (7, 15), (15, np.inf)]
 
 
-def load(mock, f_dir, p_dir, thin):
+def load(mock, f_dir, p_dir, thin, truth_hdu):
     truth = fits.open(f"{mock}/truth.fits")
     post = fits.open(f"{f_dir}/posterior.fits")
     rx, ry = post[0].header["REFX"], post[0].header["REFY"]
-    tv = truth["TRUE_VEL_MEAN"].data - truth["TRUE_VEL_MEAN"].data[ry, rx]
+    tv = truth[truth_hdu].data - truth[truth_hdu].data[ry, rx]
     snr = truth["TRUE_SNR"].data
     df, dp = fits.open(f"{f_dir}/draws.fits"), fits.open(f"{p_dir}/draws.fits")
     x, y = df["NODES"].data.field(1), df["NODES"].data.field(2)
@@ -66,8 +68,11 @@ def main():
     ap.add_argument("--ell", type=float, default=1.929, help="noise-correlation length, spaxels")
     ap.add_argument("--thin", type=int, default=4, help="keep every n-th draw")
     ap.add_argument("--seed", type=int, default=0, help="seed of the emulated eta")
+    ap.add_argument("--truth", default="TRUE_VEL", choices=["TRUE_VEL", "TRUE_VEL_MEAN"],
+                    help="the truth the intervals are judged against: the Gauss-Hermite V, as "
+                         "`velmap validate` (default), or the LOSVD mean")
     a = ap.parse_args()
-    cubes = [load(*t.split(":"), a.thin) for t in a.triples]
+    cubes = [load(*t.split(":"), a.thin, a.truth) for t in a.triples]
     rng = np.random.default_rng(a.seed)
     odds = lambda p: p / (1.0 - p)
     for phi, sys_kms in itertools.product([float(v) for v in a.phi.split(",")],
