@@ -66,6 +66,8 @@ def main():
     ap.add_argument("--sys", default="4,5,6,7,8,9", help="sigma_sys values to try, km/s")
     ap.add_argument("--phi-fitted", type=float, default=0.12, help="phi of the F fits")
     ap.add_argument("--ell", type=float, default=1.929, help="noise-correlation length, spaxels")
+    ap.add_argument("--sys-ell", type=float, default=None,
+                    help="correlation length of the sigma_sys part, spaxels (default --ell; 0 = independent)")
     ap.add_argument("--thin", type=int, default=4, help="keep every n-th draw")
     ap.add_argument("--seed", type=int, default=0, help="seed of the emulated eta")
     ap.add_argument("--truth", default="TRUE_VEL", choices=["TRUE_VEL", "TRUE_VEL_MEAN"],
@@ -80,8 +82,9 @@ def main():
         pooled = {b: ([], []) for b in BINS}
         per_cube = []
         for c in cubes:
-            var = odds(phi) / odds(a.phi_fitted) * c["phi_var"] + 2.0 * sys_kms**2 * (
-                1.0 - np.exp(-c["dist"] ** 2 / (2.0 * a.ell**2)))
+            sys_ell = a.ell if a.sys_ell is None else a.sys_ell
+            rho = np.exp(-c["dist"] ** 2 / (2.0 * sys_ell**2)) if sys_ell > 0 else np.zeros_like(c["dist"])
+            var = odds(phi) / odds(a.phi_fitted) * c["phi_var"] + 2.0 * sys_kms**2 * (1.0 - rho)
             draws = c["w"] + rng.standard_normal(c["w"].shape) * np.sqrt(var)
             q = np.quantile(draws, [0.025, 0.16, 0.84, 0.975], axis=0)
             t = c["truth"]
