@@ -61,8 +61,8 @@ fn coverage(g: &Graph, r: &velmap::global::FitResult, truth: &[f64]) -> (f64, f6
 
 /// The `realistic` model (φ and σ_sys tuned on four other configurations, seeds 1-3 each;
 /// see its file) on this held-out configuration: 0.661 / 0.943 in session 9. The default
-/// `robust` model (φ 0.12, σ_sys 5 km/s, for spectra that differ only by noise) covers
-/// 0.573 / 0.873 here: too narrow, as expected, and outside the bands below.
+/// `robust` model (φ 0.06, σ_sys 5 km/s, independent η, for spectra that differ only by
+/// noise) covers 0.552 / 0.834 here: too narrow, as expected, and outside the bands below.
 #[test]
 fn realistic_model_covers_the_truth_on_a_cached_realistic_graph() {
     let g = Graph::read_csv(&data_dir().join("edges.csv")).expect("cached edges");

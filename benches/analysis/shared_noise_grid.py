@@ -68,18 +68,21 @@ def main():
     ap.add_argument("--ell", type=float, default=1.929, help="noise-correlation length, spaxels")
     ap.add_argument("--sys-ell", type=float, default=None,
                     help="correlation length of the sigma_sys part, spaxels (default --ell; 0 = independent)")
+    ap.add_argument("--overall", action="store_true",
+                    help="one bin of every spaxel instead of the S/N bins (the paper-2d validation's coverage)")
     ap.add_argument("--thin", type=int, default=4, help="keep every n-th draw")
     ap.add_argument("--seed", type=int, default=0, help="seed of the emulated eta")
     ap.add_argument("--truth", default="TRUE_VEL", choices=["TRUE_VEL", "TRUE_VEL_MEAN"],
                     help="the truth the intervals are judged against: the Gauss-Hermite V, as "
                          "`velmap validate` (default), or the LOSVD mean")
     a = ap.parse_args()
+    bins = [(0, np.inf)] if a.overall else BINS
     cubes = [load(*t.split(":"), a.thin, a.truth) for t in a.triples]
     rng = np.random.default_rng(a.seed)
     odds = lambda p: p / (1.0 - p)
     for phi, sys_kms in itertools.product([float(v) for v in a.phi.split(",")],
                                           [float(v) for v in a.sys.split(",")]):
-        pooled = {b: ([], []) for b in BINS}
+        pooled = {b: ([], []) for b in bins}
         per_cube = []
         for c in cubes:
             sys_ell = a.ell if a.sys_ell is None else a.sys_ell
@@ -90,14 +93,14 @@ def main():
             t = c["truth"]
             in68, in95 = (q[1] <= t) & (t <= q[2]), (q[0] <= t) & (t <= q[3])
             cells = []
-            for b in BINS:
+            for b in bins:
                 sel = (c["snr"] >= b[0]) & (c["snr"] < b[1])
                 pooled[b][0].append(in68[sel])
                 pooled[b][1].append(in95[sel])
                 cells.append(f"{in68[sel].mean():.2f}/{in95[sel].mean():.2f}" if sel.any() else "-")
             per_cube.append(f"{c['name']} " + " ".join(cells))
-        c68 = [np.concatenate(pooled[b][0]).mean() for b in BINS]
-        c95 = [np.concatenate(pooled[b][1]).mean() for b in BINS]
+        c68 = [np.concatenate(pooled[b][0]).mean() for b in bins]
+        c95 = [np.concatenate(pooled[b][1]).mean() for b in bins]
         score = sum(((u - 0.68) / 0.05) ** 2 + ((v - 0.95) / 0.03) ** 2 for u, v in zip(c68, c95))
         cov = " ".join(f"{u:.3f}/{v:.3f}" for u, v in zip(c68, c95))
         print(f"phi {phi:.2f} sys {sys_kms:4.1f}  score {score:6.2f}  pooled {cov}  || " + " | ".join(per_cube),
