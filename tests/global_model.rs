@@ -654,9 +654,9 @@ fn fast_edge_paths_match_the_general_formulas() {
 fn separate_modes_are_told_from_one_mode() {
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
-    use velmap::global::posterior_multimodal;
+    use velmap::global::{posterior_multimodal, unmixed};
     // Above the R̂ gate, so the shape decides.
-    let multimodal = |c: &[&[f64]]| posterior_multimodal(c, 1.05, 1.01);
+    let multimodal = |c: &[&[f64]]| posterior_multimodal(c, unmixed(1.05, 1000.0, 1.01, 400.0));
     let mut rng = rand::rngs::StdRng::seed_from_u64(3);
     let mut chain = |mu: f64| -> Vec<f64> {
         (0..500)
