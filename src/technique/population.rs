@@ -255,36 +255,10 @@ fn conjugate_gradient(
     x
 }
 
-/// The blue bins' offset in each of a set of estimates of `v_b − v_a` (`ends[i]` = (a, b),
-/// `excess[i]` its [`BlueExcess`], `None` without one): fits ũ to all the excesses
-/// ([`offset_field`]) and returns `f (ũ(b) − ũ(a))` for each estimate (0 where it has no
-/// excess or ũ is not defined at an end), the amount to subtract from it.
-pub fn offsets(
-    positions: &[(f64, f64)],
-    reference: usize,
-    ends: &[(usize, usize)],
-    excess: &[Option<BlueExcess>],
-    smoothing_spaxels: f64,
-) -> Vec<f64> {
-    let data: Vec<(usize, usize, f64)> = ends
-        .iter()
-        .zip(excess)
-        .filter_map(|(&(a, b), x)| x.map(|x| (a, b, x.d_kms)))
-        .filter(|x| x.2.is_finite())
-        .collect();
-    let u = offset_field(positions, reference, &data, smoothing_spaxels);
-    ends.iter()
-        .zip(excess)
-        .map(|(&(a, b), x)| match x {
-            Some(x) if (u[b] - u[a]).is_finite() => x.weight * (u[b] - u[a]),
-            _ => 0.0,
-        })
-        .collect()
-}
-
 /// Remove the blue bins' offset from every edge that has a [`BlueExcess`] (`excess[i]` of
-/// `edges[i]`; [`offsets`]): `dv ← dv − f (ũ(b) − ũ(a))`. Edges without an excess (no blue
-/// or no red bin passing) are unchanged.
+/// `edges[i]`): fits ũ to all the excesses of edges with a finite estimate
+/// ([`offset_field`]); `dv ← dv − f (ũ(b) − ũ(a))`. Edges without an excess (no blue or no
+/// red bin passing), or with ũ undefined at an end, are unchanged.
 pub fn correct_edges(
     positions: &[(f64, f64)],
     reference: usize,
@@ -292,15 +266,22 @@ pub fn correct_edges(
     excess: &[Option<BlueExcess>],
     smoothing_spaxels: f64,
 ) {
-    let usable: Vec<Option<BlueExcess>> = edges
+    let data: Vec<(usize, usize, f64)> = edges
         .iter()
         .zip(excess)
-        .map(|(e, x)| x.filter(|_| e.dv_kms.is_finite()))
+        .filter_map(|(e, x)| {
+            x.filter(|x| e.dv_kms.is_finite() && x.d_kms.is_finite())
+                .map(|x| (e.a, e.b, x.d_kms))
+        })
         .collect();
-    let ends: Vec<(usize, usize)> = edges.iter().map(|e| (e.a, e.b)).collect();
-    let off = offsets(positions, reference, &ends, &usable, smoothing_spaxels);
-    for (e, o) in edges.iter_mut().zip(off) {
-        e.dv_kms -= o;
+    let u = offset_field(positions, reference, &data, smoothing_spaxels);
+    for (e, x) in edges.iter_mut().zip(excess) {
+        if let Some(x) = x {
+            let du = u[e.b] - u[e.a];
+            if du.is_finite() && e.dv_kms.is_finite() {
+                e.dv_kms -= x.weight * du;
+            }
+        }
     }
 }
 

@@ -456,7 +456,7 @@ fn method_stats(
 }
 
 /// One line per fitted velocity whose chains did not mix (R̂ > `rhat_warn` or bulk ESS <
-/// `ess_warn`; only the first can be called multimodal), for reading its shape: S/N, R̂, bulk ESS, whether it is called multimodal
+/// `ess_warn`, [`crate::global::unmixed`]; either opens the multimodality test), for reading its shape: S/N, R̂, bulk ESS, whether it is called multimodal
 /// ([`crate::global::posterior_multimodal`]), the pooled draws' best two-group split
 /// (Ashman's D, the smaller group's share, each group's mean ± sd), each chain's mean ± sd
 /// and a 20-bin histogram of the pooled draws.
