@@ -163,7 +163,12 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
     }
     for c in &v.configs {
         for m in c.methods.iter().filter(|m| !m.coverage.is_empty()) {
-            println!("\n{} {}: 68% / 95% coverage", c.name, m.method);
+            println!(
+                "\n{} {}: 68% / 95% coverage (± standard error, tiles of {} spaxels as clusters)",
+                c.name,
+                m.method,
+                velmap::validate::realistic::COVERAGE_TILE_SPAXELS
+            );
             for b in &m.coverage {
                 let band = if b.hi.is_finite() {
                     format!("{} [{}, {})", b.by, b.lo, b.hi)
@@ -171,8 +176,8 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
                     format!("{} >= {}", b.by, b.lo)
                 };
                 println!(
-                    "  {band:<20} {:>6} spaxels  {:.3} / {:.3}",
-                    b.n, b.cover68, b.cover95
+                    "  {band:<20} {:>6} spaxels {:>4} tiles  {:.3} ± {:.3} / {:.3} ± {:.3}",
+                    b.n, b.n_tiles, b.cover68, b.cover68_se, b.cover95, b.cover95_se
                 );
             }
         }

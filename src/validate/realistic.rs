@@ -103,6 +103,9 @@ struct Rec {
     patch: usize,
     /// Distance from the reference spaxel, spaxels.
     radius: f64,
+    /// The sky tile the spaxel falls in, for the coverage's standard error: (seed, tile x,
+    /// tile y), tiles of [`COVERAGE_TILE_SPAXELS`].
+    tile: (u64, i64, i64),
     cover: Option<(bool, bool)>,
 }
 
@@ -141,6 +144,13 @@ pub struct CoverageBand {
     pub n: usize,
     pub cover68: f64,
     pub cover95: f64,
+    /// Standard errors of `cover68` and `cover95` with the sky tiles of
+    /// [`COVERAGE_TILE_SPAXELS`] as independent clusters ([`cluster_se`]): the errors of
+    /// neighbouring spaxels are correlated, so the binomial error of n spaxels is too small.
+    pub cover68_se: f64,
+    pub cover95_se: f64,
+    /// Tiles (clusters) holding the band's spaxels.
+    pub n_tiles: usize,
 }
 
 /// The S/N bins of the coverage requirements (issue 11: [2,4), [4,7), [7,15), ≥ 15).
@@ -156,25 +166,72 @@ pub const COVERAGE_RADIUS_BANDS: [(f64, f64); 5] = [
 ];
 /// Bands with fewer spaxels than this are reported but not checked.
 pub const COVERAGE_MIN_SPAXELS: usize = 100;
+/// Side of the square sky tiles, spaxels, that count as independent clusters in the
+/// coverage's standard error. The global fit's errors against the truth stay correlated
+/// well beyond the noise-correlation length: on the tuning seeds 1-3 of realistic-disc,
+/// -young, -round and -slow (S/N >= 7, errors against the LOSVD mean) the correlation of two
+/// spaxels' errors is 0.56-0.61 at 1 spaxel, 0.37-0.44 at 2, 0.24-0.33 at 3, 0.14-0.23 at
+/// 4-7 and 0.01-0.09 at 7-12 (docs/global.md, "Session 10"). Tiles of 8 spaxels are beyond
+/// that; smaller tiles would understate the error (at S/N >= 15 the standard error with
+/// 4-spaxel tiles is about 0.7 of that with 8).
+pub const COVERAGE_TILE_SPAXELS: f64 = 8.0;
+
+/// The sky tile of a spaxel at (x, y) spaxels in a run of `seed`.
+fn tile_of(seed: u64, x: f64, y: f64) -> (u64, i64, i64) {
+    (
+        seed,
+        (x / COVERAGE_TILE_SPAXELS).floor() as i64,
+        (y / COVERAGE_TILE_SPAXELS).floor() as i64,
+    )
+}
+
+/// The standard error of the fraction of `hits` that are true, with each tile a cluster:
+/// the ratio estimator's cluster-robust (sandwich) variance, sqrt(G / (G - 1) Σ_g (k_g -
+/// p n_g)² / N²) over the G tiles holding n_g of the N spaxels, k_g of them hits; returned
+/// with G. NaN with fewer than two tiles. With every spaxel its own tile it is the binomial
+/// sqrt(p (1 - p) / (N - 1)); with G tiles of m spaxels that are all hits or all misses,
+/// sqrt(p (1 - p) / (G - 1)), √m times larger.
+pub fn cluster_se(hits: &[((u64, i64, i64), bool)]) -> (f64, usize) {
+    let n = hits.len();
+    let mut by_tile: BTreeMap<(u64, i64, i64), (f64, f64)> = BTreeMap::new();
+    for &(t, h) in hits {
+        let e = by_tile.entry(t).or_default();
+        e.0 += 1.0;
+        e.1 += h as u8 as f64;
+    }
+    let g = by_tile.len();
+    if g < 2 {
+        return (f64::NAN, g);
+    }
+    let p = hits.iter().filter(|h| h.1).count() as f64 / n as f64;
+    let ss: f64 = by_tile.values().map(|&(ng, kg)| (kg - p * ng).powi(2)).sum();
+    let gf = g as f64;
+    ((gf / (gf - 1.0) * ss).sqrt() / n as f64, g)
+}
 
 fn coverage_band(recs: &[&Rec], by: &str, lo: f64, hi: f64) -> CoverageBand {
-    let c: Vec<(bool, bool)> = recs
+    let c: Vec<((u64, i64, i64), (bool, bool))> = recs
         .iter()
         .filter(|r| r.snr >= 2.0 && r.fit)
         .filter(|r| {
             let x = if by == "snr" { r.snr } else { r.radius };
             x >= lo && x < hi
         })
-        .filter_map(|r| r.cover)
+        .filter_map(|r| r.cover.map(|c| (r.tile, c)))
         .collect();
     let n = c.len();
+    let hits = |k: usize| -> Vec<((u64, i64, i64), bool)> {
+        c.iter().map(|&(t, v)| (t, if k == 0 { v.0 } else { v.1 })).collect()
+    };
     let frac = |k: usize| {
         if n == 0 {
             f64::NAN
         } else {
-            c.iter().filter(|v| if k == 0 { v.0 } else { v.1 }).count() as f64 / n as f64
+            hits(k).iter().filter(|h| h.1).count() as f64 / n as f64
         }
     };
+    let (se68, n_tiles) = cluster_se(&hits(0));
+    let (se95, _) = cluster_se(&hits(1));
     CoverageBand {
         by: by.into(),
         lo,
@@ -182,6 +239,9 @@ fn coverage_band(recs: &[&Rec], by: &str, lo: f64, hi: f64) -> CoverageBand {
         n,
         cover68: frac(0),
         cover95: frac(1),
+        cover68_se: se68,
+        cover95_se: se95,
+        n_tiles,
     }
 }
 
@@ -357,7 +417,7 @@ fn bin_stats(recs: &[&Rec], lo: f64, hi: f64) -> BinStats {
     }
 }
 
-fn local_recs(map: &LocalMap, truth: &[f64], truth_mean: &[f64]) -> Vec<Rec> {
+fn local_recs(map: &LocalMap, truth: &[f64], truth_mean: &[f64], seed: u64) -> Vec<Rec> {
     let vref = truth[map.spaxels[map.reference].index];
     let mref = truth_mean[map.spaxels[map.reference].index];
     let (rx, ry) = (
@@ -379,6 +439,7 @@ fn local_recs(map: &LocalMap, truth: &[f64], truth_mean: &[f64]) -> Vec<Rec> {
                 crlb: s.crlb_kms,
                 patch: s.patch,
                 radius: (s.x as f64 - rx).hypot(s.y as f64 - ry),
+                tile: tile_of(seed, s.x as f64, s.y as f64),
                 cover: None,
             }
         })
@@ -557,7 +618,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                     "anchors"
                 };
                 *secs.entry(name).or_default() += t0.elapsed().as_secs_f64();
-                let r = local_recs(&map, truth, truth_mean);
+                let r = local_recs(&map, truth, truth_mean, seed);
                 if tech == Technique::Anchors {
                     patches.extend(patch_offsets(&map, &r, seed));
                 }
@@ -619,6 +680,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                             patch: n.patch.unwrap_or(0),
                             radius: (n.x - g.nodes[g.reference].x)
                                 .hypot(n.y - g.nodes[g.reference].y),
+                            tile: tile_of(seed, n.x, n.y),
                             cover: fit_k.then(|| {
                                 (
                                     ns.q160[k] <= t && t <= ns.q840[k],
@@ -703,7 +765,10 @@ pub fn requirements(configs: &[ConfigResult], peer: Option<&PeerTable>) -> Vec<R
                 push(
                     format!("global: coverage 0.68 ± 0.05 / 0.95 ± 0.03 at S/N {bin}"),
                     (b.cover68 - 0.68).abs() <= 0.05 && (b.cover95 - 0.95).abs() <= 0.03,
-                    format!("{:.3} / {:.3} over {} spaxels", b.cover68, b.cover95, b.n),
+                    format!(
+                        "{:.3} ± {:.3} / {:.3} ± {:.3} over {} spaxels in {} tiles",
+                        b.cover68, b.cover68_se, b.cover95, b.cover95_se, b.n, b.n_tiles
+                    ),
                 );
             }
             if let Some(mx) = c.mixing {
@@ -815,6 +880,7 @@ mod tests {
                 crlb: 1.0,
                 patch: 0,
                 radius,
+                tile: (0, i as i64, 0),
                 cover: Some((i < in68, i < in95)),
             })
             .collect()
@@ -854,6 +920,32 @@ mod tests {
         assert_eq!(cov.len(), 2, "{cov:?}");
         assert!(cov[0].pass && cov[0].requirement.contains("[2, 4)"));
         assert!(!cov[1].pass && cov[1].requirement.contains("[4, 7)"));
+    }
+
+    #[test]
+    fn cluster_se_is_binomial_for_single_spaxel_tiles_and_grows_with_correlated_tiles() {
+        // 40 of 100 spaxels hit, each its own tile: sqrt(p (1 - p) / (N - 1)).
+        let single: Vec<((u64, i64, i64), bool)> =
+            (0..100).map(|i| ((0, i, 0), i < 40)).collect();
+        let (se, g) = cluster_se(&single);
+        assert_eq!(g, 100);
+        assert!((se - (0.4f64 * 0.6 / 99.0).sqrt()).abs() < 1e-12, "{se}");
+        // The same 100 spaxels in 10 tiles of 10 that are all hits or all misses (4 of 10):
+        // sqrt(p (1 - p) / (G - 1)), sqrt(10) times the single-spaxel value.
+        let tiled: Vec<((u64, i64, i64), bool)> =
+            (0..100).map(|i| ((1, i / 10, 0), i < 40)).collect();
+        let (se_t, g_t) = cluster_se(&tiled);
+        assert_eq!(g_t, 10);
+        assert!((se_t - (0.4f64 * 0.6 / 9.0).sqrt()).abs() < 1e-12, "{se_t}");
+        // Hits spread evenly over the tiles (4 in each): no between-tile variance.
+        let even: Vec<((u64, i64, i64), bool)> =
+            (0..100).map(|i| ((2, i / 10, 0), i % 10 < 4)).collect();
+        assert!(cluster_se(&even).0 < 1e-12);
+        // Tiles are told apart by seed too; one tile gives no error.
+        let one: Vec<((u64, i64, i64), bool)> = (0..10).map(|i| ((3, 0, 0), i < 5)).collect();
+        assert!(cluster_se(&one).0.is_nan());
+        assert_eq!(tile_of(1, 7.9, 8.0), (1, 0, 1));
+        assert_eq!(tile_of(2, -0.1, 15.9), (2, -1, 1));
     }
 
     /// Mixing pools the worst R̂ and ESS over seeds, leaves the multimodal velocities out of
