@@ -43,8 +43,8 @@ use self::graph::{Graph, GraphReport};
 use self::laplace::{LaplaceConfig, LaplaceReport};
 use self::model::{Model, ModelSpec};
 pub use self::modes::{
-    best_two_group_split, posterior_multimodal, unmixed, TwoGroupSplit, MIN_MODE_FRACTION,
-    MODE_SEPARATION_SDS,
+    best_two_group_split, coupled_to_modes, posterior_multimodal, unmixed, TwoGroupSplit,
+    MIN_MODE_FRACTION, MODE_SEPARATION_SDS,
 };
 use self::nuts::{ChainStats, NutsConfig, ProgressUpdate};
 use self::ppc::PpcSummary;
@@ -248,9 +248,14 @@ pub struct FitSummary {
     pub hypers: Vec<HyperSummary>,
     /// Posterior predictive checks.
     pub ppc: PpcSummary,
-    /// Velocities whose posterior is multimodal ([`posterior_multimodal`]; NUTS only).
+    /// Velocities whose posterior is multimodal ([`posterior_multimodal`], or
+    /// [`coupled_to_modes`]: their chains disagree only through a multimodal neighbour's
+    /// modes; NUTS only).
     #[serde(default)]
     pub n_multimodal: usize,
+    /// Of `n_multimodal`, those reported through a neighbour's modes ([`coupled_to_modes`]).
+    #[serde(default)]
+    pub n_multimodal_coupled: usize,
     /// ℓ, spaxels: the correlation length of the η field drawn after the sampler
     /// ([`model::Model::eta_correlation_length`]; 0 = independent η or none drawn).
     #[serde(default)]
@@ -500,6 +505,7 @@ pub fn fit(
         fitted: (0..nn).map(|i| model.node_to_active[i].is_some()).collect(),
         multimodal: vec![false; nn],
     };
+    let mut n_mode_coupled = 0;
     let t = std::time::Instant::now();
     let (draws, sampler, hypers, theta_point) = match cfg.method {
         Method::Laplace => {
@@ -619,9 +625,43 @@ pub fn fit(
                     (summ, multi)
                 })
                 .collect();
+            // Velocities whose chains disagree only through a multimodal neighbour's modes.
+            let multimodal: Vec<bool> = per_node.iter().map(|p| p.1).collect();
+            let unmixed_k: Vec<bool> = per_node
+                .iter()
+                .map(|p| unmixed(p.0 .3.rhat, p.0 .3.ess_bulk, cfg.rhat_warn, cfg.ess_warn))
+                .collect();
+            let coupled = if multimodal.iter().any(|&b| b) {
+                let mut neighbours = vec![Vec::new(); m];
+                for e in graph.edges.iter().filter(|e| e.usable(nn)) {
+                    if let (Some(a), Some(b)) =
+                        (model.node_to_active[e.a], model.node_to_active[e.b])
+                    {
+                        neighbours[a].push(b);
+                        neighbours[b].push(a);
+                    }
+                }
+                neighbours.iter_mut().for_each(|v| {
+                    v.sort_unstable();
+                    v.dedup();
+                });
+                let chains = |k: usize| chain_columns(&out.velocities, nc, nd, m, k);
+                coupled_to_modes(
+                    &neighbours,
+                    &chains,
+                    &unmixed_k,
+                    &multimodal,
+                    &dg,
+                    cfg.rhat_warn,
+                    cfg.ess_warn,
+                )
+            } else {
+                vec![false; m]
+            };
+            n_mode_coupled = coupled.iter().filter(|&&b| b).count();
             for (k, &node) in model.active.iter().enumerate() {
                 let ((mean, sd, q, d), multi) = per_node[k];
-                nodes.multimodal[node] = multi;
+                nodes.multimodal[node] = multi || coupled[k];
                 nodes.mean[node] = mean;
                 nodes.sd[node] = sd;
                 nodes.q025[node] = q[0];
@@ -777,6 +817,7 @@ pub fn fit(
         hypers,
         ppc,
         n_multimodal: nodes.multimodal.iter().filter(|&&b| b).count(),
+        n_multimodal_coupled: n_mode_coupled,
         eta_correlation_length_spaxels: model.eta_correlation_length(),
         warnings,
         timings,

@@ -14,6 +14,14 @@
 //!    all cross between the modes with transit draws filling the valley, which 1 and 2 miss
 //!    (realistic-young seed 6, spaxel (17, 54): docs/global.md, "Mixing on realistic-edge
 //!    seed 6").
+//!
+//! And one decision about the velocities near them, [`coupled_to_modes`]: a velocity whose
+//! chains disagree only because a multimodal velocity within [`COUPLING_HOPS`] edges sits in
+//! different modes in different chains ([`mixed_given_modes`]) is reported as multimodal
+//! too (realistic-young seed 8, (29, 12) and (30, 12) beside the bimodal (25, 12) and
+//! (26, 12): docs/global.md, "Session 10").
+
+use super::diagnostics::Diagnoser;
 
 /// The separation, in sds, above which a poorly mixed velocity is called multimodal: 4.
 ///
@@ -209,6 +217,118 @@ fn pooled_two_groups(chains: &[&[f64]]) -> bool {
     let all: Vec<f64> = chains.iter().flat_map(|c| c.iter().copied()).collect();
     best_two_group_split(&all)
         .is_some_and(|s| s.minor_fraction >= MIN_MODE_FRACTION && s.ashman_d > MODE_SEPARATION_SDS)
+}
+
+/// Graph hops within which a velocity can inherit a multimodal velocity's modes: 2 (an
+/// edge to it, or to a spaxel that has one). The posterior couples velocities through their
+/// edges; further away a shift conditional on the mode is too small to move R̂.
+pub const COUPLING_HOPS: usize = 2;
+
+/// Whether a velocity whose chains did not mix does mix once the mode of a multimodal
+/// velocity is accounted for: its chains' disagreement is that velocity's modes, not its own.
+///
+/// Each draw is labelled by the side of the multimodal velocity's best two-group split
+/// ([`best_two_group_split`] of its pooled draws) it falls on; the target's pooled mean on
+/// each side gives the shift β; the target's draws less β × label are diagnosed again. Mixed
+/// (R̂ ≤ `rhat_warn` and bulk ESS ≥ `ess_warn`, [`unmixed`]) means the target's posterior is
+/// a mixture of two shifted components, one per mode of the other velocity, whose weights
+/// its chains did not estimate: it is as unreliable as a multimodal velocity, and reported as
+/// one. A velocity that mixes slowly on its own stays unmixed after the shift.
+pub fn mixed_given_modes(
+    target: &[&[f64]],
+    modal: &[&[f64]],
+    dg: &Diagnoser,
+    rhat_warn: f64,
+    ess_warn: f64,
+) -> bool {
+    if target.len() != modal.len() || target.iter().zip(modal).any(|(t, m)| t.len() != m.len()) {
+        return false;
+    }
+    let pooled: Vec<f64> = modal.iter().flat_map(|c| c.iter().copied()).collect();
+    let Some(split) = best_two_group_split(&pooled) else {
+        return false;
+    };
+    let (mut n, mut s) = ([0.0f64; 2], [0.0f64; 2]);
+    for (t, m) in target.iter().zip(modal) {
+        for (&x, &y) in t.iter().zip(m.iter()) {
+            let side = (y >= split.cut) as usize;
+            n[side] += 1.0;
+            s[side] += x;
+        }
+    }
+    if n[0] == 0.0 || n[1] == 0.0 {
+        return false;
+    }
+    let beta = s[1] / n[1] - s[0] / n[0];
+    let residual: Vec<Vec<f64>> = target
+        .iter()
+        .zip(modal)
+        .map(|(t, m)| {
+            t.iter()
+                .zip(m.iter())
+                .map(|(&x, &y)| if y >= split.cut { x - beta } else { x })
+                .collect()
+        })
+        .collect();
+    let refs: Vec<&[f64]> = residual.iter().map(|c| c.as_slice()).collect();
+    let d = dg.scalar(&refs);
+    d.rhat.is_finite()
+        && d.ess_bulk.is_finite()
+        && !unmixed(d.rhat, d.ess_bulk, rhat_warn, ess_warn)
+}
+
+/// The velocities whose chains did not mix only through the modes of a multimodal velocity
+/// within [`COUPLING_HOPS`] of them ([`mixed_given_modes`]). `neighbours[k]`: the velocities
+/// sharing an edge with k; `chains(k)`: k's draws, one vector per chain; `unmixed[k]`,
+/// `multimodal[k]`: the per-velocity decisions already made. Multimodal and mixed velocities
+/// are never returned.
+pub fn coupled_to_modes(
+    neighbours: &[Vec<usize>],
+    chains: &dyn Fn(usize) -> Vec<Vec<f64>>,
+    unmixed: &[bool],
+    multimodal: &[bool],
+    dg: &Diagnoser,
+    rhat_warn: f64,
+    ess_warn: f64,
+) -> Vec<bool> {
+    let n = neighbours.len();
+    let mut near: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for m in (0..n).filter(|&m| multimodal[m]) {
+        let mut seen = vec![m];
+        let mut frontier = vec![m];
+        for _ in 0..COUPLING_HOPS {
+            let mut next = Vec::new();
+            for &u in &frontier {
+                for &w in &neighbours[u] {
+                    if !seen.contains(&w) {
+                        seen.push(w);
+                        next.push(w);
+                    }
+                }
+            }
+            frontier = next;
+        }
+        for &k in &seen[1..] {
+            if unmixed[k] && !multimodal[k] {
+                near[k].push(m);
+            }
+        }
+    }
+    near.iter()
+        .enumerate()
+        .map(|(k, ms)| {
+            if ms.is_empty() {
+                return false;
+            }
+            let target = chains(k);
+            let tr: Vec<&[f64]> = target.iter().map(|c| c.as_slice()).collect();
+            ms.iter().any(|&m| {
+                let modal = chains(m);
+                let mr: Vec<&[f64]> = modal.iter().map(|c| c.as_slice()).collect();
+                mixed_given_modes(&tr, &mr, dg, rhat_warn, ess_warn)
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -410,5 +530,95 @@ mod tests {
             !posterior_multimodal(&[&flat], unmixed(f64::NAN, f64::NAN, 1.01, 400.0)),
             "no R̂"
         );
+    }
+
+    /// 4 chains of 1000 draws: a velocity stuck in +6 (chains 0, 2) or −6 (chains 1, 3) with
+    /// unit sd, and a neighbour that is its mode's shift (2 × the side) plus independent unit
+    /// noise: the neighbour's chains disagree (R̂ far above 1.01) only through the modes.
+    fn modal_and_coupled(seed: u64) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+        let mut r = rng(seed);
+        let modal: Vec<Vec<f64>> = (0..4)
+            .map(|c| {
+                let mu = if c % 2 == 0 { 6.0 } else { -6.0 };
+                (0..1000).map(|_| mu + z(&mut r)).collect()
+            })
+            .collect();
+        let coupled = modal
+            .iter()
+            .map(|ch| {
+                ch.iter()
+                    .map(|&y| if y > 0.0 { 2.0 } else { 0.0 } + z(&mut r))
+                    .collect()
+            })
+            .collect();
+        (modal, coupled)
+    }
+
+    #[test]
+    fn a_velocity_shifted_by_a_neighbours_modes_mixes_given_them() {
+        let (modal, coupled) = modal_and_coupled(11);
+        let dg = Diagnoser::new(500);
+        let mr = refs(&modal);
+        let cr = refs(&coupled);
+        let d = dg.scalar(&cr);
+        assert!(unmixed(d.rhat, d.ess_bulk, 1.01, 400.0), "R-hat {}", d.rhat);
+        assert!(
+            !posterior_multimodal(&cr, true),
+            "2 sds apart is not multimodal itself"
+        );
+        assert!(mixed_given_modes(&cr, &mr, &dg, 1.01, 400.0));
+        // A velocity that mixes slowly on its own (AR(1), φ = 0.995) stays unmixed given the
+        // modes: they explain nothing of it.
+        let slow = ar1_chains(4, 1000, 0.995, 12);
+        let sr = refs(&slow);
+        let ds = dg.scalar(&sr);
+        assert!(unmixed(ds.rhat, ds.ess_bulk, 1.01, 400.0));
+        assert!(!mixed_given_modes(&sr, &mr, &dg, 1.01, 400.0));
+    }
+
+    #[test]
+    fn coupling_is_looked_for_within_two_hops_of_a_multimodal_velocity_only() {
+        // A path 0 - 1 - 2 - 3 - 4: 0 multimodal; 1, 2 and 4 shifted by its modes; 3 slow on
+        // its own. 1 and 2 are within two hops and reported; 4 (four hops) is not, and 3
+        // (unmixed, unrelated) is not.
+        let (modal, c1) = modal_and_coupled(21);
+        let (_, c2) = modal_and_coupled(21);
+        let c4 = c1.clone();
+        let slow = ar1_chains(4, 1000, 0.995, 22);
+        let all = [modal, c1, c2, slow, c4];
+        let neighbours = vec![vec![1], vec![0, 2], vec![1, 3], vec![2, 4], vec![3]];
+        let chains = |k: usize| all[k].clone();
+        let dg = Diagnoser::new(500);
+        let got = coupled_to_modes(
+            &neighbours,
+            &chains,
+            &[true, true, true, true, true],
+            &[true, false, false, false, false],
+            &dg,
+            1.01,
+            400.0,
+        );
+        assert_eq!(got, vec![false, true, true, false, false]);
+        // Nothing multimodal: nothing coupled; a mixed velocity is never reported.
+        let none = coupled_to_modes(
+            &neighbours,
+            &chains,
+            &[true; 5],
+            &[false; 5],
+            &dg,
+            1.01,
+            400.0,
+        );
+        assert_eq!(none, vec![false; 5]);
+        let mixed = coupled_to_modes(
+            &neighbours,
+            &chains,
+            &[true, false, true, true, true],
+            &[true, false, false, false, false],
+            &dg,
+            1.01,
+            400.0,
+        );
+        assert_eq!(mixed, vec![false, false, true, false, false]);
     }
 }

@@ -204,7 +204,10 @@ pub fn cluster_se(hits: &[((u64, i64, i64), bool)]) -> (f64, usize) {
         return (f64::NAN, g);
     }
     let p = hits.iter().filter(|h| h.1).count() as f64 / n as f64;
-    let ss: f64 = by_tile.values().map(|&(ng, kg)| (kg - p * ng).powi(2)).sum();
+    let ss: f64 = by_tile
+        .values()
+        .map(|&(ng, kg)| (kg - p * ng).powi(2))
+        .sum();
     let gf = g as f64;
     ((gf / (gf - 1.0) * ss).sqrt() / n as f64, g)
 }
@@ -221,7 +224,9 @@ fn coverage_band(recs: &[&Rec], by: &str, lo: f64, hi: f64) -> CoverageBand {
         .collect();
     let n = c.len();
     let hits = |k: usize| -> Vec<((u64, i64, i64), bool)> {
-        c.iter().map(|&(t, v)| (t, if k == 0 { v.0 } else { v.1 })).collect()
+        c.iter()
+            .map(|&(t, v)| (t, if k == 0 { v.0 } else { v.1 }))
+            .collect()
     };
     let frac = |k: usize| {
         if n == 0 {
@@ -517,8 +522,10 @@ fn method_stats(
 }
 
 /// One line per fitted velocity whose chains did not mix (R̂ > `rhat_warn` or bulk ESS <
-/// `ess_warn`, [`crate::global::unmixed`]; either opens the multimodality test), for reading its shape: S/N, R̂, bulk ESS, whether it is called multimodal
-/// ([`crate::global::posterior_multimodal`]), the pooled draws' best two-group split
+/// `ess_warn`, [`crate::global::unmixed`]; either opens the multimodality test), for reading
+/// its shape: S/N, R̂, bulk ESS, whether the fit called it multimodal (by its own draws,
+/// [`crate::global::posterior_multimodal`], or through a neighbour's modes,
+/// [`crate::global::coupled_to_modes`]), the pooled draws' best two-group split
 /// (Ashman's D, the smaller group's share, each group's mean ± sd), each chain's mean ± sd
 /// and a 20-bin histogram of the pooled draws.
 pub fn unmixed_velocities(
@@ -573,10 +580,13 @@ pub fn unmixed_velocities(
             n.snr,
             ns.rhat[k],
             ns.ess_bulk[k],
-            if crate::global::posterior_multimodal(&refs, unmixed) {
-                "yes"
-            } else {
-                "no"
+            match (
+                ns.multimodal[k],
+                crate::global::posterior_multimodal(&refs, unmixed),
+            ) {
+                (true, true) => "yes",
+                (true, false) => "yes (a neighbour's modes)",
+                _ => "no",
             },
             per_chain.join(", "),
             hist.map(|h| h.to_string()).join(" ")
@@ -925,8 +935,7 @@ mod tests {
     #[test]
     fn cluster_se_is_binomial_for_single_spaxel_tiles_and_grows_with_correlated_tiles() {
         // 40 of 100 spaxels hit, each its own tile: sqrt(p (1 - p) / (N - 1)).
-        let single: Vec<((u64, i64, i64), bool)> =
-            (0..100).map(|i| ((0, i, 0), i < 40)).collect();
+        let single: Vec<((u64, i64, i64), bool)> = (0..100).map(|i| ((0, i, 0), i < 40)).collect();
         let (se, g) = cluster_se(&single);
         assert_eq!(g, 100);
         assert!((se - (0.4f64 * 0.6 / 99.0).sqrt()).abs() < 1e-12, "{se}");
