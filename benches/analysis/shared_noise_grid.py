@@ -22,7 +22,7 @@ Usage:
 
 MOCK_DIR holds truth.fits (`velmap simulate`; the truth is its TRUE_VEL, the Gauss-Hermite V that
 `velmap validate --mock realistic` judges the intervals against, or with --truth TRUE_VEL_MEAN the
-LOSVD mean that the cross-correlation measures, docs/method.md "Which velocity"); F_DIR and P_DIR are `velmap fit` output
+LOSVD mean, which the cross-correlation approaches where the LOSVD is narrower than the reference's, docs/method.md "Which velocity"); F_DIR and P_DIR are `velmap fit` output
 directories (posterior.fits, draws.fits). Prints, per (phi, sigma_sys), the criterion
 sum over the pooled S/N bins of ((c68 - 0.68)/0.05)^2 + ((c95 - 0.95)/0.03)^2, the pooled
 coverage and each cube's coverage per S/N bin ([2,4), [4,7), [7,15), >= 15: the bins of

@@ -124,8 +124,9 @@ pub struct BinStats {
     /// Least-squares slope of v on v_t, minus 1.
     pub scale_bias: f64,
     /// The same slope against the LOSVD's mean velocity (`TRUE_VEL_MEAN`) instead of the
-    /// Gauss-Hermite V: what a template-free cross-correlation measures to first order when
-    /// the LOSVD is skewed (docs/method.md, "Which velocity").
+    /// Gauss-Hermite V: what a template-free cross-correlation approaches when the LOSVD is
+    /// skewed and narrower than the reference's (it reads between the two; docs/method.md,
+    /// "Which velocity").
     pub scale_bias_mean: f64,
     /// rms / sqrt(mean CRLB²) over the fit spaxels with a finite bound.
     pub rms_over_crlb: f64,
