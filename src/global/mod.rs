@@ -723,7 +723,7 @@ pub fn fit(
             let n_multi = nodes.multimodal.iter().filter(|&&b| b).count();
             if n_multi > 0 {
                 warnings.push(format!(
-                    "{n_multi} velocities have a multimodal posterior (separate modes; VEL_MASK bit MULTIMODAL): their mean and sd average the modes"
+                    "{n_multi} velocities have a multimodal posterior (separate modes, {n_mode_coupled} of them through a neighbour's modes; VEL_MASK bit MULTIMODAL): their mean and sd average the modes"
                 ));
             }
             let n_rhat = nodes.rhat.iter().filter(|&&r| r > cfg.rhat_warn).count();
