@@ -173,8 +173,9 @@ pub const COVERAGE_MIN_SPAXELS: usize = 100;
 /// -young, -round and -slow (S/N >= 7, errors against the LOSVD mean) the correlation of two
 /// spaxels' errors is 0.56-0.61 at 1 spaxel, 0.37-0.44 at 2, 0.24-0.33 at 3, 0.14-0.23 at
 /// 4-7 and 0.01-0.09 at 7-12 (docs/global.md, "Session 10"). Tiles of 8 spaxels are beyond
-/// that; smaller tiles would understate the error (at S/N >= 15 the standard error with
-/// 4-spaxel tiles is about 0.7 of that with 8).
+/// that; smaller tiles understate the error (on those seeds at S/N >= 15 the standard error
+/// with 4-spaxel tiles is 0.72-1.08 of that with 8, 0.85 on average; with 1-spaxel tiles,
+/// the binomial error, 0.37-0.67).
 pub const COVERAGE_TILE_SPAXELS: f64 = 8.0;
 
 /// The sky tile of a spaxel at (x, y) spaxels in a run of `seed`.
