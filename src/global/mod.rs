@@ -632,11 +632,16 @@ pub fn fit(
                 .map(|p| unmixed(p.0 .3.rhat, p.0 .3.ess_bulk, cfg.rhat_warn, cfg.ess_warn))
                 .collect();
             let coupled = if multimodal.iter().any(|&b| b) {
+                // The reference is fixed at 0: it passes no coupling on, so its edges are
+                // left out of the walk.
                 let mut neighbours = vec![Vec::new(); m];
                 for e in graph.edges.iter().filter(|e| e.usable(nn)) {
                     if let (Some(a), Some(b)) =
                         (model.node_to_active[e.a], model.node_to_active[e.b])
                     {
+                        if a == model.ref_active || b == model.ref_active {
+                            continue;
+                        }
                         neighbours[a].push(b);
                         neighbours[b].push(a);
                     }

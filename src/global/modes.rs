@@ -221,7 +221,10 @@ fn pooled_two_groups(chains: &[&[f64]]) -> bool {
 
 /// Graph hops within which a velocity can inherit a multimodal velocity's modes: 2 (an
 /// edge to it, or to a spaxel that has one). The posterior couples velocities through their
-/// edges; further away a shift conditional on the mode is too small to move R̂.
+/// edges; further away a shift conditional on the mode is too small to move R̂. The walk
+/// leaves out the reference, which is fixed and couples nothing; it does pass through the
+/// anchors, whose many edges dilute what they pass on (the test of [`mixed_given_modes`],
+/// not the walk, decides).
 pub const COUPLING_HOPS: usize = 2;
 
 /// Whether a velocity whose chains did not mix does mix once the mode of a multimodal
