@@ -10,7 +10,9 @@
 //! about a km/s. The bounds are from the measured values (printed with --nocapture), with
 //! room for the interpolation's and the smoother's own small errors.
 
-use velmap::cube::Spectrum;
+mod common;
+
+use common::spectra::noiseless_spectrum;
 use velmap::mock::config::{Layout, Losvd};
 use velmap::mock::{load_mock, MockModel};
 use velmap::smooth::SmoothConfig;
@@ -39,20 +41,9 @@ fn pair_errors(outer: &str, min_rest_aa: f64) -> (f64, Vec<f64>) {
     });
     let model = MockModel::new(&cfg, None).unwrap();
     let ends = [0, model.geometry.len() - 1];
-    let spectra: Vec<Spectrum> = ends
+    let spectra: Vec<_> = ends
         .iter()
-        .map(|&i| {
-            let (flux, good) = model.noiseless(i);
-            let mut sorted: Vec<f64> = flux.clone();
-            sorted.sort_by(f64::total_cmp);
-            let sigma = sorted[sorted.len() / 2] / 100.0;
-            Spectrum {
-                wave_aa: model.wave_aa.clone(),
-                ivar: vec![1.0 / (sigma * sigma); flux.len()],
-                flux,
-                good,
-            }
-        })
+        .map(|&i| noiseless_spectrum(&model, i))
         .collect();
     let mask = LineMask::with_config(
         cfg.redshift,

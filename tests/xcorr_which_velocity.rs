@@ -14,7 +14,9 @@
 //! as the centre's dispersion (in K) grows. Measured (printed with --nocapture): f = 0.86,
 //! 0.72, 0.49, 0.27, 0.08 for σ_b = 60, 100, 150, 200, 250 at σ_a = 180; 0.56, 0.72, 0.77 for
 //! σ_a = 100, 180, 250 at σ_b = 100.
-use velmap::cube::Spectrum;
+mod common;
+
+use common::spectra::noiseless_spectrum;
 use velmap::mock::config::{Layout, Losvd};
 use velmap::mock::losvd::mean_shift_kms;
 use velmap::mock::{load_mock, MockModel};
@@ -44,20 +46,9 @@ fn offsets(sigma_a: f64, sigma_b: f64, h3_b: f64) -> (f64, f64) {
     });
     let model = MockModel::new(&cfg, None).unwrap();
     let ends = [0, last];
-    let spectra: Vec<Spectrum> = ends
+    let spectra: Vec<_> = ends
         .iter()
-        .map(|&i| {
-            let (flux, good) = model.noiseless(i);
-            let mut sorted: Vec<f64> = flux.clone();
-            sorted.sort_by(f64::total_cmp);
-            let sigma = sorted[sorted.len() / 2] / 100.0;
-            Spectrum {
-                wave_aa: model.wave_aa.clone(),
-                ivar: vec![1.0 / (sigma * sigma); flux.len()],
-                flux,
-                good,
-            }
-        })
+        .map(|&i| noiseless_spectrum(&model, i))
         .collect();
     let mask = LineMask::with_config(cfg.redshift, &LineMaskConfig::default());
     let smooth = SmoothConfig::default();

@@ -601,8 +601,10 @@ pub fn fit(
             let nd = out.n_draws;
             let dg = Diagnoser::new(nd / 2);
             #[allow(clippy::type_complexity)]
+            // (summary, multimodal, unmixed) of each velocity.
             let per_node: Vec<(
                 (f64, f64, [f64; 5], diagnostics::ScalarDiagnostics),
+                bool,
                 bool,
             )> = (0..m)
                 .into_par_iter()
@@ -617,20 +619,15 @@ pub fn fit(
                             Some(&dg)
                         },
                     );
-                    let multi = k != model.ref_active
-                        && posterior_multimodal(
-                            &refs,
-                            unmixed(summ.3.rhat, summ.3.ess_bulk, cfg.rhat_warn, cfg.ess_warn),
-                        );
-                    (summ, multi)
+                    let unmixed_k =
+                        unmixed(summ.3.rhat, summ.3.ess_bulk, cfg.rhat_warn, cfg.ess_warn);
+                    let multi = k != model.ref_active && posterior_multimodal(&refs, unmixed_k);
+                    (summ, multi, unmixed_k)
                 })
                 .collect();
             // Velocities whose chains disagree only through a multimodal neighbour's modes.
             let multimodal: Vec<bool> = per_node.iter().map(|p| p.1).collect();
-            let unmixed_k: Vec<bool> = per_node
-                .iter()
-                .map(|p| unmixed(p.0 .3.rhat, p.0 .3.ess_bulk, cfg.rhat_warn, cfg.ess_warn))
-                .collect();
+            let unmixed_k: Vec<bool> = per_node.iter().map(|p| p.2).collect();
             let coupled = if multimodal.iter().any(|&b| b) {
                 // The reference is fixed at 0: it passes no coupling on, so its edges are
                 // left out of the walk.
@@ -665,7 +662,7 @@ pub fn fit(
             };
             n_mode_coupled = coupled.iter().filter(|&&b| b).count();
             for (k, &node) in model.active.iter().enumerate() {
-                let ((mean, sd, q, d), multi) = per_node[k];
+                let ((mean, sd, q, d), multi, _) = per_node[k];
                 nodes.multimodal[node] = multi || coupled[k];
                 nodes.mean[node] = mean;
                 nodes.sd[node] = sd;

@@ -296,14 +296,17 @@ pub fn coupled_to_modes(
 ) -> Vec<bool> {
     let n = neighbours.len();
     let mut near: Vec<Vec<usize>> = vec![Vec::new(); n];
+    let mut marked = vec![false; n];
     for m in (0..n).filter(|&m| multimodal[m]) {
         let mut seen = vec![m];
+        marked[m] = true;
         let mut frontier = vec![m];
         for _ in 0..COUPLING_HOPS {
             let mut next = Vec::new();
             for &u in &frontier {
                 for &w in &neighbours[u] {
-                    if !seen.contains(&w) {
+                    if !marked[w] {
+                        marked[w] = true;
                         seen.push(w);
                         next.push(w);
                     }
@@ -311,12 +314,18 @@ pub fn coupled_to_modes(
             }
             frontier = next;
         }
-        for &k in &seen[1..] {
-            if unmixed[k] && !multimodal[k] {
+        for &k in &seen {
+            marked[k] = false;
+            if k != m && unmixed[k] && !multimodal[k] {
                 near[k].push(m);
             }
         }
     }
+    // Each multimodal velocity's draws, read once.
+    let modal: std::collections::HashMap<usize, Vec<Vec<f64>>> = (0..n)
+        .filter(|&m| multimodal[m])
+        .map(|m| (m, chains(m)))
+        .collect();
     near.iter()
         .enumerate()
         .map(|(k, ms)| {
@@ -325,9 +334,8 @@ pub fn coupled_to_modes(
             }
             let target = chains(k);
             let tr: Vec<&[f64]> = target.iter().map(|c| c.as_slice()).collect();
-            ms.iter().any(|&m| {
-                let modal = chains(m);
-                let mr: Vec<&[f64]> = modal.iter().map(|c| c.as_slice()).collect();
+            ms.iter().any(|m| {
+                let mr: Vec<&[f64]> = modal[m].iter().map(|c| c.as_slice()).collect();
                 mixed_given_modes(&tr, &mr, dg, rhat_warn, ess_warn)
             })
         })
@@ -585,43 +593,23 @@ mod tests {
         // its own. 1 and 2 are within two hops and reported; 4 (four hops) is not, and 3
         // (unmixed, unrelated) is not.
         let (modal, c1) = modal_and_coupled(21);
-        let (_, c2) = modal_and_coupled(21);
-        let c4 = c1.clone();
+        let (c2, c4) = (c1.clone(), c1.clone());
         let slow = ar1_chains(4, 1000, 0.995, 22);
         let all = [modal, c1, c2, slow, c4];
         let neighbours = vec![vec![1], vec![0, 2], vec![1, 3], vec![2, 4], vec![3]];
         let chains = |k: usize| all[k].clone();
         let dg = Diagnoser::new(500);
-        let got = coupled_to_modes(
-            &neighbours,
-            &chains,
-            &[true, true, true, true, true],
-            &[true, false, false, false, false],
-            &dg,
-            1.01,
-            400.0,
+        let coupled = |unmixed: &[bool], multimodal: &[bool]| {
+            coupled_to_modes(&neighbours, &chains, unmixed, multimodal, &dg, 1.01, 400.0)
+        };
+        let only_0 = [true, false, false, false, false];
+        assert_eq!(
+            coupled(&[true; 5], &only_0),
+            vec![false, true, true, false, false]
         );
-        assert_eq!(got, vec![false, true, true, false, false]);
         // Nothing multimodal: nothing coupled; a mixed velocity is never reported.
-        let none = coupled_to_modes(
-            &neighbours,
-            &chains,
-            &[true; 5],
-            &[false; 5],
-            &dg,
-            1.01,
-            400.0,
-        );
-        assert_eq!(none, vec![false; 5]);
-        let mixed = coupled_to_modes(
-            &neighbours,
-            &chains,
-            &[true, false, true, true, true],
-            &[true, false, false, false, false],
-            &dg,
-            1.01,
-            400.0,
-        );
+        assert_eq!(coupled(&[true; 5], &[false; 5]), vec![false; 5]);
+        let mixed = coupled(&[true, false, true, true, true], &only_0);
         assert_eq!(mixed, vec![false, false, true, false, false]);
     }
 }

@@ -27,3 +27,19 @@ impl Lcg {
         (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
     }
 }
+
+/// The noiseless spectrum of spaxel `i` of a mock, with a flat inverse variance of S/N 100 at
+/// its median flux (the weights of a pair estimate, without noise in the pixels): the
+/// spectra of the noiseless pair tests (xcorr_population, xcorr_which_velocity).
+pub fn noiseless_spectrum(model: &velmap::mock::MockModel, i: usize) -> velmap::cube::Spectrum {
+    let (flux, good) = model.noiseless(i);
+    let mut sorted: Vec<f64> = flux.clone();
+    sorted.sort_by(f64::total_cmp);
+    let sigma = sorted[sorted.len() / 2] / 100.0;
+    velmap::cube::Spectrum {
+        wave_aa: model.wave_aa.clone(),
+        ivar: vec![1.0 / (sigma * sigma); flux.len()],
+        flux,
+        good,
+    }
+}
