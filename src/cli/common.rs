@@ -37,6 +37,11 @@ pub struct MethodArgs {
     /// passing bins fails (not in the paper; `inf` turns it off, the paper's estimator).
     #[arg(long, value_name = "KMS", default_value_t = PairConfig::default().consistency_kms)]
     pub consistency_kms: f64,
+    /// Remove from each pair's correlation the expected part of the noise two spaxels of one
+    /// cube share, when the cube carries a measured correlation (a DRP `*CORREL` table; see
+    /// `PairConfig::shared_noise`); `false` = the paper's estimator.
+    #[arg(long, value_name = "BOOL", default_value_t = PairConfig::default().shared_noise, action = clap::ArgAction::Set)]
+    pub shared_noise: bool,
     /// Galaxy redshift z for the emission-line mask. Default: from the file, else measured
     /// against the bundled MaStar template.
     #[arg(long)]
@@ -78,6 +83,7 @@ impl MethodArgs {
             crit_scale: self.crit_scale,
             range_kms: self.search_kms,
             consistency_kms: self.consistency_kms,
+            shared_noise: self.shared_noise,
             ..PairConfig::default()
         }
     }

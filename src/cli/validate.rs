@@ -93,6 +93,10 @@ pub struct ValidateArgs {
     /// `velmap map`).
     #[arg(long, value_name = "KMS", default_value_t = velmap::xcorr::PairConfig::default().consistency_kms)]
     pub consistency_kms: f64,
+    /// Remove the expected part of the noise two spaxels share from each pair's correlation,
+    /// where the cube's correlation is measured (as `velmap map --shared-noise`).
+    #[arg(long, value_name = "BOOL", default_value_t = velmap::xcorr::PairConfig::default().shared_noise, action = clap::ArgAction::Set)]
+    pub shared_noise: bool,
     /// Continuum division half-width, log-λ pixels (0 = off, the paper's raw spectra).
     /// Default 100 (as `velmap map`).
     #[arg(long, value_name = "PIX", default_value_t = velmap::smooth::SmoothConfig::default().continuum_pix)]
@@ -147,6 +151,7 @@ fn map_settings(args: &ValidateArgs, mut map: MapConfig) -> MapConfig {
     map.smooth.continuum_pix = args.continuum_pix;
     map.pair.crit_scale = args.crit_scale;
     map.pair.consistency_kms = args.consistency_kms;
+    map.pair.shared_noise = args.shared_noise;
     map.line_mask = args.line_mask.unwrap_or(true);
     map.mask.max_wave_aa = args.max_wave_aa;
     map.mask.min_rest_aa = args.min_rest_aa;
@@ -381,6 +386,7 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
     cfg.smooth.spline_s = args.spline_s;
     cfg.pair.crit_scale = args.crit_scale;
     cfg.pair.consistency_kms = args.consistency_kms;
+    cfg.pair.shared_noise = args.shared_noise;
     cfg.line_mask = args.line_mask.unwrap_or(false);
     if args.quick {
         if args.levels.is_none() {

@@ -23,10 +23,12 @@
 //! 2.000 pixels in two bins.) The model is evaluated wherever the coverage is > 0 and is `None`
 //! (NaN in the bulk evaluators) elsewhere.
 
+pub mod equivalent;
 pub mod iterative;
 pub(crate) mod simd;
 pub mod spline;
 
+pub use equivalent::EquivalentKernel;
 pub use iterative::IterativeSmoother;
 pub use spline::SplineSmoother;
 

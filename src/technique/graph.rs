@@ -19,7 +19,8 @@ use crate::global::graph::{edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Nod
 use crate::progress::Progress;
 use crate::smooth::SmoothConfig;
 use crate::spectrum::lines::LineMask;
-use crate::xcorr::{estimate_pair, prepare, PairConfig, PairEstimate, Prepared};
+use super::noise::CubeNoise;
+use crate::xcorr::{estimate_pair_shared, prepare, PairConfig, PairEstimate, Prepared};
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -173,6 +174,7 @@ fn estimate_edges(
         .filter_map(|(n, p)| p.map(|p| (n, p)))
         .collect();
 
+    let noise = CubeNoise::new(cube, src.smooth, src.pair)?;
     progress.stage("edges", missing.len() as u64);
     let new: Vec<(usize, Known)> = missing
         .par_iter()
@@ -180,7 +182,11 @@ fn estimate_edges(
             let (a, b, _) = wanted[i];
             let est = match (prepared.get(&a), prepared.get(&b)) {
                 _ if progress.cancelled() => crate::xcorr::combine(Vec::new(), src.pair),
-                (Some(pa), Some(pb)) => estimate_pair(pa, pb, src.pair),
+                (Some(pa), Some(pb)) => {
+                    let (p, q) = (positions[a], positions[b]);
+                    let d = ((p.0 - q.0).powi(2) + (p.1 - q.1).powi(2)).sqrt();
+                    estimate_pair_shared(pa, pb, noise.at_distance(d), src.pair)
+                }
                 _ => crate::xcorr::combine(Vec::new(), src.pair),
             };
             progress.inc(1);

@@ -19,7 +19,8 @@ use crate::smooth::SmoothConfig;
 use crate::spectrum::crlb::{shift_information, spatial_crlb_kms, CrlbConfig};
 use crate::spectrum::lines::{LineMask, LineMaskConfig};
 use crate::xcorr::redshift::{measure_cz, RedshiftConfig};
-use crate::xcorr::{attach_held_out, estimate_pair, prepare, PairConfig, PairEstimate, Prepared};
+use super::noise::CubeNoise;
+use crate::xcorr::{attach_held_out, estimate_pair_shared, prepare, PairConfig, PairEstimate, Prepared};
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -295,6 +296,8 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
         ))
     })?;
 
+    // The noise a pair of spaxels shares, removed from its correlation (`PairConfig::shared_noise`).
+    let noise = CubeNoise::new(cube, &cfg.smooth, &cfg.pair)?;
     let mut warnings = Vec::new();
     let mut pairs: Vec<PairRecord> = Vec::new();
     let t2 = Instant::now();
@@ -325,7 +328,8 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
                     let light = mom.map(|m| m.pa_deg);
                     kinematic = if cfg.anchors.kinematic_pa {
                         first_pass_kinematics(
-                            cube, &positions, &snr, reference, &ref_prep, cfg, &prep_v, progress,
+                            cube, &positions, &snr, reference, &ref_prep, cfg, &noise, &prep_v,
+                            progress,
                         )?
                     } else {
                         None
@@ -347,6 +351,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
                 &ref_prep,
                 pa,
                 cfg,
+                &noise,
                 &prep,
                 &mut pairs,
                 &mut warnings,
@@ -362,6 +367,7 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             &anchors,
             &anchor_preps,
             cfg,
+            &noise,
             &mut pairs,
             &mut warnings,
         )),
@@ -415,7 +421,12 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
             let cancelled = progress.cancelled();
             let est = match (!cancelled).then(|| prep(node)) {
                 None => crate::xcorr::combine(Vec::new(), &cfg.pair),
-                Some(Ok(p)) => estimate_pair(a_prep, &p, &cfg.pair),
+                Some(Ok(p)) => estimate_pair_shared(
+                    a_prep,
+                    &p,
+                    noise.between(positions[a_node], positions[node]),
+                    &cfg.pair,
+                ),
                 // A spectrum too damaged to smooth gives an estimate with no bin.
                 Some(Err(_)) => crate::xcorr::combine(Vec::new(), &cfg.pair),
             };
@@ -581,6 +592,7 @@ pub fn first_pass_stride(n: usize) -> usize {
 /// [`first_pass_stride`]), each against the reference, on a grid coarser by s; its
 /// point-symmetry fit (centre free within 3 spaxels, in steps of 0.25 spaxel), scaled back to the cube's grid.
 /// `None` when the field cannot be fitted; `Err(Interrupted)` when `progress` asks to stop.
+#[allow(clippy::too_many_arguments)]
 fn first_pass_kinematics(
     cube: &Cube,
     positions: &[(usize, usize)],
@@ -588,6 +600,7 @@ fn first_pass_kinematics(
     reference: usize,
     ref_prep: &Prepared,
     cfg: &MapConfig,
+    noise: &CubeNoise,
     prep: &(dyn Fn(usize) -> Result<Prepared> + Sync),
     progress: &dyn Progress,
 ) -> Result<Option<KinematicFit>> {
@@ -609,7 +622,8 @@ fn first_pass_kinematics(
             if progress.cancelled() {
                 return None;
             }
-            let e = prep(n).map(|p| estimate_pair(ref_prep, &p, &cfg.pair));
+            let shared = noise.between(positions[reference], positions[n]);
+            let e = prep(n).map(|p| estimate_pair_shared(ref_prep, &p, shared, &cfg.pair));
             progress.inc(1);
             e.ok().filter(|e| e.fit).map(|e| (n, e.dv_kms))
         })
@@ -688,6 +702,7 @@ fn solve_network(
     anchors: &[Anchor],
     anchor_preps: &[Prepared],
     cfg: &MapConfig,
+    noise: &CubeNoise,
     pairs: &mut Vec<PairRecord>,
     warnings: &mut Vec<String>,
 ) -> NetworkSolution {
@@ -697,7 +712,10 @@ fn solve_network(
         .collect();
     let ests: Vec<PairEstimate> = todo
         .par_iter()
-        .map(|&(i, j)| estimate_pair(&anchor_preps[i - 1], &anchor_preps[j - 1], &cfg.pair))
+        .map(|&(i, j)| {
+            let shared = noise.between((anchors[i].x, anchors[i].y), (anchors[j].x, anchors[j].y));
+            estimate_pair_shared(&anchor_preps[i - 1], &anchor_preps[j - 1], shared, &cfg.pair)
+        })
         .collect();
     let mut links = Vec::new();
     let mut names = Vec::new();
@@ -822,6 +840,7 @@ fn place_anchors(
     ref_prep: &Prepared,
     pa_deg: f64,
     cfg: &MapConfig,
+    noise: &CubeNoise,
     prep: &(dyn Fn(usize) -> Result<Prepared> + Sync),
     pairs: &mut Vec<PairRecord>,
     warnings: &mut Vec<String>,
@@ -856,7 +875,7 @@ fn place_anchors(
                     .min_by(|a, b| (a.0 - r).abs().total_cmp(&(b.0 - r).abs()))
                     .expect("not empty");
                 prep(node).ok().map(|p| {
-                    let est = estimate_pair(ref_prep, &p, &cfg.pair);
+                    let est = estimate_pair_shared(ref_prep, &p, noise.between((x0, y0), positions[node]), &cfg.pair);
                     records.push(PairRecord { a: reference, b: node, kind: PairKind::RefAnchor, estimate: est });
                     (Anchor { name: name.into(), node, x: positions[node].0, y: positions[node].1, radius: rr }, p)
                 })
@@ -878,7 +897,7 @@ fn place_anchors(
                         continue;
                     }
                     let Ok(p) = prep(node) else { continue };
-                    let est = estimate_pair(ref_prep, &p, &cfg.pair);
+                    let est = estimate_pair_shared(ref_prep, &p, noise.between((x0, y0), positions[node]), &cfg.pair);
                     let all_pass =
                         est.fit && est.n_bins_pass >= acfg.min_bins && est.sigma_kms <= acfg.max_sigma_kms;
                     let fit = est.fit;

@@ -15,6 +15,7 @@ pub mod graph;
 pub mod kinematics;
 pub mod map;
 pub mod network;
+pub mod noise;
 pub mod population;
 pub mod reference;
 

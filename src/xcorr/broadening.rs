@@ -274,6 +274,7 @@ impl Side<'_> {
             tgt,
             sign,
             vec![tgt.pixel_range(lo_aa, hi_aa, scale, last)],
+            None,
         );
         width2(&dir, at, cfg, buf)
     }

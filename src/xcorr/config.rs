@@ -56,6 +56,12 @@ pub struct PairConfig {
     /// e ± 2L is subtracted before the width is read (beyond the peak, ≥ 5 widths, and well
     /// within the continuum division's scale; [`super::broadening`]). Default 1500.
     pub width_baseline_kms: f64,
+    /// Remove from the correlation sums the expected part of the noise two spaxels of one
+    /// cube share (`shared.rs`): applied where the caller gives the pair's noise correlation,
+    /// which the local map and the global fit's edges do when the cube carries a measured
+    /// one (a DRP `*CORREL` table, as MaNGA's cubes and the realistic mocks do). Default true;
+    /// false = the paper's estimator (`--shared-noise false`).
+    pub shared_noise: bool,
 }
 
 impl Default for PairConfig {
@@ -76,6 +82,7 @@ impl Default for PairConfig {
             broadening: false,
             width_step_kms: 200.0,
             width_baseline_kms: 1500.0,
+            shared_noise: true,
         }
     }
 }

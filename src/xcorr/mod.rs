@@ -22,6 +22,10 @@
 //!    `min_bins_pass` (2) bins pass; dv is the mean of the passing estimates, σ their standard
 //!    deviation, and the pair's c_min the smallest scale at which `min_bins_pass` bins pass.
 //!
+//! Where the two spectra share noise (two spaxels of one resampled cube), its expected part of
+//! the correlation is removed from the sums at every trial shift ([`estimate_pair_shared`],
+//! `shared.rs`).
+//!
 //! 5. **Broadening** (`broadening.rs`, optional): where both spectra carry their held-out
 //!    versions ([`attach_held_out`]), σ_B² − σ_A² from the widths of the correlation peaks at the found
 //!    shifts and of each spectrum's self-correlation (Tonry & Davis 1979). The velocity is
@@ -48,6 +52,7 @@ mod criterion;
 mod pair;
 mod prepare;
 mod search;
+mod shared;
 mod sums;
 
 pub(crate) use brent::brent_min;
@@ -55,5 +60,6 @@ pub use broadening::{attach_held_out, HeldOut, HELD_OUT_WEIGHT, HOLD_OUT, WEIGHT
 pub use combine::{combine, BinEstimate, PairEstimate};
 pub use config::PairConfig;
 pub use criterion::{bin_c_min, consistency};
-pub use pair::{correlation, estimate_pair};
+pub use pair::{correlation, estimate_pair, estimate_pair_shared};
+pub use shared::SharedNoise;
 pub use prepare::{prepare, Prepared, MIN_USABLE_PIXELS};

@@ -9,9 +9,13 @@
 //!
 //! After the combination, the relative broadening of the pair (`broadening.rs`) where both
 //! spectra carry their held-out versions.
+//!
+//! Two spaxels of one cube share part of their noise ([`estimate_pair_shared`], `shared.rs`);
+//! [`estimate_pair`] is the estimate for spectra whose noise is independent.
 
 use super::broadening::measure;
 use super::search::{Direction, Work};
+use super::shared::SharedNoise;
 use super::{combine, BinEstimate, PairConfig, PairEstimate, Prepared};
 use crate::consts::C_KMS;
 
@@ -21,7 +25,7 @@ fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut Work) -> V
     if let Some(e) = &cfg.bin_edges_aa {
         return e.windows(2).map(|w| (w[0], w[1])).collect();
     }
-    let dir = Direction::new(a, b, 1.0, Vec::new());
+    let dir = Direction::new(a, b, 1.0, Vec::new(), None);
     let n = b.len();
     dir.fill(cfg.center_kms, 0, n, buf);
     let first = (0..n).find(|&i| b.usable[i] && buf.cov[i] > 0.0);
@@ -52,10 +56,22 @@ fn bin_limits(a: &Prepared, b: &Prepared, cfg: &PairConfig, buf: &mut Work) -> V
         .collect()
 }
 
-/// The pairwise estimate between `a` and `b` (see [the module docs](crate::xcorr)): dv = v_B − v_A.
+/// The pairwise estimate between `a` and `b` (see [the module docs](crate::xcorr)): dv = v_B − v_A,
+/// for spectra whose noise is independent ([`estimate_pair_shared`] with none shared).
 ///
 /// `cfg` must be valid ([`PairConfig::validate`]); an invalid one gives a no-fit estimate.
 pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstimate {
+    estimate_pair_shared(a, b, None, cfg)
+}
+
+/// [`estimate_pair`] for spectra that share part of their noise (two spaxels of one cube):
+/// its expected part of the correlation is removed at every trial shift (`shared.rs`).
+pub fn estimate_pair_shared(
+    a: &Prepared,
+    b: &Prepared,
+    shared: Option<SharedNoise>,
+    cfg: &PairConfig,
+) -> PairEstimate {
     if cfg.validate().is_err() {
         return combine(
             Vec::new(),
@@ -93,6 +109,7 @@ pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstima
             .enumerate()
             .map(|(j, &(l, h))| b.pixel_range(l, h, 1.0, j + 1 == nl))
             .collect(),
+        shared,
     );
     let ba = Direction::new(
         b,
@@ -103,6 +120,7 @@ pub fn estimate_pair(a: &Prepared, b: &Prepared, cfg: &PairConfig) -> PairEstima
             .enumerate()
             .map(|(j, &(l, h))| a.pixel_range(l, h, scale_a, j + 1 == nl))
             .collect(),
+        shared,
     );
     let rab = ab.search(cfg, &mut buf);
     let rba = ba.search(cfg, &mut buf);
@@ -141,6 +159,7 @@ pub fn correlation(
         raw,
         1.0,
         vec![raw.pixel_range(lo_aa, hi_aa, 1.0, true)],
+        None,
     );
     let mut buf = Work::new(raw.len());
     dir.r_bin(0, dv_kms, false, &mut buf, min_pixels)

@@ -20,9 +20,11 @@
 //! reported as `dv_ba_kms = −dv`, the estimate of v_A − v_B, so that the symmetry
 //! `dv_ab ≈ −dv_ba` holds exactly (not only to first order) even at redshift-size shifts.
 //!
-//! The sums of r are in `sums.rs`, Brent's method in `brent.rs`.
+//! The sums of r are in `sums.rs`, Brent's method in `brent.rs`; the expected part of noise
+//! the two spectra share, removed from the cross-sum at every trial shift, in `shared.rs`.
 
 use super::brent::brent_min;
+use super::shared::{SharedNoise, SharedTerm};
 use super::sums::{coarse_sums, sums_kernel, Sums};
 use super::{PairConfig, Prepared};
 use crate::consts::C_KMS;
@@ -39,6 +41,9 @@ pub(super) struct Direction<'a> {
     /// target pixel at zero shift, (ln λ_i − x0) / h of the source grid, so that a trial
     /// shift q in ln λ puts pixel i at `tgt_u[i] − q / h`. Empty otherwise.
     tgt_u: Vec<f64>,
+    /// The noise shared with the source, when given and both spectra lie on one log-uniform
+    /// grid (`shared.rs`).
+    shared: Option<SharedTerm<'a>>,
 }
 
 impl<'a> Direction<'a> {
@@ -47,6 +52,7 @@ impl<'a> Direction<'a> {
         tgt: &'a Prepared,
         sign: f64,
         bins: Vec<(usize, usize)>,
+        shared: Option<SharedNoise<'a>>,
     ) -> Self {
         let mut d = Direction {
             src,
@@ -54,10 +60,16 @@ impl<'a> Direction<'a> {
             sign,
             bins,
             tgt_u: Vec::new(),
+            shared: None,
         };
         if !d.one_log_step() {
             let (gs, gt) = (src.grid(), tgt.grid());
             d.tgt_u = (0..gt.len()).map(|i| gs.u_of_ln(gt.ln_of(i))).collect();
+        } else if let Some(s) = shared {
+            let (gs, gt) = (src.grid(), tgt.grid());
+            if gs.len() == gt.len() && (gs.x0 - gt.x0).abs() < 1e-6 * gs.h {
+                d.shared = SharedTerm::new(s, &src.weight, &tgt.weight);
+            }
         }
         d
     }
@@ -169,7 +181,11 @@ impl<'a> Direction<'a> {
             m.cov.extend_from_slice(&buf.cov[lo..hi]);
         }
         self.weights_from_fill(lo, hi, fixed, buf);
-        self.sums(lo, hi, buf).r(min_pixels)
+        let mut sums = self.sums(lo, hi, buf);
+        if let Some(t) = &self.shared {
+            sums.remove_cross(t.expected(-self.shift_u(dv), lo, &buf.c[lo..hi]));
+        }
+        sums.r(min_pixels)
     }
 
     /// The coarse grid's r of every bin at trial `dv`, into `out`: the source model's values
@@ -259,6 +275,10 @@ impl<'a> Direction<'a> {
             } else {
                 Sums::default()
             };
+            let mut sums = sums;
+            if let Some(t) = &self.shared {
+                sums.remove_cross(t.expected_full(-self.shift_u(dv), i0, i1));
+            }
             *o = sums.r(min_pixels);
         }
     }

@@ -15,6 +15,13 @@ pub(super) struct Sums {
 }
 
 impl Sums {
+    /// Remove `x` from the cross-sum Σ w a b: the expected part of noise both spectra share
+    /// (`shared.rs`).
+    #[inline]
+    pub(super) fn remove_cross(&mut self, x: f64) {
+        self.wab -= x;
+    }
+
     #[inline]
     pub(super) fn r(&self, min_pixels: usize) -> f64 {
         if self.n < min_pixels || self.w <= 0.0 {
