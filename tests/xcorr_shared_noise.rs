@@ -108,3 +108,15 @@ fn shared_noise_pulls_towards_zero_and_the_term_removes_the_pull() {
     assert!(m1.abs() < 3.0 * se1, "the term leaves a bias: {m1:+.1} ± {se1:.1}");
     assert!(m1.abs() < 0.5 * m0.abs());
 }
+
+/// The stress mocks this was found on (benches/stress/) stay valid mock configurations.
+#[test]
+fn the_stress_mocks_load_and_build() {
+    for name in ["stress-faceon", "stress-counter"] {
+        let path = format!("{}/benches/stress/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        let cfg = load_mock(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        assert_eq!(cfg.name, name);
+        let model = MockModel::new(&cfg, None).unwrap();
+        assert!(model.geometry.len() > 500, "{name}: {} spaxels", model.geometry.len());
+    }
+}

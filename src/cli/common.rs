@@ -39,7 +39,8 @@ pub struct MethodArgs {
     pub consistency_kms: f64,
     /// Remove from each pair's correlation the expected part of the noise two spaxels of one
     /// cube share, when the cube carries a measured correlation (a DRP `*CORREL` table; see
-    /// `PairConfig::shared_noise`); `false` = the paper's estimator.
+    /// `PairConfig::shared_noise` for what it gains above S/N 7 and costs below 5); `false` =
+    /// the paper's estimator.
     #[arg(long, value_name = "BOOL", default_value_t = PairConfig::default().shared_noise, action = clap::ArgAction::Set)]
     pub shared_noise: bool,
     /// Galaxy redshift z for the emission-line mask. Default: from the file, else measured

@@ -59,8 +59,12 @@ pub struct PairConfig {
     /// Remove from the correlation sums the expected part of the noise two spaxels of one
     /// cube share (`shared.rs`): applied where the caller gives the pair's noise correlation,
     /// which the local map and the global fit's edges do when the cube carries a measured
-    /// one (a DRP `*CORREL` table, as MaNGA's cubes and the realistic mocks do). Default true;
-    /// false = the paper's estimator (`--shared-noise false`).
+    /// one (a DRP `*CORREL` table, as MaNGA's cubes and the realistic mocks do;
+    /// `--shared-noise true`). Default false (the paper's estimator): it removes the pull of
+    /// every pair towards zero shift (on realistic seed 6 the global rms at S/N ≥ 20 falls
+    /// from 10–16 to 6–11 km/s on four of five configurations), but below S/N 5 the pull was
+    /// what held the neighbour edges to their true small differences, and without it the
+    /// global rms there doubles (docs/method.md, "Noise shared by the two spectra").
     pub shared_noise: bool,
 }
 
@@ -82,7 +86,7 @@ impl Default for PairConfig {
             broadening: false,
             width_step_kms: 200.0,
             width_baseline_kms: 1500.0,
-            shared_noise: true,
+            shared_noise: false,
         }
     }
 }
