@@ -40,8 +40,14 @@ fn shared_noise_pulls_towards_zero_and_the_term_removes_the_pull() {
     let model = MockModel::new(&cfg, None).unwrap();
     let last = model.geometry.len() - 1;
     let truth = model.geometry[last].v_kms - model.geometry[0].v_kms;
-    assert!(truth.abs() > 100.0, "the pair's true difference is {truth} km/s");
-    let clean = [noiseless_spectrum(&model, 0), noiseless_spectrum(&model, last)];
+    assert!(
+        truth.abs() > 100.0,
+        "the pair's true difference is {truth} km/s"
+    );
+    let clean = [
+        noiseless_spectrum(&model, 0),
+        noiseless_spectrum(&model, last),
+    ];
     let sigma: Vec<f64> = clean
         .iter()
         .map(|s| {
@@ -105,7 +111,10 @@ fn shared_noise_pulls_towards_zero_and_the_term_removes_the_pull() {
         -m0 * truth.signum() > 4.0 * se0,
         "no pull towards zero without the term: {m0:+.1} ± {se0:.1}"
     );
-    assert!(m1.abs() < 3.0 * se1, "the term leaves a bias: {m1:+.1} ± {se1:.1}");
+    assert!(
+        m1.abs() < 3.0 * se1,
+        "the term leaves a bias: {m1:+.1} ± {se1:.1}"
+    );
     assert!(m1.abs() < 0.5 * m0.abs());
 }
 
@@ -117,6 +126,10 @@ fn the_stress_mocks_load_and_build() {
         let cfg = load_mock(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
         assert_eq!(cfg.name, name);
         let model = MockModel::new(&cfg, None).unwrap();
-        assert!(model.geometry.len() > 500, "{name}: {} spaxels", model.geometry.len());
+        assert!(
+            model.geometry.len() > 500,
+            "{name}: {} spaxels",
+            model.geometry.len()
+        );
     }
 }

@@ -66,9 +66,16 @@ mod tests {
 
     #[test]
     fn the_kernel_is_symmetric_sums_to_one_and_keeps_half_a_pixel() {
-        let k = EquivalentKernel::of(&SmoothConfig::default()).unwrap().unwrap();
+        let k = EquivalentKernel::of(&SmoothConfig::default())
+            .unwrap()
+            .unwrap();
         for d in [0.3, 1.0, 2.7, 6.0] {
-            assert!((k.at(d) - k.at(-d)).abs() < 1e-12, "L({d}) = {}, L(-{d}) = {}", k.at(d), k.at(-d));
+            assert!(
+                (k.at(d) - k.at(-d)).abs() < 1e-12,
+                "L({d}) = {}, L(-{d}) = {}",
+                k.at(d),
+                k.at(-d)
+            );
         }
         // The model of a constant is the constant: the weights at one point sum to 1.
         let sum: f64 = (-200..=200).map(|j| k.at(0.37 + j as f64)).sum();

@@ -12,6 +12,7 @@
 
 use super::anchors::{assign_patches, Anchor};
 use super::map::{LocalMap, MapConfig, PairKind};
+use super::noise::CubeNoise;
 use super::population::{blue_excess, correct_edges, excess_of_bins, split_obs_aa, BlueExcess};
 use crate::cube::select::select;
 use crate::cube::Cube;
@@ -19,7 +20,6 @@ use crate::global::graph::{edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Nod
 use crate::progress::Progress;
 use crate::smooth::SmoothConfig;
 use crate::spectrum::lines::LineMask;
-use super::noise::CubeNoise;
 use crate::xcorr::{estimate_pair_shared, prepare, PairConfig, PairEstimate, Prepared};
 use crate::{Error, Result};
 use rayon::prelude::*;

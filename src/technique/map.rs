@@ -10,6 +10,7 @@ use super::anchors::{assign_patches, ray_candidates, ray_direction, Anchor, Anch
 use super::geometry::{moments, Moments};
 use super::kinematics::{fit_kinematic_pa, Field, KinematicFit};
 use super::network::{self, Link, NetworkConfig, NetworkSolution};
+use super::noise::CubeNoise;
 use super::reference::{choose_reference, DEFAULT_SEARCH_RADIUS};
 use super::{vector_add, Technique};
 use crate::cube::select::{select, Selection, SelectionConfig};
@@ -19,8 +20,9 @@ use crate::smooth::SmoothConfig;
 use crate::spectrum::crlb::{shift_information, spatial_crlb_kms, CrlbConfig};
 use crate::spectrum::lines::{LineMask, LineMaskConfig};
 use crate::xcorr::redshift::{measure_cz, RedshiftConfig};
-use super::noise::CubeNoise;
-use crate::xcorr::{attach_held_out, estimate_pair_shared, prepare, PairConfig, PairEstimate, Prepared};
+use crate::xcorr::{
+    attach_held_out, estimate_pair_shared, prepare, PairConfig, PairEstimate, Prepared,
+};
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -714,7 +716,12 @@ fn solve_network(
         .par_iter()
         .map(|&(i, j)| {
             let shared = noise.between((anchors[i].x, anchors[i].y), (anchors[j].x, anchors[j].y));
-            estimate_pair_shared(&anchor_preps[i - 1], &anchor_preps[j - 1], shared, &cfg.pair)
+            estimate_pair_shared(
+                &anchor_preps[i - 1],
+                &anchor_preps[j - 1],
+                shared,
+                &cfg.pair,
+            )
         })
         .collect();
     let mut links = Vec::new();

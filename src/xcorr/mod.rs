@@ -61,5 +61,5 @@ pub use combine::{combine, BinEstimate, PairEstimate};
 pub use config::PairConfig;
 pub use criterion::{bin_c_min, consistency};
 pub use pair::{correlation, estimate_pair, estimate_pair_shared};
-pub use shared::SharedNoise;
 pub use prepare::{prepare, Prepared, MIN_USABLE_PIXELS};
+pub use shared::SharedNoise;

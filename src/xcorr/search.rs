@@ -257,7 +257,7 @@ impl<'a> Direction<'a> {
             let i0 = (blo as i64).max(-off).min(bhi as i64) as usize;
             let i1 = (bhi as i64).min(n - off).max(i0 as i64) as usize;
             let p0 = (i0 as i64 + off) as usize;
-            let sums = if i1 > i0 {
+            let mut sums = if i1 > i0 {
                 let len = i1 - i0;
                 coarse_sums(
                     f,
@@ -275,7 +275,6 @@ impl<'a> Direction<'a> {
             } else {
                 Sums::default()
             };
-            let mut sums = sums;
             if let Some(t) = &self.shared {
                 sums.remove_cross(t.expected_full(-self.shift_u(dv), i0, i1));
             }

@@ -51,7 +51,7 @@ impl<'k> SharedTerm<'k> {
     /// The term of a direction with source weights `w_src` and target weights `w_tgt` (1/σ², 0
     /// where unusable) on the same pixels; `None` when ρ is 0.
     pub(super) fn new(s: SharedNoise<'k>, w_src: &[f64], w_tgt: &[f64]) -> Option<Self> {
-        if !(s.rho > 0.0) {
+        if s.rho.is_nan() || s.rho <= 0.0 {
             return None;
         }
         let ratio = w_src
@@ -96,13 +96,26 @@ mod tests {
 
     #[test]
     fn the_term_is_rho_times_the_kernel_times_the_sigma_ratios() {
-        let k = EquivalentKernel::of(&SmoothConfig::default()).unwrap().unwrap();
-        let s = SharedNoise { rho: 0.2, kernel: &k };
+        let k = EquivalentKernel::of(&SmoothConfig::default())
+            .unwrap()
+            .unwrap();
+        let s = SharedNoise {
+            rho: 0.2,
+            kernel: &k,
+        };
         // σ_src = 1/√4 = 0.5, σ_tgt = 1: ratio 0.5; a pixel unusable in the source counts 0.
         let t = SharedTerm::new(s, &[4.0, 4.0, 0.0, 4.0], &[1.0; 4]).unwrap();
         let want = 0.2 * k.at(0.4) * (0.5 + 0.5 * 0.5 + 0.0 + 0.5);
         assert!((t.expected(0.4, 0, &[1.0, 0.5, 1.0, 1.0]) - want).abs() < 1e-15);
         assert!((t.expected_full(0.4, 1, 4) - 0.2 * k.at(0.4) * 1.0).abs() < 1e-15);
-        assert!(SharedTerm::new(SharedNoise { rho: 0.0, kernel: &k }, &[1.0], &[1.0]).is_none());
+        assert!(SharedTerm::new(
+            SharedNoise {
+                rho: 0.0,
+                kernel: &k
+            },
+            &[1.0],
+            &[1.0]
+        )
+        .is_none());
     }
 }
