@@ -5,6 +5,7 @@ use clap::Args;
 use std::path::PathBuf;
 use velmap::smooth::SmoothConfig;
 use velmap::spectrum::lines::{LineMask, LineMaskConfig};
+use velmap::technique::noise::CubeNoise;
 use velmap::xcorr::{self, PairEstimate};
 use velmap::{Error, Result, Spectrum};
 
@@ -37,8 +38,15 @@ pub struct PairArgs {
     pub json: bool,
 }
 
-/// A spectrum argument: `PATH` or `PATH:x,y`.
-fn read_spec(arg: &str) -> Result<(Spectrum, Option<f64>, String)> {
+/// A spaxel of a cube given as `CUBE:x,y`: the cube's path, (x, y) and noise correlation.
+struct Spaxel {
+    path: PathBuf,
+    xy: (usize, usize),
+    correlation: velmap::cube::correlation::SpatialCorrelation,
+}
+
+/// A spectrum argument: `PATH` or `PATH:x,y` (then also the spaxel).
+fn read_spec(arg: &str) -> Result<(Spectrum, Option<f64>, String, Option<Spaxel>)> {
     if let Some((path, xy)) = arg.rsplit_once(':') {
         if let Some((xs, ys)) = xy.split_once(',') {
             if let (Ok(x), Ok(y)) = (xs.trim().parse::<usize>(), ys.trim().parse::<usize>()) {
@@ -54,13 +62,23 @@ fn read_spec(arg: &str) -> Result<(Spectrum, Option<f64>, String)> {
                     ));
                 }
                 let i = cube.index(x, y);
-                return Ok((cube.spectrum(i), cube.meta.redshift, arg.to_string()));
+                let spaxel = Spaxel {
+                    path: p,
+                    xy: (x, y),
+                    correlation: cube.meta.noise_correlation.clone(),
+                };
+                return Ok((
+                    cube.spectrum(i),
+                    cube.meta.redshift,
+                    arg.to_string(),
+                    Some(spaxel),
+                ));
             }
         }
     }
     let p = PathBuf::from(arg);
     let cube = velmap::cube::read(&p)?;
-    Ok((cube.spectrum(0), cube.meta.redshift, arg.to_string()))
+    Ok((cube.spectrum(0), cube.meta.redshift, arg.to_string(), None))
 }
 
 impl PairArgs {
@@ -150,13 +168,24 @@ pub fn run(args: PairArgs) -> Result<()> {
             args.max_wave_aa
         )));
     }
-    let (sa, za, la) = read_spec(&args.a)?;
-    let (sb, zb, lb) = read_spec(&args.b)?;
+    let (sa, za, la, xa) = read_spec(&args.a)?;
+    let (sb, zb, lb, xb) = read_spec(&args.b)?;
+    // Two spaxels of one cube share noise (`--shared-noise`).
+    let noise = match (&xa, &xb) {
+        (Some(a), Some(b)) if a.path == b.path => {
+            Some(CubeNoise::of_correlation(&a.correlation, &smooth, &pc)?)
+        }
+        _ => None,
+    };
+    let shared = match (&noise, &xa, &xb) {
+        (Some(n), Some(a), Some(b)) => n.between(a.xy, b.xy),
+        _ => None,
+    };
     let (mask, z_info) = args.line_mask(&sa, za, zb)?;
     let pa = xcorr::prepare(&sa, &smooth, &mask).map_err(|e| Error::data(format!("{la}: {e}")))?;
     let pb = xcorr::prepare(&sb, &smooth, &mask).map_err(|e| Error::data(format!("{lb}: {e}")))?;
     let t0 = std::time::Instant::now();
-    let e = xcorr::estimate_pair(&pa, &pb, &pc);
+    let e = xcorr::estimate_pair_shared(&pa, &pb, shared, &pc);
     let ms = t0.elapsed().as_secs_f64() * 1e3;
     if args.json {
         let v = serde_json::json!({

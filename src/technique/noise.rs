@@ -28,7 +28,15 @@ impl CubeNoise {
     /// `smooth`: none when `pair.shared_noise` is off, the cube's correlation is not measured,
     /// or the smoother has no equivalent kernel (the spline).
     pub fn new(cube: &Cube, smooth: &SmoothConfig, pair: &PairConfig) -> Result<Self> {
-        let corr = &cube.meta.noise_correlation;
+        Self::of_correlation(&cube.meta.noise_correlation, smooth, pair)
+    }
+
+    /// [`Self::new`] from a cube's correlation `corr` ([`crate::cube::CubeMeta`]'s).
+    pub fn of_correlation(
+        corr: &SpatialCorrelation,
+        smooth: &SmoothConfig,
+        pair: &PairConfig,
+    ) -> Result<Self> {
         if !pair.shared_noise || corr.source == CorrelationSource::Westfall2019 {
             return Ok(CubeNoise { model: None });
         }
