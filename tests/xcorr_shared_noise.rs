@@ -9,8 +9,8 @@
 //! mean error is within 3 standard errors of zero.
 mod common;
 
-use common::spectra::{noiseless_spectrum, Lcg};
-use velmap::mock::config::{Layout, Losvd};
+use common::spectra::{noiseless_spectrum, one_ssp_major_axis, Lcg};
+use velmap::mock::config::Losvd;
 use velmap::mock::{load_mock, MockModel};
 use velmap::smooth::{EquivalentKernel, SmoothConfig};
 use velmap::spectrum::lines::{LineMask, LineMaskConfig};
@@ -22,13 +22,7 @@ const REALISATIONS: usize = 80;
 
 #[test]
 fn shared_noise_pulls_towards_zero_and_the_term_removes_the_pull() {
-    let mut cfg = load_mock("paper-1d").unwrap();
-    cfg.layout = Layout::MajorAxis {
-        r_min: 0,
-        r_max: 15,
-    };
-    cfg.population.centre_template = "MaStar-SSP-A09.000-Z+0.00".into();
-    cfg.population.outer_template = "MaStar-SSP-A09.000-Z+0.00".into();
+    let mut cfg = one_ssp_major_axis();
     cfg.losvd = Some(Losvd {
         sigma0_kms: 200.0,
         sigma_out_kms: 200.0,

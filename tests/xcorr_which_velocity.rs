@@ -16,23 +16,17 @@
 //! σ_a = 100, 180, 250 at σ_b = 100.
 mod common;
 
-use common::spectra::noiseless_spectrum;
-use velmap::mock::config::{Layout, Losvd};
+use common::spectra::{noiseless_spectrum, one_ssp_major_axis};
+use velmap::mock::config::Losvd;
 use velmap::mock::losvd::mean_shift_kms;
-use velmap::mock::{load_mock, MockModel};
+use velmap::mock::MockModel;
 use velmap::smooth::SmoothConfig;
 use velmap::spectrum::lines::{LineMask, LineMaskConfig};
 use velmap::xcorr::{estimate_pair, prepare, PairConfig};
 
 /// (measured − V, mean − V) of the outer spectrum, km/s, centre σ_a → outer σ_b with h3_b.
 fn offsets(sigma_a: f64, sigma_b: f64, h3_b: f64) -> (f64, f64) {
-    let mut cfg = load_mock("paper-1d").unwrap();
-    cfg.layout = Layout::MajorAxis {
-        r_min: 0,
-        r_max: 15,
-    };
-    cfg.population.centre_template = "MaStar-SSP-A09.000-Z+0.00".into();
-    cfg.population.outer_template = "MaStar-SSP-A09.000-Z+0.00".into();
+    let mut cfg = one_ssp_major_axis();
     let probe = MockModel::new(&cfg, None).unwrap();
     let last = probe.geometry.len() - 1;
     let v_b = probe.geometry[last].v_kms;

@@ -40,11 +40,14 @@ pub struct SharedNoise<'k> {
 }
 
 /// One direction's part of [`SharedNoise`]: ρ, the kernel, and σ_src/σ_tgt per target pixel
-/// (0 where either spectrum is not usable).
+/// (0 where either spectrum is not usable) with its running sums.
 pub(super) struct SharedTerm<'k> {
     rho: f64,
     kernel: &'k EquivalentKernel,
     ratio: Vec<f64>,
+    /// `cum[i]` = Σ_{j < i} ratio_j (n + 1 values), so that the coarse grid's sum over a pixel
+    /// range is one difference instead of a pass at every trial shift.
+    cum: Vec<f64>,
 }
 
 impl<'k> SharedTerm<'k> {
@@ -54,7 +57,7 @@ impl<'k> SharedTerm<'k> {
         if s.rho.is_nan() || s.rho <= 0.0 {
             return None;
         }
-        let ratio = w_src
+        let ratio: Vec<f64> = w_src
             .iter()
             .zip(w_tgt)
             .map(|(&ws, &wt)| {
@@ -65,10 +68,17 @@ impl<'k> SharedTerm<'k> {
                 }
             })
             .collect();
+        let cum = std::iter::once(0.0)
+            .chain(ratio.iter().scan(0.0, |acc, &e| {
+                *acc += e;
+                Some(*acc)
+            }))
+            .collect();
         Some(SharedTerm {
             rho: s.rho.min(1.0),
             kernel: s.kernel,
             ratio,
+            cum,
         })
     }
 
@@ -85,7 +95,7 @@ impl<'k> SharedTerm<'k> {
 
     /// E_shared at offset `d` with coverage 1 on the pixels `lo..hi` usable in both.
     pub(super) fn expected_full(&self, d: f64, lo: usize, hi: usize) -> f64 {
-        self.rho * self.kernel.at(d) * self.ratio[lo..hi].iter().sum::<f64>()
+        self.rho * self.kernel.at(d) * (self.cum[hi] - self.cum[lo])
     }
 }
 

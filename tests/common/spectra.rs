@@ -43,3 +43,17 @@ pub fn noiseless_spectrum(model: &velmap::mock::MockModel, i: usize) -> velmap::
         good,
     }
 }
+
+/// paper-1d along its major axis from the centre to 15 spaxels out, with the bundled 9 Gyr
+/// solar MaStar SSP everywhere (no population gradient): the mock of the noiseless pair
+/// tests (xcorr_which_velocity, xcorr_shared_noise), which set its LOSVD.
+pub fn one_ssp_major_axis() -> velmap::mock::config::MockConfig {
+    let mut cfg = velmap::mock::load_mock("paper-1d").unwrap();
+    cfg.layout = velmap::mock::config::Layout::MajorAxis {
+        r_min: 0,
+        r_max: 15,
+    };
+    cfg.population.centre_template = "MaStar-SSP-A09.000-Z+0.00".into();
+    cfg.population.outer_template = "MaStar-SSP-A09.000-Z+0.00".into();
+    cfg
+}
