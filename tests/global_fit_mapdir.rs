@@ -36,6 +36,58 @@ fn edges(dir: &Path) -> Vec<((String, String, String), f64)> {
         .collect()
 }
 
+/// The fits in `f1` and `f2` have the same edges, dv to 1e-3 km/s (the map directory's bins
+/// are read back from pairs.csv, rounded to 6 decimals there).
+fn same_edges(f1: &Path, f2: &Path) {
+    let (ea, eb) = (edges(f1), edges(f2));
+    assert_eq!(ea.len(), eb.len());
+    for (x, y) in ea.iter().zip(&eb) {
+        assert_eq!(x.0, y.0);
+        assert!(
+            (x.1.is_nan() && y.1.is_nan()) || (x.1 - y.1).abs() < 1e-3,
+            "edge {:?}: {} from the map directory, {} from the cube",
+            x.0,
+            x.1,
+            y.1
+        );
+    }
+}
+
+/// With the bins weighted by their information, the map directory's weights come back from
+/// pairs.csv's `bin{j}_sd_kms` (and its settings from summary.json): the same edges again.
+#[test]
+fn map_directory_with_information_weights_fits_the_cube_graph() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let ok = |o: std::process::Output| {
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let w = ["--bin-weights", "information"];
+    ok(velmap(
+        &["simulate", "--mock", "paper-2d", "--seed", "3", "--out", "m"],
+        d,
+    ));
+    ok(velmap(&[&["map", "m/cube.fits", "--out", "mm"][..], &w].concat(), d));
+    ok(velmap(&["fit", "mm", "--out", "f1", "--method", "laplace"], d));
+    ok(velmap(
+        &[&["fit", "m/cube.fits", "--out", "f2", "--method", "laplace"][..], &w].concat(),
+        d,
+    ));
+    same_edges(&d.join("f1"), &d.join("f2"));
+    // And they are not the equal-weight edges.
+    ok(velmap(
+        &["fit", "m/cube.fits", "--out", "f3", "--method", "laplace"],
+        d,
+    ));
+    let (ea, ec) = (edges(&d.join("f1")), edges(&d.join("f3")));
+    let moved = ea
+        .iter()
+        .zip(&ec)
+        .filter(|(x, y)| (x.1 - y.1).abs() > 0.1)
+        .count();
+    assert!(moved > ea.len() / 4, "{moved} of {} edges differ", ea.len());
+}
+
 #[test]
 fn map_directory_fits_the_cube_graph_and_a_missing_cube_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
@@ -63,20 +115,8 @@ fn map_directory_fits_the_cube_graph_and_a_missing_cube_is_refused() {
         a["graph"], b["graph"],
         "same graph from the map directory and the cube"
     );
-    // Edge by edge, the population offset included (the map directory's bins are read back
-    // from pairs.csv, rounded to 6 decimals there).
-    let (ea, eb) = (edges(&d.join("f1")), edges(&d.join("f2")));
-    assert_eq!(ea.len(), eb.len());
-    for (x, y) in ea.iter().zip(&eb) {
-        assert_eq!(x.0, y.0);
-        assert!(
-            (x.1.is_nan() && y.1.is_nan()) || (x.1 - y.1).abs() < 1e-3,
-            "edge {:?}: {} from the map directory, {} from the cube",
-            x.0,
-            x.1,
-            y.1
-        );
-    }
+    // Edge by edge, the population offset included.
+    same_edges(&d.join("f1"), &d.join("f2"));
     let n_edges = a["graph"]["n_usable_edges"].as_u64().unwrap();
     let n_nodes = a["graph"]["n_nodes"].as_u64().unwrap();
     assert!(

@@ -43,6 +43,11 @@ pub struct MethodArgs {
     /// the paper's estimator.
     #[arg(long, value_name = "BOOL", default_value_t = PairConfig::default().shared_noise, action = clap::ArgAction::Set)]
     pub shared_noise: bool,
+    /// How a pair's passing bins are weighted in its mean: `equal` (the paper's mean) or
+    /// `information` (by the inverse of each bin's Cramér-Rao variance from both spectra's
+    /// slopes and noise; see `BinWeights::Information` for what it gains and costs).
+    #[arg(long, value_name = "HOW", value_enum, hide_possible_values = true, default_value_t = PairConfig::default().bin_weights)]
+    pub bin_weights: velmap::xcorr::BinWeights,
     /// Galaxy redshift z for the emission-line mask. Default: from the file, else measured
     /// against the bundled MaStar template.
     #[arg(long)]
@@ -85,6 +90,7 @@ impl MethodArgs {
             range_kms: self.search_kms,
             consistency_kms: self.consistency_kms,
             shared_noise: self.shared_noise,
+            bin_weights: self.bin_weights,
             ..PairConfig::default()
         }
     }

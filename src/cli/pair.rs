@@ -230,8 +230,8 @@ fn print_table(
         None => println!("line mask: off"),
     }
     println!(
-        "{:>9} {:>9} {:>10} {:>10} {:>5} {:>7}",
-        "lo_aa", "hi_aa", "dv_ab", "dv_ba", "pass", "c_min"
+        "{:>9} {:>9} {:>10} {:>10} {:>5} {:>7} {:>7}",
+        "lo_aa", "hi_aa", "dv_ab", "dv_ba", "pass", "c_min", "sd"
     );
     for b in &e.bins {
         let f = |v: Option<f64>, edge: bool| match v {
@@ -240,13 +240,14 @@ fn print_table(
             None => "-".into(),
         };
         println!(
-            "{:>9.1} {:>9.1} {:>10} {:>10} {:>5} {:>7.2}",
+            "{:>9.1} {:>9.1} {:>10} {:>10} {:>5} {:>7.2} {:>7.2}",
             b.lo_aa,
             b.hi_aa,
             f(b.dv_ab_kms, b.at_edge_ab),
             f(b.dv_ba_kms, b.at_edge_ba),
             if b.pass { "yes" } else { "no" },
-            b.c_min
+            b.c_min,
+            b.sd_kms
         );
     }
     if e.fit {

@@ -97,6 +97,10 @@ pub struct ValidateArgs {
     /// where the cube's correlation is measured (as `velmap map --shared-noise`).
     #[arg(long, value_name = "BOOL", default_value_t = velmap::xcorr::PairConfig::default().shared_noise, action = clap::ArgAction::Set)]
     pub shared_noise: bool,
+    /// How a pair's passing bins are weighted in its mean, `equal` or `information` (as
+    /// `velmap map --bin-weights`).
+    #[arg(long, value_name = "HOW", value_enum, hide_possible_values = true, default_value_t = velmap::xcorr::PairConfig::default().bin_weights)]
+    pub bin_weights: velmap::xcorr::BinWeights,
     /// Continuum division half-width, log-λ pixels (0 = off, the paper's raw spectra).
     /// Default 100 (as `velmap map`).
     #[arg(long, value_name = "PIX", default_value_t = velmap::smooth::SmoothConfig::default().continuum_pix)]
@@ -152,6 +156,7 @@ fn map_settings(args: &ValidateArgs, mut map: MapConfig) -> MapConfig {
     map.pair.crit_scale = args.crit_scale;
     map.pair.consistency_kms = args.consistency_kms;
     map.pair.shared_noise = args.shared_noise;
+    map.pair.bin_weights = args.bin_weights;
     map.line_mask = args.line_mask.unwrap_or(true);
     map.mask.max_wave_aa = args.max_wave_aa;
     map.mask.min_rest_aa = args.min_rest_aa;
@@ -387,6 +392,7 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
     cfg.pair.crit_scale = args.crit_scale;
     cfg.pair.consistency_kms = args.consistency_kms;
     cfg.pair.shared_noise = args.shared_noise;
+    cfg.pair.bin_weights = args.bin_weights;
     cfg.line_mask = args.line_mask.unwrap_or(false);
     if args.quick {
         if args.levels.is_none() {

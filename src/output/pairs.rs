@@ -8,7 +8,9 @@
 //! b's observed frame, Å), `bin{j}_dv_ab_kms` (estimate of v_b − v_a from smoothing a),
 //! `bin{j}_dv_ba_kms` (estimate of v_a − v_b from smoothing b), `bin{j}_edge` (0/1: a
 //! correlation peaked at the edge of the search range), `bin{j}_pass` (0/1),
-//! `bin{j}_c_min`; last, `dsigma2_kms2, dsigma2_err_kms2` (σ_b² − σ_a² of the LOSVDs from
+//! `bin{j}_c_min`, `bin{j}_sd_kms` (the bin's Cramér-Rao error, km/s, which sets its weight
+//! in the pair's mean with `--bin-weights information`; `inf` for a bin of weight 0, empty
+//! where not computed); last, `dsigma2_kms2, dsigma2_err_kms2` (σ_b² − σ_a² of the LOSVDs from
 //! the correlation peaks' widths and its 1σ error, km²/s², empty unless measured;
 //! [`crate::xcorr::PairEstimate`]) and `n_bins_width` (the passing bins with peak widths).
 
@@ -35,7 +37,7 @@ pub fn pairs_csv(map: &LocalMap) -> String {
     for j in 0..nb {
         write!(
             s,
-            ",bin{j}_lo_aa,bin{j}_hi_aa,bin{j}_dv_ab_kms,bin{j}_dv_ba_kms,bin{j}_edge,bin{j}_pass,bin{j}_c_min"
+            ",bin{j}_lo_aa,bin{j}_hi_aa,bin{j}_dv_ab_kms,bin{j}_dv_ba_kms,bin{j}_edge,bin{j}_pass,bin{j}_c_min,bin{j}_sd_kms"
         )
         .unwrap();
     }
@@ -64,17 +66,22 @@ pub fn pairs_csv(map: &LocalMap) -> String {
             match e.bins.get(j) {
                 Some(bin) => write!(
                     s,
-                    ",{},{},{},{},{},{},{}",
+                    ",{},{},{},{},{},{},{},{}",
                     num(bin.lo_aa),
                     num(bin.hi_aa),
                     opt(bin.dv_ab_kms),
                     opt(bin.dv_ba_kms),
                     (bin.at_edge_ab || bin.at_edge_ba) as u8,
                     bin.pass as u8,
-                    num(bin.c_min)
+                    num(bin.c_min),
+                    if bin.sd_kms == f64::INFINITY {
+                        "inf".into()
+                    } else {
+                        num(bin.sd_kms)
+                    }
                 )
                 .unwrap(),
-                None => s.push_str(",,,,,0,0,"),
+                None => s.push_str(",,,,,0,0,,"),
             }
         }
         writeln!(

@@ -58,6 +58,48 @@ impl EquivalentKernel {
     pub fn at(&self, d_pix: f64) -> f64 {
         self.model.eval_u(self.centre + d_pix).unwrap_or(0.0)
     }
+
+    /// [`Self::slope_noise`] of `cfg`'s smoother, 0 for one without an equivalent kernel (the
+    /// spline); kept for the process per configuration (every spectrum prepared with one
+    /// configuration needs the same value).
+    pub fn slope_noise_of(cfg: &SmoothConfig) -> Result<f64> {
+        use std::sync::Mutex;
+        type Key = (u64, usize, u64);
+        static KNOWN: Mutex<Vec<(Key, f64)>> = Mutex::new(Vec::new());
+        if cfg.kind != SmoothingKind::Iterative {
+            return Ok(0.0);
+        }
+        let key = (cfg.delta_pix.to_bits(), cfg.n_iter, cfg.kernel_trunc.to_bits());
+        let known = |k: &Key| {
+            KNOWN
+                .lock()
+                .ok()
+                .and_then(|v| v.iter().find(|(kk, _)| kk == k).map(|(_, s)| *s))
+        };
+        if let Some(s) = known(&key) {
+            return Ok(s);
+        }
+        let s = Self::of(cfg)?.map_or(0.0, |k| k.slope_noise());
+        if let Ok(mut v) = KNOWN.lock() {
+            v.push((key, s));
+        }
+        Ok(s)
+    }
+
+    /// S_D = Σ_d ((L(d + 1) − L(d − 1)) / 2)²: the variance of the model's central-difference
+    /// slope (M_{k+1} − M_{k−1}) / 2 at a pixel, in units of that pixel's own noise variance,
+    /// for noise independent between pixels of a slowly varying σ. The slope of a smoothed
+    /// noisy spectrum squared overstates the slope of its signal by this much on average
+    /// ([`crate::xcorr::Prepared::shift_information`] removes it).
+    pub fn slope_noise(&self) -> f64 {
+        let reach = self.centre as i64;
+        (-reach..=reach)
+            .map(|d| {
+                let s = 0.5 * (self.at(d as f64 + 1.0) - self.at(d as f64 - 1.0));
+                s * s
+            })
+            .sum()
+    }
 }
 
 #[cfg(test)]
@@ -95,6 +137,33 @@ mod tests {
         let norm: f64 = (-7..=7).map(|j| g(j as f64)).sum();
         assert!((one.at(0.0) - 1.0 / norm).abs() < 1e-12);
         assert!((one.at(2.0) - g(2.0) / norm).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_slope_noise_is_that_of_the_kernel_s_differences() {
+        // One pass of a Gaussian (N_it = 0): L is the normalised 15-tap Gaussian, so S_D is
+        // the sum of its halved central differences squared, computed here by hand.
+        let one = EquivalentKernel::of(&SmoothConfig {
+            n_iter: 0,
+            ..SmoothConfig::default()
+        })
+        .unwrap()
+        .unwrap();
+        let g = |d: i64| {
+            if d.abs() > 7 {
+                0.0
+            } else {
+                (-(d * d) as f64 / (2.0 * 1.5 * 1.5)).exp()
+            }
+        };
+        let norm: f64 = (-7..=7).map(g).sum();
+        let want: f64 = (-9..=9)
+            .map(|d| (0.5 * (g(d + 1) - g(d - 1)) / norm).powi(2))
+            .sum();
+        assert!((one.slope_noise() - want).abs() < 1e-12 * want.max(1e-30), "{} vs {want}", one.slope_noise());
+        // More iterations follow the noise more closely: a larger slope noise.
+        let ten = EquivalentKernel::of(&SmoothConfig::default()).unwrap().unwrap();
+        assert!(ten.slope_noise() > one.slope_noise());
     }
 
     #[test]

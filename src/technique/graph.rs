@@ -20,7 +20,7 @@ use crate::global::graph::{edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Nod
 use crate::progress::Progress;
 use crate::smooth::SmoothConfig;
 use crate::spectrum::lines::LineMask;
-use crate::xcorr::{estimate_pair_shared, prepare, PairConfig, PairEstimate, Prepared};
+use crate::xcorr::{estimate_pair_shared, prepare, BinWeights, PairConfig, PairEstimate, Prepared};
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -49,14 +49,15 @@ struct Known {
 }
 
 impl Known {
-    /// The estimate `e`, its bins split into blue and red at `split_obs_aa` (observed, Å).
-    fn of(e: &PairEstimate, split_obs_aa: f64) -> Self {
+    /// The estimate `e`, its bins (weighted as `how`) split into blue and red at
+    /// `split_obs_aa` (observed, Å).
+    fn of(e: &PairEstimate, how: BinWeights, split_obs_aa: f64) -> Self {
         Known {
             dv_kms: e.dv_kms,
             sigma_kms: e.sigma_kms,
             n_bins_pass: e.n_bins_pass as u32,
             fit: e.fit,
-            blue: blue_excess(e, split_obs_aa),
+            blue: blue_excess(e, how, split_obs_aa),
         }
     }
 }
@@ -114,7 +115,10 @@ pub fn build_graph(
     let mut known = HashMap::new();
     for p in &map.pairs {
         if graph_kind(p.kind).is_some() {
-            known.insert((p.a, p.b), Known::of(&p.estimate, split));
+            known.insert(
+                (p.a, p.b),
+                Known::of(&p.estimate, map.config.pair.bin_weights, split),
+            );
         }
     }
     let src = MapEdges {
@@ -190,7 +194,7 @@ fn estimate_edges(
                 _ => crate::xcorr::combine(Vec::new(), src.pair),
             };
             progress.inc(1);
-            (i, Known::of(&est, src.split_obs_aa))
+            (i, Known::of(&est, src.pair.bin_weights, src.split_obs_aa))
         })
         .collect();
     progress.finish_stage();
@@ -336,7 +340,7 @@ impl MapDir {
             return Err(bad("has no centre anchor first in its anchors list"));
         }
         let redshift = v.get("redshift").and_then(|x| x.as_f64());
-        let pairs = read_map_pairs(&pairs_csv, split_obs_aa(redshift))?;
+        let pairs = read_map_pairs(&pairs_csv, config.pair.bin_weights, split_obs_aa(redshift))?;
         Ok(MapDir {
             dir: dir.to_path_buf(),
             cube_path,
@@ -353,10 +357,13 @@ impl MapDir {
 }
 
 /// The rows of a map's `pairs.csv` that can be graph edges; bins bluer than `split_obs_aa`
-/// (observed, Å) are the blue ones of the population correction.
+/// (observed, Å) are the blue ones of the population correction, weighted as `how` (with
+/// the file's `bin{j}_sd_kms`; a file without them, from a map made before bins were
+/// weighted, gives equal weights, as its `dv_kms` had).
 #[allow(clippy::type_complexity)]
 fn read_map_pairs(
     path: &Path,
+    how: BinWeights,
     split_obs_aa: f64,
 ) -> Result<Vec<((usize, usize), (usize, usize), PairKind, Known)>> {
     let text = std::fs::read_to_string(path)
@@ -393,12 +400,15 @@ fn read_map_pairs(
         .count();
     let bin_cols = (0..n_bins)
         .map(|j| {
-            Ok([
-                col(&format!("bin{j}_lo_aa"))?,
-                col(&format!("bin{j}_dv_ab_kms"))?,
-                col(&format!("bin{j}_dv_ba_kms"))?,
-                col(&format!("bin{j}_pass"))?,
-            ])
+            Ok((
+                [
+                    col(&format!("bin{j}_lo_aa"))?,
+                    col(&format!("bin{j}_dv_ab_kms"))?,
+                    col(&format!("bin{j}_dv_ba_kms"))?,
+                    col(&format!("bin{j}_pass"))?,
+                ],
+                col(&format!("bin{j}_sd_kms")).ok(),
+            ))
         })
         .collect::<Result<Vec<_>>>()?;
     let kinds = [
@@ -451,10 +461,14 @@ fn read_map_pairs(
         };
         let fit = int(8)? != 0;
         let mut passing = Vec::with_capacity(bin_cols.len());
-        for cols in bin_cols.iter().filter(|c| f[c[3]] == "1") {
+        for (cols, sd) in bin_cols.iter().filter(|(c, _)| f[c[3]] == "1") {
             let (lo, ab, ba) = (value(cols[0])?, value(cols[1])?, value(cols[2])?);
+            let sd = match sd {
+                Some(i) => value(*i)?,
+                None => f64::NAN,
+            };
             if ab.is_finite() && ba.is_finite() {
-                passing.push((lo, ab, ba));
+                passing.push((lo, ab, ba, sd));
             }
         }
         let known = Known {
@@ -463,7 +477,7 @@ fn read_map_pairs(
             n_bins_pass: int(7)? as u32,
             fit,
             blue: if fit {
-                excess_of_bins(passing, split_obs_aa)
+                excess_of_bins(passing, how, split_obs_aa)
             } else {
                 None
             },

@@ -17,12 +17,12 @@
 //! (the reference fixed at 0), smoothed over the sky with a Gaussian of
 //! `EdgeSetConfig::population_smoothing_spaxels` (a population changes over many spaxels; one
 //! edge's excess is noisy), and each edge's estimate loses the blue bins' share of it:
-//! `dv ← dv − f (ũ(b) − ũ(a))`, `f = n_blue / n_pass` (the blue bins' weight in the mean of
-//! the passing bins). The blue bins' noise stays in the estimate; their systematic leaves it.
+//! `dv ← dv − f (ũ(b) − ũ(a))`, `f` the blue bins' share of the passing bins' weight in the
+//! pair's mean (`n_blue / n_pass` with equal weights). The blue bins' noise stays in the estimate; their systematic leaves it.
 //! The red bins are the yardstick: whatever offset they share is not removed.
 
 use crate::global::graph::Edge;
-use crate::xcorr::PairEstimate;
+use crate::xcorr::{bin_weight, informed, BinWeights, PairEstimate};
 
 /// Rest wavelength, Å, below which a bin counts as blue: a bin whose lower limit (in its
 /// observed frame, divided by 1 + z) is bluer than this. 4000: the Balmer break, the
@@ -49,18 +49,20 @@ pub fn split_obs_aa(redshift: Option<f64>) -> f64 {
 }
 
 /// What one pair estimate says of its blue bins: their excess over the red bins, km/s, and
-/// their weight in the pair's `dv_kms` (the fraction of passing bins that are blue).
+/// their weight in the pair's `dv_kms` (the blue bins' share of the passing bins' weight:
+/// their fraction with equal weights).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BlueExcess {
     /// mean(blue passing bins) − mean(red passing bins), km/s.
     pub d_kms: f64,
-    /// n_blue / n_pass.
+    /// Σ_blue w / Σ_pass w (n_blue / n_pass with equal weights).
     pub weight: f64,
 }
 
 /// The blue excess of a fitted pair whose passing bins include at least one blue and one
-/// red bin; bins with a lower limit below `split_obs_aa` (observed frame, Å) are blue.
-pub fn blue_excess(est: &PairEstimate, split_obs_aa: f64) -> Option<BlueExcess> {
+/// red bin; bins with a lower limit below `split_obs_aa` (observed frame, Å) are blue, and
+/// weigh in the pair's mean as `how` says.
+pub fn blue_excess(est: &PairEstimate, how: BinWeights, split_obs_aa: f64) -> Option<BlueExcess> {
     if !est.fit {
         return None;
     }
@@ -69,35 +71,43 @@ pub fn blue_excess(est: &PairEstimate, split_obs_aa: f64) -> Option<BlueExcess> 
             .iter()
             .filter(|b| b.pass)
             .filter_map(|b| match (b.dv_ab_kms, b.dv_ba_kms) {
-                (Some(ab), Some(ba)) => Some((b.lo_aa, ab, ba)),
+                (Some(ab), Some(ba)) => Some((b.lo_aa, ab, ba, b.sd_kms)),
                 _ => None,
             });
-    excess_of_bins(passing, split_obs_aa)
+    excess_of_bins(passing, how, split_obs_aa)
 }
 
 /// The blue excess of passing bins given as (lower limit in the observed frame, Å;
-/// `dv_ab_kms`; `dv_ba_kms`), each bin's value being (dv_ab − dv_ba) / 2 as in the pair's
-/// mean; `None` without a blue and a red bin.
+/// `dv_ab_kms`; `dv_ba_kms`; `sd_kms`), each bin's value being (dv_ab − dv_ba) / 2 and its
+/// weight its weight in the pair's mean ([`crate::xcorr::bin_weight`] under `how`): the
+/// weighted means of the blue and the red bins, and the blue bins' share of the weight;
+/// `None` without a blue and a red bin.
 pub fn excess_of_bins(
-    passing: impl IntoIterator<Item = (f64, f64, f64)>,
+    passing: impl IntoIterator<Item = (f64, f64, f64, f64)>,
+    how: BinWeights,
     split_obs_aa: f64,
 ) -> Option<BlueExcess> {
-    let (mut blue, mut red) = ((0.0, 0usize), (0.0, 0usize));
-    for (lo, ab, ba) in passing {
+    let bins: Vec<(f64, f64, f64, f64)> = passing.into_iter().collect();
+    let informed = informed(how, bins.iter().map(|b| b.3));
+    // (Σ w x, Σ w, count) of each side; with equal weights the sums of the paper's mean.
+    let (mut blue, mut red) = ((0.0, 0.0, 0usize), (0.0, 0.0, 0usize));
+    for &(lo, ab, ba, sd) in &bins {
         let side = if lo < split_obs_aa {
             &mut blue
         } else {
             &mut red
         };
-        side.0 += 0.5 * (ab - ba);
-        side.1 += 1;
+        let w = bin_weight(informed, sd);
+        side.0 += w * (0.5 * (ab - ba));
+        side.1 += w;
+        side.2 += 1;
     }
-    if blue.1 == 0 || red.1 == 0 {
+    if blue.2 == 0 || red.2 == 0 {
         return None;
     }
     Some(BlueExcess {
-        d_kms: blue.0 / blue.1 as f64 - red.0 / red.1 as f64,
-        weight: blue.1 as f64 / (blue.1 + red.1) as f64,
+        d_kms: blue.0 / blue.1 - red.0 / red.1,
+        weight: blue.1 / (blue.1 + red.1),
     })
 }
 
@@ -301,6 +311,7 @@ mod tests {
             at_edge_ba: false,
             pass,
             c_min: 0.5,
+            sd_kms: 10.0,
         }
     }
 
@@ -326,13 +337,20 @@ mod tests {
             bin(5300.0, 14.0, true),
             bin(6100.0, 900.0, false),
         ]);
-        let x = blue_excess(&e, 4100.0).unwrap();
+        let x = blue_excess(&e, BinWeights::Equal, 4100.0).unwrap();
         assert!((x.d_kms - 48.0).abs() < 1e-12, "{x:?}");
         assert!((x.weight - 1.0 / 3.0).abs() < 1e-12);
+        // Weighted by information: the red bins' mean and the blue share follow the weights.
+        let mut e = e;
+        e.bins[2].sd_kms = 20.0; // weight 1/4 of the others'
+        let x = blue_excess(&e, BinWeights::Information, 4100.0).unwrap();
+        let red = (10.0 + 0.25 * 14.0) / 1.25;
+        assert!((x.d_kms - (60.0 - red)).abs() < 1e-12, "{x:?}");
+        assert!((x.weight - 1.0 / 2.25).abs() < 1e-12);
         // No blue bin passing, or no red one: nothing to say.
         let e = estimate(vec![bin(3700.0, 60.0, false), bin(4500.0, 10.0, true)]);
-        assert_eq!(blue_excess(&e, 4100.0), None);
-        assert_eq!(blue_excess(&e, 3000.0), None);
+        assert_eq!(blue_excess(&e, BinWeights::Equal, 4100.0), None);
+        assert_eq!(blue_excess(&e, BinWeights::Equal, 3000.0), None);
     }
 
     /// A potential on a grid, seen through noiseless edges of a spanning star and a ring of

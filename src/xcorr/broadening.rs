@@ -146,6 +146,7 @@ pub fn attach_held_out(p: &mut Prepared, smooth: &SmoothConfig) -> Result<()> {
             wb,
             wbb,
             held_out: None,
+            info_cum: p.info_cum.clone(),
         }
     };
     let h = HeldOut {

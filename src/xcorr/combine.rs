@@ -1,13 +1,15 @@
 //! The combination of one pair's bins into its estimate.
 //!
 //! After the criterion (`criterion.rs`), the pair is *fit* when at least `min_bins_pass` (2)
-//! bins pass at `crit_scale`; then `dv_kms` is the mean of the 2k passing estimates
-//! {dv_ab,j, −dv_ba,j} and `sigma_kms` their standard deviation (population form, divisor 2k,
-//! as numpy's `std`). The pair's `c_min` is the smallest c at which `min_bins_pass` bins pass:
-//! the `min_bins_pass`-th smallest c_min,j. The broadening fields are filled afterwards, by
-//! `broadening.rs`.
+//! bins pass at `crit_scale`; then `dv_kms` is the weighted mean of the 2k passing estimates
+//! {dv_ab,j, −dv_ba,j} and `sigma_kms` their weighted standard deviation (population form:
+//! Σ w (x − mean)² / Σ w), both estimates of bin j with the bin's weight w_j: 1 with
+//! [`BinWeights::Equal`] (the default: the paper's mean, and numpy's `std`), 1/`sd_kms`² with
+//! [`BinWeights::Information`] (when the pair is [`informed`]). The pair's `c_min` is the
+//! smallest c at which `min_bins_pass` bins pass: the `min_bins_pass`-th smallest c_min,j.
+//! The broadening fields are filled afterwards, by `broadening.rs`.
 
-use super::{bin_c_min, consistency, PairConfig};
+use super::{bin_c_min, consistency, BinWeights, PairConfig};
 
 /// One wavelength bin's two estimates and its criterion.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -28,6 +30,15 @@ pub struct BinEstimate {
     pub pass: bool,
     /// Smallest criterion scale at which this bin passes (∞ without both values).
     pub c_min: f64,
+    /// The bin's Cramér-Rao error, km/s: √(1/I_A + 1/I_B) from both spectra's shift
+    /// information over the bin's pixels
+    /// ([`Prepared::shift_information`](super::Prepared::shift_information)). It sets the
+    /// bin's weight in the pair's mean; it is a lower bound, not the estimate's error (on
+    /// realistic cubes the bins scatter several times more, mostly from the spectra's
+    /// differences). ∞ where either spectrum's slopes over the bin are no larger than its
+    /// noise's (weight 0); NaN where not computed (a file from before bins were weighted).
+    #[serde(default = "nan")]
+    pub sd_kms: f64,
 }
 
 /// The estimate for one pair (A, B).
@@ -58,6 +69,32 @@ pub struct PairEstimate {
     pub bins: Vec<BinEstimate>,
 }
 
+/// Whether a pair's passing bins, with errors `passing_sd_kms`, are weighted by their
+/// information: with `how` = [`BinWeights::Information`], every error known (not NaN) and
+/// > 0, and at least one finite (a bin of error ∞ has weight 0).
+pub fn informed(how: BinWeights, passing_sd_kms: impl IntoIterator<Item = f64>) -> bool {
+    if how != BinWeights::Information {
+        return false;
+    }
+    let mut any_finite = false;
+    for sd in passing_sd_kms {
+        if !(sd > 0.0) {
+            return false;
+        }
+        any_finite |= sd.is_finite();
+    }
+    any_finite
+}
+
+/// A passing bin's weight in its pair's mean: 1/`sd_kms`² when the pair is [`informed`], else 1.
+pub fn bin_weight(informed: bool, sd_kms: f64) -> f64 {
+    if informed {
+        1.0 / (sd_kms * sd_kms)
+    } else {
+        1.0
+    }
+}
+
 /// NaN, the default of a quantity absent from a file written before it existed.
 fn nan() -> f64 {
     f64::NAN
@@ -84,9 +121,14 @@ pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
     if cfg.consistency_kms.is_finite() {
         consistency(&mut bins, cfg.consistency_kms);
     }
+    let informed = informed(
+        cfg.bin_weights,
+        bins.iter().filter(|b| b.pass).map(|b| b.sd_kms),
+    );
     for b in bins.iter().filter(|b| b.pass) {
-        vals.push(b.dv_ab_kms.unwrap());
-        vals.push(-b.dv_ba_kms.unwrap());
+        let w = bin_weight(informed, b.sd_kms);
+        vals.push((b.dv_ab_kms.unwrap(), w));
+        vals.push((-b.dv_ba_kms.unwrap(), w));
     }
     let n_pass = bins.iter().filter(|b| b.pass).count();
     cmins.sort_by(|a, b| a.partial_cmp(b).unwrap());
@@ -97,8 +139,14 @@ pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
     };
     let fit = n_pass >= cfg.min_bins_pass;
     let (dv, sd) = if fit {
-        let m = vals.iter().sum::<f64>() / vals.len() as f64;
-        let v = vals.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / vals.len() as f64;
+        // With every w = 1 these are Σ x / 2k and Σ (x − m)² / 2k, bit for bit.
+        let sw = vals.iter().map(|(_, w)| w).sum::<f64>();
+        let m = vals.iter().map(|(x, w)| w * x).sum::<f64>() / sw;
+        let v = vals
+            .iter()
+            .map(|(x, w)| w * (x - m) * (x - m))
+            .sum::<f64>()
+            / sw;
         (m, v.sqrt())
     } else {
         (f64::NAN, f64::NAN)
@@ -131,6 +179,7 @@ mod tests {
             at_edge_ba: false,
             pass: false,
             c_min: 0.0,
+            sd_kms: f64::NAN,
         };
         let cfg = PairConfig::default();
         let bins = vec![
@@ -163,5 +212,43 @@ mod tests {
             },
         );
         assert_eq!(e3.n_bins_pass, 3);
+    }
+
+    #[test]
+    fn information_weights_by_hand() {
+        let mk = |ab: f64, ba: f64, sd: f64| BinEstimate {
+            lo_aa: 0.0,
+            hi_aa: 1.0,
+            dv_ab_kms: Some(ab),
+            dv_ba_kms: Some(ba),
+            at_edge_ab: false,
+            at_edge_ba: false,
+            pass: false,
+            c_min: 0.0,
+            sd_kms: sd,
+        };
+        // Bins at 100 (both directions) with sd 1 and at 110 with sd 2: weights 1 and 1/4.
+        let bins = vec![mk(100.0, -100.0, 1.0), mk(110.0, -110.0, 2.0)];
+        let info = PairConfig {
+            bin_weights: BinWeights::Information,
+            ..PairConfig::default()
+        };
+        let e = combine(bins.clone(), &info);
+        let m = (100.0 + 0.25 * 110.0) / 1.25;
+        assert!((e.dv_kms - m).abs() < 1e-12, "{}", e.dv_kms);
+        let v = (1.0 * (100.0 - m) * (100.0 - m) + 0.25 * (110.0 - m) * (110.0 - m)) / 1.25;
+        assert!((e.sigma_kms - v.sqrt()).abs() < 1e-12);
+        // Equal weights (the default): the paper's mean.
+        let eq = combine(bins.clone(), &PairConfig::default());
+        assert!((eq.dv_kms - 105.0).abs() < 1e-12 && (eq.sigma_kms - 5.0).abs() < 1e-12);
+        // A bin of error ∞ has no weight; a passing bin without an error (NaN): equal weights.
+        let mut inf = bins.clone();
+        inf[1].sd_kms = f64::INFINITY;
+        let e = combine(inf, &info);
+        assert!((e.dv_kms - 100.0).abs() < 1e-12 && e.sigma_kms.abs() < 1e-12);
+        let mut nan = bins;
+        nan[1].sd_kms = f64::NAN;
+        let e = combine(nan, &info);
+        assert!((e.dv_kms - 105.0).abs() < 1e-12);
     }
 }

@@ -66,6 +66,30 @@ pub struct PairConfig {
     /// what held the neighbour edges to their true small differences, and without it the
     /// global rms there doubles (docs/method.md, "Noise shared by the two spectra").
     pub shared_noise: bool,
+    /// How the passing bins are combined into the pair's dv and σ (`--bin-weights`):
+    /// [`BinWeights::Equal`] (default, the paper's mean) or [`BinWeights::Information`].
+    pub bin_weights: BinWeights,
+}
+
+/// The weights of the passing bins in a pair's mean ([`PairConfig::bin_weights`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum BinWeights {
+    /// Every passing bin alike: the paper's mean of the 2k estimates. The default.
+    #[default]
+    Equal,
+    /// Each bin weighted by the inverse of its Cramér-Rao variance, 1/I_A + 1/I_B, from the
+    /// shift information of both spectra over the bin's pixels
+    /// ([`Prepared::shift_information`](super::Prepared::shift_information)): a bin whose
+    /// spectra hold few or shallow features counts for little, one whose slopes are no larger
+    /// than their noise's not at all. On held-out realistic cubes it lowers the rms at
+    /// S/N ≥ 20 by 5–18% (local anchors map) and 3–13% (global fit), is even below S/N 10,
+    /// and moves the global fit's coverage, whose error model was tuned with equal weights,
+    /// across the band's edges in four cells (docs/method.md, "Bins weighted by their
+    /// information"); hence not the default until that model is re-derived with it. A pair
+    /// whose passing bins lack an error (a map read from a file made before bins had one)
+    /// gets equal weights.
+    Information,
 }
 
 impl Default for PairConfig {
@@ -87,6 +111,7 @@ impl Default for PairConfig {
             width_step_kms: 200.0,
             width_baseline_kms: 1500.0,
             shared_noise: false,
+            bin_weights: BinWeights::Equal,
         }
     }
 }

@@ -19,8 +19,10 @@
 //!    `dv_ab ≈ −dv_ba` ([`bin_c_min`]); it passes when `c_min,j ≤ crit_scale` and its estimate
 //!    agrees with the other passing bins' ([`consistency`], not in the paper).
 //! 4. **Combination** (`combine.rs`, [`combine`]): the pair is fit when at least
-//!    `min_bins_pass` (2) bins pass; dv is the mean of the passing estimates, σ their standard
-//!    deviation, and the pair's c_min the smallest scale at which `min_bins_pass` bins pass.
+//!    `min_bins_pass` (2) bins pass; dv is the mean of the passing estimates (equal weights,
+//!    the paper's, or each bin weighted by its shift information: [`BinWeights`]), σ their
+//!    (weighted) standard deviation, and the pair's c_min the smallest scale at which
+//!    `min_bins_pass` bins pass.
 //!
 //! Where the two spectra share noise (two spaxels of one resampled cube), its expected part of
 //! the correlation is removed from the sums at every trial shift ([`estimate_pair_shared`],
@@ -57,8 +59,8 @@ mod sums;
 
 pub(crate) use brent::brent_min;
 pub use broadening::{attach_held_out, HeldOut, HELD_OUT_WEIGHT, HOLD_OUT, WEIGHT_SMOOTH_PIX};
-pub use combine::{combine, BinEstimate, PairEstimate};
-pub use config::PairConfig;
+pub use combine::{bin_weight, combine, informed, BinEstimate, PairEstimate};
+pub use config::{BinWeights, PairConfig};
 pub use criterion::{bin_c_min, consistency};
 pub use pair::{correlation, estimate_pair, estimate_pair_shared};
 pub use prepare::{prepare, Prepared, MIN_USABLE_PIXELS};

@@ -94,34 +94,35 @@ pub fn estimate_pair_shared(
                 at_edge_ba: false,
                 pass: false,
                 c_min: f64::INFINITY,
+                sd_kms: f64::NAN,
             })
             .collect();
         return combine(bins, cfg);
     }
     let nl = limits.len();
     let scale_a = 1.0 / (1.0 + cfg.center_kms / C_KMS);
-    let ab = Direction::new(
-        a,
-        b,
-        1.0,
-        limits
-            .iter()
-            .enumerate()
-            .map(|(j, &(l, h))| b.pixel_range(l, h, 1.0, j + 1 == nl))
-            .collect(),
-        shared,
-    );
-    let ba = Direction::new(
-        b,
-        a,
-        -1.0,
-        limits
-            .iter()
-            .enumerate()
-            .map(|(j, &(l, h))| a.pixel_range(l, h, scale_a, j + 1 == nl))
-            .collect(),
-        shared,
-    );
+    let range_b: Vec<(usize, usize)> = limits
+        .iter()
+        .enumerate()
+        .map(|(j, &(l, h))| b.pixel_range(l, h, 1.0, j + 1 == nl))
+        .collect();
+    let range_a: Vec<(usize, usize)> = limits
+        .iter()
+        .enumerate()
+        .map(|(j, &(l, h))| a.pixel_range(l, h, scale_a, j + 1 == nl))
+        .collect();
+    // Each bin's Cramér-Rao error from both spectra's information over its pixels (∞ where
+    // either holds none beyond its noise).
+    let sd: Vec<f64> = range_a
+        .iter()
+        .zip(&range_b)
+        .map(|(&(al, ah), &(bl, bh))| {
+            let (ia, ib) = (a.shift_information(al, ah), b.shift_information(bl, bh));
+            (1.0 / ia + 1.0 / ib).sqrt()
+        })
+        .collect();
+    let ab = Direction::new(a, b, 1.0, range_b, shared);
+    let ba = Direction::new(b, a, -1.0, range_a, shared);
     let rab = ab.search(cfg, &mut buf);
     let rba = ba.search(cfg, &mut buf);
     let bins = (0..nl)
@@ -134,6 +135,7 @@ pub fn estimate_pair_shared(
             at_edge_ba: rba[j].1,
             pass: false,
             c_min: f64::INFINITY,
+            sd_kms: sd[j],
         })
         .collect();
     let mut est = combine(bins, cfg);

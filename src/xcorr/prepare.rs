@@ -3,7 +3,7 @@
 //! the coarse search grid's precomputed inputs.
 
 use super::HeldOut;
-use crate::smooth::{continuum, LogGrid, SmoothConfig, SmoothModel, Smoother};
+use crate::smooth::{continuum, EquivalentKernel, LogGrid, SmoothConfig, SmoothModel, Smoother};
 use crate::spectrum::lines::LineMask;
 use crate::{Error, Result, Spectrum};
 
@@ -41,6 +41,9 @@ pub struct Prepared {
     /// Its held-out version for the broadening ([`attach_held_out`](super::attach_held_out));
     /// `None` from [`prepare`].
     pub held_out: Option<Box<HeldOut>>,
+    /// Running sums of each pixel's shift information, (km/s)⁻² (n + 1 values, from 0): see
+    /// [`Self::shift_information`].
+    pub info_cum: Vec<f64>,
 }
 
 impl Prepared {
@@ -62,6 +65,22 @@ impl Prepared {
         };
         (a, b.max(a))
     }
+    /// The Fisher information of a velocity shift carried by pixels `lo..hi`, (km/s)⁻²:
+    /// Σ w_k (dM/dv)_k² with M the smoothed model and w = 1/σ², less the part of the model's
+    /// slope that is its own smoothed noise (the smoother's
+    /// [`slope_noise`](crate::smooth::EquivalentKernel::slope_noise) per pixel; none for the
+    /// spline); over pixels whose two neighbours are usable too, and never below 0. One over
+    /// it is the Cramér-Rao bound of a shift measured on those pixels against a noiseless
+    /// copy of the spectrum: the weight of a bin in the pair's mean
+    /// ([`BinWeights::Information`](super::BinWeights::Information)).
+    pub fn shift_information(&self, lo: usize, hi: usize) -> f64 {
+        let (lo, hi) = (lo.min(self.len()), hi.min(self.len()));
+        if hi <= lo {
+            return 0.0;
+        }
+        (self.info_cum[hi] - self.info_cum[lo]).max(0.0)
+    }
+
     /// The log-λ grid (from the model).
     pub fn grid(&self) -> &LogGrid {
         self.model.grid()
@@ -160,6 +179,7 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
             m[i] = 0.0;
         }
     }
+    let info_cum = information_sums(&model, &m[..n], &weight, &usable, smooth)?;
     let coarse_l = (0..n)
         .map(|p| m[p] + (1.0 - usable_px[p]) * m[p + 1])
         .collect();
@@ -173,6 +193,7 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
         wb,
         wbb,
         held_out: None,
+        info_cum,
         wave_aa: spec.wave_aa.clone(),
         flux,
         weight,
@@ -181,4 +202,35 @@ pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Resul
         flux_ref,
         model,
     })
+}
+
+/// The running sums behind [`Prepared::shift_information`] from the model `m` at the pixels:
+/// at pixel k with k − 1, k, k + 1 usable, the slope dM/dv = (m_{k+1} − m_{k−1}) /
+/// (ln λ_{k+1} − ln λ_{k−1}) / c and the information w_k (dM/dv)² − S_D / (Δ_k c)², S_D the
+/// smoother's slope noise and Δ_k = (ln λ_{k+1} − ln λ_{k−1}) / 2 (the expected square of the
+/// slope of the model's own smoothed noise, removed so that a noisy spectrum's slope does not
+/// count as information). The sums may dip below 0 over noise-only stretches; a bin's total is
+/// clipped at 0.
+fn information_sums(
+    model: &SmoothModel,
+    m: &[f64],
+    weight: &[f64],
+    usable: &[bool],
+    smooth: &SmoothConfig,
+) -> Result<Vec<f64>> {
+    let n = m.len();
+    let slope_noise = EquivalentKernel::slope_noise_of(smooth)?;
+    let grid = model.grid();
+    let c2 = crate::consts::C_KMS * crate::consts::C_KMS;
+    let mut cum = vec![0.0; n + 1];
+    for k in 0..n {
+        let mut x = 0.0;
+        if k >= 1 && k + 1 < n && usable[k - 1] && usable[k] && usable[k + 1] {
+            let half = 0.5 * (grid.ln_of(k + 1) - grid.ln_of(k - 1));
+            let slope = 0.5 * (m[k + 1] - m[k - 1]) / half;
+            x = (weight[k] * slope * slope - slope_noise / (half * half)) / c2;
+        }
+        cum[k + 1] = cum[k] + x;
+    }
+    Ok(cum)
 }
