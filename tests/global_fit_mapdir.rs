@@ -64,13 +64,25 @@ fn map_directory_with_information_weights_fits_the_cube_graph() {
     };
     let w = ["--bin-weights", "information"];
     ok(velmap(
-        &["simulate", "--mock", "paper-2d", "--seed", "3", "--out", "m"],
+        &[
+            "simulate", "--mock", "paper-2d", "--seed", "3", "--out", "m",
+        ],
         d,
     ));
-    ok(velmap(&[&["map", "m/cube.fits", "--out", "mm"][..], &w].concat(), d));
-    ok(velmap(&["fit", "mm", "--out", "f1", "--method", "laplace"], d));
     ok(velmap(
-        &[&["fit", "m/cube.fits", "--out", "f2", "--method", "laplace"][..], &w].concat(),
+        &[&["map", "m/cube.fits", "--out", "mm"][..], &w].concat(),
+        d,
+    ));
+    ok(velmap(
+        &["fit", "mm", "--out", "f1", "--method", "laplace"],
+        d,
+    ));
+    ok(velmap(
+        &[
+            &["fit", "m/cube.fits", "--out", "f2", "--method", "laplace"][..],
+            &w,
+        ]
+        .concat(),
         d,
     ));
     same_edges(&d.join("f1"), &d.join("f2"));

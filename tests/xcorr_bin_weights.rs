@@ -107,7 +107,10 @@ fn a_noisier_bin_is_seen_and_the_weighted_mean_is_no_worse() {
     // from 3622 to the 7700 Å cut: the last bin starts near 6400 Å).
     let red = |w: f64| if w > 6500.0 { 4.0 } else { 1.0 };
     let (truth, out) = run(&red, 20261224);
-    assert!(truth.abs() > 100.0, "the pair's true difference is {truth} km/s");
+    assert!(
+        truth.abs() > 100.0,
+        "the pair's true difference is {truth} km/s"
+    );
     let sd: Vec<f64> = (0..4)
         .map(|j| median(out.iter().map(|o| o.2[j]).collect()))
         .collect();
@@ -128,8 +131,15 @@ fn a_noisier_bin_is_seen_and_the_weighted_mean_is_no_worse() {
         sd[3],
         &sd[..3]
     );
-    assert!(bound(&out) < ri, "the bound {:.1} km/s is above the error {ri:.1}", bound(&out));
-    assert!(ri < 1.15 * re, "information weights: rms {ri:.2} km/s against equal {re:.2}");
+    assert!(
+        bound(&out) < ri,
+        "the bound {:.1} km/s is above the error {ri:.1}",
+        bound(&out)
+    );
+    assert!(
+        ri < 1.15 * re,
+        "information weights: rms {ri:.2} km/s against equal {re:.2}"
+    );
 }
 
 #[test]
@@ -142,5 +152,8 @@ fn with_the_same_noise_everywhere_the_weighted_mean_is_no_worse() {
         out.len()
     );
     assert!(bound(&out) < ri);
-    assert!(ri < 1.1 * re, "information weights: rms {ri:.2} km/s against equal {re:.2}");
+    assert!(
+        ri < 1.1 * re,
+        "information weights: rms {ri:.2} km/s against equal {re:.2}"
+    );
 }

@@ -69,7 +69,11 @@ impl EquivalentKernel {
         if cfg.kind != SmoothingKind::Iterative {
             return Ok(0.0);
         }
-        let key = (cfg.delta_pix.to_bits(), cfg.n_iter, cfg.kernel_trunc.to_bits());
+        let key = (
+            cfg.delta_pix.to_bits(),
+            cfg.n_iter,
+            cfg.kernel_trunc.to_bits(),
+        );
         let known = |k: &Key| {
             KNOWN
                 .lock()
@@ -160,9 +164,15 @@ mod tests {
         let want: f64 = (-9..=9)
             .map(|d| (0.5 * (g(d + 1) - g(d - 1)) / norm).powi(2))
             .sum();
-        assert!((one.slope_noise() - want).abs() < 1e-12 * want.max(1e-30), "{} vs {want}", one.slope_noise());
+        assert!(
+            (one.slope_noise() - want).abs() < 1e-12 * want.max(1e-30),
+            "{} vs {want}",
+            one.slope_noise()
+        );
         // More iterations follow the noise more closely: a larger slope noise.
-        let ten = EquivalentKernel::of(&SmoothConfig::default()).unwrap().unwrap();
+        let ten = EquivalentKernel::of(&SmoothConfig::default())
+            .unwrap()
+            .unwrap();
         assert!(ten.slope_noise() > one.slope_noise());
     }
 

@@ -142,11 +142,7 @@ pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
         // With every w = 1 these are Σ x / 2k and Σ (x − m)² / 2k, bit for bit.
         let sw = vals.iter().map(|(_, w)| w).sum::<f64>();
         let m = vals.iter().map(|(x, w)| w * x).sum::<f64>() / sw;
-        let v = vals
-            .iter()
-            .map(|(x, w)| w * (x - m) * (x - m))
-            .sum::<f64>()
-            / sw;
+        let v = vals.iter().map(|(x, w)| w * (x - m) * (x - m)).sum::<f64>() / sw;
         (m, v.sqrt())
     } else {
         (f64::NAN, f64::NAN)

@@ -72,7 +72,17 @@ pub struct PairConfig {
 }
 
 /// The weights of the passing bins in a pair's mean ([`PairConfig::bin_weights`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum BinWeights {
     /// Every passing bin alike: the paper's mean of the 2k estimates. The default.
