@@ -4,11 +4,12 @@
 //! Two spectra of one bundled MaStar SSP with σ = 100 km/s LOSVDs, the second shifted by the
 //! mock's rotation, with independent noise at S/N 12 per pixel, in one case the reddest
 //! quarter of the spectrum 4× noisier (its ivar saying so, as a spectrum's own ivar does).
-//! Over the realisations each bin's Cramér-Rao error `sd_kms` sees the noisier bin, stays a
-//! lower bound of the error, and the weighted mean is no worse than the equal one. (It is not
-//! better here either: the criterion already drops the noisy bin in three pairs of four, and
-//! the estimator's own scatter, about 2.3× the bound in every bin, is not shared by the bins
-//! in proportion to their bounds. Its gain is on realistic cubes, docs/method.md.)
+//! Over the realisations each bin's Cramér-Rao error `sd_kms` sees the noisier bin (unknown,
+//! or well above the others'), the pair's bound stays below its error, and the weighted mean
+//! is no worse than the equal one. (It is not better here either: the criterion already
+//! drops the noisy bin in three pairs of four, and the estimator's own scatter, about 2.3×
+//! the bound in every bin, is not shared by the bins in proportion to their bounds. Its gain
+//! is on realistic cubes, docs/method.md.)
 mod common;
 
 use common::spectra::{noiseless_spectrum, one_ssp_major_axis, Lcg};
@@ -92,11 +93,20 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// The pair's Cramér-Rao error from its passing bins' (1/√Σ 1/sd²), median over realisations.
+/// The pair's Cramér-Rao error from its bins' (1/√Σ 1/sd² over those with one), median over
+/// realisations.
 fn bound(out: &[(f64, f64, Vec<f64>)]) -> f64 {
     median(
         out.iter()
-            .map(|o| 1.0 / o.2.iter().map(|s| 1.0 / (s * s)).sum::<f64>().sqrt())
+            .map(|o| {
+                1.0 / o
+                    .2
+                    .iter()
+                    .filter(|s| s.is_finite())
+                    .map(|s| 1.0 / (s * s))
+                    .sum::<f64>()
+                    .sqrt()
+            })
             .collect(),
     )
 }
@@ -111,25 +121,49 @@ fn a_noisier_bin_is_seen_and_the_weighted_mean_is_no_worse() {
         truth.abs() > 100.0,
         "the pair's true difference is {truth} km/s"
     );
-    let sd: Vec<f64> = (0..4)
-        .map(|j| median(out.iter().map(|o| o.2[j]).collect()))
+    // The quiet bins' errors are known in most pairs (at S/N 12 with 100 km/s lines the
+    // debiased information of bin 2, 5280-6376 Å, is itself noisy: known in 47 of 60); the
+    // noisy bin's is unknown (its slopes no larger than its noise's) or well above theirs.
+    let known = |j: usize| out.iter().filter(|o| o.2[j].is_finite()).count();
+    for j in 0..3 {
+        assert!(
+            known(j) * 3 >= out.len() * 2,
+            "quiet bin {j} has an error in only {} of {} pairs",
+            known(j),
+            out.len()
+        );
+    }
+    let quiet: Vec<f64> = (0..3)
+        .map(|j| {
+            median(
+                out.iter()
+                    .map(|o| o.2[j])
+                    .filter(|s| s.is_finite())
+                    .collect(),
+            )
+        })
         .collect();
+    let low = quiet.iter().cloned().fold(f64::INFINITY, f64::min);
+    let seen = out
+        .iter()
+        .filter(|o| !o.2[3].is_finite() || o.2[3] > 2.5 * low)
+        .count();
     let (ri, re) = (rms(out.iter().map(|o| o.0)), rms(out.iter().map(|o| o.1)));
     println!(
-        "median bin sd {:.1} {:.1} {:.1} {:.1} km/s, pair bound {:.1}; rms error: information {ri:.2}, equal {re:.2} km/s over {} pairs",
-        sd[0],
-        sd[1],
-        sd[2],
-        sd[3],
+        "quiet bins' sd known in {}/{}/{} pairs, median {:.1} {:.1} {:.1} km/s; noisy bin unknown or > 2.5x in {seen} of {} pairs; pair bound {:.1}; rms error: information {ri:.2}, equal {re:.2} km/s",
+        known(0),
+        known(1),
+        known(2),
+        quiet[0],
+        quiet[1],
+        quiet[2],
+        out.len(),
         bound(&out),
-        out.len()
     );
-    let quiet = sd[..3].iter().cloned().fold(f64::INFINITY, f64::min);
     assert!(
-        quiet.is_finite() && sd[3] > 2.5 * quiet,
-        "the 4× noisier bin's error {:.1} km/s does not stand out from {:?}",
-        sd[3],
-        &sd[..3]
+        seen * 4 >= out.len() * 3,
+        "the 4x noisier bin stands out in only {seen} of {} pairs",
+        out.len()
     );
     assert!(
         bound(&out) < ri,

@@ -9,8 +9,7 @@
 //! `bin{j}_dv_ba_kms` (estimate of v_a − v_b from smoothing b), `bin{j}_edge` (0/1: a
 //! correlation peaked at the edge of the search range), `bin{j}_pass` (0/1),
 //! `bin{j}_c_min`, `bin{j}_sd_kms` (the bin's Cramér-Rao error, km/s, which sets its weight
-//! in the pair's mean with `--bin-weights information`; `inf` for a bin of weight 0, empty
-//! where not computed); last, `dsigma2_kms2, dsigma2_err_kms2` (σ_b² − σ_a² of the LOSVDs from
+//! in the pair's mean with `--bin-weights information`; empty where unknown); last, `dsigma2_kms2, dsigma2_err_kms2` (σ_b² − σ_a² of the LOSVDs from
 //! the correlation peaks' widths and its 1σ error, km²/s², empty unless measured;
 //! [`crate::xcorr::PairEstimate`]) and `n_bins_width` (the passing bins with peak widths).
 
@@ -74,11 +73,7 @@ pub fn pairs_csv(map: &LocalMap) -> String {
                     (bin.at_edge_ab || bin.at_edge_ba) as u8,
                     bin.pass as u8,
                     num(bin.c_min),
-                    if bin.sd_kms == f64::INFINITY {
-                        "inf".into()
-                    } else {
-                        num(bin.sd_kms)
-                    }
+                    num(bin.sd_kms)
                 )
                 .unwrap(),
                 None => s.push_str(",,,,,0,0,,"),

@@ -35,8 +35,8 @@ pub struct BinEstimate {
     /// ([`Prepared::shift_information`](super::Prepared::shift_information)). It sets the
     /// bin's weight in the pair's mean; it is a lower bound, not the estimate's error (on
     /// realistic cubes the bins scatter several times more, mostly from the spectra's
-    /// differences). ∞ where either spectrum's slopes over the bin are no larger than its
-    /// noise's (weight 0); NaN where not computed (a file from before bins were weighted).
+    /// differences). NaN where either spectrum's slopes over the bin are no larger than its
+    /// noise's, or not computed (a file from before bins had one).
     #[serde(default = "nan")]
     pub sd_kms: f64,
 }
@@ -70,20 +70,15 @@ pub struct PairEstimate {
 }
 
 /// Whether a pair's passing bins, with errors `passing_sd_kms`, are weighted by their
-/// information: with `how` = [`BinWeights::Information`], every error known (not NaN) and
-/// > 0, and at least one finite (a bin of error ∞ has weight 0).
+/// information: with `how` = [`BinWeights::Information`] and every error finite and > 0 (a
+/// pair with a bin whose error is unknown keeps equal weights: dropping that bin, or weighing
+/// the others by bounds it cannot be compared with, measured worse on realistic cubes,
+/// docs/method.md).
 pub fn informed(how: BinWeights, passing_sd_kms: impl IntoIterator<Item = f64>) -> bool {
-    if how != BinWeights::Information {
-        return false;
-    }
-    let mut any_finite = false;
-    for sd in passing_sd_kms {
-        if !(sd > 0.0) {
-            return false;
-        }
-        any_finite |= sd.is_finite();
-    }
-    any_finite
+    how == BinWeights::Information
+        && passing_sd_kms
+            .into_iter()
+            .all(|sd| sd.is_finite() && sd > 0.0)
 }
 
 /// A passing bin's weight in its pair's mean: 1/`sd_kms`² when the pair is [`informed`], else 1.
@@ -237,11 +232,7 @@ mod tests {
         // Equal weights (the default): the paper's mean.
         let eq = combine(bins.clone(), &PairConfig::default());
         assert!((eq.dv_kms - 105.0).abs() < 1e-12 && (eq.sigma_kms - 5.0).abs() < 1e-12);
-        // A bin of error ∞ has no weight; a passing bin without an error (NaN): equal weights.
-        let mut inf = bins.clone();
-        inf[1].sd_kms = f64::INFINITY;
-        let e = combine(inf, &info);
-        assert!((e.dv_kms - 100.0).abs() < 1e-12 && e.sigma_kms.abs() < 1e-12);
+        // A passing bin without an error (NaN): equal weights for the pair.
         let mut nan = bins;
         nan[1].sd_kms = f64::NAN;
         let e = combine(nan, &info);

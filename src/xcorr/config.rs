@@ -91,14 +91,14 @@ pub enum BinWeights {
     /// Each bin weighted by the inverse of its Cramér-Rao variance, 1/I_A + 1/I_B, from the
     /// shift information of both spectra over the bin's pixels
     /// ([`Prepared::shift_information`](super::Prepared::shift_information)): a bin whose
-    /// spectra hold few or shallow features counts for little, one whose slopes are no larger
-    /// than their noise's not at all. On held-out realistic cubes it lowers the rms at
+    /// spectra hold few or shallow features counts for little. On held-out realistic cubes
+    /// it lowers the rms at
     /// S/N ≥ 20 by 5–18% (local anchors map) and 3–13% (global fit), is even below S/N 10,
     /// and moves the global fit's coverage, whose error model was tuned with equal weights,
     /// across the band's edges in four cells (docs/method.md, "Bins weighted by their
     /// information"); hence not the default until that model is re-derived with it. A pair
-    /// whose passing bins lack an error (a map read from a file made before bins had one)
-    /// gets equal weights.
+    /// with a passing bin whose error is unknown (its slopes no larger than their noise's,
+    /// or a map read from a file made before bins had one) keeps equal weights.
     Information,
 }
 

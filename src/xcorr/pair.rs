@@ -111,14 +111,19 @@ pub fn estimate_pair_shared(
         .enumerate()
         .map(|(j, &(l, h))| a.pixel_range(l, h, scale_a, j + 1 == nl))
         .collect();
-    // Each bin's Cramér-Rao error from both spectra's information over its pixels (∞ where
-    // either holds none beyond its noise).
+    // Each bin's Cramér-Rao error from both spectra's information over its pixels; unknown
+    // (NaN) where either shows none beyond its noise's (its estimate, noisy itself, is then
+    // no guide to the bin's weight).
     let sd: Vec<f64> = range_a
         .iter()
         .zip(&range_b)
         .map(|(&(al, ah), &(bl, bh))| {
             let (ia, ib) = (a.shift_information(al, ah), b.shift_information(bl, bh));
-            (1.0 / ia + 1.0 / ib).sqrt()
+            if ia > 0.0 && ib > 0.0 {
+                (1.0 / ia + 1.0 / ib).sqrt()
+            } else {
+                f64::NAN
+            }
         })
         .collect();
     let ab = Direction::new(a, b, 1.0, range_b, shared);
