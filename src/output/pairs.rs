@@ -9,7 +9,8 @@
 //! `bin{j}_dv_ba_kms` (estimate of v_a − v_b from smoothing b), `bin{j}_edge` (0/1: a
 //! correlation peaked at the edge of the search range), `bin{j}_pass` (0/1),
 //! `bin{j}_c_min`, `bin{j}_sd_kms` (the bin's Cramér-Rao error, km/s, which sets its weight
-//! in the pair's mean with `--bin-weights information`; empty where unknown); last, `dsigma2_kms2, dsigma2_err_kms2` (σ_b² − σ_a² of the LOSVDs from
+//! in the pair's mean with `--bin-weights information`; empty where unknown); last,
+//! `dsigma2_kms2, dsigma2_err_kms2` (σ_b² − σ_a² of the LOSVDs from
 //! the correlation peaks' widths and its 1σ error, km²/s², empty unless measured;
 //! [`crate::xcorr::PairEstimate`]) and `n_bins_width` (the passing bins with peak widths).
 

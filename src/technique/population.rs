@@ -18,7 +18,8 @@
 //! `EdgeSetConfig::population_smoothing_spaxels` (a population changes over many spaxels; one
 //! edge's excess is noisy), and each edge's estimate loses the blue bins' share of it:
 //! `dv ← dv − f (ũ(b) − ũ(a))`, `f` the blue bins' share of the passing bins' weight in the
-//! pair's mean (`n_blue / n_pass` with equal weights). The blue bins' noise stays in the estimate; their systematic leaves it.
+//! pair's mean (`n_blue / n_pass` with equal weights). The blue bins' noise stays in the
+//! estimate; their systematic leaves it.
 //! The red bins are the yardstick: whatever offset they share is not removed.
 
 use crate::global::graph::Edge;
