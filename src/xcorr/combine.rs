@@ -159,9 +159,9 @@ pub fn combine(mut bins: Vec<BinEstimate>, cfg: &PairConfig) -> PairEstimate {
 mod tests {
     use super::*;
 
-    #[test]
-    fn criterion_and_combination_by_hand() {
-        let mk = |ab: f64, ba: f64| BinEstimate {
+    /// A bin with both estimates and error `sd` (NaN: none), not yet judged.
+    fn bin(ab: f64, ba: f64, sd: f64) -> BinEstimate {
+        BinEstimate {
             lo_aa: 0.0,
             hi_aa: 1.0,
             dv_ab_kms: Some(ab),
@@ -170,8 +170,13 @@ mod tests {
             at_edge_ba: false,
             pass: false,
             c_min: 0.0,
-            sd_kms: f64::NAN,
-        };
+            sd_kms: sd,
+        }
+    }
+
+    #[test]
+    fn criterion_and_combination_by_hand() {
+        let mk = |ab: f64, ba: f64| bin(ab, ba, f64::NAN);
         let cfg = PairConfig::default();
         let bins = vec![
             mk(100.0, -98.0),
@@ -207,17 +212,7 @@ mod tests {
 
     #[test]
     fn information_weights_by_hand() {
-        let mk = |ab: f64, ba: f64, sd: f64| BinEstimate {
-            lo_aa: 0.0,
-            hi_aa: 1.0,
-            dv_ab_kms: Some(ab),
-            dv_ba_kms: Some(ba),
-            at_edge_ab: false,
-            at_edge_ba: false,
-            pass: false,
-            c_min: 0.0,
-            sd_kms: sd,
-        };
+        let mk = bin;
         // Bins at 100 (both directions) with sd 1 and at 110 with sd 2: weights 1 and 1/4.
         let bins = vec![mk(100.0, -100.0, 1.0), mk(110.0, -110.0, 2.0)];
         let info = PairConfig {
