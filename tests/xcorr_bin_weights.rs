@@ -12,9 +12,7 @@
 //! is on realistic cubes, docs/method.md.)
 mod common;
 
-use common::spectra::{noiseless_spectrum, one_ssp_major_axis, Lcg};
-use velmap::mock::config::Losvd;
-use velmap::mock::MockModel;
+use common::spectra::{gaussian_pair, Lcg};
 use velmap::smooth::SmoothConfig;
 use velmap::spectrum::lines::{LineMask, LineMaskConfig};
 use velmap::xcorr::{estimate_pair, prepare, BinWeights, PairConfig};
@@ -25,23 +23,8 @@ const REALISATIONS: usize = 60;
 /// Per realisation: (error with information weights, error with equal weights, each bin's
 /// `sd_kms`), for noise `noise_factor(λ)` times the base σ.
 fn run(noise_factor: &dyn Fn(f64) -> f64, seed: u64) -> (f64, Vec<(f64, f64, Vec<f64>)>) {
-    let mut cfg = one_ssp_major_axis();
-    cfg.losvd = Some(Losvd {
-        sigma0_kms: 100.0,
-        sigma_out_kms: 100.0,
-        r_sigma_spaxels: 5.0,
-        h3: 0.0,
-        h3_per_v_over_sigma: 0.0,
-        h4: 0.0,
-    });
-    let model = MockModel::new(&cfg, None).unwrap();
-    let last = model.geometry.len() - 1;
-    let truth = model.geometry[last].v_kms - model.geometry[0].v_kms;
-    let clean = [
-        noiseless_spectrum(&model, 0),
-        noiseless_spectrum(&model, last),
-    ];
-    let mask = LineMask::with_config(cfg.redshift, &LineMaskConfig::default());
+    let (clean, truth, redshift) = gaussian_pair(100.0);
+    let mask = LineMask::with_config(redshift, &LineMaskConfig::default());
     let smooth = SmoothConfig::default();
     let info = PairConfig {
         bin_weights: BinWeights::Information,

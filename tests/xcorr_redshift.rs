@@ -21,13 +21,26 @@ const DAP_ERR: [f64; 8] = [2.0, 1.5, 2.4, 2.2, 1.1, 0.0, 26.1, 4.7];
 
 #[test]
 fn dap_test_spectra_cz_within_25_kms() {
+    check_against_dap(&RedshiftConfig::default());
+}
+
+/// The same with the strong OH sky lines masked too (`LineMaskConfig::oh`, docs/method.md "OH
+/// sky lines"): every cz stays within 25 km/s of the DAP's.
+#[test]
+fn dap_test_spectra_cz_within_25_kms_with_the_oh_mask() {
+    let mut cfg = RedshiftConfig::default();
+    cfg.mask.oh = true;
+    check_against_dap(&cfg);
+}
+
+/// Measure the eight spectra with `cfg` and check each against the DAP's cz.
+fn check_against_dap(cfg: &RedshiftConfig) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/MaNGA_test_spectra.fits.gz");
     let cube = velmap::cube::read(&path).unwrap();
     assert_eq!(cube.nspaxels(), 8);
-    let cfg = RedshiftConfig::default();
-    let tpl = prepare_template(&read_template(DEFAULT_TEMPLATE).unwrap(), &cfg).unwrap();
+    let tpl = prepare_template(&read_template(DEFAULT_TEMPLATE).unwrap(), cfg).unwrap();
     for i in 0..8 {
-        let r = measure_cz_prepared(&cube.spectrum(i), &tpl, &cfg);
+        let r = measure_cz_prepared(&cube.spectrum(i), &tpl, cfg);
         eprintln!(
             "{i}: cz {:.1} ± {:.1} ({} bins) {} {} | DAP {:?}",
             r.cz_kms, r.sigma_kms, r.n_bins_pass, r.status, r.reason, DAP_CZ[i]

@@ -9,8 +9,7 @@
 //! mean error is within 3 standard errors of zero.
 mod common;
 
-use common::spectra::{noiseless_spectrum, one_ssp_major_axis, Lcg};
-use velmap::mock::config::Losvd;
+use common::spectra::{gaussian_pair, Lcg};
 use velmap::mock::{load_mock, MockModel};
 use velmap::smooth::{EquivalentKernel, SmoothConfig};
 use velmap::spectrum::lines::{LineMask, LineMaskConfig};
@@ -22,26 +21,11 @@ const REALISATIONS: usize = 80;
 
 #[test]
 fn shared_noise_pulls_towards_zero_and_the_term_removes_the_pull() {
-    let mut cfg = one_ssp_major_axis();
-    cfg.losvd = Some(Losvd {
-        sigma0_kms: 200.0,
-        sigma_out_kms: 200.0,
-        r_sigma_spaxels: 5.0,
-        h3: 0.0,
-        h3_per_v_over_sigma: 0.0,
-        h4: 0.0,
-    });
-    let model = MockModel::new(&cfg, None).unwrap();
-    let last = model.geometry.len() - 1;
-    let truth = model.geometry[last].v_kms - model.geometry[0].v_kms;
+    let (clean, truth, redshift) = gaussian_pair(200.0);
     assert!(
         truth.abs() > 100.0,
         "the pair's true difference is {truth} km/s"
     );
-    let clean = [
-        noiseless_spectrum(&model, 0),
-        noiseless_spectrum(&model, last),
-    ];
     let sigma: Vec<f64> = clean
         .iter()
         .map(|s| {
@@ -50,7 +34,7 @@ fn shared_noise_pulls_towards_zero_and_the_term_removes_the_pull() {
             f[f.len() / 2] / SNR
         })
         .collect();
-    let mask = LineMask::with_config(cfg.redshift, &LineMaskConfig::default());
+    let mask = LineMask::with_config(redshift, &LineMaskConfig::default());
     let smooth = SmoothConfig::default();
     let kernel = EquivalentKernel::of(&smooth).unwrap().unwrap();
     let pair = PairConfig::default();

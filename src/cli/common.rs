@@ -55,6 +55,10 @@ pub struct MethodArgs {
     /// Do not mask gas emission lines and sky lines.
     #[arg(long)]
     pub no_line_mask: bool,
+    /// With the line mask: mask the 24 strong OH sky lines of `OH_LINES_AA` too (see
+    /// `LineMaskConfig::oh` for what it gains and costs); `false` = the five atomic sky lines.
+    #[arg(long, value_name = "BOOL", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().oh, action = clap::ArgAction::Set)]
+    pub oh_mask: bool,
     /// Mask everything bluer than this rest-frame wavelength, Å (the population-sensitive
     /// Balmer-break region; see `LineMaskConfig::min_rest_aa`). 0 keeps all.
     #[arg(long, value_name = "AA", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().min_rest_aa)]
@@ -110,6 +114,7 @@ impl MethodArgs {
             line_mask: !self.no_line_mask,
             mask: velmap::spectrum::lines::LineMaskConfig {
                 min_rest_aa: self.min_rest_aa,
+                oh: self.oh_mask,
                 ..Default::default()
             },
             ..Default::default()

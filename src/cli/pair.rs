@@ -90,6 +90,7 @@ impl PairArgs {
             telluric: self.telluric,
             max_wave_aa: self.max_wave_aa,
             min_rest_aa: self.method.min_rest_aa,
+            oh: self.method.oh_mask,
             ..Default::default()
         };
         let pair = xcorr::PairConfig {

@@ -34,6 +34,9 @@ pub struct RedshiftArgs {
     /// Do not mask gas emission lines and sky lines.
     #[arg(long)]
     pub no_line_mask: bool,
+    /// Mask the strong OH sky lines too (as `velmap map --oh-mask`).
+    #[arg(long, value_name = "BOOL", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().oh, action = clap::ArgAction::Set)]
+    pub oh_mask: bool,
     /// Print a JSON list instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -64,6 +67,7 @@ pub fn run(args: RedshiftArgs) -> Result<()> {
         ..Default::default()
     };
     cfg.pair.crit_scale = args.crit_scale;
+    cfg.mask.oh = args.oh_mask;
     cfg.pair.validate()?;
     let cube = velmap::cube::read(&args.file)?;
     let tpl_spec = redshift::read_template(&args.template)?;

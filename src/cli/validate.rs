@@ -85,6 +85,9 @@ pub struct ValidateArgs {
     /// keeps the whole red end). Default 7700 (as `velmap map`).
     #[arg(long, value_name = "AA", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().max_wave_aa)]
     pub max_wave_aa: f64,
+    /// With the line mask: mask the strong OH sky lines too (as `velmap map --oh-mask`).
+    #[arg(long, value_name = "BOOL", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().oh, action = clap::ArgAction::Set)]
+    pub oh_mask: bool,
     /// With the line mask: mask everything bluer than this rest-frame wavelength, Å (see
     /// `LineMaskConfig::min_rest_aa`; 0 keeps all). Default as `velmap map`.
     #[arg(long, value_name = "AA", default_value_t = velmap::spectrum::lines::LineMaskConfig::default().min_rest_aa)]
@@ -160,6 +163,7 @@ fn map_settings(args: &ValidateArgs, mut map: MapConfig) -> MapConfig {
     map.line_mask = args.line_mask.unwrap_or(true);
     map.mask.max_wave_aa = args.max_wave_aa;
     map.mask.min_rest_aa = args.min_rest_aa;
+    map.mask.oh = args.oh_mask;
     map.network.enabled = args.anchor_network;
     map.anchors.min_pair_distance = args.min_pair_distance;
     map
@@ -388,6 +392,7 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
     cfg.smooth.continuum_pix = args.continuum_pix;
     cfg.mask.max_wave_aa = args.max_wave_aa;
     cfg.mask.min_rest_aa = args.min_rest_aa;
+    cfg.mask.oh = args.oh_mask;
     cfg.smooth.spline_s = args.spline_s;
     cfg.pair.crit_scale = args.crit_scale;
     cfg.pair.consistency_kms = args.consistency_kms;

@@ -13,7 +13,11 @@
 //!   (vacuum rest wavelengths from the MaNGA DAP line lists);
 //! - sky lines, each over `λ ± sky_half_width_aa` (default ±4 Å, about 1.5 instrumental FWHM
 //!   of MaNGA at 5600 Å): [OI] 5578.89, NaI 5891.58 and 5897.56 (street-light sodium),
-//!   [OI] 6302.05 and 6365.54 (vacuum);
+//!   [OI] 6302.05 and 6365.54 (vacuum); and optionally (`oh`, default off) the 24 strong OH
+//!   lines of the Meinel bands from 6865 to 8961 Å listed in [`OH_LINES_AA`]. Sky
+//!   subtraction leaves residuals there that DRP cubes do not flag and IVAR does not
+//!   describe; at a fixed observed wavelength they correlate with themselves in every pair
+//!   and pull its velocity difference towards 0;
 //! - everything redder than `max_wave_aa` (observed, default 7700 Å): beyond it MaNGA spectra
 //!   are dominated by OH sky and H₂O telluric residuals that sit at the same observed
 //!   wavelength in every spaxel and pull velocity differences towards 0 (on 7991-12701,
@@ -58,6 +62,39 @@ pub const SKY_LINES_AA: [(&str, f64); 5] = [
     ("[OI]6364", 6365.535),
 ];
 
+/// Vacuum observed-frame wavelengths (Å) of the strong OH night-sky lines masked with
+/// `LineMaskConfig::oh`: the Meinel bands' strongest lines from 6800 to 9000 Å, air
+/// wavelengths of Osterbrock et al. 1996 (PASP 108, 277; CDS III/211) converted to vacuum
+/// with the IAU formula (Morton 2000). Between 6800 Å and the default red end of 7700 Å these
+/// are the 7-2 band (6866, 6925, 6951), the 8-3 band (7278-7404) and the 9-4 band's start
+/// (7526, 7574); the rest matter only with a redder `max_wave_aa`.
+pub const OH_LINES_AA: [(&str, f64); 24] = [
+    ("OH6864", 6865.849),
+    ("OH6923", 6925.130),
+    ("OH6949", 6950.853),
+    ("OH7276", 7278.410),
+    ("OH7316", 7318.298),
+    ("OH7341", 7342.907),
+    ("OH7369", 7371.278),
+    ("OH7402", 7403.724),
+    ("OH7524", 7526.154),
+    ("OH7572", 7573.831),
+    ("OH7751", 7752.773),
+    ("OH7794", 7796.257),
+    ("OH7822", 7823.655),
+    ("OH7914", 7915.885),
+    ("OH7965", 7966.841),
+    ("OH7993", 7995.531),
+    ("OH8345", 8346.896),
+    ("OH8399", 8401.478),
+    ("OH8430", 8432.491),
+    ("OH8465", 8467.534),
+    ("OH8827", 8829.520),
+    ("OH8886", 8888.290),
+    ("OH8920", 8922.084),
+    ("OH8958", 8960.543),
+];
+
 /// The bundled telluric region list (start Å, end Å, depth, centre Å per line).
 const TELLURIC_TXT: &str = include_str!("telluric.txt");
 
@@ -71,6 +108,10 @@ pub struct LineMaskConfig {
     pub gas_half_width_kms: f64,
     /// Mask the strong sky lines (observed frame). Default true.
     pub sky: bool,
+    /// With `sky`: mask the strong OH lines of [`OH_LINES_AA`] too. Default false (the five
+    /// atomic sky lines alone); see docs/method.md "OH sky lines" for what it gains on the
+    /// realistic mocks and on real redshifts, and why it is not the default (the real pair).
+    pub oh: bool,
     /// Half-width of each sky-line mask, Å. Default 4.
     pub sky_half_width_aa: f64,
     /// Mask the bundled telluric absorption regions (observed frame). Default false.
@@ -91,6 +132,7 @@ impl Default for LineMaskConfig {
             gas: true,
             gas_half_width_kms: 450.0,
             sky: true,
+            oh: false,
             sky_half_width_aa: 4.0,
             telluric: false,
             max_wave_aa: 7700.0,
@@ -138,7 +180,8 @@ impl LineMask {
             }
         }
         if cfg.sky {
-            for &(_, l) in SKY_LINES_AA.iter() {
+            let oh: &[(&str, f64)] = if cfg.oh { &OH_LINES_AA } else { &[] };
+            for &(_, l) in SKY_LINES_AA.iter().chain(oh) {
                 iv.push((l - cfg.sky_half_width_aa, l + cfg.sky_half_width_aa));
             }
         }
@@ -214,6 +257,36 @@ mod tests {
         assert!(m.is_masked(5578.9));
         assert!(!m.is_masked(5584.0));
         assert!(LineMask::none().flags(&[5578.9, ha]).iter().all(|&f| !f));
+    }
+
+    #[test]
+    fn oh_lines_masked_unless_switched_off() {
+        let on = LineMaskConfig {
+            oh: true,
+            max_wave_aa: f64::INFINITY,
+            ..Default::default()
+        };
+        let off = LineMaskConfig {
+            oh: false,
+            ..on.clone()
+        };
+        let (m_on, m_off) = (
+            LineMask::with_config(0.0, &on),
+            LineMask::with_config(0.0, &off),
+        );
+        // OH 8-3 P1 7340.885 Å in air is 7342.91 Å in vacuum (n(air) - 1 = 2.75e-4 there).
+        assert!(m_on.is_masked(7342.9) && !m_off.is_masked(7342.9));
+        assert!(m_on.is_masked(8960.5) && !m_off.is_masked(8960.5));
+        assert!(!m_on.is_masked(7330.0));
+        // The atomic lines stay masked either way.
+        assert!(m_on.is_masked(5578.9) && m_off.is_masked(5578.9));
+        // Sorted, inside 6800-9000 Å, and each at least two mask widths from the next.
+        for w in OH_LINES_AA.windows(2) {
+            assert!(w[1].1 - w[0].1 > 2.0 * on.sky_half_width_aa, "{w:?}");
+        }
+        assert!(OH_LINES_AA
+            .iter()
+            .all(|&(_, l)| (6800.0..9000.0).contains(&l)));
     }
 
     #[test]

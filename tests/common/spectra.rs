@@ -57,3 +57,27 @@ pub fn one_ssp_major_axis() -> velmap::mock::config::MockConfig {
     cfg.population.outer_template = "MaStar-SSP-A09.000-Z+0.00".into();
     cfg
 }
+
+/// The noiseless centre and outermost spectra of [`one_ssp_major_axis`] with a Gaussian LOSVD
+/// of `sigma_kms` everywhere, the true velocity difference between them (km/s), and the
+/// mock's redshift: the pair of the noisy pair tests (xcorr_bin_weights, xcorr_shared_noise),
+/// which add their own noise.
+pub fn gaussian_pair(sigma_kms: f64) -> ([velmap::cube::Spectrum; 2], f64, f64) {
+    let mut cfg = one_ssp_major_axis();
+    cfg.losvd = Some(velmap::mock::config::Losvd {
+        sigma0_kms: sigma_kms,
+        sigma_out_kms: sigma_kms,
+        r_sigma_spaxels: 5.0,
+        h3: 0.0,
+        h3_per_v_over_sigma: 0.0,
+        h4: 0.0,
+    });
+    let model = velmap::mock::MockModel::new(&cfg, None).unwrap();
+    let last = model.geometry.len() - 1;
+    let truth = model.geometry[last].v_kms - model.geometry[0].v_kms;
+    let clean = [
+        noiseless_spectrum(&model, 0),
+        noiseless_spectrum(&model, last),
+    ];
+    (clean, truth, cfg.redshift)
+}
