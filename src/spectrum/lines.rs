@@ -14,7 +14,7 @@
 //! - sky lines, each over `λ ± sky_half_width_aa` (default ±4 Å, about 1.5 instrumental FWHM
 //!   of MaNGA at 5600 Å): [OI] 5578.89, NaI 5891.58 and 5897.56 (street-light sodium),
 //!   [OI] 6302.05 and 6365.54 (vacuum); and optionally (`oh`, default off) the 24 strong OH
-//!   lines of the Meinel bands from 6865 to 8961 Å listed in [`OH_LINES_AA`]. Sky
+//!   lines of the Meinel bands from 6866 to 8961 Å listed in [`OH_LINES_AA`]. Sky
 //!   subtraction leaves residuals there that DRP cubes do not flag and IVAR does not
 //!   describe; at a fixed observed wavelength they correlate with themselves in every pair
 //!   and pull its velocity difference towards 0;
@@ -260,7 +260,7 @@ mod tests {
     }
 
     #[test]
-    fn oh_lines_masked_unless_switched_off() {
+    fn oh_lines_masked_only_when_switched_on() {
         let on = LineMaskConfig {
             oh: true,
             max_wave_aa: f64::INFINITY,
