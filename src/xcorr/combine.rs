@@ -212,9 +212,8 @@ mod tests {
 
     #[test]
     fn information_weights_by_hand() {
-        let mk = bin;
         // Bins at 100 (both directions) with sd 1 and at 110 with sd 2: weights 1 and 1/4.
-        let bins = vec![mk(100.0, -100.0, 1.0), mk(110.0, -110.0, 2.0)];
+        let bins = vec![bin(100.0, -100.0, 1.0), bin(110.0, -110.0, 2.0)];
         let info = PairConfig {
             bin_weights: BinWeights::Information,
             ..PairConfig::default()
