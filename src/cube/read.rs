@@ -23,7 +23,9 @@
 use super::{Cube, CubeKind, CubeMeta, HeaderValue, WaveMedium};
 use crate::consts::{MANGA_DONOTUSE_BIT, MANGA_FORESTAR_BIT};
 use crate::error::{Error, Result};
+use crate::fits::read::{Decoder, IntDecoder};
 use crate::fits::{self, FitsReader, Hdu, Magic, Value};
+use rayon::prelude::*;
 use std::io::{BufRead, Read};
 use std::path::Path;
 
@@ -180,94 +182,160 @@ fn dims_of(path: &Path, hdu: &Hdu) -> Result<Dims> {
     }
 }
 
-/// Read an image HDU into spaxel-major order, converting each value with `conv(value)`.
-/// 3-D images are read in blocks of planes and scattered; 1-D and 2-D images are already
-/// spaxel-major.
-fn read_spaxel_major<T: Copy + Default>(
-    r: &mut FitsReader,
-    hdu: &Hdu,
-    d: Dims,
-    mut conv: impl FnMut(f64, usize) -> T,
-    as_int: bool,
-) -> Result<Vec<T>> {
-    let nsp = d.nx.saturating_mul(d.ny);
-    let n = nsp.saturating_mul(d.nw);
-    check_memory(r.path(), hdu, n as u64)?;
-    let mut out = vec![T::default(); n];
-    // Block of planes: about 4 MB of f64 values.
-    let planes_per_block = if hdu.naxes.len() >= 3 {
-        ((1usize << 19) / nsp.max(1)).clamp(1, d.nw)
-    } else {
-        1
-    };
-    let block_len = if hdu.naxes.len() >= 3 {
-        nsp * planes_per_block
-    } else {
-        d.nw
-    };
-    let mut fbuf = vec![0f64; if as_int { 0 } else { block_len }];
-    let mut ibuf = vec![0i64; if as_int { block_len } else { 0 }];
-    if hdu.naxes.len() >= 3 {
-        let mut k0 = 0;
-        while k0 < d.nw {
-            let np = planes_per_block.min(d.nw - k0);
-            let len = np * nsp;
-            if as_int {
-                r.read_i64(hdu, &mut ibuf[..len])?;
-            } else {
-                r.read_f64(hdu, &mut fbuf[..len])?;
-            }
-            for s in 0..nsp {
-                let base = s * d.nw + k0;
-                for p in 0..np {
-                    let v = if as_int {
-                        ibuf[p * nsp + s] as f64
-                    } else {
-                        fbuf[p * nsp + s]
-                    };
-                    out[base + p] = conv(v, base + p);
-                }
-            }
-            k0 += np;
+/// Spaxels one task of the plane-to-spaxel scatter handles: the task decodes a run of this
+/// many values of each plane of a block, then writes them spaxel by spaxel.
+const TILE_SPAXELS: usize = 32;
+
+/// Negative values met while reading an image (an inverse variance or variance cannot be
+/// negative): how many, and the spaxel-major position of the first met, taking blocks of
+/// planes in file order and, within a block, spaxel by spaxel.
+#[derive(Clone, Copy, Default)]
+struct Negatives {
+    count: u64,
+    first: Option<usize>,
+}
+
+impl Negatives {
+    /// Count one more negative value, at spaxel-major position `i`.
+    fn note(&mut self, i: usize) {
+        self.count += 1;
+        self.first.get_or_insert(i);
+    }
+
+    /// These and then those met after them.
+    fn then(self, later: Negatives) -> Negatives {
+        Negatives {
+            count: self.count + later.count,
+            first: self.first.or(later.first),
         }
-    } else {
-        for s in 0..nsp {
-            let base = s * d.nw;
-            if as_int {
-                r.read_i64(hdu, &mut ibuf[..d.nw])?;
-                for k in 0..d.nw {
-                    out[base + k] = conv(ibuf[k] as f64, base + k);
-                }
-            } else {
-                r.read_f64(hdu, &mut fbuf[..d.nw])?;
-                for k in 0..d.nw {
-                    out[base + k] = conv(fbuf[k], base + k);
+    }
+}
+
+/// How the stored values of an image are turned into f64 before `conv`.
+enum Stored {
+    /// As [`FitsReader::read_f64`].
+    Float(Decoder),
+    /// As [`FitsReader::read_i64`], then converted to f64.
+    Int(IntDecoder),
+}
+
+impl Stored {
+    /// Bytes one stored value takes.
+    fn width(&self) -> usize {
+        match self {
+            Stored::Float(d) => d.width(),
+            Stored::Int(d) => d.width(),
+        }
+    }
+
+    /// Decode `bytes` into `vals`, using `ints` (as long as `vals`) for integers.
+    fn decode(&self, bytes: &[u8], vals: &mut [f64], ints: &mut [i64]) {
+        match self {
+            Stored::Float(d) => d.decode_f64(bytes, vals),
+            Stored::Int(d) => {
+                d.decode_i64(bytes, ints);
+                for (v, &i) in vals.iter_mut().zip(ints.iter()) {
+                    *v = i as f64;
                 }
             }
         }
     }
-    Ok(out)
+}
+
+/// Read an image HDU into spaxel-major order, converting each value with `conv(value)`,
+/// and count its negative values when `count_negative`. 3-D images are read in blocks of
+/// planes, each decoded and scattered by tiles of spaxels on all threads; 1-D and 2-D
+/// images are already spaxel-major. Integer images are read as integers when `as_int`.
+fn read_spaxel_major<T: Copy + Default + Send>(
+    r: &mut FitsReader,
+    hdu: &Hdu,
+    d: Dims,
+    conv: impl Fn(f64) -> T + Sync,
+    as_int: bool,
+    count_negative: bool,
+) -> Result<(Vec<T>, Negatives)> {
+    let nsp = d.nx.saturating_mul(d.ny);
+    let n = nsp.saturating_mul(d.nw);
+    check_memory(r.path(), hdu, n as u64)?;
+    let mut out = vec![T::default(); n];
+    let stored = if as_int {
+        Stored::Int(r.int_decoder(hdu)?)
+    } else {
+        Stored::Float(Decoder::float(hdu))
+    };
+    let w = stored.width();
+    let mut neg = Negatives::default();
+    if hdu.naxes.len() >= 3 {
+        // Block of planes: about 2^19 values (2 MB of float32 as stored).
+        let planes_per_block = ((1usize << 19) / nsp.max(1)).clamp(1, d.nw);
+        let mut raw = vec![0u8; nsp * planes_per_block * w];
+        let mut k0 = 0;
+        while k0 < d.nw {
+            let np = planes_per_block.min(d.nw - k0);
+            let block = &mut raw[..np * nsp * w];
+            r.read_data(hdu, block)?;
+            let block = &*block;
+            let found = out
+                .par_chunks_mut(TILE_SPAXELS * d.nw)
+                .enumerate()
+                .map_init(Vec::new, |vals, (t, rows)| {
+                    // The tile's values, plane by plane, then written spaxel by spaxel.
+                    let s0 = t * TILE_SPAXELS;
+                    let m = rows.len() / d.nw;
+                    vals.resize(np * m, 0.0);
+                    let mut ints = [0i64; TILE_SPAXELS];
+                    for (p, v) in vals.chunks_exact_mut(m).enumerate() {
+                        let at = (p * nsp + s0) * w;
+                        stored.decode(&block[at..at + m * w], v, &mut ints[..m]);
+                    }
+                    let mut neg = Negatives::default();
+                    for (j, row) in rows.chunks_exact_mut(d.nw).enumerate() {
+                        for (p, o) in row[k0..k0 + np].iter_mut().enumerate() {
+                            let v = vals[p * m + j];
+                            *o = conv(v);
+                            if count_negative && v < 0.0 {
+                                neg.note((s0 + j) * d.nw + k0 + p);
+                            }
+                        }
+                    }
+                    neg
+                })
+                .reduce(Negatives::default, Negatives::then);
+            neg = neg.then(found);
+            k0 += np;
+        }
+    } else {
+        let mut raw = vec![0u8; d.nw * w];
+        let mut vals = vec![0f64; d.nw];
+        let mut ints = vec![0i64; if as_int { d.nw } else { 0 }];
+        for (s, spec) in out.chunks_mut(d.nw).enumerate() {
+            r.read_data(hdu, &mut raw)?;
+            stored.decode(&raw, &mut vals, &mut ints);
+            for (k, (o, &v)) in spec.iter_mut().zip(&vals).enumerate() {
+                *o = conv(v);
+                if count_negative && v < 0.0 {
+                    neg.note(s * d.nw + k);
+                }
+            }
+        }
+    }
+    Ok((out, neg))
 }
 
 /// Mask values are integers; reading them through f64 is exact below 2^53, and only the
 /// low bits matter.
 fn read_mask(r: &mut FitsReader, hdu: &Hdu, d: Dims, bad_bits: Option<i64>) -> Result<Vec<bool>> {
     let as_int = hdu.bitpix > 0;
-    read_spaxel_major(
-        r,
-        hdu,
-        d,
-        |v, _| {
-            if !v.is_finite() {
-                return false;
-            }
-            match bad_bits {
-                Some(bits) => (v as i64) & bits == 0,
-                None => v == 0.0,
-            }
-        },
-        as_int,
-    )
+    let conv = |v: f64| {
+        if !v.is_finite() {
+            return false;
+        }
+        match bad_bits {
+            Some(bits) => (v as i64) & bits == 0,
+            None => v == 0.0,
+        }
+    };
+    Ok(read_spaxel_major(r, hdu, d, conv, as_int, false)?.0)
 }
 
 fn read_1d(r: &mut FitsReader, hdu: &Hdu) -> Result<Vec<f64>> {
@@ -320,49 +388,24 @@ fn read_fits(mut r: FitsReader) -> Result<Cube> {
             }
             "IVAR" => {
                 let d = dims_of(path, &hdu)?;
-                let mut neg: Option<usize> = None;
-                let mut nneg = 0u64;
-                let v = read_spaxel_major(
-                    &mut r,
-                    &hdu,
-                    d,
-                    |x, i| {
-                        if x < 0.0 {
-                            nneg += 1;
-                            neg.get_or_insert(i);
-                        }
-                        x as f32
-                    },
-                    false,
-                )?;
-                if let Some(i) = neg {
-                    p.negative = Some(("IVAR".into(), nneg, i));
+                let (v, neg) = read_spaxel_major(&mut r, &hdu, d, |x| x as f32, false, true)?;
+                if let Some(i) = neg.first {
+                    p.negative = Some(("IVAR".into(), neg.count, i));
                 }
                 p.ivar = Some((hdu, v, d));
             }
             "STAT" | "VAR" | "VARIANCE" => {
                 let d = dims_of(path, &hdu)?;
-                let mut neg: Option<usize> = None;
-                let mut nneg = 0u64;
-                let v = read_spaxel_major(
-                    &mut r,
-                    &hdu,
-                    d,
-                    |x, i| {
-                        if x < 0.0 {
-                            nneg += 1;
-                            neg.get_or_insert(i);
-                        }
-                        if x > 0.0 && x.is_finite() {
-                            (1.0 / x) as f32
-                        } else {
-                            0.0
-                        }
-                    },
-                    false,
-                )?;
-                if let Some(i) = neg {
-                    p.negative = Some((name.clone(), nneg, i));
+                let inverse = |x: f64| {
+                    if x > 0.0 && x.is_finite() {
+                        (1.0 / x) as f32
+                    } else {
+                        0.0
+                    }
+                };
+                let (v, neg) = read_spaxel_major(&mut r, &hdu, d, inverse, false, true)?;
+                if let Some(i) = neg.first {
+                    p.negative = Some((name.clone(), neg.count, i));
                 }
                 p.ivar = Some((hdu, v, d));
             }
@@ -396,7 +439,7 @@ fn read_fits(mut r: FitsReader) -> Result<Cube> {
                     continue;
                 }
                 let d = dims_of(path, &hdu)?;
-                let v = read_spaxel_major(&mut r, &hdu, d, |x, _| x, false)?;
+                let (v, _) = read_spaxel_major(&mut r, &hdu, d, |x| x, false, false)?;
                 p.specres = Some(median_over_spectra(&v, d));
             }
             "LSFPOST" | "LSF" | "DISP" if ndim == 3 => {
@@ -429,7 +472,7 @@ fn read_fits(mut r: FitsReader) -> Result<Cube> {
 
 fn read_flux(r: &mut FitsReader, p: &mut Parts, hdu: &Hdu, path: &Path) -> Result<()> {
     let d = dims_of(path, hdu)?;
-    let v = read_spaxel_major(r, hdu, d, |x, _| x as f32, false)?;
+    let (v, _) = read_spaxel_major(r, hdu, d, |x| x as f32, false, false)?;
     p.flux = Some((hdu.clone(), v, d));
     Ok(())
 }
@@ -815,9 +858,9 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
             WaveMedium::Vacuum
         });
     // Good pixels.
-    for i in 0..flux.len() {
-        good[i] = good[i] && flux[i].is_finite() && ivar[i].is_finite() && ivar[i] > 0.0;
-    }
+    good.par_iter_mut()
+        .zip(flux.par_iter().zip(ivar.par_iter()))
+        .for_each(|(g, (f, v))| *g = *g && f.is_finite() && v.is_finite() && *v > 0.0);
     if !good.iter().any(|&g| g) {
         return Err(Error::input(path, format!("has no usable pixel: every one of its {} is masked or lacks a finite flux and a positive inverse variance", d.text())));
     }

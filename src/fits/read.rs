@@ -578,44 +578,14 @@ impl FitsReader {
     /// applied; integer BLANK values become NaN). Call repeatedly to read an image in
     /// chunks (e.g. plane by plane).
     pub fn read_f64(&mut self, hdu: &Hdu, out: &mut [f64]) -> Result<()> {
-        let scale = hdu.get_f64("BSCALE").unwrap_or(1.0);
-        let zero = hdu.get_f64("BZERO").unwrap_or(0.0);
-        let blank = if hdu.bitpix > 0 {
-            hdu.get_i64("BLANK")
-        } else {
-            None
-        };
-        let ident = scale == 1.0 && zero == 0.0;
-        self.read_raw(hdu, out.len(), |i, raw| {
-            out[i] = match raw {
-                Raw::I(v) => {
-                    if blank == Some(v) {
-                        f64::NAN
-                    } else if ident {
-                        v as f64
-                    } else {
-                        zero + scale * v as f64
-                    }
-                }
-                Raw::F(v) => {
-                    if ident {
-                        v
-                    } else {
-                        zero + scale * v
-                    }
-                }
-            }
-        })
+        let dec = Decoder::float(hdu);
+        self.read_decoded(hdu, dec.width(), out, |b, o| dec.decode_f64(b, o))
     }
 
     /// Read the next `out.len()` values as f32 (via f64, so that BSCALE/BZERO apply).
     pub fn read_f32(&mut self, hdu: &Hdu, out: &mut [f32]) -> Result<()> {
         if hdu.bitpix == -32 && hdu.get("BSCALE").is_none() && hdu.get("BZERO").is_none() {
-            return self.read_raw(hdu, out.len(), |i, raw| {
-                if let Raw::F(v) = raw {
-                    out[i] = v as f32
-                }
-            });
+            return self.read_decoded(hdu, 4, out, |b, o| fill(b, o, f32::from_be_bytes));
         }
         let mut tmp = vec![0.0f64; out.len()];
         self.read_f64(hdu, &mut tmp)?;
@@ -628,6 +598,13 @@ impl FitsReader {
     /// Read the next `out.len()` values of an integer image as i64 (BZERO applied, e.g.
     /// unsigned 32-bit masks stored with BZERO = 2147483648). Float images are refused.
     pub fn read_i64(&mut self, hdu: &Hdu, out: &mut [i64]) -> Result<()> {
+        let dec = self.int_decoder(hdu)?;
+        self.read_decoded(hdu, dec.width(), out, |b, o| dec.decode_i64(b, o))
+    }
+
+    /// The decoding of [`Self::read_i64`] for `hdu`: refuses a floating-point image and a
+    /// non-integer BSCALE/BZERO.
+    pub fn int_decoder(&self, hdu: &Hdu) -> Result<IntDecoder> {
         if hdu.bitpix < 0 {
             return Err(self.err(format!(
                 "{} should hold integers but has floating-point BITPIX = {}",
@@ -643,77 +620,154 @@ impl FitsReader {
                 hdu.label()
             )));
         }
-        let z = zero as i64;
-        self.read_raw(hdu, out.len(), |i, raw| {
-            if let Raw::I(v) = raw {
-                out[i] = v.wrapping_add(z)
-            }
+        Ok(IntDecoder {
+            bitpix: hdu.bitpix,
+            zero: zero as i64,
         })
     }
 
-    fn read_raw(&mut self, hdu: &Hdu, n: usize, mut put: impl FnMut(usize, Raw)) -> Result<()> {
-        let bpv = hdu.bitpix.unsigned_abs() as usize / 8;
-        let need = (n * bpv) as u64;
-        if need > self.cur_remaining {
+    /// Refuse to read `n` more bytes than the current HDU's data have left.
+    fn check_remaining(&self, hdu: &Hdu, n: u64) -> Result<()> {
+        if n > self.cur_remaining {
             return Err(self.err(format!(
                 "{}: attempt to read past the end of its data",
                 hdu.label()
             )));
         }
-        let what = format!("the data of {}", hdu.label());
-        let chunk_vals = (1usize << 20) / bpv;
-        let mut buf = vec![0u8; chunk_vals.min(n.max(1)) * bpv];
-        let mut done = 0usize;
-        while done < n {
-            let k = chunk_vals.min(n - done);
-            let b = &mut buf[..k * bpv];
-            let r: &mut dyn Read = match &mut self.src {
-                Source::Plain { r, .. } => r,
-                Source::Stream(r) => r.as_mut(),
-            };
-            if let Err(e) = r.read_exact(b) {
-                return Err(self.io_err(e, &what));
-            }
-            self.pos += b.len() as u64;
-            self.cur_remaining -= b.len() as u64;
-            match hdu.bitpix {
-                8 => b
-                    .iter()
-                    .enumerate()
-                    .for_each(|(i, &v)| put(done + i, Raw::I(v as i64))),
-                16 => b.chunks_exact(2).enumerate().for_each(|(i, c)| {
-                    put(done + i, Raw::I(i16::from_be_bytes([c[0], c[1]]) as i64))
-                }),
-                32 => b.chunks_exact(4).enumerate().for_each(|(i, c)| {
-                    put(
-                        done + i,
-                        Raw::I(i32::from_be_bytes(c.try_into().unwrap()) as i64),
-                    )
-                }),
-                64 => b.chunks_exact(8).enumerate().for_each(|(i, c)| {
-                    put(done + i, Raw::I(i64::from_be_bytes(c.try_into().unwrap())))
-                }),
-                -32 => b.chunks_exact(4).enumerate().for_each(|(i, c)| {
-                    put(
-                        done + i,
-                        Raw::F(f32::from_be_bytes(c.try_into().unwrap()) as f64),
-                    )
-                }),
-                -64 => b.chunks_exact(8).enumerate().for_each(|(i, c)| {
-                    put(done + i, Raw::F(f64::from_be_bytes(c.try_into().unwrap())))
-                }),
-                _ => unreachable!("BITPIX validated in decode_header"),
-            }
-            done += k;
+        Ok(())
+    }
+
+    /// Read the next `buf.len()` bytes of the current HDU's data as stored (big-endian),
+    /// to be decoded with a [`Decoder`] or an [`IntDecoder`].
+    pub fn read_data(&mut self, hdu: &Hdu, buf: &mut [u8]) -> Result<()> {
+        self.check_remaining(hdu, buf.len() as u64)?;
+        let r: &mut dyn Read = match &mut self.src {
+            Source::Plain { r, .. } => r,
+            Source::Stream(r) => r.as_mut(),
+        };
+        if let Err(e) = r.read_exact(buf) {
+            return Err(self.io_err(e, &format!("the data of {}", hdu.label())));
+        }
+        self.pos += buf.len() as u64;
+        self.cur_remaining -= buf.len() as u64;
+        Ok(())
+    }
+
+    /// Read the next `out.len()` values of `width` bytes each, in chunks of about 1 MiB,
+    /// turning each chunk's bytes into values with `decode`.
+    fn read_decoded<T>(
+        &mut self,
+        hdu: &Hdu,
+        width: usize,
+        out: &mut [T],
+        decode: impl Fn(&[u8], &mut [T]),
+    ) -> Result<()> {
+        self.check_remaining(hdu, (out.len() * width) as u64)?;
+        let chunk_vals = (1usize << 20) / width;
+        let mut buf = vec![0u8; chunk_vals.min(out.len().max(1)) * width];
+        for o in out.chunks_mut(chunk_vals) {
+            let b = &mut buf[..o.len() * width];
+            self.read_data(hdu, b)?;
+            decode(b, o);
         }
         Ok(())
     }
 }
 
-#[derive(Clone, Copy)]
-enum Raw {
-    I(i64),
-    F(f64),
+/// Fill `out` with the values of the consecutive `K`-byte groups of `bytes`, by `f`.
+fn fill<const K: usize, T>(bytes: &[u8], out: &mut [T], f: impl Fn([u8; K]) -> T) {
+    for (o, c) in out.iter_mut().zip(bytes.chunks_exact(K)) {
+        *o = f(c.try_into().unwrap());
+    }
+}
+
+/// The decoding of [`FitsReader::read_f64`] for one image HDU: its BITPIX, BSCALE/BZERO
+/// applied, integer BLANK values made NaN. Apart from the reader, so that data bytes read
+/// with [`FitsReader::read_data`] can be decoded on several threads.
+#[derive(Debug, Clone, Copy)]
+pub struct Decoder {
+    bitpix: i64,
+    scale: f64,
+    zero: f64,
+    /// The integer value of an undefined pixel (integer images only).
+    blank: Option<i64>,
+}
+
+impl Decoder {
+    /// The decoding of `hdu`'s data.
+    pub fn float(hdu: &Hdu) -> Decoder {
+        Decoder {
+            bitpix: hdu.bitpix,
+            scale: hdu.get_f64("BSCALE").unwrap_or(1.0),
+            zero: hdu.get_f64("BZERO").unwrap_or(0.0),
+            blank: if hdu.bitpix > 0 {
+                hdu.get_i64("BLANK")
+            } else {
+                None
+            },
+        }
+    }
+
+    /// Bytes one stored value takes.
+    pub fn width(&self) -> usize {
+        self.bitpix.unsigned_abs() as usize / 8
+    }
+
+    /// Decode the values stored in `bytes` ([`Self::width`] bytes each) into `out`.
+    pub fn decode_f64(&self, bytes: &[u8], out: &mut [f64]) {
+        let (scale, zero, blank) = (self.scale, self.zero, self.blank);
+        let ident = scale == 1.0 && zero == 0.0;
+        let int = |v: i64| {
+            if blank == Some(v) {
+                f64::NAN
+            } else if ident {
+                v as f64
+            } else {
+                zero + scale * v as f64
+            }
+        };
+        let float = |v: f64| if ident { v } else { zero + scale * v };
+        match self.bitpix {
+            8 => fill(bytes, out, |b: [u8; 1]| int(b[0] as i64)),
+            16 => fill(bytes, out, |b| int(i16::from_be_bytes(b) as i64)),
+            32 => fill(bytes, out, |b| int(i32::from_be_bytes(b) as i64)),
+            64 => fill(bytes, out, |b| int(i64::from_be_bytes(b))),
+            -32 => fill(bytes, out, |b| float(f32::from_be_bytes(b) as f64)),
+            -64 => fill(bytes, out, |b| float(f64::from_be_bytes(b))),
+            _ => unreachable!("BITPIX validated in decode_header"),
+        }
+    }
+}
+
+/// The decoding of [`FitsReader::read_i64`] for one integer image HDU (BZERO added), made
+/// by [`FitsReader::int_decoder`].
+#[derive(Debug, Clone, Copy)]
+pub struct IntDecoder {
+    bitpix: i64,
+    zero: i64,
+}
+
+impl IntDecoder {
+    /// Bytes one stored value takes.
+    pub fn width(&self) -> usize {
+        self.bitpix.unsigned_abs() as usize / 8
+    }
+
+    /// Decode the values stored in `bytes` ([`Self::width`] bytes each) into `out`.
+    pub fn decode_i64(&self, bytes: &[u8], out: &mut [i64]) {
+        let z = self.zero;
+        match self.bitpix {
+            8 => fill(bytes, out, |b: [u8; 1]| (b[0] as i64).wrapping_add(z)),
+            16 => fill(bytes, out, |b| {
+                (i16::from_be_bytes(b) as i64).wrapping_add(z)
+            }),
+            32 => fill(bytes, out, |b| {
+                (i32::from_be_bytes(b) as i64).wrapping_add(z)
+            }),
+            64 => fill(bytes, out, |b| i64::from_be_bytes(b).wrapping_add(z)),
+            _ => unreachable!("int_decoder refuses floating-point BITPIX"),
+        }
+    }
 }
 
 /// The raw values of an image HDU in its own type (no BSCALE/BZERO applied), FITS order
@@ -779,22 +833,9 @@ pub fn read_file(path: &Path) -> Result<Vec<(Hdu, HduData)>> {
 impl FitsReader {
     /// Read the next `n` bytes of the current HDU's data.
     fn read_bytes(&mut self, hdu: &Hdu, n: u64) -> Result<Vec<u8>> {
-        if n > self.cur_remaining {
-            return Err(self.err(format!(
-                "{}: attempt to read past the end of its data",
-                hdu.label()
-            )));
-        }
+        self.check_remaining(hdu, n)?;
         let mut buf = vec![0u8; n as usize];
-        let r: &mut dyn Read = match &mut self.src {
-            Source::Plain { r, .. } => r,
-            Source::Stream(r) => r.as_mut(),
-        };
-        if let Err(e) = r.read_exact(&mut buf) {
-            return Err(self.io_err(e, &format!("the data of {}", hdu.label())));
-        }
-        self.pos += n;
-        self.cur_remaining -= n;
+        self.read_data(hdu, &mut buf)?;
         Ok(buf)
     }
 

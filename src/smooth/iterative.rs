@@ -60,6 +60,37 @@ fn tap_sums_body(taps: &[f64], x: &[f64], out: &mut [f64]) {
 }
 
 super::simd::multiversion! {
+    /// The model and its coverage from the kernel sums of [`Smoother::eval_u_uniform`]'s
+    /// points: coverage c = `here` · `g` + `next` · `fb` (the 0/1 usable flags of each point's
+    /// pixel and the next one, g = 1 − f and fb = f, or 0 at f = 0: [`LogGrid::coverage`]);
+    /// where c and the weight sum `den` are positive `num` becomes num / den and `den` becomes
+    /// c, elsewhere NaN and 0. Branch-free, so that it vectorises.
+    fn model_and_coverage(num: &mut [f64], den: &mut [f64], here: &[f64], next: &[f64], g: f64, fb: f64) = model_and_coverage_body;
+}
+
+#[inline(always)]
+fn model_and_coverage_body(
+    num: &mut [f64],
+    den: &mut [f64],
+    here: &[f64],
+    next: &[f64],
+    g: f64,
+    fb: f64,
+) {
+    let px = num
+        .iter_mut()
+        .zip(den.iter_mut())
+        .zip(here.iter().zip(next));
+    for ((x, d), (&u0, &u1)) in px {
+        let c = u0 * g + u1 * fb;
+        let ok = (c > 0.0) & (*d > 0.0);
+        let v = *x / *d;
+        *x = if ok { v } else { f64::NAN };
+        *d = if ok { c } else { 0.0 };
+    }
+}
+
+super::simd::multiversion! {
     /// [`tap_sums`] of two inputs at once: `num` from `a`, `den` from `w` (`den` at least as
     /// long as `num`; only its first `num.len()` values are set).
     fn tap_sums2(taps: &[f64], a: &[f64], w: &[f64], num: &mut [f64], den: &mut [f64]) = tap_sums2_body;
@@ -410,6 +441,8 @@ pub struct IterativeSmoother {
     a_pad: Vec<f64>,
     /// w_i, zero-padded by `pad` on both sides.
     w_pad: Vec<f64>,
+    /// The usable flags as 1.0 / 0.0, and one trailing 0.0 (n + 1 values).
+    usable_f: Vec<f64>,
     /// The pixel coordinates u_i and [`LANES`] values past the last one, beyond the cut of
     /// every point of the grid (for whole lane chunks of [`window_sums`]).
     u_pad: Vec<f64>,
@@ -435,7 +468,14 @@ impl IterativeSmoother {
         }
         let far = grid.u[n - 1] + cut + 1.0;
         let u_pad = grid.u.iter().copied().chain([far; LANES]).collect();
+        let usable_f = grid
+            .usable
+            .iter()
+            .map(|&u| if u { 1.0 } else { 0.0 })
+            .chain([0.0])
+            .collect();
         let mut s = IterativeSmoother {
+            usable_f,
             grid,
             u_pad,
             delta,
@@ -635,24 +675,14 @@ impl Smoother for IterativeSmoother {
         let m = k_hi - k_lo;
         let (num, den) = (&mut out[k_lo..k_hi], &mut cov[k_lo..k_hi]);
         tap_sums2(&taps, &self.a_pad[base..], &self.w_pad[base..], num, den);
-        let usable = &self.grid.usable;
-        for k in 0..m {
-            let p = (k0 + (k_lo + k) as i64) as usize;
-            let a = if usable[p] { 1.0 - f } else { 0.0 };
-            let b = if f > 0.0 && p + 1 < n as usize && usable[p + 1] {
-                f
-            } else {
-                0.0
-            };
-            let c = a + b;
-            if c > 0.0 && den[k] > 0.0 {
-                num[k] /= den[k];
-                den[k] = c;
-            } else {
-                num[k] = f64::NAN;
-                den[k] = 0.0;
-            }
-        }
+        // Point k_lo + k sits between data pixels p0 + k and p0 + k + 1.
+        let p0 = (k0 + k_lo as i64) as usize;
+        let (here, next) = (
+            &self.usable_f[p0..p0 + m],
+            &self.usable_f[p0 + 1..p0 + m + 1],
+        );
+        let fb = if f > 0.0 { f } else { 0.0 };
+        model_and_coverage(num, den, here, next, 1.0 - f, fb);
     }
 }
 

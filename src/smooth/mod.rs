@@ -354,6 +354,18 @@ impl LogGrid {
         })
     }
 
+    /// The same grid with usable flags `usable` (one per pixel).
+    pub fn with_usable(&self, usable: &[bool]) -> LogGrid {
+        assert_eq!(usable.len(), self.len(), "one usable flag per pixel");
+        LogGrid {
+            x0: self.x0,
+            h: self.h,
+            u: self.u.clone(),
+            uniform: self.uniform,
+            usable: usable.to_vec(),
+        }
+    }
+
     /// Number of pixels.
     pub fn len(&self) -> usize {
         self.u.len()

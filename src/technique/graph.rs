@@ -20,7 +20,9 @@ use crate::global::graph::{edge_pairs, Edge, EdgeKind, EdgeSetConfig, Graph, Nod
 use crate::progress::Progress;
 use crate::smooth::SmoothConfig;
 use crate::spectrum::lines::LineMask;
-use crate::xcorr::{estimate_pair_shared, prepare, BinWeights, PairConfig, PairEstimate, Prepared};
+use crate::xcorr::{
+    estimate_pair_shared, BinWeights, PairConfig, PairEstimate, Prepared, Preparer,
+};
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -160,13 +162,14 @@ fn estimate_edges(
     }
     let need: Vec<usize> = (0..nodes.len()).filter(|&n| need[n]).collect();
     progress.stage("smooth", need.len() as u64);
+    let preparer = Preparer::new(&cube.wave_aa, src.smooth, src.mask);
     let prepared: Vec<(usize, Option<Prepared>)> = need
         .par_iter()
         .map(|&n| {
             if progress.cancelled() {
                 return (n, None);
             }
-            let p = prepare(&cube.spectrum(src.index[n]), src.smooth, src.mask).ok();
+            let p = preparer.prepare(&cube.spectrum(src.index[n])).ok();
             progress.inc(1);
             (n, p)
         })

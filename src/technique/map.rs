@@ -21,7 +21,7 @@ use crate::spectrum::crlb::{shift_information, spatial_crlb_kms, CrlbConfig};
 use crate::spectrum::lines::{LineMask, LineMaskConfig};
 use crate::xcorr::redshift::{measure_cz, RedshiftConfig};
 use crate::xcorr::{
-    attach_held_out, estimate_pair_shared, prepare, PairConfig, PairEstimate, Prepared,
+    attach_held_out, estimate_pair_shared, PairConfig, PairEstimate, Prepared, Preparer,
 };
 use crate::{Error, Result};
 use rayon::prelude::*;
@@ -277,12 +277,9 @@ pub fn run_map(cube: &Cube, cfg: &MapConfig, progress: &dyn Progress) -> Result<
     // Spectra for velocities only (the first pass), and for the map's pairs: with their
     // held-out versions for the broadening when it is on (a spectrum whose held-out model
     // cannot be smoothed just has no broadening).
+    let preparer = Preparer::new(&cube.wave_aa, &cfg.smooth, &mask);
     let prep_v = |node: usize| -> Result<Prepared> {
-        prepare(
-            &cube.spectrum(selection.spaxels[node].index),
-            &cfg.smooth,
-            &mask,
-        )
+        preparer.prepare(&cube.spectrum(selection.spaxels[node].index))
     };
     let prep = |node: usize| -> Result<Prepared> {
         let mut p = prep_v(node)?;

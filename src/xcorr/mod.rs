@@ -63,5 +63,6 @@ pub use combine::{bin_weight, combine, informed, BinEstimate, PairEstimate};
 pub use config::{BinWeights, PairConfig};
 pub use criterion::{bin_c_min, consistency};
 pub use pair::{correlation, estimate_pair, estimate_pair_shared};
-pub use prepare::{prepare, Prepared, MIN_USABLE_PIXELS};
+pub use prepare::{prepare, Prepared, Preparer, MIN_USABLE_PIXELS};
 pub use shared::SharedNoise;
+pub use sums::CoarseSource;

@@ -2,6 +2,7 @@
 //! their weights, the flux divided by its broad continuum (optional), the smoothed model, and
 //! the coarse search grid's precomputed inputs.
 
+use super::sums::CoarseSource;
 use super::HeldOut;
 use crate::smooth::{continuum, EquivalentKernel, LogGrid, SmoothConfig, SmoothModel, Smoother};
 use crate::spectrum::lines::LineMask;
@@ -24,16 +25,8 @@ pub struct Prepared {
     pub flux_ref: f64,
     /// The smoothed model of the flux (evaluable at any wavelength).
     pub model: SmoothModel,
-    /// The coarse search grid's interpolation as a source, with m_p the model at pixel p
-    /// where usable (0 elsewhere and at p = n) and u_p = 1/0 the usable flag: between pixels
-    /// p and p + 1 at fraction f the coarse value is (1 − f) `coarse_l[p]` + f `coarse_r[p]`,
-    /// with `coarse_l[p]` = m_p + (1 − u_p) m_{p+1} and `coarse_r[p]` = m_{p+1} + (1 − u_{p+1}) m_p
-    /// (linear interpolation between two usable pixels, the usable one's value at a gap edge).
-    pub coarse_l: Vec<f64>,
-    /// See [`Self::coarse_l`].
-    pub coarse_r: Vec<f64>,
-    /// u_p: 1 where usable, 0 elsewhere, and one trailing 0 (n + 1 values).
-    pub usable_px: Vec<f64>,
+    /// The coarse search grid's interpolation of the model as a source ([`CoarseSource`]).
+    pub coarse: CoarseSource,
     /// `weight · (flux − flux_ref)` per pixel (0 where not usable), for the sums as a target.
     pub wb: Vec<f64>,
     /// `weight · (flux − flux_ref)²` per pixel (0 where not usable).
@@ -99,109 +92,142 @@ impl Prepared {
 pub const MIN_USABLE_PIXELS: usize = 20;
 
 /// Make `spec` ready: usable = good ∧ finite flux ∧ finite ivar > 0 ∧ not masked by `mask`;
-/// weights 1/σ²; the smoothed model per `smooth`.
+/// weights 1/σ²; the smoothed model per `smooth` ([`Preparer::prepare`] for one spectrum).
 pub fn prepare(spec: &Spectrum, smooth: &SmoothConfig, mask: &LineMask) -> Result<Prepared> {
-    let n = spec.len();
-    if spec.flux.len() != n || spec.ivar.len() != n || spec.good.len() != n {
-        return Err(Error::data("spectrum arrays differ in length"));
-    }
-    let mut usable = vec![false; n];
-    let mut weight = vec![0.0; n];
-    let (mut sw, mut swf) = (0.0, 0.0);
-    let mut n_usable = 0;
-    for i in 0..n {
-        let ok = spec.good[i]
-            && spec.flux[i].is_finite()
-            && spec.ivar[i].is_finite()
-            && spec.ivar[i] > 0.0
-            && !mask.is_masked(spec.wave_aa[i]);
-        if ok {
-            usable[i] = true;
-            weight[i] = spec.ivar[i];
-            sw += spec.ivar[i];
-            swf += spec.ivar[i] * spec.flux[i];
-            n_usable += 1;
+    Preparer::new(&spec.wave_aa, smooth, mask).prepare(spec)
+}
+
+/// The part of [`prepare`] that depends only on the wavelengths, the smoothing and the line
+/// mask, worked out once for all the spectra that share them (the spaxels of a cube): the
+/// mask's flag per wavelength and the log-λ grid.
+pub struct Preparer<'a> {
+    wave_aa: &'a [f64],
+    smooth: &'a SmoothConfig,
+    /// The line mask's flag (true = masked) per wavelength.
+    masked: Vec<bool>,
+    /// The log-λ grid of the wavelengths (every pixel usable), or why the wavelengths have
+    /// none: reported by each [`Self::prepare`] after the checks of the spectrum's own
+    /// pixels, as for a spectrum on its own.
+    grid: Result<LogGrid>,
+}
+
+impl<'a> Preparer<'a> {
+    /// For spectra on wavelengths `wave_aa` (Å), smoothed per `smooth`, masked by `mask`.
+    pub fn new(wave_aa: &'a [f64], smooth: &'a SmoothConfig, mask: &LineMask) -> Self {
+        Preparer {
+            wave_aa,
+            smooth,
+            masked: mask.flags(wave_aa),
+            grid: LogGrid::new(wave_aa, &vec![true; wave_aa.len()]),
         }
     }
-    if n_usable < MIN_USABLE_PIXELS {
-        return Err(Error::data(format!(
-            "spectrum has {n_usable} usable pixels (good, unmasked, ivar > 0); at least {MIN_USABLE_PIXELS} are needed"
-        )));
-    }
-    let mut flux = spec.flux.clone();
-    let mut flux_ref = swf / sw;
-    if smooth.continuum_pix > 0.0 {
-        let cont = continuum(
-            &flux,
-            &usable,
-            smooth.continuum_pix.round().max(1.0) as usize,
-        );
+
+    /// [`prepare`] of `spec`, whose wavelengths must be this preparer's.
+    pub fn prepare(&self, spec: &Spectrum) -> Result<Prepared> {
+        let smooth = self.smooth;
+        let n = spec.len();
+        if spec.flux.len() != n || spec.ivar.len() != n || spec.good.len() != n {
+            return Err(Error::data("spectrum arrays differ in length"));
+        }
+        if spec.wave_aa != self.wave_aa {
+            return Err(Error::data(
+                "the spectrum's wavelengths are not those it was prepared for",
+            ));
+        }
+        let mut usable = vec![false; n];
+        let mut weight = vec![0.0; n];
         let (mut sw, mut swf) = (0.0, 0.0);
+        let mut n_usable = 0;
         for i in 0..n {
-            let c = cont[i];
-            if usable[i] && c.is_finite() && c > 0.0 {
-                flux[i] /= c;
-                weight[i] *= c * c;
-                sw += weight[i];
-                swf += weight[i] * flux[i];
-            } else if usable[i] {
-                // A non-positive continuum (a noise-dominated stretch): unusable.
-                usable[i] = false;
-                weight[i] = 0.0;
-                n_usable -= 1;
+            let ok = spec.good[i]
+                && spec.flux[i].is_finite()
+                && spec.ivar[i].is_finite()
+                && spec.ivar[i] > 0.0
+                && !self.masked[i];
+            if ok {
+                usable[i] = true;
+                weight[i] = spec.ivar[i];
+                sw += spec.ivar[i];
+                swf += spec.ivar[i] * spec.flux[i];
+                n_usable += 1;
             }
         }
-        if n_usable < MIN_USABLE_PIXELS || sw <= 0.0 {
+        if n_usable < MIN_USABLE_PIXELS {
             return Err(Error::data(format!(
-                "spectrum has {n_usable} usable pixels with a positive continuum; at least {MIN_USABLE_PIXELS} are needed"
+                "spectrum has {n_usable} usable pixels (good, unmasked, ivar > 0); at least {MIN_USABLE_PIXELS} are needed"
             )));
         }
-        flux_ref = swf / sw;
-    }
-    let grid = LogGrid::new(&spec.wave_aa, &usable)?;
-    let model = SmoothModel::build(grid, &flux, &weight, smooth)?;
-    let mut m = vec![0.0; n + 1];
-    let mut cov = vec![0.0; n];
-    if model.grid().uniform {
-        model.eval_u_uniform(0.0, 1.0, &mut m[..n], &mut cov);
-    } else {
-        model.eval_u_increasing(&model.grid().u, &mut m[..n], &mut cov);
-    }
-    let mut usable_px = vec![0.0; n + 1];
-    let (mut wb, mut wbb) = (vec![0.0; n], vec![0.0; n]);
-    for i in 0..n {
-        if usable[i] {
-            usable_px[i] = 1.0;
-            let b = flux[i] - flux_ref;
-            wb[i] = weight[i] * b;
-            wbb[i] = weight[i] * b * b;
-        } else {
-            m[i] = 0.0;
+        let mut flux = spec.flux.clone();
+        let mut flux_ref = swf / sw;
+        if smooth.continuum_pix > 0.0 {
+            let cont = continuum(
+                &flux,
+                &usable,
+                smooth.continuum_pix.round().max(1.0) as usize,
+            );
+            let (mut sw, mut swf) = (0.0, 0.0);
+            for i in 0..n {
+                let c = cont[i];
+                if usable[i] && c.is_finite() && c > 0.0 {
+                    flux[i] /= c;
+                    weight[i] *= c * c;
+                    sw += weight[i];
+                    swf += weight[i] * flux[i];
+                } else if usable[i] {
+                    // A non-positive continuum (a noise-dominated stretch): unusable.
+                    usable[i] = false;
+                    weight[i] = 0.0;
+                    n_usable -= 1;
+                }
+            }
+            if n_usable < MIN_USABLE_PIXELS || sw <= 0.0 {
+                return Err(Error::data(format!(
+                    "spectrum has {n_usable} usable pixels with a positive continuum; at least {MIN_USABLE_PIXELS} are needed"
+                )));
+            }
+            flux_ref = swf / sw;
         }
+        let grid = match &self.grid {
+            Ok(g) => g.with_usable(&usable),
+            Err(e) => return Err(Error::data(e.to_string())),
+        };
+        let model = SmoothModel::build(grid, &flux, &weight, smooth)?;
+        let mut m = vec![0.0; n + 1];
+        let mut cov = vec![0.0; n];
+        if model.grid().uniform {
+            model.eval_u_uniform(0.0, 1.0, &mut m[..n], &mut cov);
+        } else {
+            model.eval_u_increasing(&model.grid().u, &mut m[..n], &mut cov);
+        }
+        let mut usable_px = vec![0.0; n + 1];
+        let (mut wb, mut wbb) = (vec![0.0; n], vec![0.0; n]);
+        for i in 0..n {
+            if usable[i] {
+                usable_px[i] = 1.0;
+                let b = flux[i] - flux_ref;
+                wb[i] = weight[i] * b;
+                wbb[i] = weight[i] * b * b;
+            } else {
+                m[i] = 0.0;
+            }
+        }
+        let info_cum = information_sums(&model, &m[..n], &weight, &usable, smooth)?;
+        let coarse = CoarseSource::new(&m, &usable_px, flux_ref);
+        Ok(Prepared {
+            coarse,
+            wb,
+            wbb,
+            held_out: None,
+            info_cum,
+            wave_aa: spec.wave_aa.clone(),
+            flux,
+            weight,
+            usable,
+            n_usable,
+            flux_ref,
+            model,
+        })
     }
-    let info_cum = information_sums(&model, &m[..n], &weight, &usable, smooth)?;
-    let coarse_l = (0..n)
-        .map(|p| m[p] + (1.0 - usable_px[p]) * m[p + 1])
-        .collect();
-    let coarse_r = (0..n)
-        .map(|p| m[p + 1] + (1.0 - usable_px[p + 1]) * m[p])
-        .collect();
-    Ok(Prepared {
-        coarse_l,
-        coarse_r,
-        usable_px,
-        wb,
-        wbb,
-        held_out: None,
-        info_cum,
-        wave_aa: spec.wave_aa.clone(),
-        flux,
-        weight,
-        usable,
-        n_usable,
-        flux_ref,
-        model,
-    })
 }
 
 /// The running sums behind [`Prepared::shift_information`] from the model `m` at the pixels:

@@ -25,10 +25,19 @@
 
 use super::brent::brent_min;
 use super::shared::{SharedNoise, SharedTerm};
-use super::sums::{coarse_sums, sums_kernel, Sums};
+use super::sums::{coarse_poly, sums_kernel, CoarsePoly, Sums};
 use super::{PairConfig, Prepared};
 use crate::consts::C_KMS;
 use crate::smooth::Smoother;
+
+/// The coarse grid's sums of the last whole-pixel offset seen ([`Direction::coarse_r`]).
+#[derive(Default)]
+struct OffsetPolys {
+    /// The offset (none yet: `None`).
+    off: Option<i64>,
+    /// Per bin its [`CoarsePoly`] and target pixel range `i0..i1`.
+    bins: Vec<(CoarsePoly, usize, usize)>,
+}
 
 /// One direction: `src` smoothed and shifted, `tgt` raw; `sign` = +1 (AB) or −1 (BA).
 pub(super) struct Direction<'a> {
@@ -191,10 +200,15 @@ impl<'a> Direction<'a> {
     /// The coarse grid's r of every bin at trial `dv`, into `out`: the source model's values
     /// at its own pixels (precomputed) interpolated linearly to the shifted positions, with
     /// the same coverage as [`Self::fill`]; at the edge of a gap (one bracketing pixel
-    /// usable) the value of the usable one. Only used to pick the bracket; the refinement
-    /// evaluates the model exactly. Where the grids are not log-uniform with one step (MUSE's
-    /// linear λ), the same interpolation with each target pixel's own source interval and
-    /// fraction (located by a walk), a gather instead of contiguous slices.
+    /// usable) the value of the usable one ([`CoarseSource`](super::CoarseSource)). Only
+    /// used to pick the bracket; the refinement evaluates the model exactly. On one log step
+    /// every target pixel has the same source interval offset and fraction f, and the sums
+    /// are polynomials in f whose coefficients depend on the offset only: `polys` keeps them
+    /// for the last offset seen, so that the grid's
+    /// shifts that share it cost one pass. Where the grids are not log-uniform with one step
+    /// (MUSE's linear λ), the same interpolation with each target pixel's own source interval
+    /// and fraction (located by a walk), a gather instead of contiguous slices.
+    #[allow(clippy::too_many_arguments)]
     fn coarse_r(
         &self,
         dv: f64,
@@ -202,11 +216,13 @@ impl<'a> Direction<'a> {
         hi: usize,
         min_pixels: usize,
         buf: &mut Work,
+        polys: &mut OffsetPolys,
         out: &mut [f64],
     ) {
         let gs = self.src.grid();
         let gt = self.tgt.grid();
         let (s, t) = (self.src, self.tgt);
+        let cs = &s.coarse;
         if !self.one_log_step() {
             // The same interpolation with a per-pixel interval and phase (a gather), the
             // interval found by a walk from the previous pixel's (as `LogGrid::locate_from`).
@@ -214,7 +230,6 @@ impl<'a> Direction<'a> {
             let us = &gs.u[..];
             let n = us.len();
             let (first, last) = (us[0], us[n - 1]);
-            let (up, cl, cr) = (&s.usable_px[..], &s.coarse_l[..], &s.coarse_r[..]);
             let mut k = 0;
             let px = self.tgt_u[lo..hi]
                 .iter()
@@ -237,9 +252,8 @@ impl<'a> Direction<'a> {
                 } else {
                     0.0
                 };
-                let g = 1.0 - f;
-                *c = g * up[k] + f * up[k + 1];
-                *a = (g * cl[k] + f * cr[k]) - s.flux_ref;
+                *c = cs.cov[k] + f * cs.dcov[k];
+                *a = cs.val[k] + f * cs.dval[k];
             }
             for (o, &(blo, bhi)) in out.iter_mut().zip(&self.bins) {
                 *o = self.sums(blo, bhi, buf).r(min_pixels);
@@ -253,28 +267,29 @@ impl<'a> Direction<'a> {
         let f = u_start - k0f;
         // Source pixel p = i + off for target pixel i; only 0 <= p < n has coverage.
         let off = k0f as i64 - lo as i64;
-        for (o, &(blo, bhi)) in out.iter_mut().zip(&self.bins) {
-            let i0 = (blo as i64).max(-off).min(bhi as i64) as usize;
-            let i1 = (bhi as i64).min(n - off).max(i0 as i64) as usize;
-            let p0 = (i0 as i64 + off) as usize;
-            let mut sums = if i1 > i0 {
-                let len = i1 - i0;
-                coarse_sums(
-                    f,
-                    s.flux_ref,
-                    [
-                        &s.coarse_l[p0..p0 + len],
-                        &s.coarse_r[p0..p0 + len],
-                        &s.usable_px[p0..p0 + len],
-                        &s.usable_px[p0 + 1..p0 + 1 + len],
-                    ],
-                    &t.weight[i0..i1],
-                    &t.wb[i0..i1],
-                    &t.wbb[i0..i1],
-                )
-            } else {
-                Sums::default()
-            };
+        if polys.off != Some(off) {
+            polys.bins.clear();
+            polys.bins.extend(self.bins.iter().map(|&(blo, bhi)| {
+                let i0 = (blo as i64).max(-off).min(bhi as i64) as usize;
+                let i1 = (bhi as i64).min(n - off).max(i0 as i64) as usize;
+                let p0 = (i0 as i64 + off) as usize;
+                let p1 = p0 + (i1 - i0);
+                let poly = if i1 > i0 {
+                    coarse_poly(
+                        cs.slices(p0, p1),
+                        &t.weight[i0..i1],
+                        &t.wb[i0..i1],
+                        &t.wbb[i0..i1],
+                    )
+                } else {
+                    CoarsePoly::default()
+                };
+                (poly, i0, i1)
+            }));
+            polys.off = Some(off);
+        }
+        for (o, &(poly, i0, i1)) in out.iter_mut().zip(&polys.bins) {
+            let mut sums = poly.at(f);
             if let Some(t) = &self.shared {
                 sums.remove_cross(t.expected_full(-self.shift_u(dv), i0, i1));
             }
@@ -405,9 +420,10 @@ impl<'a> Direction<'a> {
         let mut best = vec![(f64::NEG_INFINITY, usize::MAX); nb];
         let mut rs = vec![f64::NAN; nb];
         if lo < hi {
+            let mut polys = OffsetPolys::default();
             for g in 0..ng {
                 let dv = v0 + g as f64 * step;
-                self.coarse_r(dv, lo, hi, cfg.min_pixels, buf, &mut rs);
+                self.coarse_r(dv, lo, hi, cfg.min_pixels, buf, &mut polys, &mut rs);
                 for (j, &r) in rs.iter().enumerate() {
                     if r.is_finite() && r > best[j].0 {
                         best[j] = (r, g);
