@@ -446,6 +446,10 @@ pub struct IterativeSmoother {
     /// The pixel coordinates u_i and [`LANES`] values past the last one, beyond the cut of
     /// every point of the grid (for whole lane chunks of [`window_sums`]).
     u_pad: Vec<f64>,
+    /// The usable span `[first, last + 1)`: no pixel outside it has a model or a coverage
+    /// (MaNGA's red end past the default 7700 Å cut is 28% of the pixels), so the smoothing
+    /// sums skip it.
+    span: (usize, usize),
 }
 
 impl IterativeSmoother {
@@ -474,7 +478,11 @@ impl IterativeSmoother {
             .map(|&u| if u { 1.0 } else { 0.0 })
             .chain([0.0])
             .collect();
+        // check_inputs found a usable pixel.
+        let first = grid.usable.iter().position(|&u| u).unwrap_or(0);
+        let last = grid.usable.iter().rposition(|&u| u).unwrap_or(0);
         let mut s = IterativeSmoother {
+            span: (first, last + 1),
             usable_f,
             grid,
             u_pad,
@@ -496,17 +504,19 @@ impl IterativeSmoother {
             .zip(&s.grid.usable)
             .map(|(&d, &u)| if u { 1.0 / d } else { 0.0 })
             .collect();
+        // Outside the usable span w = f = sm = 0, so r and a = w R stay 0 there.
+        let (lo, hi) = s.span;
         for _ in 0..cfg.n_iter {
-            for i in 0..n {
+            for i in lo..hi {
                 s.a_pad[s.pad + i] = s.w_pad[s.pad + i] * r[i];
             }
             s.pixel_smooth(taps.as_ref(), &inv_den, &mut sm);
             // f = 0 and sm = 0 (inv_den = 0) where not usable: r stays 0 there.
-            for ((ri, &fi), &si) in r.iter_mut().zip(&f).zip(&sm) {
+            for ((ri, &fi), &si) in r[lo..hi].iter_mut().zip(&f[lo..hi]).zip(&sm[lo..hi]) {
                 *ri += fi - si;
             }
         }
-        for i in 0..n {
+        for i in lo..hi {
             s.a_pad[s.pad + i] = s.w_pad[s.pad + i] * r[i];
         }
         Ok(s)
@@ -569,13 +579,14 @@ impl IterativeSmoother {
 
     /// Smooth the current `a_pad` (= w R) onto the pixels: out_i = Σ K a · inv_den_i
     /// (`inv_den` = 1 / Σ K w at the usable pixels, 0 elsewhere; `taps` as in
-    /// [`Self::pixel_sums_den`]).
+    /// [`Self::pixel_sums_den`]); outside the usable span `out` keeps its zeros.
     fn pixel_smooth(&self, taps: Option<&PixelTaps>, inv_den: &[f64], out: &mut [f64]) {
         let n = self.grid.len();
         match taps {
             None => {
                 self.integer_smooth(&self.a_pad, out);
-                for (o, &id) in out[..n].iter_mut().zip(&inv_den[..n]) {
+                let (lo, hi) = self.span;
+                for (o, &id) in out[lo..hi].iter_mut().zip(&inv_den[lo..hi]) {
                     *o *= id;
                 }
             }
@@ -596,13 +607,14 @@ impl IterativeSmoother {
     }
 
     /// out_i = Σ_d K(d) x_{i+d} over the integer offsets (uniform grid), for a padded `x`
-    /// (`a_pad` or `w_pad`), at every pixel; tap by tap over contiguous slices, each pixel's
-    /// sum in tap order.
+    /// (`a_pad` or `w_pad`), at the pixels of the usable span (`out` is left as it is
+    /// elsewhere: the callers' zeros); tap by tap over contiguous slices, each pixel's sum in
+    /// tap order.
     fn integer_smooth(&self, x_pad: &[f64], out: &mut [f64]) {
-        let n = self.grid.len();
+        let (lo, hi) = self.span;
         let taps = self.integer_taps();
         let base = self.pad - taps.len() / 2;
-        tap_sums(&taps, &x_pad[base..], &mut out[..n]);
+        tap_sums(&taps, &x_pad[base + lo..], &mut out[lo..hi]);
     }
 }
 
@@ -647,7 +659,6 @@ impl Smoother for IterativeSmoother {
             return super::eval_pointwise(self, u_start, du, out, cov);
         }
         // Target points u_start + k all share the fraction f: one set of kernel taps.
-        let n = self.grid.len() as i64;
         let k0 = u_start.floor();
         let f = u_start - k0;
         let k0 = k0 as i64;
@@ -656,11 +667,13 @@ impl Smoother for IterativeSmoother {
         let taps: Vec<f64> = (m_lo..=m_hi)
             .map(|m| self.kern_uniform(f - m as f64))
             .collect();
-        // Points with a data pixel p = k0 + k in 0..n: k in k_lo..k_hi; the others have no
-        // coverage.
+        // Points with a data pixel p = k0 + k in 0..n whose pixel or the next one lies in the
+        // usable span: k in k_lo..k_hi; the others have no coverage (NaN and 0, as from their
+        // sums below).
+        let (span_lo, span_hi) = ((self.span.0 as i64 - 1).max(0), self.span.1 as i64);
         let len = out.len() as i64;
-        let k_lo = (-k0).clamp(0, len) as usize;
-        let k_hi = (n - k0).clamp(k_lo as i64, len) as usize;
+        let k_lo = (span_lo - k0).clamp(0, len) as usize;
+        let k_hi = (span_hi - k0).clamp(k_lo as i64, len) as usize;
         out[..k_lo].fill(f64::NAN);
         cov[..k_lo].fill(0.0);
         out[k_hi..].fill(f64::NAN);
