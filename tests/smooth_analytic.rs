@@ -113,6 +113,34 @@ fn iterative_uniform_fast_path_matches_exact_evaluation() {
         assert!((m.coverage_u(214.5) - 0.5).abs() < 1e-12); // pixel 214 unusable, 215 usable
         assert_eq!(m.coverage_u(198.5), 1.0);
     }
+    // Masked ends (as MaNGA's red end past 7700 Å): the iterative smoother works only over
+    // the usable span, and the fast path still agrees with the exact evaluation at every
+    // point, through both ends of the span and beyond the grid.
+    for i in (0..23).chain(530..n) {
+        usable[i] = false;
+    }
+    let m = build(SmoothingKind::Iterative, &wave, &y, &w, &usable);
+    for u0 in [-4.437, -4.0] {
+        let mut out = vec![0.0; n + 8];
+        let mut cov = vec![0.0; n + 8];
+        m.eval_u_uniform(u0, 1.0, &mut out, &mut cov);
+        let mut valid = 0;
+        for (k, &o) in out.iter().enumerate() {
+            let u = u0 + k as f64;
+            assert!((cov[k] - m.coverage_u(u)).abs() < 1e-12, "k={k}: coverage");
+            match m.eval_u(u) {
+                Some(v) => {
+                    valid += 1;
+                    assert!((v - o).abs() < 1e-10, "k={k}: {v} vs {o}")
+                }
+                None => assert!(o.is_nan() && cov[k] == 0.0, "k={k}: expected invalid"),
+            }
+        }
+        // 507 usable pixels outside the gap; the points between two of them or next to one.
+        assert!((490..=530).contains(&valid), "{valid} valid points");
+    }
+    assert!(m.eval_u(22.0).is_none() && m.eval_u(23.0).is_some());
+    assert!(m.eval_u(529.0).is_some() && m.eval_u(530.0).is_none());
 }
 
 #[test]
