@@ -104,19 +104,29 @@ def test_progress_reports_every_pair():
 
 
 def test_interrupt_from_the_callback_stops_quickly():
+    # Progress is polled every 0.1 s, so the pairs stage must last many polls: the time from
+    # the interrupt (raised at the first poll that sees a pair done) to the return is then
+    # compared with the length of that stage in an uninterrupted run (from its first poll).
     wave, f, i, _ = real_spectrum(A)
-    n = 400
+    n = 2000
     fb = np.tile(f, (n, 1)) * (1 + 0.01 * np.random.default_rng(0).standard_normal((n, f.size)))
+    ib = np.tile(i, (n, 1))
+    mark = {}
 
     def stop(stage, done, total):
         if stage == "pairs" and done > 0:
+            mark["raised"] = time.monotonic()
             raise KeyboardInterrupt
 
-    t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
-        velmap.pair(wave, f, i, fb, np.tile(i, (n, 1)), z=0.0282, threads=1, progress=stop)
-    stopped = time.monotonic() - t0
-    t0 = time.monotonic()
-    velmap.pair(wave, f, i, fb, np.tile(i, (n, 1)), z=0.0282, threads=1)
-    full = time.monotonic() - t0
-    assert stopped < 0.8 * full, (stopped, full)
+        velmap.pair(wave, f, i, fb, ib, z=0.0282, threads=1, progress=stop)
+    latency = time.monotonic() - mark["raised"]
+
+    def watch(stage, done, total):
+        if stage == "pairs":
+            mark.setdefault("pairs", time.monotonic())
+
+    velmap.pair(wave, f, i, fb, ib, z=0.0282, threads=1, progress=watch)
+    pairs_stage = time.monotonic() - mark["pairs"]
+    assert pairs_stage > 0.2, pairs_stage
+    assert latency < 0.25 * pairs_stage, (latency, pairs_stage)
