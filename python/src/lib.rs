@@ -423,6 +423,8 @@ fn pair<'py>(
     let (smooth, pc, _) = args.configs().map_err(to_py)?;
     let (estimates, z_info) = run(py, threads, progress, |p| {
         let (mask, z_info) = args.line_mask(&sa[0], None, None)?;
+        // Every row shares `wave`: the mask's flags and the log grid once for all of them.
+        let preparer = xcorr::Preparer::new(&wave, &smooth, &mask);
         let prep_all = |s: &[Spectrum], name: &str| {
             p.stage(name, s.len() as u64);
             let v: Vec<Option<xcorr::Prepared>> = s
@@ -431,7 +433,7 @@ fn pair<'py>(
                     if p.cancelled() {
                         return None;
                     }
-                    let r = xcorr::prepare(sp, &smooth, &mask).ok();
+                    let r = preparer.prepare(sp).ok();
                     p.inc(1);
                     r
                 })

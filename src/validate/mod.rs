@@ -33,7 +33,7 @@ use crate::mock::{MockConfig, MockModel};
 use crate::smooth::{SmoothConfig, SmoothingKind};
 use crate::spectrum::lines::{LineMask, LineMaskConfig};
 use crate::spectrum::snr::der_snr;
-use crate::xcorr::{estimate_pair, prepare, PairConfig};
+use crate::xcorr::{estimate_pair, PairConfig, Preparer};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -326,9 +326,12 @@ impl Level<'_> {
         } else {
             snrs[snrs.len() / 2]
         };
+        // The spaxels of one mock share their wavelengths.
+        let wave = specs.first().map_or(&[][..], |s| &s.wave_aa[..]);
+        let preparer = Preparer::new(wave, smooth, mask);
         let prepared: Vec<_> = specs
             .iter()
-            .map(|s| prepare(s, smooth, mask))
+            .map(|s| preparer.prepare(s))
             .collect::<Result<_>>()?;
         let vc = m.geometry[c].v_kms;
         let pairs = (0..n)
