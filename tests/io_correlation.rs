@@ -453,8 +453,12 @@ fn the_realistic_models_eta_field_takes_the_cubes_correlation_length() {
     let s = fit_summary(&without, &d.path().join("fit-plain"), &realistic);
     assert_eq!(eta_length(&s), 1.92);
 
-    // The default `robust` model has independent η whatever the cube.
-    let s = fit_summary(&with, &d.path().join("fit-robust"), &[]);
+    // The default `auto` takes `realistic` for the cube whose table says its noise is
+    // correlated; `robust` has independent η whatever the cube.
+    let s = fit_summary(&with, &d.path().join("fit-auto"), &[]);
+    assert_eq!(s["model"]["name"], "realistic");
+    assert!((eta_length(&s) - 3.0).abs() < 1e-6, "{}", eta_length(&s));
+    let s = fit_summary(&with, &d.path().join("fit-robust"), &["--model", "robust"]);
     assert_eq!(eta_length(&s), 0.0);
 
     // The realistic model file with its η length set to `value` (TOML text), at `name`.

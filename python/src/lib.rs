@@ -24,7 +24,7 @@ use velmap::cli::map::MapArgs;
 use velmap::cli::pair::PairArgs;
 use velmap::cube::{Cube, HeaderValue};
 use velmap::global::graph::{EdgeSetConfig, Graph};
-use velmap::global::model::ModelSpec;
+use velmap::global::model::choice::ModelChoice;
 use velmap::global::{FitConfig, FitResult};
 use velmap::output::posterior::{fit_draws, posterior_images, write_fit_outputs, FitGeometry};
 use velmap::progress::Progress;
@@ -757,7 +757,7 @@ fn fit(
     progress: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<FitData> {
     let args: FitArgs = parse("fit", argv)?;
-    let (spec, cfg, sets): (ModelSpec, FitConfig, EdgeSetConfig) =
+    let (choice, cfg, sets): (ModelChoice, FitConfig, EdgeSetConfig) =
         args.sampler.configs().map_err(to_py)?;
     args.method.validate().map_err(to_py)?;
     let (cube, map) = if let Ok(m) = source.cast::<MapData>() {
@@ -770,10 +770,10 @@ fn fit(
             "velmap.fit: give a cube (velmap.read_cube) or a map (velmap.map)",
         ));
     };
-    // As `velmap fit`: anchor and edge distances and the η field's length from the cube's
-    // noise correlation, explicit distances kept.
+    // As `velmap fit`: `auto`'s model, anchor and edge distances and the η field's length
+    // from the cube's noise correlation, explicit distances kept.
     let corr = cube.meta.noise_correlation.clone();
-    let spec = spec.with_noise_correlation(&corr);
+    let spec = choice.for_cube(&corr).map_err(to_py)?;
     let sets = match args.sampler.neighbour_min_distance {
         Some(_) => sets,
         None => sets.with_noise_correlation(&corr),

@@ -83,6 +83,7 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
         fit_cfg.nuts.chains,
         fit_cfg.nuts.tune + fit_cfg.nuts.draws,
     );
+    let spec = spec.for_cube(&mock.cube.meta.noise_correlation)?;
     let fit = velmap::global::fit(&graph, &spec, None, &fit_cfg, Some(&progress))?;
     velmap::progress::Progress::finish_stage(&bar);
     let config_json = serde_json::json!({ "mock": mcfg, "mock_seed": args.mock_seed, "map": map_cfg, "model": spec, "fit": fit_cfg, "edges": sets }).to_string();

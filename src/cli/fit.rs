@@ -12,7 +12,7 @@ use clap::Args;
 use std::path::PathBuf;
 use velmap::cube::CubeMeta;
 use velmap::global::graph::{EdgeSetConfig, Graph};
-use velmap::global::model::ModelSpec;
+use velmap::global::model::choice::ModelChoice;
 use velmap::global::nuts::NutsConfig;
 use velmap::global::{FitConfig, FitResult, Method};
 use velmap::output::figures::FigureOptions;
@@ -23,8 +23,8 @@ use velmap::{Error, OutputSet};
 
 #[derive(Debug, Clone, Args)]
 pub struct SamplerArgs {
-    /// Probabilistic model: a name in models/global (`gaussian`, `robust`, `realistic`, `smooth`; see each file for what it assumes and what its constants were tuned on) or a TOML path.
-    #[arg(long, default_value = "robust")]
+    /// Probabilistic model: `auto` (`realistic` when the cube's neighbouring spaxels share noise, by its *CORREL table or else measured from its spectra; `robust` otherwise and for an edge file), a name in models/global (`gaussian`, `robust`, `realistic`, `smooth`; see each file for what it assumes and what its constants were tuned on) or a TOML path.
+    #[arg(long, default_value = velmap::global::model::choice::AUTO)]
     pub model: String,
     /// `nuts` (Hamiltonian Monte Carlo around the Laplace approximation) or `laplace` (seconds).
     #[arg(long, default_value = "nuts")]
@@ -73,8 +73,8 @@ pub struct SamplerArgs {
 
 impl SamplerArgs {
     /// The model, the fit settings and the edge sets these options describe.
-    pub fn configs(&self) -> velmap::Result<(ModelSpec, FitConfig, EdgeSetConfig)> {
-        let spec = ModelSpec::load(&self.model)?;
+    pub fn configs(&self) -> velmap::Result<(ModelChoice, FitConfig, EdgeSetConfig)> {
+        let spec = ModelChoice::load(&self.model)?;
         let method = match self.method.as_str() {
             "nuts" => Method::Nuts,
             "laplace" => Method::Laplace,
@@ -197,9 +197,9 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
     out.check_free(&strs(&fit_outputs(&figures)))?;
     let bar = Bar::new();
     let (graph, meta, nx, ny, pa, z, sets) = load_graph(&args, &sets, &bar)?;
-    // A `"cube"` correlation length of the η field: the cube's own (an edge file's default
-    // metadata has the Westfall et al. length).
-    let spec = spec.with_noise_correlation(&meta.noise_correlation);
+    // `auto`'s choice and a `"cube"` correlation length of the η field: by the cube's noise
+    // (an edge file's default metadata: `robust`, the Westfall et al. length).
+    let spec = spec.for_cube(&meta.noise_correlation)?;
     let progress = velmap::global::nuts::progress_callback(
         &bar,
         cfg.nuts.chains,
@@ -209,6 +209,7 @@ pub fn run(args: FitArgs) -> velmap::Result<()> {
         .map_err(|e| super::common::name_input(e, &args.input))?;
     velmap::progress::Progress::finish_stage(&bar);
     let config_json = serde_json::json!({
+        "model_requested": args.sampler.model,
         "model": spec,
         "fit": cfg,
         "edges": sets,

@@ -303,7 +303,7 @@ fn run_realistic(args: &ValidateArgs) -> velmap::Result<()> {
         .global_models
         .first()
         .map(|s| s.as_str())
-        .unwrap_or("robust");
+        .unwrap_or(velmap::global::model::choice::AUTO);
     let run = super::validate_realistic::RealisticRun {
         mocks,
         seeds: (first..first + n as u64).collect(),

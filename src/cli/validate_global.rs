@@ -28,13 +28,9 @@ pub struct GlobalOpts {
     #[arg(long, value_name = "N", default_value_t = 1)]
     pub global_first_seed: u64,
     /// Models fitted (names or TOML paths), comma separated; the first is the one checked
-    /// against the requirements. Default robust,gaussian.
-    #[arg(
-        long,
-        value_name = "LIST",
-        value_delimiter = ',',
-        default_value = "robust,gaussian"
-    )]
+    /// against the requirements. Default: robust,gaussian for paper-2d (`--global`); `auto`
+    /// (`realistic` for cubes whose noise is correlated, else `robust`) for `--mock realistic`.
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub global_models: Vec<String>,
     /// Posterior method of every global-validation fit: `laplace` (seconds) or `nuts`.
     /// Default laplace.
@@ -90,12 +86,7 @@ pub fn run_sbc(
     if !(opts.global_sbc_radius > 0.0) {
         return Err(Error::config("--global-sbc-radius must be positive"));
     }
-    let spec = ModelSpec::load(
-        opts.global_models
-            .first()
-            .map(|s| s.as_str())
-            .unwrap_or("robust"),
-    )?;
+    let spec = ModelSpec::load(&paper_models(opts)[0])?;
     let mut cfg = velmap::global::FitConfig::default();
     cfg.method = match opts.global_method.as_str() {
         "laplace" => Method::Laplace,
@@ -211,8 +202,7 @@ pub fn run(
     cfg.levels = opts.global_levels.clone();
     cfg.seeds = if quick { 1 } else { opts.global_seeds };
     cfg.first_seed = opts.global_first_seed;
-    cfg.models = opts
-        .global_models
+    cfg.models = paper_models(opts)
         .iter()
         .map(|m| ModelSpec::load(m))
         .collect::<velmap::Result<_>>()?;
@@ -309,4 +299,13 @@ pub fn run(
         std::process::exit(1);
     }
     Ok(())
+}
+
+/// The models of the paper-2d global validation: `--global-models`, default robust,gaussian.
+fn paper_models(opts: &GlobalOpts) -> Vec<String> {
+    if opts.global_models.is_empty() {
+        vec!["robust".to_string(), "gaussian".to_string()]
+    } else {
+        opts.global_models.clone()
+    }
 }

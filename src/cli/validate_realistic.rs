@@ -4,7 +4,7 @@
 //! requirement PASS/FAIL and exits with status 1 when one fails (after writing the outputs).
 use std::path::Path;
 use velmap::global::graph::EdgeSetConfig;
-use velmap::global::model::ModelSpec;
+use velmap::global::model::choice::ModelChoice;
 use velmap::global::{FitConfig, Method};
 use velmap::mock::{load_mock, MockConfig, BUNDLED_MOCKS};
 use velmap::technique::MapConfig;
@@ -45,7 +45,7 @@ pub struct RealisticRun<'a> {
 }
 
 pub fn run(r: RealisticRun) -> velmap::Result<()> {
-    let model = ModelSpec::load(r.model)?;
+    let model = ModelChoice::load(r.model)?;
     let method = match r.method {
         "nuts" => Method::Nuts,
         "laplace" => Method::Laplace,

@@ -45,6 +45,12 @@ pub const RHO_INDEPENDENT: f64 = 0.11;
 /// (dimensionless): 0.03, MaNGA's ρ at 5 spaxels; anchors carry every patch's velocities, so
 /// they are kept farther out than an edge.
 pub const RHO_ANCHOR: f64 = 0.03;
+/// The adjacent spaxels' noise correlation (dimensionless) at and above which a cube's noise
+/// counts as spatially correlated ([`SpatialCorrelation::correlated`]): 0.15, far above what
+/// independent noise measures from the spectra (0.00-0.01 on the paper-2d and an independent-noise
+/// realistic mock) and far below MaNGA's 0.87 (0.81-0.86 measured; [`super::noise_measure`]),
+/// so that a cube resampled with a smaller kernel than MaNGA's still counts.
+pub const RHO_CORRELATED: f64 = 0.15;
 /// The largest spaxel distance whose mean correlation enters the fit of L, spaxels: 6, where
 /// MaNGA's ρ is 0.008, still above the tables' cutoffs.
 pub const FIT_MAX_DISTANCE: f64 = 6.0;
@@ -119,6 +125,11 @@ pub struct SpatialCorrelation {
     /// default).
     #[serde(default)]
     pub by_distance: Vec<DistanceMean>,
+    /// For a cube without a table: the correlation of adjacent spaxels' noise measured from
+    /// its spectra ([`super::noise_measure`]), `None` when not measured or not measurable.
+    /// It decides [`Self::correlated`] only; the distances still follow the Westfall length.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measured_adjacent_rho: Option<f64>,
 }
 
 impl Default for SpatialCorrelation {
@@ -134,6 +145,19 @@ impl SpatialCorrelation {
             length_spaxels: WESTFALL_LENGTH,
             source: CorrelationSource::Westfall2019,
             by_distance: Vec::new(),
+            measured_adjacent_rho: None,
+        }
+    }
+
+    /// Whether adjacent spaxels' noise is correlated: ρ(1) ≥ [`RHO_CORRELATED`] from the
+    /// cube's table or, without one, from its spectra ([`Self::measured_adjacent_rho`]);
+    /// `false` when neither is known (an edge file, a single spectrum).
+    pub fn correlated(&self) -> bool {
+        match self.source {
+            CorrelationSource::Westfall2019 => self
+                .measured_adjacent_rho
+                .is_some_and(|r| r >= RHO_CORRELATED),
+            _ => self.rho(1.0) >= RHO_CORRELATED,
         }
     }
 
@@ -430,6 +454,7 @@ impl CorrelationTable {
             length_spaxels: length,
             source,
             by_distance,
+            measured_adjacent_rho: None,
         })
     }
 }
@@ -607,6 +632,7 @@ mod tests {
                 length_spaxels: l,
                 source: s,
                 by_distance: Vec::new(),
+                measured_adjacent_rho: None,
             });
         }
         let c = h.finish();

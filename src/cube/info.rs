@@ -343,6 +343,21 @@ impl fmt::Display for InfoReport {
                 c.independent_distance(),
                 c.anchor_distance()
             )?;
+            let measured = match c.measured_adjacent_rho {
+                Some(r) => {
+                    format!(", adjacent spaxels' noise rho {r:.2} measured from the spectra")
+                }
+                None => String::new(),
+            };
+            writeln!(
+                f,
+                "noise {} between spaxels{measured}",
+                if c.correlated() {
+                    "correlated"
+                } else {
+                    "independent"
+                },
+            )?;
         }
         writeln!(
             f,

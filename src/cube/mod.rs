@@ -11,6 +11,7 @@
 
 pub mod correlation;
 pub mod info;
+pub mod noise_measure;
 pub mod read;
 pub mod select;
 pub mod write;

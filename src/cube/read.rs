@@ -908,7 +908,7 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
         }
     }
     meta.noise_correlation = p.correlation.finish();
-    Ok(Cube {
+    let mut cube = Cube {
         kind,
         nx: d.nx,
         ny: d.ny,
@@ -919,7 +919,14 @@ fn assemble(path: &Path, p: Parts) -> Result<Cube> {
         good,
         specres,
         meta,
-    })
+    };
+    // Without a correlation table, whether the noise is correlated is measured from the
+    // spectra (it chooses the global fit's `auto` model).
+    if cube.meta.noise_correlation.source == super::correlation::CorrelationSource::Westfall2019 {
+        cube.meta.noise_correlation.measured_adjacent_rho =
+            super::noise_measure::measure(&cube).map(|m| m.adjacent_rho);
+    }
+    Ok(cube)
 }
 
 fn assemble_template(

@@ -9,6 +9,7 @@ use super::rotation::{half_light_radius, summarise, Velocities};
 use super::shard::Shard;
 use crate::cube::correlation::SpatialCorrelation;
 use crate::global::graph::EdgeSetConfig;
+use crate::global::model::choice::ModelChoice;
 use crate::global::model::ModelSpec;
 use crate::global::FitConfig;
 use crate::output::figures::FigureOptions;
@@ -27,9 +28,9 @@ pub const FIT_DIR: &str = "fit";
 /// The global fit of a survey.
 #[derive(Debug, Clone)]
 pub struct FitSettings {
-    /// The model; a `"cube"` correlation length of its η field becomes each cube's
-    /// ([`ModelSpec::with_noise_correlation`]).
-    pub model: ModelSpec,
+    /// The model, or `auto`; chosen and given each cube's correlation length by
+    /// [`ModelChoice::for_cube`].
+    pub model: ModelChoice,
     pub fit: FitConfig,
     /// The edge sets; their `neighbour_min_distance` is each cube's
     /// ([`EdgeSetConfig::with_noise_correlation`]) unless `neighbour_min_distance` is given.
@@ -43,7 +44,7 @@ pub struct FitSettings {
 
 impl FitSettings {
     /// The model and edge sets of a cube whose noise correlation is `c`.
-    pub fn for_cube(&self, c: &SpatialCorrelation) -> (ModelSpec, EdgeSetConfig) {
+    pub fn for_cube(&self, c: &SpatialCorrelation) -> Result<(ModelSpec, EdgeSetConfig)> {
         let edges = match self.neighbour_min_distance {
             Some(d) => EdgeSetConfig {
                 neighbour_min_distance: d,
@@ -51,7 +52,7 @@ impl FitSettings {
             },
             None => self.edges.with_noise_correlation(c),
         };
-        (self.model.clone().with_noise_correlation(c), edges)
+        Ok((self.model.for_cube(c)?, edges))
     }
 }
 
@@ -197,7 +198,7 @@ fn process(g: &Galaxy, cfg: &RunConfig, dir: &Path, rec: &mut GalaxyRecord) -> R
     if let Some(fs) = &cfg.fit {
         rec.stage = "fit".into();
         let t2 = Instant::now();
-        let (model, edges) = fs.for_cube(&cube.meta.noise_correlation);
+        let (model, edges) = fs.for_cube(&cube.meta.noise_correlation)?;
         let graph = crate::technique::graph::build_graph(&cube, &map, &edges, &NoProgress)?;
         let fit = crate::global::fit(&graph, &model, None, &fs.fit, None)?;
         let s = &fit.summary;

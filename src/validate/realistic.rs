@@ -30,7 +30,7 @@
 
 use crate::error::{Error, Result};
 use crate::global::graph::EdgeSetConfig;
-use crate::global::model::ModelSpec;
+use crate::global::model::choice::ModelChoice;
 use crate::global::FitConfig;
 use crate::mock::MockConfig;
 use crate::progress::NoProgress;
@@ -64,8 +64,8 @@ pub struct RealisticConfig {
     pub map: MapConfig,
     /// Run the global fit too.
     pub global: bool,
-    /// The global model, fit settings and edge sets.
-    pub model: ModelSpec,
+    /// The global model (or `auto`, chosen per cube), fit settings and edge sets.
+    pub model: ModelChoice,
     pub fit: FitConfig,
     pub edges: EdgeSetConfig,
     /// A peer's rms per configuration and S/N bin (`peer[config][bin index]`, km/s).
@@ -653,7 +653,7 @@ pub fn realistic(cfg: &RealisticConfig, log: &dyn Fn(&str)) -> Result<RealisticV
                 // noise correlation.
                 let corr = &m.cube.meta.noise_correlation;
                 let edges = cfg.edges.clone().with_noise_correlation(corr);
-                let model = cfg.model.clone().with_noise_correlation(corr);
+                let model = cfg.model.for_cube(corr)?;
                 let g = crate::technique::graph::build_graph(&m.cube, &map, &edges, &NoProgress)?;
                 let fit = crate::global::fit(&g, &model, None, &cfg.fit, None)?;
                 *secs.entry("global").or_default() += t0.elapsed().as_secs_f64();

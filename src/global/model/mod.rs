@@ -22,6 +22,7 @@
 //! sampler explores (w, ln s, ln τ) and the η are drawn afterwards. With the CAR prior
 //! (`smooth`) the prior is on v, so η_i = ω_i ζ_i, ζ_i ~ N(0, 1), are sampled too.
 
+pub mod choice;
 pub mod field;
 pub mod gaussian;
 pub mod modulation;
