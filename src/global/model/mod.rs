@@ -130,8 +130,9 @@ pub enum CorrelationLength {
     Spaxels(f64),
     /// `"cube"` in the model file: the Gaussian length L of the fitted cube's own noise
     /// correlation (`cube::correlation`: its `*CORREL` table, else MaNGA's L = 1.92 of
-    /// Westfall et al. 2019 §6.2), set by [`ModelSpec::with_noise_correlation`] where the
-    /// cube is read (`velmap fit`, `velmap survey`). A graph fit without a cube (an edge CSV
+    /// Westfall et al. 2019 §6.2), set by [`ModelSpec::with_noise_correlation`] (through
+    /// [`choice::ModelChoice::for_cube`]) where the cube is read (`velmap fit`, `survey`,
+    /// `validate`, `velmap.fit`). A graph fit without a cube (an edge CSV
     /// file) has the default L = 1.92, as a cube without a table.
     Cube,
 }
