@@ -15,8 +15,12 @@
 //! for the global fit, the coverage of the 68% and 95% central intervals.
 //!
 //! Per anchor patch: the mean error and its standard error. The spaxels of a patch share their
-//! anchor's error, so SE² = s²/n + σ_anchor², with s the spread of the patch's errors and
-//! σ_anchor the anchor's own (stated) error; a patch is offset when |mean| > 3 SE.
+//! anchor's error, so SE² = SE_tiles² + σ_anchor², with SE_tiles the cluster-robust error of
+//! the patch's mean error with the sky tiles of [`COVERAGE_TILE_SPAXELS`] as clusters (the
+//! map's errors are correlated over several spaxels, as its noise is, so s/√n, which takes
+//! them as independent, understates it 1-3 times on the tuning seed 1 of realistic-disc) and
+//! σ_anchor the anchor's own (stated) error; a patch is offset when |mean| > 3 SE. Patches
+//! with fewer than 5 fit spaxels or within one tile are not assessed.
 //!
 //! Requirements (issue "Realistic galaxies (1 of 2)"), each printed PASS/FAIL:
 //! - global fit: |A| ≤ 3% over S/N ≥ 4 and fit fraction ≥ 90% of the selected spaxels;
@@ -187,28 +191,35 @@ fn tile_of(seed: u64, x: f64, y: f64) -> (u64, i64, i64) {
     )
 }
 
-/// The standard error of the fraction of `hits` that are true, with each tile a cluster:
-/// the ratio estimator's cluster-robust (sandwich) variance, sqrt(G / (G - 1) Σ_g (k_g -
-/// p n_g)² / N²) over the G tiles holding n_g of the N spaxels, k_g of them hits; returned
-/// with G. NaN with fewer than two tiles. With every spaxel its own tile it is the binomial
-/// sqrt(p (1 - p) / (N - 1)); with G tiles of m spaxels that are all hits or all misses,
-/// sqrt(p (1 - p) / (G - 1)), √m times larger.
+/// The standard error of the fraction of `hits` that are true, with each tile a cluster
+/// ([`cluster_se_of_mean`] of the hits as 0 and 1); returned with the number of tiles G. With
+/// every spaxel its own tile it is the binomial sqrt(p (1 - p) / (N - 1)); with G tiles of m
+/// spaxels that are all hits or all misses, sqrt(p (1 - p) / (G - 1)), √m times larger.
 pub fn cluster_se(hits: &[((u64, i64, i64), bool)]) -> (f64, usize) {
-    let n = hits.len();
+    let x: Vec<((u64, i64, i64), f64)> = hits.iter().map(|&(t, h)| (t, h as u8 as f64)).collect();
+    cluster_se_of_mean(&x)
+}
+
+/// The standard error of the mean m of `values`, with each tile a cluster: the cluster-robust
+/// (sandwich) variance sqrt(G / (G - 1) Σ_g (s_g - m n_g)² / N²) over the G tiles holding n_g
+/// of the N values with sum s_g; returned with G. NaN with fewer than two tiles. With every
+/// value its own tile it is s / √N, s the sample sd.
+pub fn cluster_se_of_mean(values: &[((u64, i64, i64), f64)]) -> (f64, usize) {
+    let n = values.len();
     let mut by_tile: BTreeMap<(u64, i64, i64), (f64, f64)> = BTreeMap::new();
-    for &(t, h) in hits {
+    for &(t, v) in values {
         let e = by_tile.entry(t).or_default();
         e.0 += 1.0;
-        e.1 += h as u8 as f64;
+        e.1 += v;
     }
     let g = by_tile.len();
     if g < 2 {
         return (f64::NAN, g);
     }
-    let p = hits.iter().filter(|h| h.1).count() as f64 / n as f64;
+    let m = values.iter().map(|v| v.1).sum::<f64>() / n as f64;
     let ss: f64 = by_tile
         .values()
-        .map(|&(ng, kg)| (kg - p * ng).powi(2))
+        .map(|&(ng, sg)| (sg - m * ng).powi(2))
         .sum();
     let gf = g as f64;
     ((gf / (gf - 1.0) * ss).sqrt() / n as f64, g)
@@ -257,8 +268,11 @@ fn coverage_band(recs: &[&Rec], by: &str, lo: f64, hi: f64) -> CoverageBand {
 pub struct PatchOffset {
     pub seed: u64,
     pub patch: usize,
+    /// Fit spaxels of the patch, and the sky tiles they fall in.
     pub n: usize,
+    pub n_tiles: usize,
     pub mean_err_kms: f64,
+    /// √(SE_tiles² + σ_anchor²) (module docs).
     pub se_kms: f64,
 }
 
@@ -466,25 +480,25 @@ fn run_line(mock: &str, seed: u64, method: &str, recs: &[Rec], seconds: f64) -> 
 fn patch_offsets(map: &LocalMap, recs: &[Rec], seed: u64) -> Vec<PatchOffset> {
     let mut out = Vec::new();
     for (k, a) in map.anchors.iter().enumerate().skip(1) {
-        let e: Vec<f64> = recs
+        let e: Vec<((u64, i64, i64), f64)> = recs
             .iter()
             .filter(|r| r.patch == k && r.fit && r.err.is_finite())
-            .map(|r| r.err)
+            .map(|r| (r.tile, r.err))
             .collect();
-        if e.len() < 5 {
+        let (se_mean, n_tiles) = cluster_se_of_mean(&e);
+        if e.len() < 5 || n_tiles < 2 {
             continue;
         }
-        let n = e.len() as f64;
-        let m = e.iter().sum::<f64>() / n;
-        let s2 = e.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0);
+        let m = e.iter().map(|v| v.1).sum::<f64>() / e.len() as f64;
         let sa = map.spaxels[a.node].sigma_kms;
         let sa2 = if sa.is_finite() { sa * sa } else { 0.0 };
         out.push(PatchOffset {
             seed,
             patch: k,
             n: e.len(),
+            n_tiles,
             mean_err_kms: m,
-            se_kms: (s2 / n + sa2).sqrt(),
+            se_kms: (se_mean * se_mean + sa2).sqrt(),
         });
     }
     out
@@ -932,6 +946,37 @@ mod tests {
         assert_eq!(cov.len(), 2, "{cov:?}");
         assert!(cov[0].pass && cov[0].requirement.contains("[2, 4)"));
         assert!(!cov[1].pass && cov[1].requirement.contains("[4, 7)"));
+    }
+
+    #[test]
+    fn cluster_se_of_mean_is_s_over_root_n_for_single_tiles_and_counts_tiles_when_they_share() {
+        let v: Vec<f64> = (0..50).map(|i| ((i * 37) % 11) as f64 - 5.0).collect();
+        let n = v.len() as f64;
+        let m = v.iter().sum::<f64>() / n;
+        let s = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        let single: Vec<((u64, i64, i64), f64)> = v
+            .iter()
+            .enumerate()
+            .map(|(i, &x)| ((0, i as i64, 0), x))
+            .collect();
+        let (se, g) = cluster_se_of_mean(&single);
+        assert_eq!(g, 50);
+        assert!((se - s / n.sqrt()).abs() < 1e-12, "{se}");
+        // Five tiles of ten equal values (a shared error per tile): the mean is known only
+        // as well as five values, sd(tile values) / √5.
+        let tv = [3.0, -1.0, 4.0, 0.0, 9.0];
+        let tiled: Vec<((u64, i64, i64), f64)> = (0..50)
+            .map(|i| ((0, i / 10, 0), tv[i as usize / 10]))
+            .collect();
+        let tm = tv.iter().sum::<f64>() / 5.0;
+        let ts = (tv.iter().map(|x| (x - tm).powi(2)).sum::<f64>() / 4.0).sqrt();
+        let (se_t, g_t) = cluster_se_of_mean(&tiled);
+        assert_eq!(g_t, 5);
+        assert!(
+            (se_t - ts / 5f64.sqrt()).abs() < 1e-12,
+            "{se_t} vs {}",
+            ts / 5f64.sqrt()
+        );
     }
 
     #[test]
