@@ -111,3 +111,61 @@ fn the_stress_mocks_load_and_build() {
         );
     }
 }
+
+/// `PairConfig::shared_noise_min_snr`: the term only for pairs whose spectra both reach the
+/// gate's S/N, on a realistic-disc whose S/N falls from 35 at the centre (its RCORREL table
+/// makes the shared noise known).
+#[test]
+fn the_snr_gate_keeps_the_term_to_pairs_above_it() {
+    use velmap::mock::config::Layout;
+    use velmap::technique::noise::CubeNoise;
+    let mut cfg = load_mock("realistic-disc").unwrap();
+    let n = 21;
+    cfg.layout = Layout::Hexagon {
+        nx: n,
+        ny: n,
+        centre_x: n / 2,
+        centre_y: n / 2,
+        hex_radius_spaxels: 9.0,
+        hex_orient_deg: 0.0,
+    };
+    cfg.defects.dead_fibres.clear();
+    cfg.snr.rc_spaxels = 4.0;
+    let mock = MockModel::new(&cfg, None).unwrap().realise(1).unwrap();
+    let cube = &mock.cube;
+    let snr = |x: usize, y: usize| {
+        let i = cube.index(x, y);
+        velmap::spectrum::snr::der_snr_f32(cube.flux_of(i), cube.good_of(i)).unwrap()
+    };
+    let c = n / 2;
+    let (centre, near, far) = ((c, c), (c + 2, c), (c + 8, c));
+    assert!(snr(centre.0, centre.1) > 20.0 && snr(near.0, near.1) > 10.0);
+    assert!(snr(far.0, far.1) < 5.0, "{}", snr(far.0, far.1));
+    let smooth = SmoothConfig::default();
+    let on = PairConfig {
+        shared_noise: true,
+        ..PairConfig::default()
+    };
+    let gated = PairConfig {
+        shared_noise_min_snr: 10.0,
+        ..on.clone()
+    };
+    let all = CubeNoise::new(cube, &smooth, &on).unwrap();
+    let some = CubeNoise::new(cube, &smooth, &gated).unwrap();
+    let rho = |s: Option<SharedNoise>| s.map(|s| s.rho);
+    // Without the gate every pair within reach shares noise; with it only the bright one.
+    assert!(rho(all.between(centre, near)).unwrap() > 0.5);
+    assert!(rho(all.between(near, (c + 3, c))).is_some());
+    assert_eq!(
+        rho(some.between(centre, near)),
+        rho(all.between(centre, near))
+    );
+    assert!(rho(some.between(far, (c + 7, c))).is_none());
+    assert!(rho(all.between(far, (c + 7, c))).is_some());
+    // The rule itself: both spectra at or above the gate; an unknown S/N is below it.
+    assert!(gated.shares_noise_at(10.0, 30.0));
+    assert!(!gated.shares_noise_at(9.9, 30.0));
+    assert!(!gated.shares_noise_at(f64::NAN, 30.0));
+    assert!(on.shares_noise_at(f64::NAN, 0.5));
+    assert!(!PairConfig::default().shares_noise_at(30.0, 30.0));
+}

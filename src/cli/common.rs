@@ -43,6 +43,10 @@ pub struct MethodArgs {
     /// the paper's estimator.
     #[arg(long, value_name = "BOOL", default_value_t = PairConfig::default().shared_noise, action = clap::ArgAction::Set)]
     pub shared_noise: bool,
+    /// With `--shared-noise true`: only for pairs whose spectra both have DER_SNR at least
+    /// this (`PairConfig::shared_noise_min_snr`); 0 = every pair.
+    #[arg(long, value_name = "SNR", default_value_t = PairConfig::default().shared_noise_min_snr)]
+    pub shared_noise_min_snr: f64,
     /// How a pair's passing bins are weighted in its mean: `equal` (the paper's mean) or
     /// `information` (by the inverse of each bin's Cramér-Rao variance from both spectra's
     /// slopes and noise; see `BinWeights::Information` for what it gains and costs).
@@ -94,6 +98,7 @@ impl MethodArgs {
             range_kms: self.search_kms,
             consistency_kms: self.consistency_kms,
             shared_noise: self.shared_noise,
+            shared_noise_min_snr: self.shared_noise_min_snr,
             bin_weights: self.bin_weights,
             ..PairConfig::default()
         }

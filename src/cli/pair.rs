@@ -178,8 +178,13 @@ pub fn run(args: PairArgs) -> Result<()> {
         }
         _ => None,
     };
+    let snr = |s: &velmap::cube::Spectrum| {
+        velmap::spectrum::snr::der_snr(&s.flux, &s.good).unwrap_or(f64::NAN)
+    };
     let shared = match (&noise, &xa, &xb) {
-        (Some(n), Some(a), Some(b)) => n.between(a.xy, b.xy),
+        (Some(n), Some(a), Some(b)) if pc.shares_noise_at(snr(&sa), snr(&sb)) => {
+            n.between(a.xy, b.xy)
+        }
         _ => None,
     };
     let (mask, z_info) = args.line_mask(&sa, za, zb)?;

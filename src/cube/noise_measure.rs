@@ -4,10 +4,10 @@
 //! Two spaxels of one galaxy have nearly the same spectrum, so their fluxes correlate whatever
 //! their noise does. What is compared is each spectrum's pixel-to-pixel residual: the flux
 //! minus its running mean over [`HALF_WINDOW`] pixels either side, in units of its own noise
-//! (`√ivar`). Absorption lines broader than the window leave little of themselves in it;
-//! emission and sky lines, which do, are clipped (|residual| > [`CLIP_SIGMA`]). Only spaxels
-//! whose median S/N per pixel lies in [`SNR_RANGE`] are used: there the residual is mostly
-//! noise. The measured correlation is the median Pearson ρ of the residuals of adjacent
+//! (`√ivar`). The continuum and broad features leave nothing in it; narrow absorption lines,
+//! which neighbours share, leave a little, small against the noise in the spaxels used (median
+//! S/N per pixel within [`SNR_RANGE`]); emission and sky lines, strong enough to matter, are
+//! clipped (|residual| > [`CLIP_SIGMA`]). The measured correlation is the median Pearson ρ of the residuals of adjacent
 //! spaxels (D = 1, along x and along y) minus the same at D = [`FAR_DISTANCE`], where MaNGA's
 //! noise correlation is 0.008 (Westfall et al. 2019, §6.2) and what remains is the spectra's
 //! own shared structure. MaNGA's ρ(1) is 0.87; spaxels with independent noise give 0.

@@ -191,8 +191,8 @@ fn estimate_edges(
                 _ if progress.cancelled() => crate::xcorr::combine(Vec::new(), src.pair),
                 (Some(pa), Some(pb)) => {
                     let (p, q) = (positions[a], positions[b]);
-                    let d = ((p.0 - q.0).powi(2) + (p.1 - q.1).powi(2)).sqrt();
-                    estimate_pair_shared(pa, pb, noise.at_distance(d), src.pair)
+                    let grid = |p: (f64, f64)| (p.0 as usize, p.1 as usize);
+                    estimate_pair_shared(pa, pb, noise.between(grid(p), grid(q)), src.pair)
                 }
                 _ => crate::xcorr::combine(Vec::new(), src.pair),
             };

@@ -66,6 +66,12 @@ pub struct PairConfig {
     /// what held the neighbour edges to their true small differences, and without it the
     /// global rms there doubles (docs/method.md, "Noise shared by the two spectra").
     pub shared_noise: bool,
+    /// With `shared_noise`: apply it only to pairs whose spectra both have DER_SNR at least
+    /// this (dimensionless; `--shared-noise-min-snr`). Default 0: every pair. Where the pull
+    /// towards zero shift is a bias (high S/N) it is removed, where it held low-S/N edges to
+    /// their small true differences it stays (docs/method.md, "Noise shared by the two
+    /// spectra", session 16).
+    pub shared_noise_min_snr: f64,
     /// How the passing bins are combined into the pair's dv and σ (`--bin-weights`):
     /// [`BinWeights::Equal`] (default, the paper's mean) or [`BinWeights::Information`].
     pub bin_weights: BinWeights,
@@ -121,14 +127,30 @@ impl Default for PairConfig {
             width_step_kms: 200.0,
             width_baseline_kms: 1500.0,
             shared_noise: false,
+            shared_noise_min_snr: 0.0,
             bin_weights: BinWeights::Equal,
         }
     }
 }
 
 impl PairConfig {
+    /// Whether a pair of spectra with DER_SNR `snr_a` and `snr_b` gets the shared-noise
+    /// correction, given that they share noise: `shared_noise` on and both at least
+    /// `shared_noise_min_snr` (an unknown S/N counts as below it unless the gate is 0).
+    pub fn shares_noise_at(&self, snr_a: f64, snr_b: f64) -> bool {
+        self.shared_noise
+            && (self.shared_noise_min_snr <= 0.0
+                || (snr_a >= self.shared_noise_min_snr && snr_b >= self.shared_noise_min_snr))
+    }
+
     /// Check the values; one sentence naming the bad option.
     pub fn validate(&self) -> Result<()> {
+        if !(self.shared_noise_min_snr.is_finite() && self.shared_noise_min_snr >= 0.0) {
+            return Err(Error::config(format!(
+                "--shared-noise-min-snr must be a S/N of 0 or more, got {}",
+                self.shared_noise_min_snr
+            )));
+        }
         if self.n_bins == 0 || self.n_bins > 64 {
             return Err(Error::config(format!(
                 "n_bins must be 1..64, got {}",
