@@ -100,6 +100,10 @@ pub struct ValidateArgs {
     /// where the cube's correlation is measured (as `velmap map --shared-noise`).
     #[arg(long, value_name = "BOOL", default_value_t = velmap::xcorr::PairConfig::default().shared_noise, action = clap::ArgAction::Set)]
     pub shared_noise: bool,
+    /// With `--shared-noise true`: only for pairs whose spectra both have DER_SNR at least
+    /// this (as `velmap map --shared-noise-min-snr`); 0 = every pair.
+    #[arg(long, value_name = "SNR", default_value_t = velmap::xcorr::PairConfig::default().shared_noise_min_snr)]
+    pub shared_noise_min_snr: f64,
     /// How a pair's passing bins are weighted in its mean, `equal` or `information` (as
     /// `velmap map --bin-weights`).
     #[arg(long, value_name = "HOW", value_enum, hide_possible_values = true, default_value_t = velmap::xcorr::PairConfig::default().bin_weights)]
@@ -159,6 +163,7 @@ fn map_settings(args: &ValidateArgs, mut map: MapConfig) -> MapConfig {
     map.pair.crit_scale = args.crit_scale;
     map.pair.consistency_kms = args.consistency_kms;
     map.pair.shared_noise = args.shared_noise;
+    map.pair.shared_noise_min_snr = args.shared_noise_min_snr;
     map.pair.bin_weights = args.bin_weights;
     map.line_mask = args.line_mask.unwrap_or(true);
     map.mask.max_wave_aa = args.max_wave_aa;
@@ -397,6 +402,7 @@ pub fn run(args: ValidateArgs) -> velmap::Result<()> {
     cfg.pair.crit_scale = args.crit_scale;
     cfg.pair.consistency_kms = args.consistency_kms;
     cfg.pair.shared_noise = args.shared_noise;
+    cfg.pair.shared_noise_min_snr = args.shared_noise_min_snr;
     cfg.pair.bin_weights = args.bin_weights;
     cfg.line_mask = args.line_mask.unwrap_or(false);
     if args.quick {
