@@ -6,31 +6,17 @@
 //! its correlation table is measured on reading and fitted with `realistic`, one with
 //! independent noise with `robust`.
 
+mod common;
+
 use velmap::cube::correlation::{CorrelationSource, SpatialCorrelation};
 use velmap::cube::noise_measure::measure;
 use velmap::global::model::choice::ModelChoice;
-use velmap::mock::config::Layout;
-use velmap::mock::{load_mock, Mock, MockModel};
+use velmap::mock::Mock;
 
 /// realistic-disc on a 31 × 31 hexagon whose S/N falls below 10 beyond 7 spaxels, with or
 /// without its noise correlation.
 fn disc(correlated: bool, seed: u64) -> Mock {
-    let mut cfg = load_mock("realistic-disc").unwrap();
-    let n = 31;
-    cfg.layout = Layout::Hexagon {
-        nx: n,
-        ny: n,
-        centre_x: n / 2,
-        centre_y: n / 2,
-        hex_radius_spaxels: 14.0,
-        hex_orient_deg: 0.0,
-    };
-    cfg.defects.dead_fibres.clear();
-    cfg.snr.rc_spaxels = 6.0;
-    if !correlated {
-        cfg.noise_correlation = None;
-    }
-    MockModel::new(&cfg, None).unwrap().realise(seed).unwrap()
+    common::mocks::small_realistic_disc(31, 14.0, 6.0, correlated, seed)
 }
 
 fn read_back(mock: &Mock, name: &str) -> SpatialCorrelation {

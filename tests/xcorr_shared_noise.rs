@@ -117,21 +117,9 @@ fn the_stress_mocks_load_and_build() {
 /// makes the shared noise known).
 #[test]
 fn the_snr_gate_keeps_the_term_to_pairs_above_it() {
-    use velmap::mock::config::Layout;
     use velmap::technique::noise::CubeNoise;
-    let mut cfg = load_mock("realistic-disc").unwrap();
     let n = 21;
-    cfg.layout = Layout::Hexagon {
-        nx: n,
-        ny: n,
-        centre_x: n / 2,
-        centre_y: n / 2,
-        hex_radius_spaxels: 9.0,
-        hex_orient_deg: 0.0,
-    };
-    cfg.defects.dead_fibres.clear();
-    cfg.snr.rc_spaxels = 4.0;
-    let mock = MockModel::new(&cfg, None).unwrap().realise(1).unwrap();
+    let mock = common::mocks::small_realistic_disc(n, 9.0, 4.0, true, 1);
     let cube = &mock.cube;
     let snr = |x: usize, y: usize| {
         let i = cube.index(x, y);

@@ -27,3 +27,33 @@ pub fn small_hexagon_config(snr0: f64) -> MockConfig {
     cfg.population.outer_template = String::new();
     cfg
 }
+
+/// realistic-disc (every feature on, MaNGA's noise correlation with its RCORREL summary) on an
+/// `n × n` grid with a hexagon of radius `hex_radius` spaxels and the S/N falling with scale
+/// `rc_spaxels` from 35 at the centre; `correlated = false` makes the noise independent.
+pub fn small_realistic_disc(
+    n: usize,
+    hex_radius: f64,
+    rc_spaxels: f64,
+    correlated: bool,
+    seed: u64,
+) -> Mock {
+    let mut cfg = load_mock("realistic-disc").unwrap();
+    cfg.layout = Layout::Hexagon {
+        nx: n,
+        ny: n,
+        centre_x: n / 2,
+        centre_y: n / 2,
+        hex_radius_spaxels: hex_radius,
+        hex_orient_deg: 0.0,
+    };
+    cfg.defects.dead_fibres.clear();
+    cfg.snr.rc_spaxels = rc_spaxels;
+    if !correlated {
+        cfg.noise_correlation = None;
+    }
+    velmap::mock::MockModel::new(&cfg, None)
+        .unwrap()
+        .realise(seed)
+        .unwrap()
+}
