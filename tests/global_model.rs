@@ -396,6 +396,7 @@ fn edge_sets_are_switchable_and_distinct() {
     let pos: Vec<(f64, f64)> = s.graph.nodes.iter().map(|n| (n.x, n.y)).collect();
     let patch: Vec<usize> = s.graph.nodes.iter().map(|n| n.patch.unwrap()).collect();
     let centre = s.graph.reference;
+    let snr: Vec<f64> = s.graph.nodes.iter().map(|n| n.snr).collect();
     let only = |f: fn(&mut EdgeSetConfig)| {
         let mut c = EdgeSetConfig {
             spaxel_anchor: false,
@@ -405,11 +406,12 @@ fn edge_sets_are_switchable_and_distinct() {
             spaxel_neighbour: false,
             neighbour_k: 4,
             neighbour_min_distance: 1.0,
+            bright_min_distance: 0.0,
             within_patch: false,
             ..EdgeSetConfig::default()
         };
         f(&mut c);
-        base_pairs(&pos, &s.anchors, centre, &patch, &c)
+        base_pairs(&pos, &snr, &s.anchors, centre, &patch, &c)
     };
     let n = pos.len();
     let na = s
@@ -447,7 +449,14 @@ fn edge_sets_are_switchable_and_distinct() {
     );
     assert!(nb.iter().any(|&(a, b, _)| dist(a, b) < 1.5), "nearest at 1");
     // Default: each unordered pair once.
-    let all = edge_pairs(&pos, &s.anchors, centre, &patch, &EdgeSetConfig::default());
+    let all = edge_pairs(
+        &pos,
+        &snr,
+        &s.anchors,
+        centre,
+        &patch,
+        &EdgeSetConfig::default(),
+    );
     let mut keys: Vec<(usize, usize)> = all.iter().map(|&(a, b, _)| (a.min(b), a.max(b))).collect();
     keys.sort_unstable();
     let before = keys.len();
@@ -461,7 +470,7 @@ fn edge_sets_are_switchable_and_distinct() {
         within_patch: true,
         ..Default::default()
     };
-    let with = edge_pairs(&pos, &s.anchors, centre, &patch, &cfg);
+    let with = edge_pairs(&pos, &snr, &s.anchors, centre, &patch, &cfg);
     let base_in_patch = all
         .iter()
         .filter(|&&(a, b, _)| patch[a] == patch[b])
@@ -734,7 +743,7 @@ fn a_spaxels_neighbours_are_apart_from_each_other_too() {
         ..EdgeSetConfig::default()
     };
     let edges = |cfg: &EdgeSetConfig| -> Vec<(usize, usize)> {
-        let mut v: Vec<(usize, usize)> = edge_pairs(&pos, &[0], 0, &[0; 7], cfg)
+        let mut v: Vec<(usize, usize)> = edge_pairs(&pos, &[f64::NAN; 7], &[0], 0, &[0; 7], cfg)
             .into_iter()
             .map(|(a, b, _)| (a.min(b), a.max(b)))
             .collect();
@@ -756,4 +765,117 @@ fn a_spaxels_neighbours_are_apart_from_each_other_too() {
         ..cfg
     };
     assert_eq!(edges(&near), rule(4, 1.0, false));
+}
+
+/// Bright pairs (both spectra at DER_SNR ≥ `bright_snr`) keep their neighbour and
+/// spaxel-centre edges at least `bright_min_distance` long; pairs with a faint spectrum keep
+/// `neighbour_min_distance`; a cube whose noise is not correlated gets no bright rule.
+#[test]
+fn bright_pairs_are_held_farther_apart() {
+    // A 25 × 25 grid, bright (S/N 30) within 8 spaxels of the centre (12, 12), faint (3) outside.
+    let mut pos = Vec::new();
+    let mut snr = Vec::new();
+    for y in 0..25 {
+        for x in 0..25 {
+            pos.push((x as f64, y as f64));
+            let r = ((x as f64 - 12.0).powi(2) + (y as f64 - 12.0).powi(2)).sqrt();
+            snr.push(if r <= 8.0 { 30.0 } else { 3.0 });
+        }
+    }
+    let centre = 12 * 25 + 12;
+    let patch = vec![0; pos.len()];
+    let cfg = EdgeSetConfig {
+        spaxel_anchor: false,
+        anchor_centre: false,
+        anchor_anchor: false,
+        within_patch: false,
+        ..EdgeSetConfig::default()
+    };
+    assert_eq!(
+        (
+            cfg.neighbour_min_distance,
+            cfg.bright_min_distance,
+            cfg.bright_snr
+        ),
+        (4.0, 6.0, 10.0)
+    );
+    let dist = |a: usize, b: usize| (pos[a].0 - pos[b].0).hypot(pos[a].1 - pos[b].1);
+    let bright = |a: usize, b: usize| snr[a] >= 10.0 && snr[b] >= 10.0;
+    let pairs = base_pairs(&pos, &snr, &[centre], centre, &patch, &cfg);
+    let neighbours: Vec<_> = pairs
+        .iter()
+        .filter(|p| p.2 == EdgeKind::SpaxelNeighbour)
+        .collect();
+    let centres: Vec<_> = pairs
+        .iter()
+        .filter(|p| p.2 == EdgeKind::SpaxelCentre)
+        .collect();
+    for &&(a, b, _) in &neighbours {
+        let dmin = if bright(a, b) { 6.0 } else { 4.0 };
+        assert!(
+            dist(a, b) >= dmin - 1e-9,
+            "neighbour edge {a}-{b} of length {}",
+            dist(a, b)
+        );
+    }
+    assert!(neighbours
+        .iter()
+        .any(|&&(a, b, _)| bright(a, b) && dist(a, b) < 6.0 + 1e-9));
+    assert!(neighbours
+        .iter()
+        .any(|&&(a, b, _)| !bright(a, b) && dist(a, b) < 4.0 + 1e-9));
+    // The centre keeps its edges to faint spaxels and to bright ones at least 6 away only.
+    for &&(a, b, _) in &centres {
+        assert_eq!(a, centre);
+        assert!(!bright(a, b) || dist(a, b) >= 6.0 - 1e-9);
+    }
+    let near_bright = (0..pos.len())
+        .filter(|&i| i != centre && dist(i, centre) < 6.0 - 1e-9)
+        .count();
+    assert_eq!(centres.len(), pos.len() - 1 - near_bright);
+    // Rule off: every spaxel has its centre edge, every neighbour edge is ≥ 4 only.
+    let off = EdgeSetConfig {
+        bright_min_distance: 0.0,
+        ..cfg
+    };
+    let pairs_off = base_pairs(&pos, &snr, &[centre], centre, &patch, &off);
+    assert_eq!(
+        pairs_off
+            .iter()
+            .filter(|p| p.2 == EdgeKind::SpaxelCentre)
+            .count(),
+        pos.len() - 1
+    );
+    assert!(pairs_off
+        .iter()
+        .any(|&(a, b, k)| k == EdgeKind::SpaxelNeighbour && bright(a, b) && dist(a, b) < 4.5));
+    // From a cube's correlation: MaNGA's (measured from the spectra, L = 1.92) gives 4 and 6,
+    // an uncorrelated cube, or one whose correlation is not known, no bright rule.
+    use velmap::cube::correlation::SpatialCorrelation;
+    let mut manga = SpatialCorrelation::westfall();
+    manga.measured_adjacent_rho = Some(0.85);
+    let m = EdgeSetConfig::default().with_noise_correlation(&manga);
+    assert_eq!(
+        (m.neighbour_min_distance, m.bright_min_distance),
+        (4.0, 6.0)
+    );
+    let unknown = EdgeSetConfig::default().with_noise_correlation(&SpatialCorrelation::westfall());
+    assert_eq!(unknown.bright_min_distance, 0.0);
+    let mut independent = SpatialCorrelation::westfall();
+    independent.measured_adjacent_rho = Some(0.005);
+    let ind = EdgeSetConfig::default().with_noise_correlation(&independent);
+    assert_eq!(
+        (ind.neighbour_min_distance, ind.bright_min_distance),
+        (4.0, 0.0)
+    );
+    // An explicit distance is kept over the cube's.
+    let given = velmap::global::graph::GivenDistances {
+        neighbour: Some(1.0),
+        bright: Some(8.0),
+    };
+    let g = EdgeSetConfig::default().for_cube(&independent, given);
+    assert_eq!(
+        (g.neighbour_min_distance, g.bright_min_distance),
+        (1.0, 8.0)
+    );
 }

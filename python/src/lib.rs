@@ -774,10 +774,7 @@ fn fit(
     // from the cube's noise correlation, explicit distances kept.
     let corr = cube.meta.noise_correlation.clone();
     let spec = choice.for_cube(&corr).map_err(to_py)?;
-    let sets = match args.sampler.neighbour_min_distance {
-        Some(_) => sets,
-        None => sets.with_noise_correlation(&corr),
-    };
+    let sets = sets.for_cube(&corr, args.sampler.distances());
     let mut map_cfg = args.map_config();
     args.method.apply_noise_correlation(&mut map_cfg, &corr);
     let (graph, map, fit) = run(py, threads, progress, |p| {

@@ -11,7 +11,7 @@ use super::map::parse_xy;
 use clap::Args;
 use std::path::PathBuf;
 use velmap::cube::CubeMeta;
-use velmap::global::graph::{EdgeSetConfig, Graph};
+use velmap::global::graph::{EdgeSetConfig, GivenDistances, Graph};
 use velmap::global::model::choice::ModelChoice;
 use velmap::global::nuts::NutsConfig;
 use velmap::global::{FitConfig, FitResult, Method};
@@ -58,6 +58,15 @@ pub struct SamplerArgs {
     /// spaxels); 1 = the nearest spaxels, for independent noise.
     #[arg(long, value_name = "SPAXELS")]
     pub neighbour_min_distance: Option<f64>,
+    /// Smallest distance of a neighbour or spaxel-centre edge between two spectra that both
+    /// reach --bright-snr, spaxels (`EdgeSetConfig::bright_min_distance`). Default: where
+    /// the cube's noise correlation falls to 0.01 (6 spaxels for MaNGA's), none for a cube
+    /// whose noise is not correlated; 0 = no such rule (the graph before session 17).
+    #[arg(long, value_name = "SPAXELS")]
+    pub bright_min_distance: Option<f64>,
+    /// DER_SNR per pixel from which a spectrum counts as bright for --bright-min-distance.
+    #[arg(long, value_name = "SNR", default_value_t = EdgeSetConfig::default().bright_snr)]
+    pub bright_snr: f64,
     /// Add every pair within each patch (the paper's 9(N/9)² edges; slow, for high precision).
     #[arg(long)]
     pub within_patch: bool,
@@ -72,6 +81,14 @@ pub struct SamplerArgs {
 }
 
 impl SamplerArgs {
+    /// The edge distances given on the command line.
+    pub fn distances(&self) -> GivenDistances {
+        GivenDistances {
+            neighbour: self.neighbour_min_distance,
+            bright: self.bright_min_distance,
+        }
+    }
+
     /// The model, the fit settings and the edge sets these options describe.
     pub fn configs(&self) -> velmap::Result<(ModelChoice, FitConfig, EdgeSetConfig)> {
         let spec = ModelChoice::load(&self.model)?;
@@ -118,12 +135,23 @@ impl SamplerArgs {
             nuts,
             ..FitConfig::default()
         };
-        if let Some(d) = self.neighbour_min_distance {
-            if !(d.is_finite() && d >= 0.0) {
-                return Err(Error::config(format!(
-                    "--neighbour-min-distance must be a distance ≥ 0 in spaxels, got {d}"
-                )));
+        for (name, d) in [
+            ("--neighbour-min-distance", self.neighbour_min_distance),
+            ("--bright-min-distance", self.bright_min_distance),
+        ] {
+            if let Some(d) = d {
+                if !(d.is_finite() && d >= 0.0) {
+                    return Err(Error::config(format!(
+                        "{name} must be a distance ≥ 0 in spaxels, got {d}"
+                    )));
+                }
             }
+        }
+        if !(self.bright_snr.is_finite() && self.bright_snr >= 0.0) {
+            return Err(Error::config(format!(
+                "--bright-snr must be a DER_SNR ≥ 0, got {}",
+                self.bright_snr
+            )));
         }
         let sets = EdgeSetConfig {
             spaxel_neighbour: self.neighbour_k > 0,
@@ -131,6 +159,10 @@ impl SamplerArgs {
             neighbour_min_distance: self
                 .neighbour_min_distance
                 .unwrap_or(EdgeSetConfig::default().neighbour_min_distance),
+            bright_min_distance: self
+                .bright_min_distance
+                .unwrap_or(EdgeSetConfig::default().bright_min_distance),
+            bright_snr: self.bright_snr,
             within_patch: self.within_patch,
             population_offset: self.population_offset,
             population_smoothing_spaxels: self.population_smoothing,
@@ -261,10 +293,9 @@ type GraphSource = (
 /// The graph to fit, with the header facts, grid size, PA and redshift of its source.
 fn load_graph(args: &FitArgs, sets: &EdgeSetConfig, bar: &Bar) -> velmap::Result<GraphSource> {
     let input = &args.input;
-    // The neighbour distance from the cube's noise correlation unless given.
-    let sets_for = |cube: &velmap::cube::Cube| match args.sampler.neighbour_min_distance {
-        Some(_) => *sets,
-        None => sets.with_noise_correlation(&cube.meta.noise_correlation),
+    // The edge distances from the cube's noise correlation unless given.
+    let sets_for = |cube: &velmap::cube::Cube| {
+        sets.for_cube(&cube.meta.noise_correlation, args.sampler.distances())
     };
     if input.is_dir() {
         let dir = MapDir::read(input)?;

@@ -72,7 +72,7 @@ impl RunArgs {
                 model,
                 fit,
                 edges,
-                neighbour_min_distance: self.sampler.neighbour_min_distance,
+                distances: self.sampler.distances(),
                 thin: self.sampler.thin,
             })
         };

@@ -318,6 +318,7 @@ fn run_realistic(args: &ValidateArgs) -> velmap::Result<()> {
         model,
         method: &args.global_opts.global_method,
         population_offset: args.global_opts.global_population_offset,
+        bright_snr: args.global_opts.global_bright_snr,
         peer: args.peer.as_deref(),
         out: &args.out,
         force: args.force,

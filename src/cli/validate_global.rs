@@ -64,6 +64,11 @@ pub struct GlobalOpts {
     /// `velmap fit --population-offset`). Default as `velmap fit`.
     #[arg(long, value_name = "BOOL", default_value_t = velmap::global::graph::EdgeSetConfig::default().population_offset, action = clap::ArgAction::Set)]
     pub global_population_offset: bool,
+    /// Realistic family: DER_SNR from which two spectra are a bright pair, held to the
+    /// cube's bright-pair edge distance (as `velmap fit --bright-snr`; a value above every
+    /// spaxel's S/N, e.g. 1e9, turns the rule off). Default as `velmap fit`.
+    #[arg(long, value_name = "SNR", default_value_t = velmap::global::graph::EdgeSetConfig::default().bright_snr)]
+    pub global_bright_snr: f64,
 }
 
 /// `--global-sbc N`: simulation-based calibration of the first model on a small real graph

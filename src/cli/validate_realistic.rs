@@ -37,6 +37,8 @@ pub struct RealisticRun<'a> {
     pub method: &'a str,
     /// `EdgeSetConfig::population_offset` of the fits.
     pub population_offset: bool,
+    /// `EdgeSetConfig::bright_snr` of the fits.
+    pub bright_snr: f64,
     pub peer: Option<&'a Path>,
     pub out: &'a Path,
     pub force: bool,
@@ -46,6 +48,12 @@ pub struct RealisticRun<'a> {
 
 pub fn run(r: RealisticRun) -> velmap::Result<()> {
     let model = ModelChoice::load(r.model)?;
+    if !(r.bright_snr.is_finite() && r.bright_snr >= 0.0) {
+        return Err(Error::config(format!(
+            "--global-bright-snr must be a DER_SNR ≥ 0, got {}",
+            r.bright_snr
+        )));
+    }
     let method = match r.method {
         "nuts" => Method::Nuts,
         "laplace" => Method::Laplace,
@@ -89,6 +97,7 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
         },
         edges: EdgeSetConfig {
             population_offset: r.population_offset,
+            bright_snr: r.bright_snr,
             ..EdgeSetConfig::default()
         },
         peer,

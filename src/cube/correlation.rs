@@ -24,10 +24,12 @@
 //! has one, else g, i, z in that order ([`CorrelationHdus`]); a cube without any has the
 //! Westfall et al. (2019) Gaussian, L = [`WESTFALL_LENGTH`] ([`SpatialCorrelation::westfall`]).
 //!
-//! From L follow the distances of [`SpatialCorrelation::independent_distance`] (ρ = 0.11) and
+//! From L follow the distances of [`SpatialCorrelation::independent_distance`] (ρ = 0.11),
+//! [`SpatialCorrelation::bright_distance`] (ρ = 0.01) and
 //! [`SpatialCorrelation::anchor_distance`] (ρ = 0.03), which set
-//! `EdgeSetConfig::neighbour_min_distance`, `AnchorConfig::min_pair_distance` and
-//! `AnchorConfig::min_radius`; with L = 1.92 they are 4, 4 and 5 spaxels.
+//! `EdgeSetConfig::neighbour_min_distance`, `EdgeSetConfig::bright_min_distance`,
+//! `AnchorConfig::min_pair_distance` and `AnchorConfig::min_radius`; with L = 1.92 they are
+//! 4, 6, 4 and 5 spaxels.
 
 use crate::error::{Error, Result};
 use crate::fits::{table::ColumnType, ColumnSpec};
@@ -45,6 +47,11 @@ pub const RHO_INDEPENDENT: f64 = 0.11;
 /// (dimensionless): 0.03, MaNGA's ρ at 5 spaxels; anchors carry every patch's velocities, so
 /// they are kept farther out than an edge.
 pub const RHO_ANCHOR: f64 = 0.03;
+/// The correlation at and below which two *bright* spectra's noise counts as independent for
+/// an edge (dimensionless): 0.01, MaNGA's ρ at 6 spaxels. At high S/N the pull of a shared
+/// noise of even ρ = 0.11 towards zero shift is larger than the edge's error (docs/global.md
+/// "Session 17"), so bright pairs are kept farther apart than [`RHO_INDEPENDENT`].
+pub const RHO_BRIGHT: f64 = 0.01;
 /// The adjacent spaxels' noise correlation (dimensionless) at and above which a cube's noise
 /// counts as spatially correlated ([`SpatialCorrelation::correlated`]): 0.15, far above what
 /// independent noise measures from the spectra (0.00-0.01 on the paper-2d and an independent-noise
@@ -178,6 +185,12 @@ impl SpatialCorrelation {
     /// `AnchorConfig::min_pair_distance` (4 for L = 1.92, 2.1 L in general).
     pub fn independent_distance(&self) -> f64 {
         self.distance_at(RHO_INDEPENDENT)
+    }
+
+    /// The smallest distance of an edge between two bright spectra ([`RHO_BRIGHT`]), spaxels:
+    /// the default `EdgeSetConfig::bright_min_distance` (6 for L = 1.92, 3.03 L in general).
+    pub fn bright_distance(&self) -> f64 {
+        self.distance_at(RHO_BRIGHT)
     }
 
     /// The smallest distance of an automatic anchor from the reference ([`RHO_ANCHOR`]),

@@ -162,7 +162,7 @@ pub struct EdgeSetConfig {
     /// Every pair of the anchors other than the centre (and pairs with the centre too when
     /// `anchor_centre` is off, so that "all pairs of the nine" are present). Default on.
     pub anchor_anchor: bool,
-    /// Centre → every spaxel. Default on.
+    /// Centre → every spaxel, but a bright one closer than `bright_min_distance`. Default on.
     pub spaxel_centre: bool,
     /// Spaxel → its `neighbour_k` nearest spaxels of the same patch. Default on.
     pub spaxel_neighbour: bool,
@@ -174,7 +174,7 @@ pub struct EdgeSetConfig {
     /// information at the cost of more pairs. With the other default sets it gives the
     /// ≈10k-edge graph of issue 5 (2647 spaxels, 10190 edges).
     pub neighbour_k: usize,
-    /// Smallest centre distance of a neighbour edge, spaxels: the distance at which the noise
+    /// Smallest centre distance of a neighbour edge, and of a spaxel-centre edge, spaxels: the distance at which the noise
     /// correlation falls to 0.11 ([`SpatialCorrelation::independent_distance`], 2.1 L rounded;
     /// [`Self::with_noise_correlation`] sets it from a cube's). Default 4: real IFU cubes
     /// resample fibres onto the grid, so the noise of nearby spaxels is correlated (MaNGA:
@@ -191,8 +191,26 @@ pub struct EdgeSetConfig {
     /// counted up to three times (issue 11: three such edges, wrong by the same ~500 km/s,
     /// outvoted a spaxel's anchor and centre edges and made its posterior bimodal). 1 = the
     /// nearest spaxels (the graph of issue 5, for cubes with independent noise; distinct
-    /// spaxels are always 1 apart, so the second rule is void there).
+    /// spaxels are always 1 apart, so the second rule is void there). Between two bright
+    /// spectra `bright_min_distance` applies instead.
     pub neighbour_min_distance: f64,
+    /// Smallest distance of a neighbour or spaxel-centre edge between two spectra that both
+    /// reach DER_SNR `bright_snr`, spaxels: where the noise correlation falls to 0.01
+    /// ([`SpatialCorrelation::bright_distance`], 3.03 L rounded; default 6, and
+    /// [`Self::with_noise_correlation`] sets it from a cube's). Two spectra 4 spaxels apart
+    /// still share ρ = 0.11 of their noise, and its pull towards zero shift grows with the
+    /// edge's weight: on realistic-disc seed 1 the neighbour edges at D = 4 with S/N ≥ 10
+    /// have a slope of 0.76-0.82 against the true differences (0.96 with independent noise),
+    /// and the fit's rms at S/N ≥ 20 is 16 km/s against 11 at D ≥ 6. Below `bright_snr` the
+    /// pull is kept: there it shrinks noisy edges towards their small true differences and
+    /// works as a smoothness prior (the same cube's rms at S/N [2,4) is 28 km/s at D ≥ 4 and
+    /// 72 at D ≥ 6; docs/global.md "Session 17"). 0 = no such rule, every pair as a faint
+    /// one and the centre edges to every spaxel (the graph before session 17; what
+    /// [`Self::with_noise_correlation`] sets for a cube whose noise is not correlated).
+    pub bright_min_distance: f64,
+    /// DER_SNR (per pixel) from which a spectrum counts as bright for `bright_min_distance`
+    /// (dimensionless). Default 10 (TUNED, see docs/global.md "Session 17").
+    pub bright_snr: f64,
     /// Every pair within each patch (the paper's 9 (N/9)², ~750k pairs at MaNGA size;
     /// streamed by [`edge_pairs_iter`]). Default off.
     pub within_patch: bool,
@@ -223,6 +241,8 @@ impl Default for EdgeSetConfig {
             spaxel_neighbour: true,
             neighbour_k: 4,
             neighbour_min_distance: SpatialCorrelation::westfall().independent_distance(),
+            bright_min_distance: SpatialCorrelation::westfall().bright_distance(),
+            bright_snr: 10.0,
             within_patch: false,
             population_offset: true,
             population_smoothing_spaxels: 3.0,
@@ -231,14 +251,50 @@ impl Default for EdgeSetConfig {
 }
 
 impl EdgeSetConfig {
-    /// These sets with `neighbour_min_distance` at the distance the noise correlation `c`
-    /// sets; with the Westfall default it is the default (4).
+    /// These sets with `neighbour_min_distance` and `bright_min_distance` at the distances
+    /// the noise correlation `c` sets (with the Westfall default the defaults, 4 and 6); no
+    /// bright-pair rule (0) where `c` says the noise is not correlated
+    /// ([`SpatialCorrelation::correlated`]): there is no shared noise to pull the edges.
     pub fn with_noise_correlation(self, c: &SpatialCorrelation) -> Self {
         EdgeSetConfig {
             neighbour_min_distance: c.independent_distance(),
+            bright_min_distance: if c.correlated() {
+                c.bright_distance()
+            } else {
+                0.0
+            },
             ..self
         }
     }
+
+    /// [`Self::with_noise_correlation`], then each distance that `given` names explicitly
+    /// (a user's `--neighbour-min-distance`, `--bright-min-distance`) in place of the cube's.
+    pub fn for_cube(self, c: &SpatialCorrelation, given: GivenDistances) -> Self {
+        let mut s = self.with_noise_correlation(c);
+        if let Some(d) = given.neighbour {
+            s.neighbour_min_distance = d;
+        }
+        if let Some(d) = given.bright {
+            s.bright_min_distance = d;
+        }
+        s
+    }
+
+    /// Whether spectra of DER_SNR `snr_a` and `snr_b` are a bright pair, held to
+    /// `bright_min_distance` (the rule on, both at least `bright_snr`; an unknown S/N is not).
+    pub fn bright_pair(&self, snr_a: f64, snr_b: f64) -> bool {
+        self.bright_min_distance > 0.0 && snr_a >= self.bright_snr && snr_b >= self.bright_snr
+    }
+}
+
+/// Edge distances a user gave explicitly, spaxels; `None` = from each cube's noise
+/// correlation ([`EdgeSetConfig::for_cube`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct GivenDistances {
+    /// `EdgeSetConfig::neighbour_min_distance`.
+    pub neighbour: Option<f64>,
+    /// `EdgeSetConfig::bright_min_distance`.
+    pub bright: Option<f64>,
 }
 
 fn key(a: usize, b: usize) -> (usize, usize) {
@@ -253,11 +309,12 @@ fn key(a: usize, b: usize) -> (usize, usize) {
 /// in the order of [`EdgeKind::ALL`] that lists it keeps it), oriented as the local method
 /// estimates them: anchor → spaxel, centre → anchor, centre → spaxel, lower → higher index.
 ///
-/// `positions` are the spaxels' (x, y); `anchors` the anchor node indices (the centre may be
-/// one of them); `centre` the reference node; `patch_of_node[i]` the index into `anchors`
-/// of node i's patch.
+/// `positions` are the spaxels' (x, y); `snr` their DER_SNR (NaN if unknown); `anchors` the
+/// anchor node indices (the centre may be one of them); `centre` the reference node;
+/// `patch_of_node[i]` the index into `anchors` of node i's patch.
 pub fn base_pairs(
     positions: &[(f64, f64)],
+    snr: &[f64],
     anchors: &[usize],
     centre: usize,
     patch_of_node: &[usize],
@@ -304,9 +361,22 @@ pub fn base_pairs(
             }
         }
     }
+    let snr_of = |i: usize| snr.get(i).copied().unwrap_or(f64::NAN);
+    // Two spaxels at least `d` apart (with a little slack so that exactly `d` counts).
+    let apart = |i: usize, j: usize, d: f64| {
+        (positions[i].0 - positions[j].0).powi(2) + (positions[i].1 - positions[j].1).powi(2)
+            >= d.max(0.0).powi(2) - 1e-9
+    };
+    // A bright pair must be `bright_min_distance` apart.
+    let bright_ok = |i: usize, j: usize| {
+        !cfg.bright_pair(snr_of(i), snr_of(j)) || apart(i, j, cfg.bright_min_distance)
+    };
+    // A neighbour edge also `neighbour_min_distance` apart.
+    let far_enough =
+        |i: usize, j: usize| apart(i, j, cfg.neighbour_min_distance) && bright_ok(i, j);
     if cfg.spaxel_centre {
         for i in 0..n {
-            if !is_anchor.contains(&i) {
+            if !is_anchor.contains(&i) && (centre >= n || bright_ok(centre, i)) {
                 push(centre, i, EdgeKind::SpaxelCentre, &mut out);
             }
         }
@@ -321,7 +391,6 @@ pub fn base_pairs(
                 .or_default()
                 .push(i);
         }
-        let dmin2 = cfg.neighbour_min_distance.max(0.0).powi(2) - 1e-9;
         let ring0 = (cfg.neighbour_min_distance.max(1.0).ceil() as i64).max(1);
         let mut picked: Vec<usize> = Vec::with_capacity(cfg.neighbour_k);
         for i in 0..n {
@@ -335,12 +404,13 @@ pub fn base_pairs(
                     for gy in cy - ring..=cy + ring {
                         if let Some(v) = grid.get(&(gx, gy)) {
                             for &j in v {
-                                if j != i && patch_of_node[j] == patch_of_node[i] {
+                                if j != i
+                                    && patch_of_node[j] == patch_of_node[i]
+                                    && far_enough(i, j)
+                                {
                                     let d2 = (positions[j].0 - xi).powi(2)
                                         + (positions[j].1 - yi).powi(2);
-                                    if d2 >= dmin2 {
-                                        cand.push((d2, j));
-                                    }
+                                    cand.push((d2, j));
                                 }
                             }
                         }
@@ -357,12 +427,7 @@ pub fn base_pairs(
                     if picked.len() == cfg.neighbour_k || (d2 > reach && ring <= 64) {
                         break;
                     }
-                    let apart = |&q: &usize| {
-                        (positions[j].0 - positions[q].0).powi(2)
-                            + (positions[j].1 - positions[q].1).powi(2)
-                            >= dmin2
-                    };
-                    if picked.iter().all(apart) {
+                    if picked.iter().all(|&q| far_enough(j, q)) {
                         picked.push(j);
                     }
                 }
@@ -445,12 +510,13 @@ impl Iterator for WithinPatchPairs {
 /// ([`base_pairs`]) then, if `cfg.within_patch`, every other pair within each patch.
 pub fn edge_pairs_iter(
     positions: &[(f64, f64)],
+    snr: &[f64],
     anchors: &[usize],
     centre: usize,
     patch_of_node: &[usize],
     cfg: &EdgeSetConfig,
 ) -> impl Iterator<Item = (usize, usize, EdgeKind)> {
-    let base = base_pairs(positions, anchors, centre, patch_of_node, cfg);
+    let base = base_pairs(positions, snr, anchors, centre, patch_of_node, cfg);
     let within = if cfg.within_patch {
         let exclude: HashSet<(usize, usize)> = base.iter().map(|&(a, b, _)| key(a, b)).collect();
         Some(WithinPatchPairs::new(patch_of_node, exclude))
@@ -463,12 +529,13 @@ pub fn edge_pairs_iter(
 /// All pairs to estimate for the enabled edge sets, collected (see [`edge_pairs_iter`]).
 pub fn edge_pairs(
     positions: &[(f64, f64)],
+    snr: &[f64],
     anchors: &[usize],
     centre: usize,
     patch_of_node: &[usize],
     cfg: &EdgeSetConfig,
 ) -> Vec<(usize, usize, EdgeKind)> {
-    edge_pairs_iter(positions, anchors, centre, patch_of_node, cfg).collect()
+    edge_pairs_iter(positions, snr, anchors, centre, patch_of_node, cfg).collect()
 }
 
 /// The graph of a fit.

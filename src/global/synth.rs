@@ -54,7 +54,8 @@ pub struct SynthConfig {
     /// Offset added to corrupted edges, km/s. Default 200.
     pub corrupt_kms: f64,
     /// Edge sets. Default: the default sets with the nearest neighbours
-    /// (`neighbour_min_distance` 1), since the synthetic spaxels' noise is independent.
+    /// (`neighbour_min_distance` 1, no bright-pair rule), since the synthetic spaxels' noise
+    /// is independent.
     pub edges: EdgeSetConfig,
 }
 
@@ -77,6 +78,7 @@ impl Default for SynthConfig {
             corrupt_kms: 200.0,
             edges: EdgeSetConfig {
                 neighbour_min_distance: 1.0,
+                bright_min_distance: 0.0,
                 ..EdgeSetConfig::default()
             },
         }
@@ -203,7 +205,8 @@ pub fn synthetic_graph(cfg: &SynthConfig, seed: u64) -> Synth {
             z * ni * cfg.shared_fraction.sqrt()
         })
         .collect();
-    let pairs = base_pairs(&pos, &anchors, centre, &patch, &cfg.edges);
+    let snr: Vec<f64> = nodes.iter().map(|n| n.snr).collect();
+    let pairs = base_pairs(&pos, &snr, &anchors, centre, &patch, &cfg.edges);
     let chi = ChiSquared::new(cfg.sigma_dof).expect("positive dof");
     let mut edges = Vec::with_capacity(pairs.len());
     let mut corrupted = Vec::with_capacity(pairs.len());

@@ -8,7 +8,7 @@ use super::record::{
 use super::rotation::{half_light_radius, summarise, Velocities};
 use super::shard::Shard;
 use crate::cube::correlation::SpatialCorrelation;
-use crate::global::graph::EdgeSetConfig;
+use crate::global::graph::{EdgeSetConfig, GivenDistances};
 use crate::global::model::choice::ModelChoice;
 use crate::global::model::ModelSpec;
 use crate::global::FitConfig;
@@ -32,12 +32,13 @@ pub struct FitSettings {
     /// [`ModelChoice::for_cube`].
     pub model: ModelChoice,
     pub fit: FitConfig,
-    /// The edge sets; their `neighbour_min_distance` is each cube's
-    /// ([`EdgeSetConfig::with_noise_correlation`]) unless `neighbour_min_distance` is given.
+    /// The edge sets; their distances are each cube's ([`EdgeSetConfig::for_cube`]) but
+    /// those in `distances`.
     pub edges: EdgeSetConfig,
-    /// Smallest distance of a neighbour edge for every cube, spaxels (`--neighbour-min-distance`);
-    /// `None` (the default) = from each cube's noise correlation, as `velmap fit`.
-    pub neighbour_min_distance: Option<f64>,
+    /// Edge distances for every cube, spaxels (`--neighbour-min-distance`,
+    /// `--bright-min-distance`); `None` (the default) = from each cube's noise correlation,
+    /// as `velmap fit`.
+    pub distances: GivenDistances,
     /// Keep every `thin`-th draw in `draws.fits` (1 = all).
     pub thin: usize,
 }
@@ -45,14 +46,10 @@ pub struct FitSettings {
 impl FitSettings {
     /// The model and edge sets of a cube whose noise correlation is `c`.
     pub fn for_cube(&self, c: &SpatialCorrelation) -> Result<(ModelSpec, EdgeSetConfig)> {
-        let edges = match self.neighbour_min_distance {
-            Some(d) => EdgeSetConfig {
-                neighbour_min_distance: d,
-                ..self.edges
-            },
-            None => self.edges.with_noise_correlation(c),
-        };
-        Ok((self.model.for_cube(c)?, edges))
+        Ok((
+            self.model.for_cube(c)?,
+            self.edges.for_cube(c, self.distances),
+        ))
     }
 }
 

@@ -146,7 +146,15 @@ fn estimate_edges(
 ) -> Result<Graph> {
     let nodes = &src.nodes;
     let positions: Vec<(f64, f64)> = nodes.iter().map(|n| (n.x, n.y)).collect();
-    let wanted = edge_pairs(&positions, &src.anchors, src.reference, &src.patch, sets);
+    let snr: Vec<f64> = nodes.iter().map(|n| n.snr).collect();
+    let wanted = edge_pairs(
+        &positions,
+        &snr,
+        &src.anchors,
+        src.reference,
+        &src.patch,
+        sets,
+    );
     let known = &src.known;
     let missing: Vec<usize> = (0..wanted.len())
         .filter(|&i| {
