@@ -154,7 +154,15 @@ fn a_cube_without_a_table_keeps_the_westfall_length_and_todays_distances() {
     assert_eq!(a, AnchorConfig::default());
     let e = EdgeSetConfig::default().with_noise_correlation(&c);
     assert_eq!(e.neighbour_min_distance, 4.0);
-    assert_eq!(e, EdgeSetConfig::default());
+    // Its spectra show no shared noise, so no bright-pair rule: otherwise the defaults.
+    assert!(!c.correlated());
+    assert_eq!(
+        e,
+        EdgeSetConfig {
+            bright_min_distance: 0.0,
+            ..EdgeSetConfig::default()
+        }
+    );
     let m = d.path().join("map");
     ok(&velmap(&[
         "map",
@@ -195,6 +203,8 @@ fn a_table_of_length_3_scales_the_distances_and_an_explicit_option_wins() {
     assert_eq!((a.min_radius, a.min_pair_distance), (8.0, 6.0));
     let e = EdgeSetConfig::default().with_noise_correlation(&c);
     assert_eq!(e.neighbour_min_distance, 6.0);
+    // 3 √(−2 ln 0.01) = 9.10 → 9 spaxels between bright spectra.
+    assert_eq!(e.bright_min_distance, 9.0);
 
     let m = d.path().join("map");
     ok(&velmap(&[

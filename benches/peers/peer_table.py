@@ -13,6 +13,12 @@ Not part of CI. For the held-out seeds 6-8 of every configuration:
     velmap validate --mock realistic --first-seed 6 --seeds 3 --global-method nuts \\
         --peer peers/ppxf-seeds6-8.json --out val
 
+More seeds later: `--add` an earlier table, whose bins are pooled with the new files' by
+their rms and counts (e.g. seeds 9-10 added to the table of seeds 6-8):
+
+    python3 benches/peers/peer_table.py peers/*-9/ppxf.json peers/*-10/ppxf.json \
+        --add docs/validation/ppxf-held-out-seeds6-8-session16.json --out peers/ppxf-seeds6-10.json
+
 The S/N bins are ppxf_compare.py's (the same as velmap's report); a bin without a fitted
 spaxel is null.
 """
@@ -28,32 +34,49 @@ BINS = [(2, 3), (3, 4), (4, 5), (5, 7), (7, 10), (10, 20), (20, np.inf)]
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("files", nargs="+", help="ppxf.json files written by ppxf_compare.py")
+    ap.add_argument("files", nargs="*", help="ppxf.json files written by ppxf_compare.py")
     ap.add_argument("--out", required=True, help="the peer table (JSON) to write")
+    ap.add_argument("--add", action="append", default=[], metavar="TABLE",
+                    help="an earlier peer table to pool with the files (repeatable)")
     args = ap.parse_args()
-    errs = {}
+    if not args.files and not args.add:
+        ap.error("give ppxf.json files, --add tables, or both")
+    # Per configuration and bin: the sum of squared errors and their number.
+    sums = {}
     seconds = []
+    files = list(args.files)
+    for path in args.add:
+        t = json.load(open(path))
+        files += t["files"]
+        seconds.append(t["seconds_per_spectrum"])
+        for name, c in t["configs"].items():
+            per_bin = sums.setdefault(name, [[0.0, 0] for _ in BINS])
+            for k, (rms, n) in enumerate(zip(c["rms_kms"], c["n"])):
+                if n:
+                    per_bin[k][0] += n * rms * rms
+                    per_bin[k][1] += n
     for path in args.files:
         r = json.load(open(path))
         mockdir = r["mock"] if os.path.isdir(r["mock"]) else os.path.dirname(path)
         name = json.load(open(os.path.join(mockdir, "mock.json")))["config"]["name"]
-        per_bin = errs.setdefault(name, [[] for _ in BINS])
+        per_bin = sums.setdefault(name, [[0.0, 0] for _ in BINS])
         for q in r["spaxels"]:
             if not q["fit"]:
                 continue
             for k, (lo, hi) in enumerate(BINS):
                 if lo <= q["snr"] < hi:
-                    per_bin[k].append(q["v_kms"] - q["v_true"])
+                    per_bin[k][0] += (q["v_kms"] - q["v_true"]) ** 2
+                    per_bin[k][1] += 1
         seconds.append(r["seconds_per_spectrum"])
     configs = {}
-    for name, per_bin in sorted(errs.items()):
+    for name, per_bin in sorted(sums.items()):
         configs[name] = dict(
-            rms_kms=[float(np.sqrt(np.mean(np.square(e)))) if e else None for e in per_bin],
-            n=[len(e) for e in per_bin],
+            rms_kms=[float(np.sqrt(ss / n)) if n else None for ss, n in per_bin],
+            n=[n for _, n in per_bin],
         )
     table = dict(
         name="pPXF (MILESHC, additive degree 8, 2 moments, emission lines masked)",
-        files=args.files,
+        files=files,
         seconds_per_spectrum=float(np.mean(seconds)),
         configs=configs,
     )
