@@ -137,6 +137,21 @@ fn map_directory_fits_the_cube_graph_and_a_missing_cube_is_refused() {
     );
     let s = a["hypers"][0]["mean"].as_f64().unwrap();
     assert!(s > 0.1 && s < 10.0, "learnt scale {s}");
+    // With the bright-pair rule (off for this cube's independent noise unless asked for),
+    // both routes again give one graph, and it is not the graph without the rule.
+    let bright = ["--bright-min-distance", "6", "--method", "laplace"];
+    ok(velmap(
+        &[&["fit", "mm", "--out", "b1"][..], &bright].concat(),
+        d,
+    ));
+    ok(velmap(
+        &[&["fit", "m/cube.fits", "--out", "b2"][..], &bright].concat(),
+        d,
+    ));
+    let (c, e) = (summary(&d.join("b1")), summary(&d.join("b2")));
+    assert_eq!(c["graph"], e["graph"], "same bright-rule graph from both");
+    same_edges(&d.join("b1"), &d.join("b2"));
+    assert_ne!(c["graph"], a["graph"], "the rule changes the graph");
     std::fs::remove_file(d.join("m/cube.fits")).unwrap();
     let o = velmap(&["fit", "mm", "--out", "f3", "--method", "laplace"], d);
     assert_eq!(o.status.code(), Some(2));

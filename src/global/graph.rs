@@ -174,7 +174,7 @@ pub struct EdgeSetConfig {
     /// information at the cost of more pairs. With the other default sets it gives the
     /// ≈10k-edge graph of issue 5 (2647 spaxels, 10190 edges).
     pub neighbour_k: usize,
-    /// Smallest centre distance of a neighbour edge, and of a spaxel-centre edge, spaxels: the distance at which the noise
+    /// Smallest centre distance of a neighbour edge, spaxels: the distance at which the noise
     /// correlation falls to 0.11 ([`SpatialCorrelation::independent_distance`], 2.1 L rounded;
     /// [`Self::with_noise_correlation`] sets it from a cube's). Default 4: real IFU cubes
     /// resample fibres onto the grid, so the noise of nearby spaxels is correlated (MaNGA:
