@@ -784,21 +784,17 @@ fn bright_pairs_are_held_farther_apart() {
     }
     let centre = 12 * 25 + 12;
     let patch = vec![0; pos.len()];
+    // The default has no bright rule (a cube not known to share noise); MaNGA's gives 6.
+    assert_eq!(EdgeSetConfig::default().bright_min_distance, 0.0);
     let cfg = EdgeSetConfig {
         spaxel_anchor: false,
         anchor_centre: false,
         anchor_anchor: false,
         within_patch: false,
+        bright_min_distance: 6.0,
         ..EdgeSetConfig::default()
     };
-    assert_eq!(
-        (
-            cfg.neighbour_min_distance,
-            cfg.bright_min_distance,
-            cfg.bright_snr
-        ),
-        (4.0, 6.0, 10.0)
-    );
+    assert_eq!((cfg.neighbour_min_distance, cfg.bright_snr), (4.0, 10.0));
     let dist = |a: usize, b: usize| (pos[a].0 - pos[b].0).hypot(pos[a].1 - pos[b].1);
     let bright = |a: usize, b: usize| snr[a] >= 10.0 && snr[b] >= 10.0;
     let pairs = base_pairs(&pos, &snr, &[centre], centre, &patch, &cfg);

@@ -154,15 +154,9 @@ fn a_cube_without_a_table_keeps_the_westfall_length_and_todays_distances() {
     assert_eq!(a, AnchorConfig::default());
     let e = EdgeSetConfig::default().with_noise_correlation(&c);
     assert_eq!(e.neighbour_min_distance, 4.0);
-    // Its spectra show no shared noise, so no bright-pair rule: otherwise the defaults.
+    // Its spectra show no shared noise, so no bright-pair rule, as the defaults.
     assert!(!c.correlated());
-    assert_eq!(
-        e,
-        EdgeSetConfig {
-            bright_min_distance: 0.0,
-            ..EdgeSetConfig::default()
-        }
-    );
+    assert_eq!(e, EdgeSetConfig::default());
     let m = d.path().join("map");
     ok(&velmap(&[
         "map",

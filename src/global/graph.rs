@@ -196,8 +196,10 @@ pub struct EdgeSetConfig {
     pub neighbour_min_distance: f64,
     /// Smallest distance of a neighbour or spaxel-centre edge between two spectra that both
     /// reach DER_SNR `bright_snr`, spaxels: where the noise correlation falls to 0.01
-    /// ([`SpatialCorrelation::bright_distance`], 3.03 L rounded; default 6, and
-    /// [`Self::with_noise_correlation`] sets it from a cube's). Two spectra 4 spaxels apart
+    /// ([`SpatialCorrelation::bright_distance`], 3.03 L rounded: 6 for MaNGA's L), which
+    /// [`Self::with_noise_correlation`] sets for a cube whose noise is correlated. Default 0,
+    /// the value of a cube not known to share noise (paper-2d; `velmap demo`, `validate
+    /// --global` and `bench` build their paper-2d graphs with the default). Two spectra 4 spaxels apart
     /// still share ρ = 0.11 of their noise, and its pull towards zero shift grows with the
     /// edge's weight: on realistic-disc seed 1 the neighbour edges at D = 4 with S/N ≥ 10
     /// have a slope of 0.76-0.82 against the true differences (0.96 with independent noise),
@@ -241,7 +243,7 @@ impl Default for EdgeSetConfig {
             spaxel_neighbour: true,
             neighbour_k: 4,
             neighbour_min_distance: SpatialCorrelation::westfall().independent_distance(),
-            bright_min_distance: SpatialCorrelation::westfall().bright_distance(),
+            bright_min_distance: 0.0,
             bright_snr: 10.0,
             within_patch: false,
             population_offset: true,
@@ -252,9 +254,10 @@ impl Default for EdgeSetConfig {
 
 impl EdgeSetConfig {
     /// These sets with `neighbour_min_distance` and `bright_min_distance` at the distances
-    /// the noise correlation `c` sets (with the Westfall default the defaults, 4 and 6); no
-    /// bright-pair rule (0) where `c` says the noise is not correlated
-    /// ([`SpatialCorrelation::correlated`]): there is no shared noise to pull the edges.
+    /// the noise correlation `c` sets (4 and 6 for MaNGA's); no bright-pair rule (0) where
+    /// `c` does not say the noise is correlated ([`SpatialCorrelation::correlated`]): no
+    /// shared noise is known to pull the edges. With the Westfall default and nothing
+    /// measured it gives the defaults.
     pub fn with_noise_correlation(self, c: &SpatialCorrelation) -> Self {
         EdgeSetConfig {
             neighbour_min_distance: c.independent_distance(),

@@ -78,7 +78,6 @@ impl Default for SynthConfig {
             corrupt_kms: 200.0,
             edges: EdgeSetConfig {
                 neighbour_min_distance: 1.0,
-                bright_min_distance: 0.0,
                 ..EdgeSetConfig::default()
             },
         }
