@@ -211,7 +211,9 @@ pub struct EdgeSetConfig {
     /// [`Self::with_noise_correlation`] sets for a cube whose noise is not correlated).
     pub bright_min_distance: f64,
     /// DER_SNR (per pixel) from which a spectrum counts as bright for `bright_min_distance`
-    /// (dimensionless). Default 10 (TUNED, see docs/global.md "Session 17").
+    /// (dimensionless). Default 10, TUNED on seeds 1-3 of realistic-disc, -young, -round and
+    /// -slow (13 of 16 coverage cells in band against 10-12 for 7, 15 and no rule), held out
+    /// on seeds 6-10 of all five (docs/global.md "Session 17").
     pub bright_snr: f64,
     /// Every pair within each patch (the paper's 9 (N/9)², ~750k pairs at MaNGA size;
     /// streamed by [`edge_pairs_iter`]). Default off.
