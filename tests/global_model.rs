@@ -848,22 +848,17 @@ fn bright_pairs_are_held_farther_apart() {
     // From a cube's correlation: MaNGA's (measured from the spectra, L = 1.92) gives 4 and 6,
     // an uncorrelated cube, or one whose correlation is not known, no bright rule.
     use velmap::cube::correlation::SpatialCorrelation;
-    let mut manga = SpatialCorrelation::westfall();
-    manga.measured_adjacent_rho = Some(0.85);
-    let m = EdgeSetConfig::default().with_noise_correlation(&manga);
-    assert_eq!(
-        (m.neighbour_min_distance, m.bright_min_distance),
-        (4.0, 6.0)
-    );
-    let unknown = EdgeSetConfig::default().with_noise_correlation(&SpatialCorrelation::westfall());
-    assert_eq!(unknown.bright_min_distance, 0.0);
+    let measured = |rho: Option<f64>| {
+        let mut c = SpatialCorrelation::westfall();
+        c.measured_adjacent_rho = rho;
+        let e = EdgeSetConfig::default().with_noise_correlation(&c);
+        (e.neighbour_min_distance, e.bright_min_distance)
+    };
+    assert_eq!(measured(Some(0.85)), (4.0, 6.0));
+    assert_eq!(measured(None), (4.0, 0.0));
+    assert_eq!(measured(Some(0.005)), (4.0, 0.0));
     let mut independent = SpatialCorrelation::westfall();
     independent.measured_adjacent_rho = Some(0.005);
-    let ind = EdgeSetConfig::default().with_noise_correlation(&independent);
-    assert_eq!(
-        (ind.neighbour_min_distance, ind.bright_min_distance),
-        (4.0, 0.0)
-    );
     // An explicit distance is kept over the cube's.
     let given = velmap::global::graph::GivenDistances {
         neighbour: Some(1.0),
