@@ -336,7 +336,8 @@ pub fn run_bench(cfg: &BenchConfig, log: &dyn Fn(&str)) -> Result<BenchReport> {
     }
 
     // Global stages.
-    let sets = global::graph::EdgeSetConfig::default();
+    let sets = global::graph::EdgeSetConfig::default()
+        .with_noise_correlation(&cube.meta.noise_correlation);
     let mut t = Vec::new();
     let mut graph = None;
     for _ in 0..cfg.global_repeat {
@@ -841,7 +842,8 @@ pub fn all_pairs(mock: &str, seed: u64, log: &(dyn Fn(&str) + Sync)) -> Result<A
     let sets = global::graph::EdgeSetConfig {
         within_patch: true,
         ..global::graph::EdgeSetConfig::default()
-    };
+    }
+    .with_noise_correlation(&m.cube.meta.noise_correlation);
     let progress = LogProgress {
         log,
         state: std::sync::Mutex::new((String::new(), 0, 0, Instant::now())),

@@ -870,3 +870,47 @@ fn bright_pairs_are_held_farther_apart() {
         (1.0, 8.0)
     );
 }
+
+/// Neighbour edges stay within a spaxel's patch by default; with `neighbour_across_patches`
+/// they are the same edges as in a cube of one patch, so some of them join two patches.
+#[test]
+fn neighbour_edges_cross_patches_only_when_asked() {
+    // A 16 × 12 grid split into two patches at x = 8.
+    let pos: Vec<(f64, f64)> = (0..12)
+        .flat_map(|y| (0..16).map(move |x| (x as f64, y as f64)))
+        .collect();
+    let patch: Vec<usize> = pos.iter().map(|p| usize::from(p.0 >= 8.0)).collect();
+    let cfg = EdgeSetConfig {
+        spaxel_anchor: false,
+        anchor_centre: false,
+        anchor_anchor: false,
+        spaxel_centre: false,
+        within_patch: false,
+        ..EdgeSetConfig::default()
+    };
+    let neighbours = |cfg: &EdgeSetConfig, patch: &[usize]| -> Vec<(usize, usize)> {
+        let mut v: Vec<(usize, usize)> =
+            edge_pairs(&pos, &vec![f64::NAN; pos.len()], &[0, 8], 0, patch, cfg)
+                .into_iter()
+                .filter(|e| e.2 == EdgeKind::SpaxelNeighbour)
+                .map(|(a, b, _)| (a.min(b), a.max(b)))
+                .collect();
+        v.sort_unstable();
+        v
+    };
+    let crossing = |e: &[(usize, usize)]| e.iter().filter(|&&(a, b)| patch[a] != patch[b]).count();
+    let within = neighbours(&cfg, &patch);
+    assert!(!within.is_empty());
+    assert_eq!(crossing(&within), 0, "no edge joins the patches by default");
+    let across = EdgeSetConfig {
+        neighbour_across_patches: true,
+        ..cfg
+    };
+    let joined = neighbours(&across, &patch);
+    assert_eq!(
+        joined,
+        neighbours(&cfg, &vec![0; pos.len()]),
+        "as one patch"
+    );
+    assert!(crossing(&joined) > 0, "{joined:?}");
+}

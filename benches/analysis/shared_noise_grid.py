@@ -45,7 +45,7 @@ from astropy.io import fits
 BINS = [(2, 4), (4, 7), (7, 15), (15, np.inf)]
 
 
-def load(mock, f_dir, p_dir, thin, truth_hdu):
+def load(mock, f_dir, p_dir, thin, truth_hdu, ref_crlb=0.0):
     truth = fits.open(f"{mock}/truth.fits")
     post = fits.open(f"{f_dir}/posterior.fits")
     rx, ry = post[0].header["REFX"], post[0].header["REFY"]
@@ -63,12 +63,17 @@ def load(mock, f_dir, p_dir, thin, truth_hdu):
     keep = np.isfinite(tv[y, x]) & (dist > 0)
     phi_var = np.clip(draws_f.var(0) - draws_p.var(0), 0.0, None)
     return dict(name=mock, w=draws_p[:, keep], phi_var=phi_var[keep], truth=tv[y, x][keep],
-                snr=snr[y, x][keep], dist=dist[keep])
+                snr=snr[y, x][keep], dist=dist[keep], ref_crlb=float(ref_crlb))
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("triples", nargs="+", help="MOCK_DIR:F_DIR:P_DIR")
+    ap.add_argument("triples", nargs="+",
+                    help="MOCK_DIR:F_DIR:P_DIR, or MOCK_DIR:F_DIR:P_DIR:CRLB with the reference spaxel's "
+                         "VEL_CRLB (km/s, from `velmap map`'s maps.fits) for --ref-crlb")
+    ap.add_argument("--ref-crlb", default="0",
+                    help="factors k to try of an emulated error of the reference's own velocity, "
+                         "sd k x CRLB_ref, common to every velocity of a cube (0 = the model's)")
     ap.add_argument("--phi", default="0.02,0.04,0.06,0.08,0.12", help="shared fractions to try")
     ap.add_argument("--sys", default="4,5,6,7,8,9", help="sigma_sys values to try, km/s")
     ap.add_argument("--scale", default="0", help="sigma_kappa values to try (an emulated scale error; 0 = the model's)")
@@ -89,19 +94,24 @@ def main():
                          "`velmap validate` (default), or the LOSVD mean")
     a = ap.parse_args()
     bins = [(0, np.inf)] if a.overall else BINS
-    cubes = [load(*t.split(":"), a.thin, a.truth) for t in a.triples]
+    def parse(t):
+        f = t.split(":")
+        return load(*f[:3], a.thin, a.truth, *f[3:4])
+    cubes = [parse(t) for t in a.triples]
     rng = np.random.default_rng(a.seed)
     odds = lambda p: p / (1.0 - p)
-    for phi, sys_kms, kappa in itertools.product([float(v) for v in a.phi.split(",")],
-                                                 [float(v) for v in a.sys.split(",")],
-                                                 [float(v) for v in a.scale.split(",")]):
+    for phi, sys_kms, kappa, kref in itertools.product([float(v) for v in a.phi.split(",")],
+                                                       [float(v) for v in a.sys.split(",")],
+                                                       [float(v) for v in a.scale.split(",")],
+                                                       [float(v) for v in a.ref_crlb.split(",")]):
         pooled = {b: ([], []) for b in bins}
         cells_of = {}
         per_cube = []
         for c in cubes:
             sys_ell = a.ell if a.sys_ell is None else a.sys_ell
             rho = np.exp(-c["dist"] ** 2 / (2.0 * sys_ell**2)) if sys_ell > 0 else np.zeros_like(c["dist"])
-            var = odds(phi) / odds(a.phi_fitted) * c["phi_var"] + 2.0 * sys_kms**2 * (1.0 - rho)
+            var = (odds(phi) / odds(a.phi_fitted) * c["phi_var"] + 2.0 * sys_kms**2 * (1.0 - rho)
+                   + (kref * c["ref_crlb"]) ** 2)
             draws = c["w"] + rng.standard_normal(c["w"].shape) * np.sqrt(var)
             if kappa > 0:
                 draws *= 1.0 + kappa * rng.standard_normal((draws.shape[0], 1))
@@ -135,7 +145,7 @@ def main():
             pairs = list(zip(c68, c95))
         score = sum(((u - 0.68) / 0.05) ** 2 + ((v - 0.95) / 0.03) ** 2 for u, v in pairs)
         cov = " ".join(f"{u:.3f}/{v:.3f}" for u, v in zip(c68, c95))
-        print(f"phi {phi:.2f} sys {sys_kms:4.1f} scale {kappa:.3f}  score {score:6.2f}  pooled {cov}  || " + " | ".join(per_cube),
+        print(f"phi {phi:.2f} sys {sys_kms:4.1f} scale {kappa:.3f} refcrlb {kref:.2f}  score {score:6.2f}  pooled {cov}  || " + " | ".join(per_cube),
               flush=True)
 
 

@@ -76,6 +76,7 @@ pub fn run(args: DemoArgs) -> velmap::Result<()> {
     write_local_outputs(&map, &mock.cube.meta, &figures, &mut out_map)?;
 
     let t1 = std::time::Instant::now();
+    let sets = sets.for_cube(&mock.cube.meta.noise_correlation, args.sampler.distances());
     let graph = velmap::technique::graph::build_graph(&mock.cube, &map, &sets, &bar)?;
     let t_graph = t1.elapsed().as_secs_f64();
     let progress = velmap::global::nuts::progress_callback(

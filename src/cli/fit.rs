@@ -67,6 +67,10 @@ pub struct SamplerArgs {
     /// DER_SNR per pixel from which a spectrum counts as bright for --bright-min-distance.
     #[arg(long, value_name = "SNR", default_value_t = EdgeSetConfig::default().bright_snr)]
     pub bright_snr: f64,
+    /// Let a spaxel's neighbour edges reach spaxels of other anchors' patches
+    /// (`EdgeSetConfig::neighbour_across_patches`).
+    #[arg(long, value_name = "BOOL", default_value_t = EdgeSetConfig::default().neighbour_across_patches, action = clap::ArgAction::Set)]
+    pub neighbour_across_patches: bool,
     /// Add every pair within each patch (the paper's 9(N/9)² edges; slow, for high precision).
     #[arg(long)]
     pub within_patch: bool,
@@ -147,15 +151,11 @@ impl SamplerArgs {
                 }
             }
         }
-        if !(self.bright_snr.is_finite() && self.bright_snr >= 0.0) {
-            return Err(Error::config(format!(
-                "--bright-snr must be a DER_SNR ≥ 0, got {}",
-                self.bright_snr
-            )));
-        }
+        EdgeSetConfig::check_bright_snr(self.bright_snr, "--bright-snr")?;
         let sets = EdgeSetConfig {
             spaxel_neighbour: self.neighbour_k > 0,
             neighbour_k: self.neighbour_k.max(1),
+            neighbour_across_patches: self.neighbour_across_patches,
             neighbour_min_distance: self
                 .neighbour_min_distance
                 .unwrap_or(EdgeSetConfig::default().neighbour_min_distance),

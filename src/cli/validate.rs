@@ -319,6 +319,7 @@ fn run_realistic(args: &ValidateArgs) -> velmap::Result<()> {
         method: &args.global_opts.global_method,
         population_offset: args.global_opts.global_population_offset,
         bright_snr: args.global_opts.global_bright_snr,
+        neighbour_across_patches: args.global_opts.global_neighbour_across_patches,
         peer: args.peer.as_deref(),
         out: &args.out,
         force: args.force,

@@ -69,6 +69,10 @@ pub struct GlobalOpts {
     /// spaxel's S/N, e.g. 1e9, turns the rule off). Default as `velmap fit`.
     #[arg(long, value_name = "SNR", default_value_t = velmap::global::graph::EdgeSetConfig::default().bright_snr)]
     pub global_bright_snr: f64,
+    /// Realistic family: neighbour edges across patches (as `velmap fit
+    /// --neighbour-across-patches`). Default as `velmap fit`.
+    #[arg(long, value_name = "BOOL", default_value_t = velmap::global::graph::EdgeSetConfig::default().neighbour_across_patches, action = clap::ArgAction::Set)]
+    pub global_neighbour_across_patches: bool,
 }
 
 /// `--global-sbc N`: simulation-based calibration of the first model on a small real graph

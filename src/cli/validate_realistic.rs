@@ -39,6 +39,8 @@ pub struct RealisticRun<'a> {
     pub population_offset: bool,
     /// `EdgeSetConfig::bright_snr` of the fits.
     pub bright_snr: f64,
+    /// `EdgeSetConfig::neighbour_across_patches` of the fits.
+    pub neighbour_across_patches: bool,
     pub peer: Option<&'a Path>,
     pub out: &'a Path,
     pub force: bool,
@@ -48,12 +50,7 @@ pub struct RealisticRun<'a> {
 
 pub fn run(r: RealisticRun) -> velmap::Result<()> {
     let model = ModelChoice::load(r.model)?;
-    if !(r.bright_snr.is_finite() && r.bright_snr >= 0.0) {
-        return Err(Error::config(format!(
-            "--global-bright-snr must be a DER_SNR ≥ 0, got {}",
-            r.bright_snr
-        )));
-    }
+    EdgeSetConfig::check_bright_snr(r.bright_snr, "--global-bright-snr")?;
     let method = match r.method {
         "nuts" => Method::Nuts,
         "laplace" => Method::Laplace,
@@ -98,6 +95,7 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
         edges: EdgeSetConfig {
             population_offset: r.population_offset,
             bright_snr: r.bright_snr,
+            neighbour_across_patches: r.neighbour_across_patches,
             ..EdgeSetConfig::default()
         },
         peer,

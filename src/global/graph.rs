@@ -164,8 +164,11 @@ pub struct EdgeSetConfig {
     pub anchor_anchor: bool,
     /// Centre → every spaxel, but a bright one closer than `bright_min_distance`. Default on.
     pub spaxel_centre: bool,
-    /// Spaxel → its `neighbour_k` nearest spaxels of the same patch. Default on.
+    /// Spaxel → its `neighbour_k` nearest spaxels (of the same patch unless
+    /// `neighbour_across_patches`). Default on.
     pub spaxel_neighbour: bool,
+    /// Let a spaxel's nearest neighbours lie in another anchor's patch. Default false.
+    pub neighbour_across_patches: bool,
     /// Number of nearest neighbours per spaxel (dimensionless). Default 4: on the square
     /// spaxel grid the four nearest are the 4-connected lattice, each spaxel adds about two
     /// new edges, every spaxel then lies on short cycles (spaxel–neighbour–anchor triangles)
@@ -198,8 +201,9 @@ pub struct EdgeSetConfig {
     /// reach DER_SNR `bright_snr`, spaxels: where the noise correlation falls to 0.01
     /// ([`SpatialCorrelation::bright_distance`], 3.03 L rounded: 6 for MaNGA's L), which
     /// [`Self::with_noise_correlation`] sets for a cube whose noise is correlated. Default 0,
-    /// the value of a cube not known to share noise (paper-2d; `velmap demo`, `validate
-    /// --global` and `bench` build their paper-2d graphs with the default). Two spectra 4 spaxels apart
+    /// the value of a cube not known to share noise (paper-2d, whose graphs in `velmap demo`,
+    /// `validate --global` and `bench` take their distances from the mock cube's correlation
+    /// as `fit` does). Two spectra 4 spaxels apart
     /// still share ρ = 0.11 of their noise, and its pull towards zero shift grows with the
     /// edge's weight: on realistic-disc seed 1 the neighbour edges at D = 4 with S/N ≥ 10
     /// have a slope of 0.76-0.82 against the true differences (0.96 with independent noise),
@@ -243,6 +247,7 @@ impl Default for EdgeSetConfig {
             anchor_anchor: true,
             spaxel_centre: true,
             spaxel_neighbour: true,
+            neighbour_across_patches: false,
             neighbour_k: 4,
             neighbour_min_distance: SpatialCorrelation::westfall().independent_distance(),
             bright_min_distance: 0.0,
@@ -283,6 +288,17 @@ impl EdgeSetConfig {
             s.bright_min_distance = d;
         }
         s
+    }
+
+    /// Refuse a `bright_snr` that cannot be used, naming the `option` it came from.
+    pub fn check_bright_snr(bright_snr: f64, option: &str) -> crate::Result<()> {
+        if bright_snr.is_finite() && bright_snr >= 0.0 {
+            Ok(())
+        } else {
+            Err(crate::Error::config(format!(
+                "{option} must be a DER_SNR ≥ 0, got {bright_snr}"
+            )))
+        }
     }
 
     /// Whether spectra of DER_SNR `snr_a` and `snr_b` are a bright pair, held to
@@ -410,7 +426,8 @@ pub fn base_pairs(
                         if let Some(v) = grid.get(&(gx, gy)) {
                             for &j in v {
                                 if j != i
-                                    && patch_of_node[j] == patch_of_node[i]
+                                    && (cfg.neighbour_across_patches
+                                        || patch_of_node[j] == patch_of_node[i])
                                     && far_enough(i, j)
                                 {
                                     let d2 = (positions[j].0 - xi).powi(2)

@@ -194,7 +194,8 @@ pub struct GlobalValidation {
 }
 
 /// File name of the cached graph of a mock at S/N(0) `snr0` and seed `seed`, built with the
-/// local-method settings `map` and the default edge sets: the name carries a hash of those
+/// local-method settings `map` and the default edge sets (with the distances of the mock
+/// cube's noise correlation, a function of the mock and seed): the name carries a hash of those
 /// settings, so a graph estimated with other settings (another estimator version's defaults, a
 /// different criterion) is never read back by mistake.
 pub fn graph_cache_name(mock: &str, snr0: f64, seed: u64, map: &MapConfig) -> String {
@@ -208,7 +209,8 @@ pub fn graph_cache_name(mock: &str, snr0: f64, seed: u64, map: &MapConfig) -> St
 }
 
 /// The edge graph of `cfg` at `snr0`, `seed`: read from the cache, or simulated, mapped and
-/// estimated with the local-method settings `map` and the default edge sets (and cached).
+/// estimated with the local-method settings `map` and the default edge sets with the distances
+/// of the mock cube's noise correlation ([`EdgeSetConfig::with_noise_correlation`]; and cached).
 /// Returns the graph and the seconds spent building it (0 when cached).
 pub fn mock_graph(
     cfg: &MockConfig,
@@ -226,12 +228,8 @@ pub fn mock_graph(
     c.snr.snr0 = snr0;
     let mock = crate::mock::simulate(&c, seed, None)?;
     let local = crate::technique::run_map(&mock.cube, map, &NoProgress)?;
-    let g = crate::technique::graph::build_graph(
-        &mock.cube,
-        &local,
-        &EdgeSetConfig::default(),
-        &NoProgress,
-    )?;
+    let sets = EdgeSetConfig::default().with_noise_correlation(&mock.cube.meta.noise_correlation);
+    let g = crate::technique::graph::build_graph(&mock.cube, &local, &sets, &NoProgress)?;
     std::fs::create_dir_all(cache).map_err(|e| Error::output(cache, e.to_string()))?;
     g.write_csv(&path)?;
     Ok((g, t0.elapsed().as_secs_f64()))
