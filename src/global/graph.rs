@@ -44,7 +44,8 @@ pub enum EdgeKind {
     AnchorAnchor,
     /// Centre → spaxel (the centre technique).
     SpaxelCentre,
-    /// Spaxel → one of its nearest neighbours within the same patch.
+    /// Spaxel → one of its nearest neighbours, within the same patch unless
+    /// `EdgeSetConfig::neighbour_across_patches`.
     SpaxelNeighbour,
     /// Any other pair of spaxels of the same patch (the paper's all pairs, 9 (N/9)²).
     WithinPatch,
