@@ -172,10 +172,9 @@ pub struct EdgeSetConfig {
     /// patches then meet only through the reference and the anchors. With it (held out on
     /// seeds 6-10 of the realistic family, docs/global.md "Session 18") the rms below S/N 4
     /// falls by 7-23% on all five configurations and the slow rotator's by 8-17% at every
-    /// S/N, but the map's scale moves from between the Gauss-Hermite V and the LOSVD mean
-    /// to the mean (A against V at S/N ≥ 4 4-9 points more negative; against the mean within
-    /// 2% on disc, young and round, tuning seeds): chains of neighbour edges measure the
-    /// difference of two similar LOSVDs' means (docs/method.md "Which velocity").
+    /// S/N, but the map's scale shrinks: A against V at S/N ≥ 4 is 4-9 points more negative
+    /// (about 6 on realistic-disc with and without h3/h4, whose +3% with the default graph
+    /// then goes; tuning seeds).
     pub neighbour_across_patches: bool,
     /// Number of nearest neighbours per spaxel (dimensionless). Default 4: on the square
     /// spaxel grid the four nearest are the 4-connected lattice, each spaxel adds about two
