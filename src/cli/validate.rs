@@ -317,9 +317,12 @@ fn run_realistic(args: &ValidateArgs) -> velmap::Result<()> {
         global: !args.local_only,
         model,
         method: &args.global_opts.global_method,
-        population_offset: args.global_opts.global_population_offset,
-        bright_snr: args.global_opts.global_bright_snr,
-        neighbour_across_patches: args.global_opts.global_neighbour_across_patches,
+        edges: velmap::global::graph::EdgeSetConfig {
+            population_offset: args.global_opts.global_population_offset,
+            bright_snr: args.global_opts.global_bright_snr,
+            neighbour_across_patches: args.global_opts.global_neighbour_across_patches,
+            ..Default::default()
+        },
         peer: args.peer.as_deref(),
         out: &args.out,
         force: args.force,

@@ -35,12 +35,9 @@ pub struct RealisticRun<'a> {
     pub global: bool,
     pub model: &'a str,
     pub method: &'a str,
-    /// `EdgeSetConfig::population_offset` of the fits.
-    pub population_offset: bool,
-    /// `EdgeSetConfig::bright_snr` of the fits.
-    pub bright_snr: f64,
-    /// `EdgeSetConfig::neighbour_across_patches` of the fits.
-    pub neighbour_across_patches: bool,
+    /// The fits' edge sets (`--global-population-offset`, `--global-bright-snr`,
+    /// `--global-neighbour-across-patches`); each cube's noise correlation sets the distances.
+    pub edges: EdgeSetConfig,
     pub peer: Option<&'a Path>,
     pub out: &'a Path,
     pub force: bool,
@@ -50,7 +47,7 @@ pub struct RealisticRun<'a> {
 
 pub fn run(r: RealisticRun) -> velmap::Result<()> {
     let model = ModelChoice::load(r.model)?;
-    EdgeSetConfig::check_bright_snr(r.bright_snr, "--global-bright-snr")?;
+    EdgeSetConfig::check_bright_snr(r.edges.bright_snr, "--global-bright-snr")?;
     let method = match r.method {
         "nuts" => Method::Nuts,
         "laplace" => Method::Laplace,
@@ -92,12 +89,7 @@ pub fn run(r: RealisticRun) -> velmap::Result<()> {
             method,
             ..FitConfig::default()
         },
-        edges: EdgeSetConfig {
-            population_offset: r.population_offset,
-            bright_snr: r.bright_snr,
-            neighbour_across_patches: r.neighbour_across_patches,
-            ..EdgeSetConfig::default()
-        },
+        edges: r.edges,
         peer,
     };
     let t0 = std::time::Instant::now();
